@@ -1,5 +1,5 @@
 import sys
 
-from rx90tui.cli import main
+from rx90tui.commands import main
 
 sys.exit(main())

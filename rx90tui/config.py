@@ -65,6 +65,9 @@ class DaemonSettings:
     site_backoff_initial_s: float = 0.1
     site_backoff_max_s: float = 1.0  # a site that comes back is reconnected within 2 s
     real_arm: bool = False  # SPEC §6: on a real arm RobotRX90 always starts at 0
+    log_file: str = ""  # also log to this file, rotated ("": no file; --log FILE overrides)
+    log_max_bytes: int = 10_000_000  # rotate the log file at this size
+    log_backups: int = 5  # rotated files kept (FILE.1 … FILE.5)
 
 
 @dataclass(frozen=True)
@@ -212,6 +215,14 @@ def _parse_daemon(table: dict[str, Any], source: str | None) -> DaemonSettings:
             if not isinstance(value, bool):
                 raise ConfigError(k, "must be true or false", source)
             kw[key] = value
+        elif key == "log_file":
+            if not isinstance(value, str):
+                raise ConfigError(k, "must be a file path (a string)", source)
+            kw[key] = value
+        elif key == "log_max_bytes":
+            kw[key] = _check_int(k, value, source, 10_000, 1 << 40)
+        elif key == "log_backups":
+            kw[key] = _check_int(k, value, source, 0, 1000)
     d = DaemonSettings(**{**d.__dict__, **kw})
     if d.site_backoff_initial_s > d.site_backoff_max_s:
         raise ConfigError(

@@ -28,7 +28,7 @@ from rx90tui.arm.sim_arm import SimulatedArm
 from rx90tui.clock import Clock, MonotonicClock
 from rx90tui.config import Config
 from rx90tui.core.events import Event, EventBus
-from rx90tui.core.holds import OPERATOR_STOP
+from rx90tui.core.holds import OPERATOR_STOP, SHUTDOWN, TERMINAL_LOST
 from rx90tui.core.params import SITE_IHM
 from rx90tui.core.platforms import DREAMS, IHM, PLATFORM_KEYS
 from rx90tui.core.state import DaemonState
@@ -44,6 +44,11 @@ from rx90tui.teleop.pipeline import Teleoperation
 from rx90tui.teleop.stack import PoseStack
 
 log = logging.getLogger("rx90tui.daemon")
+
+#: The wait for rest at a stop: the arm's braking time from its state at the stop, times this,
+#: plus the slack below (s). Past it the daemon lets go anyway, and says so.
+BRAKING_TIME_MARGIN = 1.5
+BRAKING_TIME_SLACK_S = 0.5
 
 REJECT_LOG_BURST = 10  # rejected lines logged per second and source (all are counted)
 
@@ -129,6 +134,11 @@ class Daemon:
         self.telemetry_errors = 0
         self.started = asyncio.Event()
         self._stopping = False
+        self._stop_running = False
+        self._stopped = asyncio.Event()
+        self._teleop_task: asyncio.Task | None = None
+        self.failed = asyncio.Event()  # a task died: the session must stop (fatal_reason)
+        self.fatal_reason: str | None = None
 
         for name, (host, port) in config.platforms.items():
             number = PLATFORM_KEYS[name]
@@ -235,47 +245,115 @@ class Daemon:
         # a configured port 0 means "any free port": the table shows the one bound
         self.state.set_platform(IHM, ihm.host, self.ihm_listener.port, "daemon")
         self.state.set_platform(DREAMS, dreams.host, self.dreams_listener.port, "daemon")
+        self._teleop_task = asyncio.ensure_future(self.teleop.run())
         self._tasks = [
             asyncio.ensure_future(self.motion.run()),
-            asyncio.ensure_future(self.teleop.run()),
+            self._teleop_task,
             asyncio.ensure_future(self._telemetry_loop()),
             asyncio.ensure_future(self._supervise()),
         ]
         if self.quiet_gc:
             gcpolicy.install()
             self._tasks.append(asyncio.ensure_future(self._collect_when_still()))
+        for task in self._tasks:
+            task.add_done_callback(self._task_ended)
         await self.reconcile()
         self.started.set()
 
-    async def stop(self) -> None:
-        """Stop cleanly: the arm holds, sockets close, tasks end."""
+    def _task_ended(self, task: asyncio.Task) -> None:
+        """A daemon task ended by itself: a fatal error. The arm brakes (the stop order's
+        first step) and :attr:`failed` tells the session to stop."""
+        if task.cancelled() or self._stopping:
+            return
+        error = task.exception()
+        what = f"{task.get_coro().__qualname__} ended" + (f": {error!r}" if error else "")
+        log.critical("fatal: %s", what, exc_info=error)
+        self.fatal_reason = what
+        self.begin_stop(f"fatal error: {what}")
+        self.failed.set()
+
+    async def stop(self, reason: str = "stop requested") -> None:
+        """Stop for good, in the one stop order (every stop path comes here).
+
+        1. :meth:`begin_stop`: a latched hold that nothing can clear, and the motion
+           controller locked out (no new target is ever applied) and braking;
+        2. the sources stop: teleoperation, the master-site client (move orders are
+           refused by the lock and the hold);
+        3. the arm comes to rest within its limits (bounded by its braking time);
+        4. let go: the drive is released, then the outputs and listeners close and the tasks
+           end.
+
+        Safe to call twice: the second call waits for the first to finish.
+        """
+        self.begin_stop(reason)
+        if self._stopped.is_set() or self._stop_running:
+            await self._stopped.wait()
+            return
+        self._stop_running = True
+        try:
+            await self._stop_sources()
+            await self._brake_to_rest()
+            self.motion.drive_enabled = False
+            await self.igrip.stop()
+            await self.ihm_listener.close()
+            await self.dreams_listener.close()
+            for task in self._tasks:
+                task.cancel()
+            await asyncio.gather(*self._tasks, return_exceptions=True)
+            await self.robot.disconnect()
+            self.state.set_state("RX90_Stat", self.robot.status)
+            if self.quiet_gc:
+                gcpolicy.uninstall()
+            log.info("daemon stopped")
+        finally:
+            self._stopped.set()
+
+    def begin_stop(self, reason: str) -> None:
+        """Step 1 of :meth:`stop`, synchronous (safe from a signal handler on the loop): the
+        permanent hold and the lock-out, so the arm brakes from this instant on."""
         if self._stopping:
             return
         self._stopping = True
-        self.motion.stop()
-        await self._wait_at_rest(5.0)
+        log.info("stopping (%s): the arm brakes to rest, then the daemon closes", reason)
+        self.state.add_hold(SHUTDOWN, "latched", f"the daemon is stopping ({reason})", "daemon")
+        self.motion.lock(f"the daemon is stopping ({reason})")
+
+    @property
+    def stopping(self) -> bool:
+        return self._stopping
+
+    async def _stop_sources(self) -> None:
+        """Stop everything that could give the arm a new target."""
         if self._braking is not None:
             self._braking.cancel()
-        if self.site_client is not None:
-            await self.site_client.stop()
-        await self.igrip.stop()
-        await self.ihm_listener.close()
-        await self.dreams_listener.close()
-        for task in self._tasks:
-            task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
-        await self.robot.disconnect()
-        self.state.set_state("RX90_Stat", self.robot.status)
-        if self.quiet_gc:
-            gcpolicy.uninstall()
-        log.info("daemon stopped")
+        teleop_task = self._teleop_task
+        if teleop_task is not None:
+            teleop_task.cancel()
+            await asyncio.gather(teleop_task, return_exceptions=True)
+        await self._stop_site()
+
+    async def _brake_to_rest(self) -> bool:
+        """Wait, on the daemon's clock, for the arm to come to rest (bounded by its braking
+        time plus a margin): never let go at speed. True if it came to rest."""
+        motion = self.motion
+        if motion.mode is Mode.HOLD or not self._tasks:
+            return True
+        bound_s = motion.braking_time_s() * BRAKING_TIME_MARGIN + BRAKING_TIME_SLACK_S
+        deadline = self.clock.now() + bound_s
+        while motion.mode is not Mode.HOLD and self.clock.now() < deadline:
+            await self.clock.sleep(self.config.arm.control_period_s)
+        if motion.mode is not Mode.HOLD:
+            log.error("the arm was not at rest %.2f s after the stop: letting go", bound_s)
+            return False
+        return True
 
     async def run_forever(self) -> None:
+        """Start, run until a fatal error (or cancellation), then stop in the stop order."""
         await self.start()
         try:
-            await asyncio.Event().wait()
+            await self.failed.wait()
         finally:
-            await self.stop()
+            await self.stop(self.fatal_reason or "cancelled")
 
     def call_soon(self, fn: Callable[..., Any], *args: Any) -> None:
         """Run ``fn(*args)`` on the daemon's loop (from the loop itself or another thread)."""
@@ -347,8 +425,8 @@ class Daemon:
             and self.motion.mode is not Mode.HOLD
             and self.robot.status == 1
         ):
-            # RobotRX90 1 -> 0 while moving: brake within the limits first, then let go
-            self.motion.stop()
+            # RobotRX90 1 -> 0 while moving: no new target, brake within the limits, let go
+            self.motion.lock("the robot is being released (RobotRX90=0): braking to rest")
             if self._braking is None or self._braking.done():
                 self._braking = asyncio.ensure_future(self._release_when_at_rest())
         else:
@@ -389,23 +467,14 @@ class Daemon:
             if self.motion.mode is Mode.HOLD and not self.teleop.engaged:
                 gc.collect()
 
-    async def _wait_at_rest(self, timeout_s: float) -> None:
-        """On the real clock, let the control loop bring the arm to rest (bounded) before the
-        loop is cancelled: never cut the drive at speed. A simulated clock does not move by
-        itself, so there is nothing to wait for."""
-        if not isinstance(self.clock, MonotonicClock) or not self._tasks:
-            return
-        deadline = self.clock.now() + timeout_s
-        while self.motion.mode is not Mode.HOLD and self.clock.now() < deadline:
-            await asyncio.sleep(self.config.arm.control_period_s)
-
     async def _release_when_at_rest(self) -> None:
-        """Wait (on the clock, at most 10 s) for the arm to rest, then reconcile the drive."""
-        deadline = self.clock.now() + 10.0
-        while self.motion.mode is not Mode.HOLD and self.clock.now() < deadline:
-            await self.clock.sleep(self.config.arm.control_period_s)
+        """``RobotRX90`` 1 → 0 while moving: the arm is locked out and braking; once at rest
+        (bounded by its braking time), let go of the drive and lift the lock-out."""
+        await self._brake_to_rest()
         if self.state["RobotRX90"] != 1:
             self.motion.drive_enabled = False
+        if not self._stopping:
+            self.motion.unlock()
         await self._reconcile_logged()
 
     async def _stop_site(self) -> None:
@@ -536,6 +605,15 @@ class Daemon:
         """The operator's stop: a latched hold; the arm decelerates and holds."""
         self.state.add_hold(OPERATOR_STOP, "latched", f"stop requested from {source}", source)
         self.motion.stop()
+
+    def terminal_lost(self, why: str, source: str = "console") -> None:
+        """The hosting console lost its terminal: a latched hold, the arm decelerates and
+        holds (the session then stops)."""
+        reason = f"console terminal lost ({why})"
+        self.state.add_hold(TERMINAL_LOST, "latched", reason, source)
+        self.motion.stop()
+        self.bus.publish("log", source, level="error", message=f"{reason}: the arm holds; closing")
+        log.error("%s: latched hold, the arm holds; closing the session", reason)
 
     def clear_holds(self, source: str) -> list[str]:
         return self.state.clear_latched(source)

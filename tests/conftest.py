@@ -96,7 +96,21 @@ async def daemon_factory():
 
     yield factory
     for d in started:
-        await d.stop()
+        await stop_daemon(d)
+
+
+async def stop_daemon(d, timeout_s: float = 30.0) -> None:
+    """``d.stop()``; on a simulated clock, time is advanced meanwhile (the stop waits, on the
+    daemon's clock, for the arm to brake to rest), bounded by ``timeout_s`` of that clock."""
+    from rx90tui.clock import SimulatedClock
+
+    stopping = asyncio.ensure_future(d.stop())
+    clock = d.clock
+    if isinstance(clock, SimulatedClock):
+        end = clock.now() + timeout_s
+        while not stopping.done() and clock.now() < end:
+            await clock.advance(0.004)
+    await stopping
 
 
 class SiteServer:

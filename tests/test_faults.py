@@ -9,7 +9,7 @@ import numpy as np
 from rx90tui.clock import SimulatedClock
 from rx90tui.daemon import Daemon
 from rx90tui.protocols.p1_site import PoseSample
-from tests.conftest import make_config
+from tests.conftest import make_config, stop_daemon
 
 
 async def test_a_pipeline_error_holds_the_arm_and_teleoperation_recovers() -> None:
@@ -56,4 +56,4 @@ async def test_a_pipeline_error_holds_the_arm_and_teleoperation_recovers() -> No
         assert not np.allclose(d.motion.commanded.q, held, atol=1e-6)
         assert np.all(np.abs(d.motion.commanded.v) <= d.config.arm.vmax_rad_s * (1 + 1e-9))
     finally:
-        await d.stop()
+        await stop_daemon(d)

@@ -13,7 +13,7 @@ CORE_MODULES = [
     "rx90tui.arm.motion",
     "rx90tui.teleop.pipeline",
     "rx90tui.record.recorder",
-    "rx90tui.cli",
+    "rx90tui.commands",
 ]
 
 

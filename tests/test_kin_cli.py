@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from rx90tui.arm import kin_cli
+from rx90tui.commands import kin as kin_cli
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -115,7 +115,7 @@ def test_module_runs_as_a_script() -> None:
         [
             sys.executable,
             "-m",
-            "rx90tui.arm.kin_cli",
+            "rx90tui.commands.kin",
             "fk",
             "0",
             "-90",

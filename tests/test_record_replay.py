@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 
+from rx90tui.commands import session as record_cli
 from rx90tui.core.events import Event
-from rx90tui.record import cli as record_cli
 from rx90tui.record.format import encode_event, encode_header, read_session
 from rx90tui.record.recorder import Recorder
 from rx90tui.record.replay import ReplayServer, load_samples

@@ -10,10 +10,10 @@ import zlib
 
 import pytest
 
+from rx90tui.commands import session as record_cli
 from rx90tui.config import parse_config
 from rx90tui.core.events import EventBus
 from rx90tui.core.state import DaemonState
-from rx90tui.record import cli as record_cli
 from rx90tui.record.format import read_session
 from rx90tui.record.plot import MEASURED_COLOR, nice_ticks, plot_session
 from rx90tui.record.recorder import Recorder

@@ -131,7 +131,7 @@ async def test_tracker_drives_the_arm_and_dreams_sees_it_move() -> None:
         assert d.teleop.counters.streamed > 10
         dreams.close()
     finally:
-        await d.stop()
+        await conftest.stop_daemon(d)
         await site.close()
 
 
@@ -164,7 +164,7 @@ async def test_site_killed_mid_stream_holds_then_reconnection_reengages_without_
         assert d.teleop.engaged and WATCHDOG not in {h.name for h in d.state.holds.active}
         np.testing.assert_allclose(tool_position(d), rest, atol=1e-9)
     finally:
-        await d.stop()
+        await conftest.stop_daemon(d)
         await site.close()
 
 
@@ -186,7 +186,7 @@ async def test_a_silent_site_trips_the_watchdog() -> None:
         )
         assert d.state["Opto_Stat"] == 1  # still connected, only silent
     finally:
-        await d.stop()
+        await conftest.stop_daemon(d)
         await site.close()
 
 
@@ -213,7 +213,7 @@ async def test_sitem_switch_over_the_legacy_port_changes_site_and_reengages() ->
         np.testing.assert_allclose(tool_position(d) - rest, [0, 0, 0.03], atol=1e-6)
         ihm_writer.close()
     finally:
-        await d.stop()
+        await conftest.stop_daemon(d)
         await opto.close()
         await fob.close()
 
@@ -254,5 +254,5 @@ async def test_igrip_mirror_and_ihm_telemetry_over_sockets() -> None:
         assert d.state["IHM_Telem_Stat"] == 0
         ihm.close()
     finally:
-        await d.stop()
+        await conftest.stop_daemon(d)
         igrip.close()

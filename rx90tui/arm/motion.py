@@ -168,6 +168,8 @@ class MotionController:
         self._stream_target: np.ndarray | None = None
         self._stream_bound = np.zeros(6, dtype=bool)
         self._drive_enabled = True
+        self._lockout: str | None = None  # why new targets are refused (see lock())
+        self.refused_after_lock = 0  # streamed targets ignored while locked out
         self._move_ids = itertools.count(1)
         self._state_callbacks: list[StateCallback] = []
         self._move_callbacks: list[MoveCallback] = []
@@ -216,6 +218,36 @@ class MotionController:
     def drive_enabled(self, enabled: bool) -> None:
         self._drive_enabled = bool(enabled)
 
+    @property
+    def lockout(self) -> str | None:
+        """Why new targets are refused (None: they are accepted); see :meth:`lock`."""
+        return self._lockout
+
+    def lock(self, reason: str) -> None:
+        """Refuse every new target from now on, and bring the arm to rest within the limits.
+
+        The first step of every stop that lets go of the arm (shutdown, ``RobotRX90`` 1 → 0):
+        once locked, :meth:`start_move` raises :class:`MoveRejected` with ``reason`` and
+        :meth:`stream_target` changes nothing, so no source can restart the arm while it
+        brakes. :meth:`unlock` lifts it.
+        """
+        self._lockout = reason
+        self.stop()
+
+    def unlock(self) -> None:
+        self._lockout = None
+
+    def braking_time_s(self) -> float:
+        """Seconds until the arm is at rest if it brakes now (0 at rest), from the limits."""
+        c = self._commanded
+        if self._mode == Mode.HOLD or self._at_rest(c):
+            return 0.0
+        try:
+            return float(plan_stop(c.q, c.v, c.a, self.limits).duration)
+        except MoveRejected:  # the stop leaves a range (never expected): a generous bound
+            lim = self.limits
+            return float(np.max(np.abs(c.v) / lim.amax + 2.0 * lim.amax / lim.jmax))
+
     def subscribe(self, callback: StateCallback) -> Callable[[], None]:
         """Call ``callback(commanded, measured)`` every control cycle (keep it cheap).
 
@@ -247,6 +279,8 @@ class MotionController:
         A running move is preempted from the current state. Raises :class:`MoveRejected`
         (with the reason) and changes nothing when the order cannot be made.
         """
+        if self._lockout is not None:
+            raise MoveRejected(self._lockout)
         if (q_target is None) == (pose_target is None):
             raise MoveRejected("a move order needs exactly one target: joints or a tool pose")
         if (
@@ -319,6 +353,9 @@ class MotionController:
         :attr:`joint_bound`. Raises ValueError for a target that is not six finite values.
         """
         raw = _joint_vector(q_target, error=ValueError)
+        if self._lockout is not None:  # braking to let go: nothing restarts the arm
+            self.refused_after_lock += 1
+            return self.joint_bound
         if self._mode == Mode.MOVE:
             self._end_move(MoveEnd.PREEMPTED)
         if self._mode in (Mode.MOVE, Mode.HOLD):

@@ -25,15 +25,22 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
+from rx90tui.arm.robot import JointState
 from rx90tui.config import Config
 from rx90tui.core.events import Event
-from rx90tui.core.holds import TERMINAL_LOST, Hold
+from rx90tui.core.holds import Hold
 from rx90tui.core.params import FLAG_NAMES, PARAM_NAMES, validate_param
-from rx90tui.core.platforms import MAX_HOST_CHARS, PLATFORM_KEYS, TABLE_SIZE, Platform
+from rx90tui.core.platforms import MAX_HOST_CHARS, TABLE_SIZE, Platform
 from rx90tui.core.state import ClientInfo, TeleopStatus
+from rx90tui.daemon import Daemon
+from rx90tui.demo import demo_config
+from rx90tui.protocols.p3_ihm import MoveOrder
+from rx90tui.record.recorder import Recorder
+from rx90tui.runtime import Session
+from rx90tui.sim.site_sim import SiteSimulator
 
 log = logging.getLogger("rx90tui.console")
 
@@ -202,23 +209,17 @@ class DaemonBridge:
         switch_interval_s: float | None = SWITCH_INTERVAL_S,
         select_demo_site: bool = True,
     ) -> None:
-        if demo:
-            from rx90tui.demo import demo_config
-
-            config = demo_config(config)
-        self.config = config
+        self.config = demo_config(config) if demo else config
         self.demo = demo
         self.record_path = record
         self.switch_interval_s = switch_interval_s
         self.select_demo_site = select_demo_site
-        self.daemon: Any = None  # rx90tui.daemon.Daemon, built on the daemon thread
-        self.simulator: Any = None
-        self.recorder: Any = None
+        #: The session (daemon, demo site, recorder), built on the daemon thread.
+        self.session: Session | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
         self._start_error: BaseException | None = None
-        self._stop_requested: asyncio.Event | None = None
         self._previous_switch_interval: float | None = None
         self._log = _LogBuffer()
         self._log_handler = _BufferHandler(self._log)
@@ -234,6 +235,7 @@ class DaemonBridge:
         self._snapshot: Snapshot | None = None
         self._unsubscribe: list[Callable[[], None]] = []
         self.stop_reason: str | None = None
+        self._closed = False
 
     # -- life cycle ----------------------------------------------------------------------
     def start(self, timeout_s: float = 30.0) -> None:
@@ -256,17 +258,18 @@ class DaemonBridge:
             raise BridgeError(f"the daemon could not start: {error}") from error
 
     def stop(self, reason: str = "operator quit", timeout_s: float = 15.0) -> None:
-        """Stop cleanly: recording closed, the arm holds, sockets closed, thread joined."""
+        """Stop in the session's stop order (:mod:`rx90tui.runtime`: the arm brakes to rest,
+        the daemon closes, then the recording), and join the daemon thread."""
         if self._thread is None:
             return
         if self.stop_reason is None:
             self.stop_reason = reason
-        loop, stop = self._loop, self._stop_requested
-        if loop is not None and stop is not None and not loop.is_closed():
+        loop, session = self._loop, self.session
+        if loop is not None and session is not None and not loop.is_closed():
             log.info("console stopping: %s", reason)
             # RuntimeError: the loop has just closed, nothing is left to stop
             with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(stop.set)
+                loop.call_soon_threadsafe(session.request_stop, f"console: {reason}")
         self._thread.join(timeout_s)
         if self._thread.is_alive():
             log.error("the daemon thread did not stop within %g s", timeout_s)
@@ -303,59 +306,54 @@ class DaemonBridge:
                 log.exception("the daemon thread failed")
 
     async def _main(self) -> None:
-        from rx90tui.daemon import Daemon
-
         self._loop = asyncio.get_running_loop()
-        self._stop_requested = asyncio.Event()
-        daemon = self.daemon = Daemon(self.config, quiet_gc=True)
-        if self.demo:
-            from rx90tui.demo import make_site_simulator
-
-            self.simulator = make_site_simulator(self.config)
+        session = self.session = Session(
+            self.config,  # demo_config() again is the same configuration
+            demo=self.demo,
+            record=self.record_path,
+            quiet_gc=True,
+            select_demo_site=self.select_demo_site,
+        )
+        self._subscribe(session.daemon)
         try:
-            if self.record_path:
-                self._start_recorder(self.record_path)
-            if self.simulator is not None:
-                await self.simulator.start()
-            self._subscribe(daemon)
-            await daemon.start()
+            await session.start()
         except BaseException:
-            await self._shutdown()
+            self._unsubscribe_all()
             raise
-        if self.demo and self.select_demo_site:
-            site = PLATFORM_KEYS[self.config.demo.site]
-            daemon.state.set_params({"SiteM": site}, "demo")
         self._take_snapshot()
         ticker = asyncio.ensure_future(self._snapshot_ticker())
         self._ready.set()
         try:
-            await self._stop_requested.wait()
+            await session.wait()
         finally:
             ticker.cancel()
             await asyncio.gather(ticker, return_exceptions=True)
-            await self._shutdown()
+            await session.stop()
+            self._unsubscribe_all()
+            self._closed = True  # a snapshot still scheduled must not overwrite the last one
+            snap = self._snapshot
+            if snap is not None:
+                self._snapshot = replace(snap, running=False, recording=self._recording_status())
 
-    async def _shutdown(self) -> None:
-        """Recording first (so it holds the last events), then the daemon, then the site."""
+    def _unsubscribe_all(self) -> None:
         for unsubscribe in self._unsubscribe:
             unsubscribe()
         self._unsubscribe.clear()
-        if self.daemon is not None:
-            await _cancel_site_client(self.daemon)
-            await self.daemon.stop()
-        if self.recorder is not None:
-            try:
-                self.recorder.stop()
-            except Exception:
-                log.exception("the recorder did not stop cleanly")
-        if self.simulator is not None:
-            await self.simulator.stop()
-        snap = self._snapshot
-        if snap is not None:
-            self._snapshot = _replace(snap, running=False, recording=self._recording_status())
+
+    @property
+    def daemon(self) -> Daemon | None:
+        return None if self.session is None else self.session.daemon
+
+    @property
+    def simulator(self) -> SiteSimulator | None:
+        return None if self.session is None else self.session.simulator
+
+    @property
+    def recorder(self) -> Recorder | None:
+        return None if self.session is None else self.session.recorder
 
     # -- daemon-thread side: subscribers and snapshots --------------------------------------
-    def _subscribe(self, daemon: Any) -> None:
+    def _subscribe(self, daemon: Daemon) -> None:
         bus = daemon.bus
         self._unsubscribe.append(
             bus.subscribe(
@@ -417,7 +415,7 @@ class DaemonBridge:
             ):
                 self._take_snapshot()
 
-    def _after_cycle(self, commanded: Any, measured: Any) -> None:
+    def _after_cycle(self, commanded: JointState, measured: JointState) -> None:
         """Called by the motion controller after each cycle: the setpoint has been sent.
 
         The periodic snapshot is scheduled from here so that it runs right after a cycle,
@@ -434,17 +432,13 @@ class DaemonBridge:
         if recorder is None:
             return None
         s = recorder.status()
-
-        def get(name: str, default: Any) -> Any:
-            return s.get(name, default) if isinstance(s, dict) else getattr(s, name, default)
-
         return RecordingStatus(
-            active=bool(get("active", False)),
-            path=str(get("path", "")),
-            bytes_written=int(get("bytes_written", 0)),
-            events_written=int(get("events_written", 0)),
-            events_dropped=int(get("events_dropped", 0)),
-            error=get("error", None) or None,
+            active=s.active,
+            path=s.path,
+            bytes_written=s.bytes_written,
+            events_written=s.events_written,
+            events_dropped=s.events_dropped,
+            error=s.error or None,
         )
 
     def _clock_now(self) -> float:
@@ -453,7 +447,7 @@ class DaemonBridge:
     def _take_snapshot(self) -> None:
         self._snapshot_pending = False
         d = self.daemon
-        if d is None:
+        if d is None or self._closed:
             return
         self._last_snapshot_t = self._clock_now()
         st = d.state
@@ -559,7 +553,7 @@ class DaemonBridge:
         validate_platform(number, host, port)
         return self.submit(self.daemon.set_platform, number, host, port, "console")
 
-    def move(self, order: Any) -> concurrent.futures.Future[Any]:
+    def move(self, order: MoveOrder) -> concurrent.futures.Future[Any]:
         """Hand a MoveOrder (protocol units: rad, m, s) to the daemon, as a ``10000`` line."""
         return self.submit(self.daemon.handle_move_order, order, "console")
 
@@ -571,77 +565,33 @@ class DaemonBridge:
         """Start recording the session to ``path`` (refused if a recording is active)."""
 
         def start() -> str:
-            status = self._recording_status()
-            if status is not None and status.active:
-                raise ValueError(f"already recording to {status.path}")
-            self._start_recorder(path)
+            self._session().start_recording(path)
             self._take_snapshot()
             return path
 
         return self.submit(start)
 
     def stop_recording(self) -> concurrent.futures.Future[Any]:
-        def stop() -> str | None:
-            recorder = self.recorder
-            if recorder is None:
-                raise ValueError("no recording is active")
-            recorder.stop()
-            status = self._recording_status()
-            log.info("recording stopped: %s", status.path if status else "")
+        """Stop the active recording; the future holds its path."""
+
+        def stop() -> str:
+            path = self._session().stop_recording()
             self._take_snapshot()
-            return status.path if status else None
+            return path
 
         return self.submit(stop)
 
-    def _start_recorder(self, path: str) -> None:
-        from rx90tui.record.recorder import Recorder
-
-        recorder = Recorder(self.daemon, path)
-        recorder.start()
-        self.recorder = recorder
-        log.info("recording to %s", path)
+    def _session(self) -> Session:
+        if self.session is None:
+            raise BridgeError("the daemon is not running")
+        return self.session
 
     def terminal_lost(self, why: str) -> None:
-        """Losing the console's terminal is a safety event: a latched hold, at once.
-
-        Safe to call from a signal handler: it only schedules work on the daemon's loop.
-        """
+        """Losing the console's terminal is a safety event: a latched hold, at once
+        (:meth:`Daemon.terminal_lost`). Safe to call from a signal handler: it only schedules
+        work on the daemon's loop."""
         daemon = self.daemon
         if daemon is None or not self.running:
             return
-        reason = f"console terminal lost ({why})"
-
-        def hold() -> None:
-            daemon.state.add_hold(TERMINAL_LOST, "latched", reason, "console")
-            daemon.motion.stop()
-            daemon.bus.publish(
-                "log", "console", level="error", message=f"{reason}: the arm holds; closing"
-            )
-            log.error("%s: latched hold, the arm holds; closing the session", reason)
-
         with contextlib.suppress(RuntimeError):  # the daemon's loop just closed
-            daemon.call_soon(hold)
-
-
-async def _cancel_site_client(daemon: Any) -> None:
-    """Cancel the master-site task until it has really ended.
-
-    On Python 3.11, a cancellation that lands while ``asyncio.wait_for`` (the site client's
-    connect) is completing can be swallowed; the task then goes on to its back-off sleep and
-    ``SiteClient.stop()`` waits for it forever, so the daemon never stops. Seen in the tests;
-    cancelling again once it sleeps ends it.
-    """
-    client = getattr(daemon, "site_client", None)
-    task = getattr(client, "task", None)
-    for _ in range(20):
-        if task is None or task.done():
-            return
-        task.cancel()
-        await asyncio.wait({task}, timeout=0.1)
-    log.error("the master-site task did not end after 20 cancellations")
-
-
-def _replace(snapshot: Snapshot, **changes: Any) -> Snapshot:
-    from dataclasses import replace
-
-    return replace(snapshot, **changes)
+            daemon.call_soon(daemon.terminal_lost, why)

@@ -21,6 +21,10 @@ WATCHDOG = "watchdog"
 JUMP = "jump"
 SINGULARITY = "singularity"
 WORKSPACE = "workspace"
+SHUTDOWN = "shutdown"
+
+#: Latched holds that no operator's clear lifts: the daemon is stopping for good.
+PERMANENT = frozenset({SHUTDOWN})
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rx90tui.core.events import EventBus
-from rx90tui.core.holds import Hold, HoldKind, Holds
+from rx90tui.core.holds import PERMANENT, Hold, HoldKind, Holds
 from rx90tui.core.params import (
     DEFAULT_PARAMS,
     FIELDS,
@@ -155,8 +155,9 @@ class DaemonState:
         return True
 
     def clear_latched(self, source: str) -> list[str]:
-        """The operator's explicit clear: removes every latched hold."""
-        names = [h.name for h in self.holds.latched]
+        """The operator's explicit clear: removes every latched hold but the permanent ones
+        (:data:`~rx90tui.core.holds.PERMANENT`: the daemon is stopping)."""
+        names = [h.name for h in self.holds.latched if h.name not in PERMANENT]
         for name in names:
             self.clear_hold(name, source)
         return names

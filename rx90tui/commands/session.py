@@ -12,24 +12,10 @@ import logging
 import sys
 from pathlib import Path
 
+from rx90tui.commands.common import SITE_NUMBERS, add_common_args, setup_logging
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.record.format import SessionFormatError
 from rx90tui.record.replay import MAX_SPEED
-
-SITE_NUMBERS = {"opto": 0, "fob": 1, "souris": 2}
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    # SUPPRESS: a value given before the subcommand (rx90tui --config F replay …) is kept
-    p.add_argument(
-        "--config",
-        metavar="FILE",
-        default=argparse.SUPPRESS,
-        help="TOML configuration file (default: built-in loopback defaults)",
-    )
-    p.add_argument(
-        "-v", "--verbose", action="store_true", default=argparse.SUPPRESS, help="log debug messages"
-    )
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
@@ -42,7 +28,7 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
         "at --host/--port and select that site. Streaming starts when the first client connects; the "
         "command ends when every line is sent.",
     )
-    _common(p)
+    add_common_args(p)
     p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
     p.add_argument(
         "--speed",
@@ -80,7 +66,7 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
         description="Summarise a session: duration, events by kind, the parameters at start and every "
         "change with its source, platform changes, move outcomes, rejected lines, safety events.",
     )
-    _common(p)
+    add_common_args(p)
     p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
     p.set_defaults(func=cmd_info)
 
@@ -90,7 +76,7 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
         description="Write one CSV row per joints or sample event: t_s, wall_s, kind, commanded and "
         "measured q1..q6 (rad), site, site_time_s, x_m y_m z_m phi_rad theta_rad psi_rad.",
     )
-    _common(p)
+    add_common_args(p)
     p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
     p.add_argument(
         "--csv", required=True, metavar="OUT", help="CSV file to write ('-': standard output)"
@@ -103,7 +89,7 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
         description="Plot the measured (solid) and commanded (dashed) joints, in degrees, versus time; "
         "safety events are marked in red. The output's extension (.svg or .png) picks the format.",
     )
-    _common(p)
+    add_common_args(p)
     p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
     p.add_argument(
         "--out", required=True, metavar="PNG_OR_SVG", help="image file to write (.svg or .png)"
@@ -184,7 +170,6 @@ def _replay_port(
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from rx90tui.cli import setup_logging
     from rx90tui.record.replay import load_samples, run_replay
 
     setup_logging(getattr(args, "verbose", False))

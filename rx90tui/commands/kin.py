@@ -26,6 +26,7 @@ import numpy as np
 from rx90tui.arm import ik
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.settings import ArmSettings
+from rx90tui.commands.common import add_common_args
 from rx90tui.errors import ConfigError
 
 EXIT_OK = 0
@@ -46,12 +47,7 @@ def _finite_float(text: str) -> float:
 def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--deg", action="store_true", help="angles in degrees (default rad)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument(
-        "--config",
-        metavar="FILE",
-        default=argparse.SUPPRESS,
-        help="configuration file whose [arm] table to use",
-    )
+    add_common_args(parser)  # --config: the file whose [arm] table to use
 
 
 def add_subcommands(subparsers: Any) -> None:
@@ -94,9 +90,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Stand-alone parser: `python -m rx90tui.arm.kin_cli fk|ik ...`."""
+    """Stand-alone parser: `python -m rx90tui.commands.kin fk|ik ...`."""
     parser = argparse.ArgumentParser(
-        prog="python -m rx90tui.arm.kin_cli", description="RX90 kinematics."
+        prog="python -m rx90tui.commands.kin", description="RX90 kinematics."
     )
     add_subcommands(parser.add_subparsers(dest="kin_command", required=True, metavar="{fk,ik}"))
     return parser
@@ -105,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _load_settings(config_path: str | None) -> ArmSettings:
     if config_path is None:
         return ArmSettings()
-    from rx90tui.config import load_config  # only when asked: the config module is heavier
+    from rx90tui.config import load_config
 
     return load_config(config_path).arm
 
@@ -238,7 +234,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Stand-alone entry point (python -m rx90tui.arm.kin_cli)."""
+    """Stand-alone entry point (python -m rx90tui.commands.kin)."""
     return run(build_parser().parse_args(argv))
 
 

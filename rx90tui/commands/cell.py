@@ -1,0 +1,93 @@
+"""The cell itself: ``rx90tui [--demo]`` (the console hosting the daemon) and ``rx90tui daemon``."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+
+from rx90tui.commands.common import add_common_args, load, log_to_file_only, setup_logging_for
+from rx90tui.config import Config
+
+log = logging.getLogger("rx90tui")
+
+
+def add_session_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--demo", action="store_true", help="also start a simulated master site in-process"
+    )
+    p.add_argument("--record", metavar="FILE", help="record the session to FILE (JSON Lines)")
+
+
+def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
+    """The console on the top-level parser, ``daemon`` as a subcommand."""
+    add_session_args(parser)
+    parser.set_defaults(func=cmd_console)
+    p = sub.add_parser("daemon", help="headless daemon (teleoperation without the console)")
+    add_common_args(p, log_file=True)
+    add_session_args(p)
+    p.set_defaults(func=cmd_daemon)
+
+
+def cmd_console(args: argparse.Namespace) -> int:
+    from rx90tui.console.app import run_console
+
+    config = load(args)
+    log_to_file_only(args, config)
+    return run_console(
+        config, demo=args.demo, record=args.record, verbose=getattr(args, "verbose", False)
+    )
+
+
+async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
+    """Run the headless daemon until SIGINT/SIGTERM or a fatal error, then stop in the
+    session's stop order (:mod:`rx90tui.runtime`): the arm brakes to rest, everything closes.
+
+    Returns the exit status: 0 after a signal, 1 if it could not start or failed.
+    """
+    from rx90tui.runtime import Session
+
+    # headless: the demo site is started, not selected (the log says how to select it)
+    session = Session(config, demo=demo, record=record, quiet_gc=True, select_demo_site=False)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        # the handler runs on the loop: the hold and the lock-out are taken at once
+        loop.add_signal_handler(sig, session.request_stop, f"signal {sig.name}")
+    try:
+        await session.start()
+    except OSError as exc:
+        log.error("cannot start: %s", exc)
+        return 1
+    try:
+        daemon = session.daemon
+        ihm, dreams = daemon.ihm_listener, daemon.dreams_listener
+        log.info(
+            "daemon running: IHM on %s:%s, DREAMS on %s:%s",
+            ihm.address[0] if ihm.address else "?",
+            ihm.port,
+            dreams.address[0] if dreams.address else "?",
+            dreams.port,
+        )
+        sim = session.simulator
+        if sim is not None:
+            log.info(
+                'demo: simulated %s site on %s:%s; select it with: rx90tui ihm "10 0 1 0 1 0 0 0 0 0 1 0"',
+                session.config.demo.site,
+                sim.host,
+                sim.bound_port,
+            )
+        reason = await session.wait()
+    finally:
+        await session.stop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+    return 1 if reason.startswith("fatal") else 0
+
+
+def cmd_daemon(args: argparse.Namespace) -> int:
+    config = load(args)
+    log_file = setup_logging_for(args, config)
+    if log_file:
+        log.info("logging to %s", log_file)
+    return asyncio.run(run_daemon(config, demo=args.demo, record=args.record))

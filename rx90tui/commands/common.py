@@ -1,0 +1,120 @@
+"""What every command shares: ``--config``/``-v``/``--log`` arguments, logging, the configuration."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import logging.handlers
+import sys
+from pathlib import Path
+from typing import TextIO
+
+from rx90tui.config import Config, load_config
+from rx90tui.errors import ConfigError
+
+#: The master sites a stand-in or a replay may stand for, by command-line name (SPEC §2.2).
+SITE_NUMBERS = {"opto": 0, "fob": 1, "souris": 2}
+
+LOG_FORMAT = "%(asctime)s %(levelname)-7s %(name)s: %(message)s"
+
+
+def add_common_args(
+    p: argparse.ArgumentParser, *, top: bool = False, log_file: bool = False
+) -> None:
+    """``--config FILE`` and ``-v`` (and ``--log FILE`` where a command runs for long).
+
+    On a subcommand the defaults are SUPPRESS: a value given before the subcommand
+    (``rx90tui --config F daemon``) must not be overwritten by the subcommand's default.
+    """
+    default = None if top else argparse.SUPPRESS
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        default=default,
+        help="TOML configuration file (default: built-in loopback defaults)",
+    )
+    p.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        default=False if top else argparse.SUPPRESS,
+        help="log debug messages",
+    )
+    if log_file:
+        p.add_argument(
+            "--log",
+            metavar="FILE",
+            default=default,
+            help="also write the log to FILE, rotated (default: [daemon] log_file, else none)",
+        )
+
+
+def load(args: argparse.Namespace) -> Config:
+    """The configuration named by ``--config`` (built-in defaults without one)."""
+    return load_config(getattr(args, "config", None))
+
+
+def setup_logging(
+    verbose: bool,
+    stream: TextIO | None = None,
+    *,
+    log_file: str | Path | None = None,
+    max_bytes: int = 10_000_000,
+    backups: int = 5,
+) -> None:
+    """Log to ``stream`` (stderr), and to ``log_file`` if given, rotated at ``max_bytes``
+    with ``backups`` old files kept (``FILE.1`` … the standard library's rotation).
+
+    Raises :class:`ConfigError` naming the file if it cannot be opened.
+    """
+    level = logging.DEBUG if verbose else logging.INFO
+    handlers: list[logging.Handler] = [logging.StreamHandler(stream or sys.stderr)]
+    if log_file is not None:
+        handlers.append(rotating_file_handler(log_file, max_bytes, backups))
+    formatter = logging.Formatter(LOG_FORMAT)
+    for handler in handlers:
+        handler.setFormatter(formatter)
+    logging.basicConfig(level=level, handlers=handlers, force=True)
+
+
+def rotating_file_handler(
+    log_file: str | Path, max_bytes: int, backups: int
+) -> logging.handlers.RotatingFileHandler:
+    """The log file's handler (standard library rotation: ``FILE.1`` … ``FILE.<backups>``);
+    raises :class:`ConfigError` naming the file if it cannot be opened."""
+    try:
+        handler = logging.handlers.RotatingFileHandler(
+            log_file, maxBytes=max_bytes, backupCount=backups, encoding="utf-8"
+        )
+    except OSError as exc:
+        raise ConfigError(f"cannot open the log file {log_file}: {exc.strerror or exc}") from exc
+    handler.setFormatter(logging.Formatter(LOG_FORMAT))
+    return handler
+
+
+def log_to_file_only(args: argparse.Namespace, config: Config) -> str | None:
+    """For the console (which owns the terminal): ``--log FILE`` / ``[daemon] log_file`` as
+    the only extra log output. Returns the file (None: none)."""
+    log_file = getattr(args, "log", None) or config.daemon.log_file or None
+    if log_file:
+        handler = rotating_file_handler(
+            log_file, config.daemon.log_max_bytes, config.daemon.log_backups
+        )
+        logger = logging.getLogger("rx90tui")
+        logger.addHandler(handler)
+        if logger.getEffectiveLevel() > logging.INFO:
+            logger.setLevel(logging.INFO)
+    return log_file
+
+
+def setup_logging_for(args: argparse.Namespace, config: Config) -> str | None:
+    """Logging for a long-running command: stderr, plus ``--log FILE`` or else the
+    configuration's ``[daemon] log_file``, rotated as ``[daemon]`` says. Returns the file."""
+    log_file = getattr(args, "log", None) or config.daemon.log_file or None
+    setup_logging(
+        getattr(args, "verbose", False),
+        log_file=log_file,
+        max_bytes=config.daemon.log_max_bytes,
+        backups=config.daemon.log_backups,
+    )
+    return log_file

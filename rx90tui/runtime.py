@@ -1,0 +1,163 @@
+"""One session of the cell: configuration → demo site → daemon → recorder, and its stop order.
+
+Every front end that hosts a daemon runs it through :class:`Session`: the headless
+``rx90tui daemon`` command (:mod:`rx90tui.commands.cell`) and the console's bridge
+(:mod:`rx90tui.console.bridge`). The start and the stop are written here once.
+
+Start: the recorder first (so that it holds the daemon's start-up events), then the demo site
+(so that the daemon's site client finds it listening), then the daemon.
+
+Stop, whatever asked for it (a signal, the console's quit, a hang-up, a fatal error):
+
+1. :meth:`Session.request_stop` — synchronous, safe from a signal handler — latches the
+   daemon's permanent ``shutdown`` hold and locks the motion controller out: from this
+   instant no source can give the arm a new target, and the arm brakes within its limits;
+2. :meth:`~rx90tui.daemon.Daemon.stop` stops the sources (teleoperation, the master-site
+   client; move orders are refused by the hold), waits for the arm to be at rest (bounded by
+   its braking time), lets go of the drive, and closes the listeners and tasks;
+3. the recorder closes, after the daemon, so the recording holds the whole stop down to the
+   arm at rest;
+4. the demo site closes last, after the daemon's client has left it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from pathlib import Path
+
+from rx90tui.clock import Clock
+from rx90tui.config import Config
+from rx90tui.core.platforms import PLATFORM_KEYS
+from rx90tui.daemon import Daemon
+from rx90tui.demo import demo_config, make_site_simulator
+from rx90tui.record.recorder import Recorder
+from rx90tui.sim.site_sim import SiteSimulator
+
+log = logging.getLogger("rx90tui.session")
+
+
+class Session:
+    """A daemon with its optional demo site and recorder, on the running asyncio loop.
+
+    ``demo``: start the simulated master site too (and select it once started unless
+    ``select_demo_site`` is False). ``record``: record the session to that file from the start.
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        *,
+        demo: bool = False,
+        record: str | Path | None = None,
+        quiet_gc: bool = True,
+        clock: Clock | None = None,
+        select_demo_site: bool = True,
+    ) -> None:
+        if demo:
+            config = demo_config(config)
+        self.config = config
+        self.demo = demo
+        self.select_demo_site = select_demo_site
+        self.daemon = Daemon(config, clock, quiet_gc=quiet_gc)
+        self.simulator: SiteSimulator | None = make_site_simulator(config) if demo else None
+        self.recorder: Recorder | None = None
+        self._initial_record = record
+        self._stop_requested = asyncio.Event()
+        self._stopped = asyncio.Event()
+        self._stop_started = False
+        #: Why the session stops (the first reason asked for), None while it runs.
+        self.stop_reason: str | None = None
+
+    # -- start -----------------------------------------------------------------------------
+    async def start(self) -> None:
+        """Recorder, demo site, daemon. On a failure everything started is stopped again and
+        the error is raised (an ``OSError`` for a port in use, for instance)."""
+        try:
+            if self._initial_record:
+                self.start_recording(self._initial_record)
+            if self.simulator is not None:
+                await self.simulator.start()
+            await self.daemon.start()
+        except BaseException as exc:
+            self.request_stop(f"could not start: {exc}")
+            await self.stop()
+            raise
+        if self.simulator is not None and self.select_demo_site:
+            site = PLATFORM_KEYS[self.config.demo.site]
+            self.daemon.state.set_params({"SiteM": site}, "demo")
+
+    # -- recording -------------------------------------------------------------------------
+    def start_recording(self, path: str | Path) -> Recorder:
+        """Record from now on to ``path``; refused (ValueError) while a recording is active."""
+        current = self.recorder
+        if current is not None and current.status().active:
+            raise ValueError(f"already recording to {current.path}")
+        recorder = Recorder(self.daemon, path)
+        recorder.start()
+        self.recorder = recorder
+        log.info("recording to %s", path)
+        return recorder
+
+    def stop_recording(self) -> str:
+        """Stop the active recording; returns its path (ValueError if there is none)."""
+        recorder = self.recorder
+        if recorder is None or not recorder.status().active:
+            raise ValueError("no recording is active")
+        recorder.stop()
+        log.info("recording stopped: %s", recorder.path)
+        return str(recorder.path)
+
+    # -- stop ------------------------------------------------------------------------------
+    def request_stop(self, reason: str) -> None:
+        """Step 1 of the stop order, at once: the permanent hold and the lock-out (the arm
+        brakes from here); then :meth:`wait` returns. Call it on the session's loop (a signal
+        handler installed with ``loop.add_signal_handler`` is)."""
+        if self.stop_reason is None:
+            self.stop_reason = reason
+        self.daemon.begin_stop(reason)
+        self._stop_requested.set()
+
+    async def wait(self) -> str:
+        """Until a stop is requested or the daemon fails; returns why."""
+        requested = asyncio.ensure_future(self._stop_requested.wait())
+        failed = asyncio.ensure_future(self.daemon.failed.wait())
+        try:
+            await asyncio.wait({requested, failed}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            requested.cancel()
+            failed.cancel()
+        if self.stop_reason is None:
+            self.request_stop(f"fatal error: {self.daemon.fatal_reason}")
+        return self.stop_reason or "stop requested"
+
+    async def stop(self, reason: str | None = None) -> None:
+        """The stop order (module docstring). Safe to call twice; the second call waits."""
+        self.request_stop(reason or self.stop_reason or "stop requested")
+        if self._stop_started:
+            await self._stopped.wait()
+            return
+        self._stop_started = True
+        try:
+            await self.daemon.stop(self.stop_reason or "stop requested")
+            if self.recorder is not None:
+                try:
+                    self.recorder.stop()
+                except Exception:  # the daemon is stopped; report and go on closing
+                    log.exception("the recorder did not stop cleanly")
+            if self.simulator is not None:
+                await self.simulator.stop()
+        finally:
+            self._stopped.set()
+
+    @property
+    def stopped(self) -> bool:
+        return self._stopped.is_set()
+
+    async def run(self) -> str:
+        """Start, run until a stop is requested or the daemon fails, stop; returns why."""
+        await self.start()
+        try:
+            return await self.wait()
+        finally:
+            await self.stop()
