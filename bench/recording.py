@@ -30,9 +30,9 @@ import numpy as np
 
 from rx90tui.clock import MonotonicClock
 from rx90tui.config import parse_config
-from rx90tui.core.events import EventBus
+from rx90tui.core.events import EventBus, JointsSampled, SampleReceived
 from rx90tui.daemon import Daemon
-from rx90tui.record.recorder import Recorder
+from rx90tui.record.recorder import Recorder, RecordingSource
 from rx90tui.sim.site_sim import HandMotion, SiteSimulator
 
 
@@ -95,7 +95,7 @@ async def teleoperation_run(
         phase += 1
         recorder = None
         if phase % 2 == 0:
-            recorder = Recorder(daemon, folder / f"bench-{phase}.jsonl")
+            recorder = Recorder(daemon.recording_source(), folder / f"bench-{phase}.jsonl")
             recorder.start()
         recording = recorder is not None
         t0 = time.monotonic()
@@ -140,18 +140,23 @@ class _BusOnly:
     def call_soon(self, fn, *args) -> None:
         raise RuntimeError("no loop")
 
+    def recording_source(self) -> RecordingSource:
+        return RecordingSource(
+            self.bus, self.clock, None, self.config.to_mapping, self.config.record, self.call_soon
+        )
+
 
 def writer_ceiling(events: int, folder: Path) -> None:
     daemon = _BusOnly()
-    recorder = Recorder(daemon, folder / "ceiling.jsonl")
+    recorder = Recorder(daemon.recording_source(), folder / "ceiling.jsonl")
     recorder.start()
     values = (0.001, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03)
     raw = "0.001 0.1 0.2 0.3 0.01 0.02 0.03"
     start = time.perf_counter()
     for i in range(events):
-        daemon.bus.publish("sample", "site 0", site=0, raw=raw, values=values)
+        daemon.bus.publish(SampleReceived(0, raw, values), "site 0")
         if i % 20 == 0:
-            daemon.bus.publish("joints", "arm", commanded=values[:6], measured=values[:6])
+            daemon.bus.publish(JointsSampled(daemon.clock.now(), values[:6], values[:6]), "arm")
     published = time.perf_counter() - start
     recorder.stop()
     total = time.perf_counter() - start

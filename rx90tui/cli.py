@@ -146,7 +146,7 @@ async def run_daemon(config, *, demo: bool, record: str | None) -> int:
         if record:
             from rx90tui.record.recorder import Recorder
 
-            recorder = Recorder(daemon, record)
+            recorder = Recorder(daemon.recording_source(), record)
             recorder.start()
         if sim is not None:
             await sim.start()

@@ -27,7 +27,18 @@ from rx90tui.arm.motion import Mode, MotionController, MoveEnd, MoveOutcome
 from rx90tui.arm.sim_arm import SimulatedArm
 from rx90tui.clock import Clock, MonotonicClock
 from rx90tui.config import Config
-from rx90tui.core.events import Event, EventBus
+from rx90tui.core.eventlog import EventLog
+from rx90tui.core.events import (
+    Event,
+    EventBus,
+    HoldChanged,
+    JointsSampled,
+    LogNoted,
+    MoveReported,
+    OrderedMove,
+    ParamChanged,
+    SampleReceived,
+)
 from rx90tui.core.holds import OPERATOR_STOP
 from rx90tui.core.params import SITE_IHM
 from rx90tui.core.platforms import DREAMS, IHM, PLATFORM_KEYS
@@ -40,12 +51,11 @@ from rx90tui.net.site_client import SiteClient
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.protocols.p2_telemetry import format_telemetry
 from rx90tui.protocols.p3_ihm import MoveOrder
+from rx90tui.record.recorder import RecordingSource
 from rx90tui.teleop.pipeline import Teleoperation
 from rx90tui.teleop.stack import PoseStack
 
 log = logging.getLogger("rx90tui.daemon")
-
-REJECT_LOG_BURST = 10  # rejected lines logged per second and source (all are counted)
 
 
 class Daemon:
@@ -61,7 +71,8 @@ class Daemon:
         self.clock: Clock = clock or MonotonicClock()
         self.bus = EventBus(self.clock)
         self.state = DaemonState(self.bus)
-        self._install_logging_subscriber()
+        self._event_log = EventLog()
+        self._event_log.attach(self.bus)
 
         # the arm
         self.model = ArmModel(config.arm)
@@ -139,92 +150,8 @@ class Daemon:
         if config.daemon.real_arm:
             params["RobotRX90"] = 0  # SPEC §6: a real arm is powered only when requested
         self.state.set_params(params, "config")
-        self.bus.subscribe(self._on_change, {"param", "hold"})
-        self.bus.subscribe(self._on_param, {"param"})
-
-    # -- logging -------------------------------------------------------------------------
-    def _install_logging_subscriber(self) -> None:
-        elog = logging.getLogger("rx90tui.events")
-        # rejected lines: at most REJECT_LOG_BURST log lines a second per source (a flood must
-        # not fill the disk with log); every one is still counted and published on the bus
-        reject_window: dict[str, list[float]] = {}  # source -> [window start, logged, suppressed]
-
-        def log_rejected(ev: Event) -> None:
-            d = ev.data
-            if len(reject_window) > 256:  # sources are connections: forget old ones
-                reject_window.clear()
-            window = reject_window.setdefault(ev.source, [ev.t, 0, 0])
-            if ev.t - window[0] >= 1.0:
-                if window[2]:
-                    elog.warning(
-                        "%s: %d more rejected lines not logged (see the counters)",
-                        ev.source,
-                        window[2],
-                    )
-                window[:] = [ev.t, 0, 0]
-            if window[1] < REJECT_LOG_BURST:
-                window[1] += 1
-                elog.warning(
-                    "%s: rejected %s line %r: %s", ev.source, d["protocol"], d["raw"], d["reason"]
-                )
-            else:
-                window[2] += 1
-
-        def to_log(ev: Event) -> None:
-            d = ev.data
-            if ev.kind in ("param", "state"):
-                elog.info("%s %s: %s -> %s", ev.source, d["name"], d["old"], d["new"])
-            elif ev.kind == "platform":
-                elog.info(
-                    "%s platform %d (%s) -> %s:%s",
-                    ev.source,
-                    d["number"],
-                    d["name"],
-                    d["host"],
-                    d["port"],
-                )
-            elif ev.kind == "rejected":
-                log_rejected(ev)
-            elif ev.kind == "connection":
-                elog.info(
-                    "%s %s: %s%s",
-                    d["role"],
-                    d["peer"],
-                    "connected" if d["up"] else "disconnected",
-                    f" ({d['detail']})" if d.get("detail") else "",
-                )
-            elif ev.kind == "hold":
-                elog.warning(
-                    "%s hold %s (%s): %s",
-                    "set" if d["active"] else "cleared",
-                    d["name"],
-                    d["kind"],
-                    d["reason"],
-                )
-            elif ev.kind == "teleop":
-                elog.info(
-                    "teleoperation %s%s", d["status"], f": {d['detail']}" if d.get("detail") else ""
-                )
-            elif ev.kind == "safety":
-                elog.warning("safety %s: %s", d["name"], d.get("detail", ""))
-            elif ev.kind == "move":
-                text = d.get("description") or d.get("reason") or ""
-                elog.info("%s move %s: %s", ev.source, d["outcome"], text)
-
-        self.bus.subscribe(
-            to_log,
-            {
-                "param",
-                "state",
-                "platform",
-                "rejected",
-                "connection",
-                "hold",
-                "move",
-                "safety",
-                "teleop",
-            },
-        )
+        self.bus.subscribe(self._on_change, {ParamChanged, HoldChanged})
+        self.bus.subscribe(self._on_param, {ParamChanged})
 
     # -- life cycle ----------------------------------------------------------------------
     async def start(self) -> None:
@@ -284,17 +211,26 @@ class Daemon:
             raise RuntimeError("daemon not started")
         loop.call_soon_threadsafe(fn, *args)
 
+    def recording_source(self) -> RecordingSource:
+        """What a :class:`~rx90tui.record.recorder.Recorder` of this daemon reads."""
+        return RecordingSource(
+            bus=self.bus,
+            clock=self.clock,
+            state=self.state,
+            header_config=self.config.to_mapping,
+            settings=self.config.record,
+            call_soon=self.call_soon,
+        )
+
     @property
     def _loop(self) -> asyncio.AbstractEventLoop | None:
         return self._tasks[0].get_loop() if self._tasks else None
 
     # -- supervision (SPEC §4 step 3) ----------------------------------------------------
     def _on_param(self, event: Event) -> None:
-        if (
-            event.data["name"] == "Susp"
-            and event.data["new"] == 1
-            and self.motion.mode is Mode.MOVE
-        ):
+        change = event.payload
+        assert isinstance(change, ParamChanged)  # subscribed to these only
+        if change.name == "Susp" and change.new == 1 and self.motion.mode is Mode.MOVE:
             self.motion.stop()  # the clutch also stops a move order: decelerate and hold
 
     def _on_change(self, event: Event) -> None:
@@ -441,10 +377,8 @@ class Daemon:
                 exc,
             )
             self.bus.publish(
-                "log",
+                LogNoted("error", f"{listener.role}: cannot listen on {host}:{port}: {exc}"),
                 "daemon",
-                level="error",
-                message=f"{listener.role}: cannot listen on {host}:{port}: {exc}",
             )
 
     def set_platform(self, number: int, host: str, port: int, source: str) -> bool:
@@ -459,21 +393,16 @@ class Daemon:
         """A master-site pose line arrived: record it, stack it, let teleoperation see it."""
         now = self.clock.now()
         stamped = self.stack.push(now, site, sample)
-        self.bus.publish(
-            "sample",
-            f"site {site}",
-            site=site,
-            raw=raw,
-            values=(
-                sample.site_time,
-                sample.x,
-                sample.y,
-                sample.z,
-                sample.phi,
-                sample.theta,
-                sample.psi,
-            ),
+        values = (
+            sample.site_time,
+            sample.x,
+            sample.y,
+            sample.z,
+            sample.phi,
+            sample.theta,
+            sample.psi,
         )
+        self.bus.publish(SampleReceived(site, raw, values), f"site {site}")
         try:
             self.teleop.on_sample(stamped)
         except Exception:  # never let a pipeline bug end the site connection
@@ -482,13 +411,9 @@ class Daemon:
     def handle_move_order(self, order: MoveOrder, source: str) -> None:
         """SPEC §4: a move order runs only while SiteM = 3 and no hold is latched."""
         reason = self.move_refusal()
-        order_data = {
-            "kind": order.kind,
-            "values": list(order.values),
-            "duration_s": order.duration_s,
-        }
+        ordered = OrderedMove(order.kind, tuple(order.values), order.duration_s)
         if reason:
-            self.bus.publish("move", source, outcome="rejected", order=order_data, reason=reason)
+            self.bus.publish(MoveReported("rejected", ordered, reason), source)
             return
         cartesian = self.state["ArtCart"] == 1
         try:
@@ -505,19 +430,14 @@ class Daemon:
                 )
         except Exception as exc:  # MoveRejected, IKError: the arm keeps what it was doing
             reason = getattr(exc, "reason", None) or str(exc)
-            self.bus.publish("move", source, outcome="rejected", order=order_data, reason=reason)
+            self.bus.publish(MoveReported("rejected", ordered, reason), source)
             return
         self.teleop.on_move_started()
-        self.bus.publish(
-            "move",
-            source,
-            order=order_data,
-            outcome="slowed" if outcome.slowed else "executed",
-            **_outcome_data(outcome),
-        )
+        started = "slowed" if outcome.slowed else "executed"
+        self.bus.publish(_move_report(started, outcome, ordered), source)
 
     def _move_ended(self, outcome: MoveOutcome, how: MoveEnd) -> None:
-        self.bus.publish("move", "arm", outcome=how.value, **_outcome_data(outcome))
+        self.bus.publish(_move_report(how.value, outcome), "arm")
 
     def move_refusal(self) -> str | None:
         """Why a move order would be refused now (None: it would run)."""
@@ -560,11 +480,7 @@ class Daemon:
         measured = self.motion.measured
         commanded = self.motion.commanded
         self.bus.publish(
-            "joints",
-            "arm",
-            t=now,
-            commanded=tuple(commanded.q.tolist()),
-            measured=tuple(measured.q.tolist()),
+            JointsSampled(now, tuple(commanded.q.tolist()), tuple(measured.q.tolist())), "arm"
         )
         state = self.state
         wants_dreams = state["DREAMS_Telem"] == 1 and self.dreams.telemetry.clients
@@ -585,13 +501,17 @@ class Daemon:
             self.igrip.send(measured.q)
 
 
-def _outcome_data(outcome: MoveOutcome) -> dict[str, Any]:
-    return {
-        "move_id": outcome.move_id,
-        "cartesian": outcome.cartesian,
-        "requested_duration_s": outcome.requested_duration_s,
-        "duration_s": outcome.duration_s,
-        "slowed": outcome.slowed,
-        "target": [float(v) for v in outcome.target_rad],
-        "description": outcome.describe(),
-    }
+def _move_report(what: str, outcome: MoveOutcome, order: OrderedMove | None = None) -> MoveReported:
+    """The event of a move that started (``what``: executed/slowed, with its ``order``) or
+    ended (finished/preempted/stopped), with its plan."""
+    return MoveReported(
+        what,
+        order,
+        move_id=outcome.move_id,
+        cartesian=outcome.cartesian,
+        requested_duration_s=outcome.requested_duration_s,
+        duration_s=outcome.duration_s,
+        slowed=outcome.slowed,
+        target_rad=tuple(float(v) for v in outcome.target_rad),
+        description=outcome.describe(),
+    )

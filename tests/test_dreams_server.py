@@ -7,6 +7,7 @@ import re
 
 import numpy as np
 
+from rx90tui.core.events import JointsSampled
 from rx90tui.protocols.p2_telemetry import parse_telemetry
 from tests.conftest import LineClient, make_config, wait_for
 
@@ -48,7 +49,7 @@ async def test_dreams_telem_gates_the_stream_and_stat_follows_connections(daemon
     await wait_for(lambda: d.state["DREAMS_Stat"] == 1)
     sent_before = d.telemetry_lines
     ticks = []
-    d.bus.subscribe(ticks.append, {"joints"})  # one per telemetry tick
+    d.bus.subscribe(ticks.append, {JointsSampled})  # one per telemetry tick
     await wait_for(lambda: len(ticks) >= 5, what="five telemetry ticks")
     assert d.telemetry_lines == sent_before  # nothing was sent in them
     d.state.set_params({"DREAMS_Telem": 1}, "console")

@@ -8,6 +8,7 @@ import contextlib
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from rx90tui.core.events import LineRejected, ParamChanged, StateChanged
 from rx90tui.protocols.errors import BadLine
 from rx90tui.protocols.lines import decode_line
 from rx90tui.protocols.p3_ihm import AskStates, parse_ihm_line
@@ -36,7 +37,7 @@ async def test_1000_replies_all_nineteen_when_configured(daemon_factory) -> None
 async def test_10_sets_parameters_and_is_logged_with_its_source(daemon_factory) -> None:
     d = await daemon_factory()
     events = []
-    d.bus.subscribe(events.append, {"param"})
+    d.bus.subscribe(events.append, {ParamChanged})
     c = await LineClient.connect(d.ihm_listener.port)
     await c.send("10 1 0 3 1 0 1 1 0 0 0.5 0.25")
     await wait_for(lambda: d.state["Retard"] == 0.25, what="Retard applied")
@@ -96,7 +97,7 @@ BAD_LINES = [
 async def test_bad_lines_are_rejected_whole_counted_and_the_connection_kept(daemon_factory) -> None:
     d = await daemon_factory()
     rejected = []
-    d.bus.subscribe(rejected.append, {"rejected"})
+    d.bus.subscribe(rejected.append, {LineRejected})
     c = await LineClient.connect(d.ihm_listener.port)
     before = d.state.values()
     for line in BAD_LINES:
@@ -107,7 +108,7 @@ async def test_bad_lines_are_rejected_whole_counted_and_the_connection_kept(daem
     assert len(reply) == 8
     assert d.state.values() == before
     assert d.state.rejected["ihm"] == len(BAD_LINES) + 2
-    assert all(e.source.startswith("ihm 127.0.0.1:") and e.data["reason"] for e in rejected)
+    assert all(e.source.startswith("ihm 127.0.0.1:") and e.payload.reason for e in rejected)
     await c.close()
 
 
@@ -217,7 +218,7 @@ def test_random_lines_never_break_the_server(lines) -> None:
             await wait_for(lambda: d.settled)
             seen = {tuple(str(int(v)) for v in d.state.states())}
             d.bus.subscribe(
-                lambda _e: seen.add(tuple(str(int(v)) for v in d.state.states())), {"state"}
+                lambda _e: seen.add(tuple(str(int(v)) for v in d.state.states())), {StateChanged}
             )
             reply = await c.ask_states()
             assert tuple(reply) in seen

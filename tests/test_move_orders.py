@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from rx90tui.arm.model import Pose
+from rx90tui.core.events import MoveReported
 from rx90tui.protocols.p2_telemetry import parse_telemetry
 from rx90tui.protocols.p3_ihm import MoveOrder, format_ihm_line
 from tests.conftest import LineClient, wait_for
@@ -28,7 +29,7 @@ async def connected(d) -> tuple[LineClient, np.ndarray]:
 
 async def _moves(d) -> list:
     events = []
-    d.bus.subscribe(events.append, {"move"})
+    d.bus.subscribe(events.append, {MoveReported})
     return events
 
 
@@ -41,13 +42,13 @@ async def test_cartesian_order_moves_the_arm_and_dreams_sees_it_arrive(daemon_fa
     start_q = d.motion.measured.q.copy()
     await ihm.send(TARGET)
     await wait_for(
-        lambda: any(e.data["outcome"] in ("executed", "slowed") for e in moves),
+        lambda: any(e.payload.outcome in ("executed", "slowed") for e in moves),
         what="move accepted",
     )
-    accepted = next(e for e in moves if e.data["outcome"] in ("executed", "slowed"))
+    accepted = next(e for e in moves if e.payload.outcome in ("executed", "slowed"))
     assert accepted.source.startswith("ihm 127.0.0.1:")
     await wait_for(
-        lambda: any(e.data["outcome"] == "finished" for e in moves),
+        lambda: any(e.payload.outcome == "finished" for e in moves),
         timeout=20,
         what="move finished",
     )
@@ -77,11 +78,11 @@ async def test_too_short_a_duration_is_slowed_never_faster_and_the_operator_told
     await ihm.send(joint_order(q, 0.01))
     await wait_for(lambda: moves, what="move outcome")
     ev = moves[0]
-    assert ev.data["outcome"] == "slowed" and ev.data["slowed"]
-    assert ev.data["duration_s"] > ev.data["requested_duration_s"] == 0.01
+    assert ev.payload.outcome == "slowed" and ev.payload.slowed
+    assert ev.payload.duration_s > ev.payload.requested_duration_s == 0.01
     # no joint faster than VMAX: the quintic bound of the original gives a floor on the time
     vmax = d.config.arm.vmax_rad_s
-    assert ev.data["duration_s"] >= max(abs(q - d.motion.commanded.q) / vmax) * 0.999
+    assert ev.payload.duration_s >= max(abs(q - d.motion.commanded.q) / vmax) * 0.999
     await ihm.close()
 
 
@@ -94,18 +95,18 @@ async def test_orders_are_refused_unless_the_ihm_is_the_site_and_no_hold_is_latc
     q = d.motion.measured.q.copy()
     await ihm.send(joint_order(q + 0.1, 2))
     await wait_for(lambda: moves)
-    assert moves[-1].data["outcome"] == "rejected" and "SiteM=3" in moves[-1].data["reason"]
+    assert moves[-1].payload.outcome == "rejected" and "SiteM=3" in moves[-1].payload.reason
     await ihm.send("10 0 1 3 1 0 0 0 0 0 1 0")  # the IHM becomes the site
     await wait_for(lambda: d.state["SiteM"] == 3)
     d.operator_stop("console")
     await ihm.send(joint_order(q + 0.1, 2))
     await wait_for(lambda: len(moves) == 2)
-    assert moves[-1].data["outcome"] == "rejected" and "latched" in moves[-1].data["reason"]
+    assert moves[-1].payload.outcome == "rejected" and "latched" in moves[-1].payload.reason
     assert np.allclose(d.motion.commanded.q, q, atol=1e-9)  # the arm did not move
     d.clear_holds("console")
     await ihm.send(joint_order(q + 0.1, 2))
     await wait_for(lambda: len(moves) == 3)
-    assert moves[-1].data["outcome"] == "executed"
+    assert moves[-1].payload.outcome == "executed"
     await ihm.close()
 
 
@@ -115,15 +116,15 @@ async def test_bad_orders_are_rejected_and_the_arm_keeps_its_move(daemon_factory
     ihm, q = await connected(d)
     await ihm.send(joint_order(q + 0.3, 3))
     await wait_for(lambda: moves)
-    goal = np.array(moves[0].data["target"])
+    goal = np.array(moves[0].payload.target_rad)
     await ihm.send("10000 1 3.0 0 0 0 0 0 2")  # unreachable: 3 m away
     await ihm.send("10000 0 " + " ".join(["3.1"] * 6) + " 2")  # outside the joint ranges
     await ihm.send("10000 0 0 0 0 0 0 0 0")  # zero duration: a bad line, not even an order
     await wait_for(lambda: len(moves) == 3)
-    assert [e.data["outcome"] for e in moves] == ["executed", "rejected", "rejected"]
-    assert all(e.data["reason"] for e in moves[1:])
+    assert [e.payload.outcome for e in moves] == ["executed", "rejected", "rejected"]
+    assert all(e.payload.reason for e in moves[1:])
     assert d.state.rejected["ihm"] == 1
-    await wait_for(lambda: any(e.data["outcome"] == "finished" for e in moves), timeout=20)
+    await wait_for(lambda: any(e.payload.outcome == "finished" for e in moves), timeout=20)
     np.testing.assert_allclose(d.motion.measured.q, goal, atol=1e-6)
     await ihm.close()
 
@@ -136,10 +137,10 @@ async def test_a_new_order_preempts_the_running_one_without_a_stop(daemon_factor
     await wait_for(lambda: np.max(np.abs(d.motion.commanded.v)) > 0.05, what="moving")
     await ihm.send(joint_order(q - 0.2, 3))
     await wait_for(
-        lambda: any(e.data["outcome"] == "preempted" for e in moves), what="preempted reported"
+        lambda: any(e.payload.outcome == "preempted" for e in moves), what="preempted reported"
     )
-    assert math.isclose(moves[-1].data["requested_duration_s"], 3.0) or any(
-        e.data.get("requested_duration_s") == 3.0 for e in moves
+    assert math.isclose(moves[-1].payload.requested_duration_s, 3.0) or any(
+        e.payload.requested_duration_s == 3.0 for e in moves
     )
     await ihm.close()
 
@@ -153,10 +154,10 @@ async def test_susp_stops_a_running_order_and_refuses_new_ones(daemon_factory) -
     await ihm.send("10 0 1 3 1 0 0 0 1 0 1 0")  # Susp = 1
     await wait_for(lambda: d.motion.mode.value == "hold", timeout=10, what="held")
     assert not np.allclose(d.motion.commanded.q, q + 0.5, atol=1e-3)  # stopped short
-    assert any(e.data["outcome"] == "stopped" for e in moves)
+    assert any(e.payload.outcome == "stopped" for e in moves)
     await ihm.send(joint_order(q, 4))
-    await wait_for(lambda: moves[-1].data["outcome"] == "rejected", what="refused")
-    assert "Susp" in moves[-1].data["reason"]
+    await wait_for(lambda: moves[-1].payload.outcome == "rejected", what="refused")
+    assert "Susp" in moves[-1].payload.reason
     await ihm.close()
 
 

@@ -17,10 +17,18 @@ from pathlib import Path
 from rx90tui import __version__
 from rx90tui.clock import MonotonicClock
 from rx90tui.config import parse_config
-from rx90tui.core.events import EventBus
+from rx90tui.core.events import (
+    EventBus,
+    JointsSampled,
+    LogNoted,
+    ParamChanged,
+    RecorderReported,
+    SafetyActed,
+    SampleReceived,
+)
 from rx90tui.core.state import DaemonState
 from rx90tui.record.format import FORMAT_NAME, RECORDER_KIND, read_session
-from rx90tui.record.recorder import Recorder, open_exclusive
+from rx90tui.record.recorder import Recorder, RecordingSource, open_exclusive
 from rx90tui.record.settings import RecordSettings
 from tests.conftest import LineClient, make_config, wait_for
 
@@ -42,11 +50,20 @@ class BusDaemon:
             raise RuntimeError("daemon not started")
         self._event_loop.call_soon_threadsafe(fn, *args)
 
+    def recording_source(self) -> RecordingSource:
+        return RecordingSource(
+            self.bus,
+            self.clock,
+            self.state,
+            self.config.to_mapping,
+            self.config.record,
+            self.call_soon,
+        )
+
     def sample(self, i: int) -> None:
         raw = f"{i * 0.001!r} 0.1 0.2 0.3 0.01 0.02 0.03"
-        self.bus.publish(
-            "sample", "site 0", site=0, raw=raw, values=(i * 0.001, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03)
-        )
+        values = (i * 0.001, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03)
+        self.bus.publish(SampleReceived(0, raw, values), "site 0")
 
 
 class GatedFile:
@@ -75,8 +92,8 @@ class GatedFile:
 def logs(bus: EventBus, level: str) -> list[str]:
     messages: list[str] = []
     bus.subscribe(
-        lambda e: messages.append(e.data["message"]) if e.data.get("level") == level else None,
-        {"log"},
+        lambda e: messages.append(e.payload.message) if e.payload.level == level else None,
+        {LogNoted},
     )
     return messages
 
@@ -84,11 +101,11 @@ def logs(bus: EventBus, level: str) -> list[str]:
 async def test_every_event_is_recorded_in_order_after_a_header_with_the_configuration(tmp_path):
     daemon = BusDaemon(asyncio.get_running_loop())
     path = tmp_path / "s.jsonl"
-    recorder = Recorder(daemon, path)
+    recorder = Recorder(daemon.recording_source(), path)
     recorder.start()
     daemon.state.set_params({"CoefDem": 0.5}, "ihm 127.0.0.1:4000")
     daemon.sample(1)
-    daemon.bus.publish("joints", "arm", commanded=(0.0,) * 6, measured=(0.1,) * 6)
+    daemon.bus.publish(JointsSampled(1.0, (0.0,) * 6, (0.1,) * 6), "arm")
     daemon.state.add_hold("operator_stop", "latched", "stop requested from console", "console")
     recorder.stop()
     recorder.stop()  # idempotent
@@ -105,8 +122,8 @@ async def test_every_event_is_recorded_in_order_after_a_header_with_the_configur
         ("hold", "console"),
         (RECORDER_KIND, "recorder"),
     ]
-    assert session.events[0].data == {"name": "CoefDem", "old": 1.0, "new": 0.5}
-    assert session.events[2].data["measured"] == [0.1] * 6
+    assert session.events[0].payload == ParamChanged("CoefDem", 1.0, 0.5)
+    assert session.events[2].payload.measured_rad == (0.1,) * 6
     assert all(e.wall > 1e9 and e.t > 0 for e in session.events)
     status = recorder.status()
     assert status.events_written == 5 and status.events_dropped == 0 and not status.active
@@ -116,12 +133,12 @@ async def test_every_event_is_recorded_in_order_after_a_header_with_the_configur
 async def test_events_reach_the_file_while_recording_not_only_at_stop(tmp_path):
     daemon = BusDaemon(asyncio.get_running_loop())
     path = tmp_path / "s.jsonl"
-    recorder = Recorder(daemon, path)
+    recorder = Recorder(daemon.recording_source(), path)
     recorder.start()
     assert recorder.status().active
     daemon.sample(42)
     await wait_for(lambda: b'"raw":"0.042 ' in path.read_bytes(), 2.0, "the sample in the file")
-    daemon.bus.publish("safety", "teleop", name="watchdog", detail="no sample for 100 ms")
+    daemon.bus.publish(SafetyActed("watchdog", "no sample for 100 ms"), "teleop")
     await wait_for(lambda: b'"watchdog"' in path.read_bytes(), 2.0, "the safety event in the file")
     assert recorder.status().events_written == 2
     recorder.stop()
@@ -131,7 +148,9 @@ async def test_the_default_queue_holds_ten_seconds_of_1khz_samples_without_dropp
     daemon = BusDaemon(asyncio.get_running_loop())
     gated: list[GatedFile] = []
     recorder = Recorder(
-        daemon, tmp_path / "s.jsonl", opener=lambda p: gated.append(GatedFile(p)) or gated[0]
+        daemon.recording_source(),
+        tmp_path / "s.jsonl",
+        opener=lambda p: gated.append(GatedFile(p)) or gated[0],
     )
     recorder.start()
     daemon.sample(0)
@@ -139,7 +158,7 @@ async def test_the_default_queue_holds_ten_seconds_of_1khz_samples_without_dropp
     for i in range(1, 10_001):
         daemon.sample(i)
         if i % 20 == 0:
-            daemon.bus.publish("joints", "arm", commanded=(0.0,) * 6, measured=(0.0,) * 6)
+            daemon.bus.publish(JointsSampled(i, (0.0,) * 6, (0.0,) * 6), "arm")
     assert recorder.status().events_dropped == 0
     gated[0].gate.set()
     recorder.stop()
@@ -153,7 +172,10 @@ async def test_on_overflow_samples_are_decimated_and_nothing_else_is_lost(tmp_pa
     path = tmp_path / "s.jsonl"
     settings = RecordSettings(queue_events=1000)
     recorder = Recorder(
-        daemon, path, settings, opener=lambda p: gated.append(GatedFile(p)) or gated[0]
+        daemon.recording_source(),
+        path,
+        settings,
+        opener=lambda p: gated.append(GatedFile(p)) or gated[0],
     )
     recorder.start()
     daemon.sample(0)
@@ -161,28 +183,30 @@ async def test_on_overflow_samples_are_decimated_and_nothing_else_is_lost(tmp_pa
     for i in range(1, 3001):
         daemon.sample(i)
         if i % 10 == 0:
-            daemon.bus.publish("param", "console", name="CoefDem", old=i, new=i + 1)
-            daemon.bus.publish("safety", "teleop", name="jump", detail=str(i))
+            daemon.bus.publish(ParamChanged("CoefDem", i, i + 1), "console")
+            daemon.bus.publish(SafetyActed("jump", str(i)), "teleop")
     dropped = recorder.status().events_dropped
     assert dropped > 1500  # far more than the queue holds were offered
     gated[0].gate.set()
     await wait_for(lambda: warnings, 5.0, "the overflow warning on the bus")
     recorder.stop()
     session = read_session(path)
-    params = [e.data["old"] for e in session.events if e.kind == "param"]
+    params = [e.payload.old for e in session.events if isinstance(e.payload, ParamChanged)]
     assert params == list(range(10, 3001, 10))  # every one, in order
-    assert [e.data["detail"] for e in session.events if e.kind == "safety"] == [
+    assert [e.payload.detail for e in session.events if isinstance(e.payload, SafetyActed)] == [
         str(i) for i in range(10, 3001, 10)
     ]
-    samples = [e for e in session.events if e.kind == "sample"]
+    samples = [e for e in session.events if isinstance(e.payload, SampleReceived)]
     assert len(samples) + dropped == 3001
     # below half the queue (500 entries, 5 of 6 of them samples) every sample fits: about 417;
     # past it, one in ten was still kept; past the capacity, none
     assert 420 < len(samples) < 1000
     overflow = [
-        e.data for e in session.events if e.kind == RECORDER_KIND and e.data["event"] == "overflow"
+        e.payload
+        for e in session.events
+        if isinstance(e.payload, RecorderReported) and e.payload.event == "overflow"
     ]
-    assert overflow and sum(overflow[-1]["dropped"].values()) == dropped
+    assert overflow and sum(overflow[-1].dropped.values()) == dropped
     assert "overflowed" in warnings[0] and recorder.status().events_dropped == dropped
 
 
@@ -190,7 +214,8 @@ async def test_an_unwritable_path_is_reported_at_once_and_recording_nothing_harm
     daemon = BusDaemon(asyncio.get_running_loop())
     errors = logs(daemon.bus, "error")
     (tmp_path / "plain-file").write_text("x")
-    recorder = Recorder(daemon, tmp_path / "plain-file" / "s.jsonl")  # a file is no directory
+    # a file is no directory
+    recorder = Recorder(daemon.recording_source(), tmp_path / "plain-file" / "s.jsonl")
     recorder.start()
     status = recorder.status()
     assert not status.active and "cannot create" in (status.error or "")
@@ -204,7 +229,7 @@ async def test_an_existing_session_is_never_overwritten(tmp_path):
     daemon = BusDaemon(asyncio.get_running_loop())
     path = tmp_path / "s.jsonl"
     path.write_text("precious\n")
-    recorder = Recorder(daemon, path)
+    recorder = Recorder(daemon.recording_source(), path)
     recorder.start()
     assert "already exists" in (recorder.status().error or "")
     recorder.stop()
@@ -235,8 +260,8 @@ async def test_a_full_disk_is_reported_and_the_daemon_keeps_running(tmp_path, da
     daemon = await daemon_factory(make_config(params={"SiteM": 3, "RobotRX90": 1}))
     errors = logs(daemon.bus, "error")
     joints: list[object] = []
-    daemon.bus.subscribe(joints.append, {"joints"})
-    recorder = Recorder(daemon, tmp_path / "s.jsonl", opener=FullDisk)
+    daemon.bus.subscribe(joints.append, {JointsSampled})
+    recorder = Recorder(daemon.recording_source(), tmp_path / "s.jsonl", opener=FullDisk)
     recorder.start()
     await wait_for(lambda: recorder.status().error, 5.0, "the write failure")
     assert "No space left" in recorder.status().error and not recorder.status().active
@@ -268,6 +293,7 @@ def test_a_file_size_limit_is_reported_without_stopping_the_process(tmp_path):
     result = run_script(
         f"""
         import asyncio, json, resource
+        from rx90tui.core.events import LogNoted
         from rx90tui.record.recorder import Recorder
         from tests.test_record_recorder import BusDaemon
 
@@ -276,8 +302,8 @@ def test_a_file_size_limit_is_reported_without_stopping_the_process(tmp_path):
         async def main():
             daemon = BusDaemon(asyncio.get_running_loop())
             errors = []
-            daemon.bus.subscribe(lambda e: errors.append(e.data), {{"log"}})
-            recorder = Recorder(daemon, {str(path)!r})
+            daemon.bus.subscribe(lambda e: errors.append(e.payload), {{LogNoted}})
+            recorder = Recorder(daemon.recording_source(), {str(path)!r})
             recorder.start()
             i = 0
             while not errors and i < 200_000:
@@ -288,7 +314,8 @@ def test_a_file_size_limit_is_reported_without_stopping_the_process(tmp_path):
             for j in range(1000):  # publishing goes on after the failure
                 daemon.sample(j)
             recorder.stop()
-            print(json.dumps({{"error": recorder.status().error, "log": errors[:1]}}))
+            log = [{{"level": e.level, "message": e.message}} for e in errors[:1]]
+            print(json.dumps({{"error": recorder.status().error, "log": log}}))
 
         asyncio.run(main())
         """
@@ -308,18 +335,20 @@ def test_sigkill_during_a_high_rate_session_leaves_a_file_whose_complete_lines_a
     script = textwrap.dedent(
         f"""
         import asyncio
+        from rx90tui.core.events import JointsSampled
         from rx90tui.record.recorder import Recorder
         from tests.test_record_recorder import BusDaemon
 
         async def main():
             daemon = BusDaemon(asyncio.get_running_loop())
-            Recorder(daemon, {str(path)!r}).start()
+            Recorder(daemon.recording_source(), {str(path)!r}).start()
             i = 0
             while True:  # as fast as it goes: samples and telemetry
                 i += 1
                 daemon.sample(i)
                 if i % 4 == 0:
-                    daemon.bus.publish("joints", "arm", commanded=[i * 1e-4] * 6, measured=[i * 1e-4] * 6)
+                    q = (i * 1e-4,) * 6
+                    daemon.bus.publish(JointsSampled(i, q, q), "arm")
                 if i % 200 == 0:
                     await asyncio.sleep(0)
 
@@ -355,7 +384,9 @@ def test_sigkill_during_a_high_rate_session_leaves_a_file_whose_complete_lines_a
 async def test_large_sessions_rotate_and_closed_parts_are_gzipped(tmp_path):
     daemon = BusDaemon(asyncio.get_running_loop())
     path = tmp_path / "s.jsonl"
-    recorder = Recorder(daemon, path, RecordSettings(rotate_bytes=30_000, compress_rotated=True))
+    recorder = Recorder(
+        daemon.recording_source(), path, RecordSettings(rotate_bytes=30_000, compress_rotated=True)
+    )
     recorder.start()
     for i in range(1500):
         daemon.sample(i)
@@ -372,8 +403,8 @@ async def test_large_sessions_rotate_and_closed_parts_are_gzipped(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         p.name for p in session.parts
     )  # no leftovers
-    samples = [e for e in session.events if e.kind == "sample"]
-    assert [e.data["raw"] for e in samples] == [
+    samples = [e for e in session.events if isinstance(e.payload, SampleReceived)]
+    assert [e.payload.raw for e in samples] == [
         f"{i * 0.001!r} 0.1 0.2 0.3 0.01 0.02 0.03" for i in range(1500)
     ]
     assert session.problems == []

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from rx90tui.core.events import Event
+from rx90tui.core.events import Event, JointsSampled, ParamChanged, SafetyActed, SampleReceived
 from rx90tui.record import cli as record_cli
 from rx90tui.record.format import encode_event, encode_header, read_session
 from rx90tui.record.recorder import Recorder
@@ -26,7 +26,7 @@ def write_session(path, events) -> None:
 
 
 def sample_event(t: float, site: int, raw: str) -> Event:
-    return Event("sample", t, 1.7e9 + t, f"site {site}", {"site": site, "raw": raw, "values": []})
+    return Event(t, 1.7e9 + t, f"site {site}", SampleReceived(site, raw, ()))
 
 
 async def read_all(port: int, count: int) -> tuple[list[str], float]:
@@ -42,7 +42,7 @@ async def test_replay_serves_the_recorded_lines_byte_for_byte_at_the_scaled_timi
     path = tmp_path / "s.jsonl"
     raws = [f"{i * 0.1!r} 0.1 0.2 0.3 0 0 0.5" for i in range(9)]
     events = [sample_event(5.0 + i * 0.05, 0, raw) for i, raw in enumerate(raws)]  # 0.4 s recorded
-    events.insert(3, Event("param", 5.12, 1.7e9, "console", {"name": "Susp", "old": 0, "new": 1}))
+    events.insert(3, Event(5.12, 1.7e9, "console", ParamChanged("Susp", 0, 1)))
     events.append(sample_event(5.5, 1, "ignored 1 2 3 4 5 6"))
     write_session(path, events)
     samples = load_samples(path, site=0)
@@ -67,9 +67,7 @@ async def test_the_replay_command_refuses_bad_arguments_and_empty_sessions(tmp_p
     parser = argparse.ArgumentParser()
     record_cli.add_parsers(parser.add_subparsers())
     empty = tmp_path / "empty.jsonl"
-    write_session(
-        empty, [Event("param", 1.0, 1.7e9, "console", {"name": "Susp", "old": 0, "new": 1})]
-    )
+    write_session(empty, [Event(1.0, 1.7e9, "console", ParamChanged("Susp", 0, 1))])
     args = parser.parse_args(["replay", str(empty), "--speed", "0"])
     assert await asyncio.to_thread(args.func, args) == 2
     args = parser.parse_args(["replay", str(empty)])
@@ -81,10 +79,10 @@ async def test_the_replay_command_refuses_bad_arguments_and_empty_sessions(tmp_p
 
 def trajectory(events: list[Event]) -> tuple[np.ndarray, np.ndarray]:
     """Measured joints (N, 6) against seconds since the daemon received its first sample."""
-    first = next(e.t for e in events if e.kind == "sample")
-    joints = [e for e in events if e.kind == "joints" and e.t >= first]
+    first = next(e.t for e in events if isinstance(e.payload, SampleReceived))
+    joints = [e for e in events if isinstance(e.payload, JointsSampled) and e.t >= first]
     return np.array([e.t - first for e in joints]), np.array(
-        [e.data["measured"] for e in joints], dtype=float
+        [e.payload.measured_rad for e in joints], dtype=float
     )
 
 
@@ -100,10 +98,10 @@ async def test_a_recorded_session_replays_into_the_same_arm_trajectory(tmp_path,
         make_config(params=params, site_ports={"opto": sim.bound_port}, teleop=teleop)
     )
     path = tmp_path / "session.jsonl"
-    recorder = Recorder(recording, path)
+    recorder = Recorder(recording.recording_source(), path)
     recorder.start()
     samples_seen: list[Event] = []
-    recording.bus.subscribe(samples_seen.append, {"sample"})
+    recording.bus.subscribe(samples_seen.append, {SampleReceived})
     await wait_for(lambda: len(samples_seen) >= 200, 10.0, "two seconds of samples")
     await recording.stop()
     recorder.stop()
@@ -119,7 +117,7 @@ async def test_a_recorded_session_replays_into_the_same_arm_trajectory(tmp_path,
     replaying_daemon = await daemon_factory(
         make_config(params=params, site_ports={"opto": server.bound_port}, teleop=teleop)
     )
-    replaying_daemon.bus.subscribe(replayed.append, {"sample", "joints", "safety"})
+    replaying_daemon.bus.subscribe(replayed.append, {SampleReceived, JointsSampled, SafetyActed})
     await wait_for(server.finished.is_set, 10.0, "the end of the replay")
     last = len(replayed)
     await wait_for(lambda: len(replayed) > last + 3, 2.0, "telemetry after the last sample")
@@ -127,7 +125,7 @@ async def test_a_recorded_session_replays_into_the_same_arm_trajectory(tmp_path,
     await server.stop()
 
     # 3. the arm followed the same path: B received the same lines and its joints match A's
-    assert [e.data["raw"] for e in replayed if e.kind == "sample"] == [
+    assert [e.payload.raw for e in replayed if isinstance(e.payload, SampleReceived)] == [
         line.raw.decode()[:-1] for line in samples.lines
     ]
     t_a, q_a = trajectory(recorded.events)
@@ -148,7 +146,7 @@ async def test_a_recorded_session_replays_into_the_same_arm_trajectory(tmp_path,
     worst_rad = max(gaps.min(axis=1).max(), gaps.min(axis=0).max())
     tolerance_rad = 0.03
     assert excursion.max() > 8 * tolerance_rad, excursion
-    safety_a = [e.data["name"] for e in recorded.events if e.kind == "safety"]
-    safety_b = [e.data["name"] for e in replayed if e.kind == "safety"]
+    safety_a = [e.payload.name for e in recorded.events if isinstance(e.payload, SafetyActed)]
+    safety_b = [e.payload.name for e in replayed if isinstance(e.payload, SafetyActed)]
     assert worst_rad < tolerance_rad, (worst_rad, excursion, safety_a, safety_b)
     assert abs(t_b[-1] - t_a[-1]) < 0.5  # and it took about as long

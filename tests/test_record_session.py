@@ -11,12 +11,12 @@ import zlib
 import pytest
 
 from rx90tui.config import parse_config
-from rx90tui.core.events import EventBus
+from rx90tui.core.events import EventBus, JointsSampled, MoveReported, SafetyActed, SampleReceived
 from rx90tui.core.state import DaemonState
 from rx90tui.record import cli as record_cli
 from rx90tui.record.format import read_session
 from rx90tui.record.plot import MEASURED_COLOR, nice_ticks, plot_session
-from rx90tui.record.recorder import Recorder
+from rx90tui.record.recorder import Recorder, RecordingSource
 from rx90tui.record.session import CSV_COLUMNS, format_summary, summarize
 
 
@@ -43,37 +43,42 @@ class ScriptedDaemon:
     def call_soon(self, fn, *args) -> None:
         raise RuntimeError("daemon not started")
 
+    def recording_source(self) -> RecordingSource:
+        return RecordingSource(
+            self.bus,
+            self.clock,
+            self.state,
+            self.config.to_mapping,
+            self.config.record,
+            self.call_soon,
+        )
+
 
 @pytest.fixture
 def session_path(tmp_path):
     """A 3-second session: samples at 100 Hz, telemetry at 50 Hz, changes, a hold, a move."""
     daemon = ScriptedDaemon()
     path = tmp_path / "demo.jsonl"
-    recorder = Recorder(daemon, path)
+    recorder = Recorder(daemon.recording_source(), path)
     recorder.start()
     bus, clock = daemon.bus, daemon.clock
     for i in range(300):
         clock.t = 100.0 + i * 0.01
         x = 0.001 * i
-        bus.publish(
-            "sample",
-            "site 0",
-            site=0,
-            raw=f"{x!r} 0 0 0 0 0 0",
-            values=(clock.t, x, 0.0, 0.0, 0.0, 0.0, 0.0),
-        )
+        values = (clock.t, x, 0.0, 0.0, 0.0, 0.0, 0.0)
+        bus.publish(SampleReceived(0, f"{x!r} 0 0 0 0 0 0", values), "site 0")
         if i % 2 == 0:
-            q = [0.0, -1.0 + x, 2.0, 0.0, 1.0, -x]
-            bus.publish("joints", "arm", commanded=[v + 0.01 for v in q], measured=q)
+            q = (0.0, -1.0 + x, 2.0, 0.0, 1.0, -x)
+            bus.publish(JointsSampled(clock.t, tuple(v + 0.01 for v in q), q), "arm")
         if i == 50:
             daemon.state.set_params({"CoefDem": 0.5}, "ihm 127.0.0.1:4000")
         if i == 120:
             daemon.state.set_params({"Susp": 1}, "console")
             daemon.state.add_hold("watchdog", "transient", "no sample for 120 ms")
-            bus.publish("safety", "teleop", name="watchdog", detail="no sample for 120 ms")
+            bus.publish(SafetyActed("watchdog", "no sample for 120 ms"), "teleop")
         if i == 200:
             daemon.state.clear_hold("watchdog")
-            bus.publish("move", "console", outcome="rejected", order={}, reason="SiteM is 0")
+            bus.publish(MoveReported("rejected", reason="SiteM is 0"), "console")
             daemon.state.reject("p3", "ihm 127.0.0.1:4000", "unknown first token", "42 1 2")
     clock.t = 103.0
     recorder.stop()
@@ -120,20 +125,20 @@ def test_the_csv_export_has_one_row_per_joints_or_sample_event_with_the_recorded
         rows = list(csv.DictReader(f))
     assert list(rows[0].keys()) == CSV_COLUMNS
     session = read_session(session_path)
-    recorded = [e for e in session.events if e.kind in ("joints", "sample")]
+    recorded = [e for e in session.events if isinstance(e.payload, JointsSampled | SampleReceived)]
     assert len(rows) == len(recorded) == 450
     start = session.header["t"]
     for row, event in zip(rows, recorded, strict=True):
         assert row["kind"] == event.kind
         assert float(row["t_s"]) == event.t - start and float(row["wall_s"]) == event.wall
-        if event.kind == "joints":
+        if isinstance(event.payload, JointsSampled):
             for i in range(6):
-                assert float(row[f"commanded_q{i + 1}_rad"]) == event.data["commanded"][i]
-                assert float(row[f"measured_q{i + 1}_rad"]) == event.data["measured"][i]
+                assert float(row[f"commanded_q{i + 1}_rad"]) == event.payload.commanded_rad[i]
+                assert float(row[f"measured_q{i + 1}_rad"]) == event.payload.measured_rad[i]
             assert row["x_m"] == "" and row["site"] == ""
         else:
             names = ["site_time_s", "x_m", "y_m", "z_m", "phi_rad", "theta_rad", "psi_rad"]
-            assert [float(row[n]) for n in names] == event.data["values"]
+            assert tuple(float(row[n]) for n in names) == event.payload.values
             assert row["site"] == "0" and row["measured_q1_rad"] == ""
 
 

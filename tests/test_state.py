@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from rx90tui.clock import SimulatedClock
-from rx90tui.core.events import EventBus
+from rx90tui.core.events import EventBus, HoldChanged, LineRejected, ParamChanged
 from rx90tui.core.params import FIELDS, PARAM_NAMES, STATE_NAMES, ParamValueError
 from rx90tui.core.platforms import DREAMS, FOB, IHM, OPTO, SOURIS, TABLE_SIZE
 from rx90tui.core.state import DaemonState, changed_since_previous
@@ -48,12 +48,12 @@ def test_platform_numbers_and_room_for_ten() -> None:
 
 def test_set_params_publishes_each_change_with_its_source(state: DaemonState) -> None:
     seen = []
-    state.bus.subscribe(seen.append, {"param"})
+    state.bus.subscribe(seen.append, {ParamChanged})
     changed = state.set_params({"Susp": 1, "CoefDem": 0.5, "SiteM": 3}, "console")
     assert changed == {"Susp": 1, "CoefDem": 0.5}  # SiteM was already 3: no event
-    assert [(e.data["name"], e.data["old"], e.data["new"], e.source) for e in seen] == [
-        ("Susp", 0, 1, "console"),
-        ("CoefDem", 1.0, 0.5, "console"),
+    assert [(e.payload, e.source) for e in seen] == [
+        (ParamChanged("Susp", 0, 1), "console"),
+        (ParamChanged("CoefDem", 1.0, 0.5), "console"),
     ]
 
 
@@ -85,7 +85,7 @@ def test_first_ten_line_applies_all_then_only_what_changed() -> None:
 
 def test_holds_latched_and_transient(state: DaemonState) -> None:
     events = []
-    state.bus.subscribe(events.append, {"hold"})
+    state.bus.subscribe(events.append, {HoldChanged})
     state.add_hold("watchdog", "transient", "no sample for 100 ms")
     state.add_hold("operator_stop", "latched", "stop from console", "console")
     state.add_hold("operator_stop", "latched", "again", "console")  # already on: no new event
@@ -93,7 +93,7 @@ def test_holds_latched_and_transient(state: DaemonState) -> None:
     assert [h.name for h in state.holds.transient] == ["watchdog"]
     assert state.clear_latched("console") == ["operator_stop"]
     assert not state.latched and state.holds.get("watchdog") is not None
-    assert [(e.data["name"], e.data["active"]) for e in events] == [
+    assert [(e.payload.name, e.payload.active) for e in events] == [
         ("watchdog", True),
         ("operator_stop", True),
         ("operator_stop", False),
@@ -111,10 +111,11 @@ def test_platform_validation(state: DaemonState) -> None:
 
 def test_rejected_lines_are_counted_and_published(state: DaemonState) -> None:
     events = []
-    state.bus.subscribe(events.append, {"rejected"})
+    state.bus.subscribe(events.append, {LineRejected})
     state.reject("ihm", "ihm 127.0.0.1:1", "bad", b"\xff\xfe10")
     assert state.rejected["ihm"] == 1
-    assert events[0].data["reason"] == "bad" and events[0].source == "ihm 127.0.0.1:1"
+    assert events[0].payload == LineRejected("ihm", "bad", "\\xff\\xfe10")
+    assert events[0].source == "ihm 127.0.0.1:1"
 
 
 def test_a_failing_subscriber_does_not_stop_the_others(state: DaemonState) -> None:

@@ -29,7 +29,20 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rx90tui.config import Config
-from rx90tui.core.events import Event
+from rx90tui.core.events import (
+    ConnectionChanged,
+    Event,
+    HoldChanged,
+    JointsSampled,
+    LineRejected,
+    LogNoted,
+    MoveReported,
+    ParamChanged,
+    PlatformChanged,
+    SafetyActed,
+    StateChanged,
+    TeleopStatusChanged,
+)
 from rx90tui.core.holds import TERMINAL_LOST, Hold
 from rx90tui.core.params import FLAG_NAMES, PARAM_NAMES, validate_param
 from rx90tui.core.platforms import MAX_HOST_CHARS, PLATFORM_KEYS, TABLE_SIZE, Platform
@@ -51,6 +64,21 @@ JOINT_HISTORY_S = 20.0
 
 LOG_LINES_KEPT = 2000
 
+#: The events after which the snapshot is taken again.
+CHANGE_KINDS = frozenset(
+    {
+        ParamChanged,
+        StateChanged,
+        PlatformChanged,
+        HoldChanged,
+        TeleopStatusChanged,
+        LineRejected,
+        ConnectionChanged,
+        MoveReported,
+        SafetyActed,
+    }
+)
+
 
 class BridgeError(RuntimeError):
     """The daemon could not start, or did not answer in time."""
@@ -66,13 +94,14 @@ class Change:
 
 @dataclass(frozen=True)
 class MoveReport:
-    """The last move event: its outcome (executed/slowed/rejected/preempted/finished) and why."""
+    """The last move event: its outcome (executed/slowed/rejected/preempted/finished), why,
+    and the whole event (``detail``: the order, the plan)."""
 
     outcome: str
     source: str
     wall: float
     reason: str
-    detail: dict[str, Any]
+    detail: MoveReported
 
 
 @dataclass(frozen=True)
@@ -357,38 +386,23 @@ class DaemonBridge:
     # -- daemon-thread side: subscribers and snapshots --------------------------------------
     def _subscribe(self, daemon: Any) -> None:
         bus = daemon.bus
-        self._unsubscribe.append(
-            bus.subscribe(
-                self._on_change,
-                {
-                    "param",
-                    "state",
-                    "platform",
-                    "hold",
-                    "teleop",
-                    "rejected",
-                    "connection",
-                    "move",
-                    "safety",
-                },
-            )
-        )
-        self._unsubscribe.append(bus.subscribe(self._on_joints, {"joints"}))
+        self._unsubscribe.append(bus.subscribe(self._on_change, CHANGE_KINDS))
+        self._unsubscribe.append(bus.subscribe(self._on_joints, {JointsSampled}))
         self._unsubscribe.append(daemon.motion.subscribe(self._after_cycle))
 
     def _on_change(self, event: Event) -> None:
         self._version += 1
-        if event.kind == "param":
-            self._last_change[event.data["name"]] = Change(event.source, event.wall)
-        elif event.kind == "move":
-            d = event.data
-            self._last_move = MoveReport(
-                outcome=str(d.get("outcome", "")),
-                source=event.source,
-                wall=event.wall,
-                reason=str(d.get("reason") or ""),
-                detail={k: v for k, v in d.items() if k not in ("outcome", "reason")},
-            )
+        match event.payload:
+            case ParamChanged(name=name):
+                self._last_change[name] = Change(event.source, event.wall)
+            case MoveReported() as move:
+                self._last_move = MoveReport(
+                    outcome=move.outcome,
+                    source=event.source,
+                    wall=event.wall,
+                    reason=move.reason or "",
+                    detail=move,
+                )
         if not self._snapshot_pending and self._loop is not None:
             # Coalesce: one snapshot after the current burst of events (a ``10`` line changes
             # up to eleven parameters), taken once they are all applied.
@@ -396,8 +410,9 @@ class DaemonBridge:
             self._loop.call_soon(self._take_snapshot)
 
     def _on_joints(self, event: Event) -> None:
-        d = event.data
-        reading = JointReading(float(d["t"]), tuple(d["measured"]), tuple(d["commanded"]))
+        joints = event.payload
+        assert isinstance(joints, JointsSampled)  # subscribed to these only
+        reading = JointReading(joints.tick_t_s, joints.measured_rad, joints.commanded_rad)
         with self._joints_lock:
             self._joints.append(reading)
             while self._joints and reading.t - self._joints[0].t > JOINT_HISTORY_S:
@@ -596,7 +611,7 @@ class DaemonBridge:
     def _start_recorder(self, path: str) -> None:
         from rx90tui.record.recorder import Recorder
 
-        recorder = Recorder(self.daemon, path)
+        recorder = Recorder(self.daemon.recording_source(), path)
         recorder.start()
         self.recorder = recorder
         log.info("recording to %s", path)
@@ -614,9 +629,7 @@ class DaemonBridge:
         def hold() -> None:
             daemon.state.add_hold(TERMINAL_LOST, "latched", reason, "console")
             daemon.motion.stop()
-            daemon.bus.publish(
-                "log", "console", level="error", message=f"{reason}: the arm holds; closing"
-            )
+            daemon.bus.publish(LogNoted("error", f"{reason}: the arm holds; closing"), "console")
             log.error("%s: latched hold, the arm holds; closing the session", reason)
 
         with contextlib.suppress(RuntimeError):  # the daemon's loop just closed

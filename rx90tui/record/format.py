@@ -7,7 +7,9 @@ in ``FILE.1``, ``FILE.2``, …; a closed part is gzipped (``FILE.gz``, ``FILE.1.
     {"kind":"header","format":"rx90tui-session","version":1,"part":0,"rx90tui_version":"0.1.0",
      "t":1234.5,"wall":1.7e9,"config":{...}}
 
-and every other line is one event (see :mod:`rx90tui.core.events` for the kinds and their data)::
+and every other line is one event: its ``kind`` is the payload class's ``kind`` and its ``data``
+the payload's fields under their recorded names (see :mod:`rx90tui.core.events`, whose
+dataclasses are the schema; this module is the one place that turns them into lines and back)::
 
     {"t":1234.56,"wall":1700000000.12,"kind":"sample","source":"site 0",
      "data":{"site":0,"raw":"0.01 0.1 0 0 0 0 0","values":[0.01,0.1,0,0,0,0,0]}}
@@ -17,8 +19,10 @@ Unix time (seconds). Values are made JSON-able: tuples and numpy arrays become l
 scalars plain numbers, dataclasses objects, bytes text; a non-finite float (NaN, ±inf), which
 JSON cannot carry, becomes ``null``.
 
-Besides the daemon's own kinds the recorder writes ``recorder`` events about itself (``event``:
-``overflow`` with the counts of decimated events, or ``stopped``).
+Besides the daemon's own kinds the recorder writes ``recorder`` events about itself
+(:class:`~rx90tui.core.events.RecorderReported`). Reading gives typed payloads back; a line of a
+kind this version does not know, or whose data does not fit its kind, is read as an
+:class:`~rx90tui.core.events.UnknownEvent` (still counted, written back unchanged).
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from rx90tui.core.events import Event
+from rx90tui.core.events import KINDS, Event, Payload, UnknownEvent, schema
 
 FORMAT_NAME = "rx90tui-session"
 FORMAT_VERSION = 1
@@ -90,6 +94,23 @@ def dumps(obj: dict[str, Any]) -> str:
         return json.dumps(_finite(obj), separators=(",", ":"), allow_nan=False, default=_default)
 
 
+def payload_data(payload: Any) -> dict[str, Any]:
+    """The ``data`` object of a payload: its fields under their recorded names, nested
+    dataclasses as objects, a None optional field left out."""
+    if isinstance(payload, UnknownEvent):
+        return payload.data
+    data: dict[str, Any] = {}
+    for spec in schema(type(payload)):
+        value = getattr(payload, spec.attr)
+        if value is None:
+            if spec.optional:
+                continue
+        elif spec.nested is not None:
+            value = payload_data(value)
+        data[spec.key] = value
+    return data
+
+
 def encode_event(event: Event) -> bytes:
     """The line (with its ``\\n``) recording ``event``."""
     line = dumps(
@@ -98,7 +119,7 @@ def encode_event(event: Event) -> bytes:
             "wall": event.wall,
             "kind": event.kind,
             "source": event.source,
-            "data": event.data,
+            "data": payload_data(event.payload),
         }
     )
     return line.encode("ascii") + b"\n"
@@ -276,7 +297,42 @@ def _to_event(obj: Any) -> Event | None:
         return None
     if not isinstance(t, int | float) or not isinstance(wall, int | float):
         return None
-    return Event(kind, float(t), float(wall), str(source), data)
+    return Event(float(t), float(wall), str(source), decode_payload(kind, data))
+
+
+def decode_payload(kind: str, data: dict[str, Any]) -> Payload:
+    """The typed payload of a recorded ``kind`` and ``data``; an :class:`UnknownEvent` for a
+    kind this version does not know, or data that does not fit it (a missing field, a nested
+    object that is not one). Keys this version does not know are ignored."""
+    cls = KINDS.get(kind)
+    if cls is not None:
+        try:
+            return _build(cls, data)
+        except (TypeError, ValueError, KeyError):
+            pass
+    return UnknownEvent(kind, data)
+
+
+def _build(cls: type, data: dict[str, Any]) -> Any:
+    kwargs: dict[str, Any] = {}
+    for spec in schema(cls):
+        if spec.key not in data:
+            if spec.optional:
+                continue
+            raise KeyError(spec.key)
+        value = data[spec.key]
+        if value is None and spec.optional:
+            pass
+        elif spec.nested is not None:
+            if not isinstance(value, dict):
+                raise TypeError(f"{spec.key} is not an object")
+            value = _build(spec.nested, value)
+        elif spec.sequence:
+            if not isinstance(value, list):
+                raise TypeError(f"{spec.key} is not a list")
+            value = tuple(value)
+        kwargs[spec.attr] = value
+    return cls(**kwargs)
 
 
 def read_session(path: str | Path) -> Session:
@@ -299,10 +355,12 @@ __all__ = [
     "Session",
     "SessionFormatError",
     "SessionReader",
+    "decode_payload",
     "dumps",
     "encode_event",
     "encode_header",
     "part_path",
+    "payload_data",
     "read_session",
     "session_parts",
 ]

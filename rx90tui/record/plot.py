@@ -21,6 +21,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
+from rx90tui.core.events import HoldChanged, JointsSampled, SafetyActed
 from rx90tui.record.format import SessionReader
 
 WIDTH, HEIGHT = 1000, 960
@@ -49,14 +50,13 @@ def load_joint_series(path: str | Path) -> JointSeries:
     measured: list[list[float]] = []
     safety: list[float] = []
     for event in reader:
-        if event.kind == "joints":
-            c, m = event.data.get("commanded"), event.data.get("measured")
-            if isinstance(c, list) and isinstance(m, list) and len(c) >= 6 and len(m) >= 6:
+        match event.payload:
+            case JointsSampled(commanded_rad=c, measured_rad=m) if len(c) >= 6 and len(m) >= 6:
                 t.append(event.t - start_t)
                 commanded.append([_float(v) for v in c[:6]])
                 measured.append([_float(v) for v in m[:6]])
-        elif event.kind == "safety" or (event.kind == "hold" and event.data.get("active")):
-            safety.append(event.t - start_t)
+            case SafetyActed() | HoldChanged(active=True):
+                safety.append(event.t - start_t)
     shape = (len(t), 6)
     return JointSeries(
         np.asarray(t, dtype=float),

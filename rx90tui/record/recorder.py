@@ -41,9 +41,17 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from rx90tui import __version__
-from rx90tui.core.events import Event
+from rx90tui.clock import Clock
+from rx90tui.core.events import (
+    Event,
+    EventBus,
+    JointsSampled,
+    LogNoted,
+    RecorderReported,
+    SampleReceived,
+)
+from rx90tui.core.state import DaemonState
 from rx90tui.record.format import (
-    RECORDER_KIND,
     encode_event,
     encode_header,
     part_path,
@@ -54,7 +62,7 @@ from rx90tui.record.settings import RecordSettings
 log = logging.getLogger("rx90tui.record")
 
 #: Kinds that arrive at up to the tracker's or the telemetry's rate: decimated on overflow.
-HIGH_RATE_KINDS = ("sample", "joints")
+HIGH_RATE_KINDS = (SampleReceived.kind, JointsSampled.kind)
 #: Kinds written (and fsync-ed) at once.
 URGENT_KINDS = frozenset({"safety", "hold"})
 #: Past half the queue's capacity, one high-rate event in this many is kept.
@@ -68,6 +76,25 @@ Opener = Callable[[Path], BinaryIO]
 def open_exclusive(path: Path) -> BinaryIO:
     """Create ``path`` for writing, unbuffered; fail if it exists (never overwrite a session)."""
     return open(path, "xb", buffering=0)  # noqa: SIM115 (the writer thread owns and closes it)
+
+
+@dataclass(frozen=True)
+class RecordingSource:
+    """What the recorder reads of the daemon (``Daemon.recording_source()`` builds it).
+
+    ``bus``: every event on it is recorded; ``clock``: the recorder's own lines and headers
+    are stamped with it; ``state``: the fields and platform addresses written in each part's
+    header (None: not written); ``header_config``: returns the configuration in force, for the
+    header; ``settings``: the ``[record]`` section; ``call_soon``: runs a function on the
+    daemon's loop from any thread (raises RuntimeError before the daemon starts).
+    """
+
+    bus: EventBus
+    clock: Clock
+    state: DaemonState | None
+    header_config: Callable[[], dict[str, Any]]
+    settings: RecordSettings
+    call_soon: Callable[..., None]
 
 
 @dataclass(frozen=True)
@@ -92,25 +119,23 @@ class RecorderStatus:
 
 
 class Recorder:
-    """Records everything published on ``daemon.bus`` to the session file ``path``.
+    """Records everything published on ``source.bus`` to the session file ``path``.
 
-    ``daemon`` needs ``bus``, ``clock``, ``config`` (with ``to_mapping()`` and ``record``) and
-    ``call_soon`` (thread-safe scheduling on its loop), as :class:`rx90tui.daemon.Daemon` has.
-    ``settings`` default to ``daemon.config.record``. ``opener`` creates each part's file
-    (default :func:`open_exclusive`); tests give one that blocks or fails.
+    ``settings`` default to ``source.settings``. ``opener`` creates each part's file (default
+    :func:`open_exclusive`); tests give one that blocks or fails.
     """
 
     def __init__(
         self,
-        daemon: Any,
+        source: RecordingSource,
         path: str | Path,
         settings: RecordSettings | None = None,
         *,
         opener: Opener | None = None,
     ) -> None:
-        self.daemon = daemon
+        self.source = source
         self.path = Path(path)
-        self.settings = settings or getattr(daemon.config, "record", None) or RecordSettings()
+        self.settings = settings or source.settings
         self._opener = opener or open_exclusive
         capacity = self.settings.queue_events
         self._capacity = capacity
@@ -153,7 +178,7 @@ class Recorder:
         except RuntimeError:
             self._loop = None
         try:
-            self._config = self.daemon.config.to_mapping()
+            self._config = self.source.header_config()
         except Exception as exc:  # the header must not stop the recording; say why it is thin
             self._config = {"error": f"configuration could not be written: {exc}"}
         existing = session_parts(self.path)
@@ -169,7 +194,7 @@ class Recorder:
             self._fail(f"cannot create {self.path}: {exc.strerror or exc}", from_writer=False)
             return
         self._closed = False
-        self._unsubscribe = self.daemon.bus.subscribe(self._on_event)
+        self._unsubscribe = self.source.bus.subscribe(self._on_event)
         self._thread = threading.Thread(target=self._run, name="rx90tui-recorder", daemon=True)
         self._thread.start()
         log.info("recording the session to %s", self.path)
@@ -214,15 +239,16 @@ class Recorder:
     def _on_event(self, event: Event) -> None:
         if self._closed:
             return
-        if event.kind in self._dropped:
+        kind = event.payload.kind
+        if kind in self._dropped:
             queued = len(self._queue)
             if queued >= self._decimate_above:
                 self._skip += 1
                 if queued >= self._capacity or self._skip % DECIMATION:
-                    self._dropped[event.kind] += 1
+                    self._dropped[kind] += 1
                     return
         self._queue.append(event)
-        if event.kind in URGENT_KINDS:
+        if kind in URGENT_KINDS:
             self._wake.set()
 
     # -- the writer thread ---------------------------------------------------------------------
@@ -235,9 +261,7 @@ class Recorder:
                 stopping = self._stopping  # read before draining: what was queued before stop()
                 self._drain()
                 if stopping:
-                    self._write_batch(
-                        [self._recorder_event(event="stopped", **self._counts())], urgent=True
-                    )
+                    self._write_batch([self._recorder_event("stopped")], urgent=True)
                     break
         except OSError as exc:
             self._fail(f"writing {part_path(self.path, self._part)} failed: {exc.strerror or exc}")
@@ -261,29 +285,28 @@ class Recorder:
         newly = dropped - self._dropped_reported
         if newly and not self._overflowing:  # once per overflow episode, not once per batch
             self._publish(
-                "log",
-                level="warning",
-                message=f"recording queue overflowed ({self._capacity} events): samples and "
-                f"telemetry are being decimated ({dropped} dropped so far)",
+                LogNoted(
+                    "warning",
+                    f"recording queue overflowed ({self._capacity} events): samples and "
+                    f"telemetry are being decimated ({dropped} dropped so far)",
+                )
             )
         self._overflowing = newly > 0
         if newly:
             self._dropped_reported = dropped
-            self._write_batch(
-                [self._recorder_event(event="overflow", newly_dropped=newly, **self._counts())],
-                True,
-            )
+            self._write_batch([self._recorder_event("overflow", newly)], True)
 
-    def _counts(self) -> dict[str, Any]:
-        return {
-            "events_written": self._events_written,
-            "dropped": dict(self._dropped),
-            "queue_events": self._capacity,
-        }
-
-    def _recorder_event(self, **data: Any) -> bytes:
-        clock = self.daemon.clock
-        return encode_event(Event(RECORDER_KIND, clock.now(), clock.wall(), "recorder", data))
+    def _recorder_event(self, what: str, newly_dropped: int | None = None) -> bytes:
+        """A ``recorder`` line about the recorder itself, with its counts so far."""
+        clock = self.source.clock
+        report = RecorderReported(
+            event=what,
+            events_written=self._events_written,
+            dropped=dict(self._dropped),
+            queue_events=self._capacity,
+            newly_dropped=newly_dropped,
+        )
+        return encode_event(Event(clock.now(), clock.wall(), "recorder", report))
 
     def _write_batch(self, lines: list[bytes], urgent: bool) -> None:
         assert self._file is not None
@@ -324,7 +347,7 @@ class Recorder:
         self._file = self._opener(path)
         self._part = part
         self._part_bytes = 0
-        clock = self.daemon.clock
+        clock = self.source.clock
         self._write(
             encode_header(
                 part=part,
@@ -342,7 +365,7 @@ class Recorder:
         At a rotation this is read from the writer thread: a snapshot taken while the loop may
         be changing a field, which the next ``param`` event in the file then states exactly.
         """
-        state = getattr(self.daemon, "state", None)
+        state = self.source.state
         if state is None:
             return {}
         try:
@@ -395,26 +418,24 @@ class Recorder:
             tmp.unlink(missing_ok=True)
             message = f"compressing {plain} failed ({exc.strerror or exc}); it is kept uncompressed"
             log.error("recorder: %s", message)
-            self._publish("log", level="error", message=message)
+            self._publish(LogNoted("error", message))
 
     # -- reporting -----------------------------------------------------------------------------
     def _fail(self, reason: str, *, from_writer: bool = True) -> None:
         self._closed = True
         self._error = reason
         log.error("recording stopped: %s (the daemon keeps running)", reason)
-        self._publish(
-            "log", level="error", message=f"recording stopped: {reason}", direct_ok=not from_writer
-        )
+        self._publish(LogNoted("error", f"recording stopped: {reason}"), direct_ok=not from_writer)
 
-    def _publish(self, kind: str, *, direct_ok: bool = False, **data: Any) -> None:
+    def _publish(self, note: LogNoted, *, direct_ok: bool = False) -> None:
         """Publish on the daemon's bus from its loop thread (the bus is not thread-safe)."""
-        bus = self.daemon.bus
+        bus = self.source.bus
 
         def publish() -> None:
-            bus.publish(kind, "recorder", **data)
+            bus.publish(note, "recorder")
 
         try:
-            self.daemon.call_soon(publish)  # thread-safe; raises if the daemon is not started
+            self.source.call_soon(publish)  # thread-safe; raises if the daemon is not started
             return
         except RuntimeError:  # not started yet, or its loop closed: the loop start() ran on
             pass
@@ -432,6 +453,7 @@ class Recorder:
 __all__ = [
     "Recorder",
     "RecorderStatus",
+    "RecordingSource",
     "open_exclusive",
     "HIGH_RATE_KINDS",
     "URGENT_KINDS",

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from rx90tui.clock import Clock, MonotonicClock
+from rx90tui.core.events import SampleReceived
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.net.broadcast import LineBroadcaster
 from rx90tui.record.format import SessionReader
@@ -72,9 +73,10 @@ def load_samples(path: str | Path, site: int | None = None) -> RecordedSamples:
     t0: float | None = None
     first_site: int | None = None
     for event in reader:
-        if event.kind != "sample":
+        sample = event.payload
+        if not isinstance(sample, SampleReceived):
             continue
-        raw, event_site = event.data.get("raw"), event.data.get("site")
+        raw, event_site = sample.raw, sample.site
         if not isinstance(raw, str) or not isinstance(event_site, int):
             continue
         if site is not None and event_site != site:

@@ -2,7 +2,9 @@
 
 - :func:`summarize` / :func:`format_summary`: duration, counts by event kind, the parameter
   timeline (initial values from the header, then every change with its source), platform
-  changes, move outcomes, rejected lines, safety events and holds, recorder overflows.
+  changes, move outcomes, rejected lines, safety events and holds, recorder overflows. A
+  stretch of repeated safety events (a hold set and cleared again and again) is one line per
+  event with its count and its first and last time (:func:`collapse_repeats`).
 - :func:`export_csv`: one row per ``joints`` or ``sample`` event — commanded and measured joint
   angles (radians, the configured joint convention, SPEC §6) and the master-site pose (metres,
   radians, the site's frame) as columns; the cells of the other kind are empty.
@@ -20,12 +22,66 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from rx90tui.core.events import Event
+from rx90tui.core.events import (
+    Event,
+    HoldChanged,
+    JointsSampled,
+    LineRejected,
+    MoveReported,
+    ParamChanged,
+    PlatformChanged,
+    RecorderReported,
+    SafetyActed,
+    SampleReceived,
+)
 from rx90tui.core.params import PARAM_NAMES
-from rx90tui.record.format import RECORDER_KIND, Problem, SessionReader
+from rx90tui.record.format import Problem, SessionReader
 
-#: Event kinds that tell of a safety decision (listed in ``session info``).
-SAFETY_KINDS = ("safety", "hold")
+#: The longest cycle of safety events collapsed as a repeat (a hold set then cleared is 2; a
+#: safety event, its hold set and cleared is 3).
+REPEAT_CYCLE_MAX = 4
+
+
+@dataclass(frozen=True)
+class Repeated:
+    """A safety line of ``session info``: ``what`` happened ``count`` times in a row (or in a
+    repeating cycle with its neighbours), first at ``first_t`` and last at ``last_t`` (seconds
+    since the recording started)."""
+
+    first_t: float
+    last_t: float
+    source: str
+    what: str
+    count: int = 1
+
+
+def collapse_repeats(entries: list[tuple[float, str, str]]) -> list[Repeated]:
+    """Collapse consecutive repeats of the same (source, description) — or of the same short
+    cycle of them, at most :data:`REPEAT_CYCLE_MAX` long — into one :class:`Repeated` each.
+
+    ``entries``: (time s, source, description) in time order. Of the cycles that repeat at a
+    position, the one covering the most entries wins (the shortest, among equals).
+    """
+    keys = [(source, what) for _, source, what in entries]
+    out: list[Repeated] = []
+    i, n = 0, len(entries)
+    while i < n:
+        period, reps = 1, 1
+        for p in range(1, REPEAT_CYCLE_MAX + 1):
+            block = keys[i : i + p]
+            if len(block) < p:
+                break
+            r = 1
+            while keys[i + r * p : i + (r + 1) * p] == block:
+                r += 1
+            if r > 1 and r * p > period * reps:
+                period, reps = p, r
+        for j in range(period):
+            first = entries[i + j]
+            last = entries[i + j + (reps - 1) * period]
+            out.append(Repeated(first[0], last[0], first[1], first[2], reps))
+        i += period * reps
+    return out
 
 
 @dataclass
@@ -75,37 +131,27 @@ def summarize(path: str | Path) -> SessionSummary:
     for event in reader:
         summary.counts[event.kind] += 1
         summary.last_t = max(summary.last_t, event.t)
-        t, d = event.t - start_t, event.data
-        if event.kind == "param":
-            summary.param_changes.append(
-                (t, event.source, str(d.get("name")), d.get("old"), d.get("new"))
-            )
-        elif event.kind == "platform":
-            summary.platform_changes.append(
-                (
-                    t,
-                    event.source,
-                    f"{d.get('number')} ({d.get('name')}) -> {d.get('host')}:{d.get('port')}",
+        t = event.t - start_t
+        match event.payload:
+            case ParamChanged(name, old, new):
+                summary.param_changes.append((t, event.source, name, old, new))
+            case PlatformChanged(number=number, name=name, host=host, port=port):
+                summary.platform_changes.append(
+                    (t, event.source, f"{number} ({name}) -> {host}:{port}")
                 )
-            )
-        elif event.kind in SAFETY_KINDS:
-            summary.safety.append((t, event.source, _describe_safety(event)))
-        elif event.kind == "move":
-            summary.moves[str(d.get("outcome"))] += 1
-        elif event.kind == "rejected":
-            summary.rejected[str(d.get("protocol"))] += 1
-        elif event.kind == RECORDER_KIND and d.get("event") == "overflow":
-            summary.dropped = max(summary.dropped, sum((d.get("dropped") or {}).values()))
+            case HoldChanged(name=name, hold_kind=kind, reason=reason, active=active):
+                what = "set" if active else "cleared"
+                summary.safety.append((t, event.source, f"hold {name} ({kind}) {what}: {reason}"))
+            case SafetyActed(name, detail):
+                summary.safety.append((t, event.source, f"safety {name}: {detail}"))
+            case MoveReported(outcome=outcome):
+                summary.moves[str(outcome)] += 1
+            case LineRejected(protocol=protocol):
+                summary.rejected[str(protocol)] += 1
+            case RecorderReported(event="overflow", dropped=dropped):
+                summary.dropped = max(summary.dropped, sum((dropped or {}).values()))
     summary.problems = reader.problems
     return summary
-
-
-def _describe_safety(event: Event) -> str:
-    d = event.data
-    if event.kind == "hold":
-        what = "set" if d.get("active") else "cleared"
-        return f"hold {d.get('name')} ({d.get('kind')}) {what}: {d.get('reason')}"
-    return f"safety {d.get('name')}: {d.get('detail')}"
 
 
 def format_summary(summary: SessionSummary) -> str:
@@ -151,13 +197,18 @@ def format_summary(summary: SessionSummary) -> str:
             "rejected lines: " + ", ".join(f"{k} {v}" for k, v in sorted(summary.rejected.items())),
         ]
     lines += ["", "safety events:"]
-    lines += [f"  {t:10.3f} s  {what}  ({source})" for t, source, what in summary.safety] or [
-        "  (none)"
-    ]
+    lines += [_safety_line(r) for r in collapse_repeats(summary.safety)] or ["  (none)"]
     if summary.problems:
         lines += ["", "damaged lines skipped:"]
         lines += [f"  {problem}" for problem in summary.problems]
     return "\n".join(lines) + "\n"
+
+
+def _safety_line(r: Repeated) -> str:
+    line = f"  {r.first_t:10.3f} s  {r.what}  ({r.source})"
+    if r.count > 1:
+        line += f"  {r.count} times, last at {r.last_t:.3f} s"
+    return line
 
 
 # -- CSV export ----------------------------------------------------------------------------------
@@ -182,19 +233,17 @@ def _number(value: Any) -> str:
 def csv_row(event: Event, start_t: float) -> list[str] | None:
     """The CSV row of a ``joints`` or ``sample`` event (None for any other kind)."""
     row = {"t_s": repr(event.t - start_t), "wall_s": repr(event.wall), "kind": event.kind}
-    d = event.data
-    if event.kind == "joints":
-        for prefix in ("commanded", "measured"):
-            q = list(d.get(prefix) or [])
-            for i in range(6):
-                row[f"{prefix}_q{i + 1}_rad"] = _number(q[i] if i < len(q) else None)
-    elif event.kind == "sample":
-        values = list(d.get("values") or [])
-        row["site"] = _number(d.get("site"))
-        for i, name in enumerate(POSE_COLUMNS[1:]):
-            row[name] = _number(values[i] if i < len(values) else None)
-    else:
-        return None
+    match event.payload:
+        case JointsSampled(commanded_rad=commanded, measured_rad=measured):
+            for prefix, q in (("commanded", commanded), ("measured", measured)):
+                for i in range(6):
+                    row[f"{prefix}_q{i + 1}_rad"] = _number(q[i] if i < len(q) else None)
+        case SampleReceived(site=site, values=values):
+            row["site"] = _number(site)
+            for i, name in enumerate(POSE_COLUMNS[1:]):
+                row[name] = _number(values[i] if i < len(values) else None)
+        case _:
+            return None
     return [row.get(column, "") for column in CSV_COLUMNS]
 
 
@@ -217,7 +266,10 @@ __all__ = [
     "CSV_COLUMNS",
     "JOINT_COLUMNS",
     "POSE_COLUMNS",
+    "REPEAT_CYCLE_MAX",
+    "Repeated",
     "SessionSummary",
+    "collapse_repeats",
     "csv_row",
     "export_csv",
     "format_summary",

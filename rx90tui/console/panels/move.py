@@ -58,15 +58,14 @@ def describe_move(report: MoveReport) -> Text:
     text.append(report.outcome, style=style)
     if report.reason:
         text.append(f" — {report.reason}")
-    detail = report.detail
-    described = detail.get("description") or detail.get("describe")
-    if described:
-        text.append(f" — {described}")
-    elif "duration_s" in detail and report.outcome in ("executed", "slowed"):
-        req = detail.get("requested_duration_s")
-        text.append(f" — {float(detail['duration_s']):.2f} s")
+    move = report.detail
+    if move.description:
+        text.append(f" — {move.description}")
+    elif move.duration_s is not None and report.outcome in ("executed", "slowed"):
+        req = move.requested_duration_s
+        text.append(f" — {move.duration_s:.2f} s")
         if report.outcome == "slowed" and req is not None:
-            text.append(f" (slowed to respect VMAX: {float(req):.2f} s requested)")
+            text.append(f" (slowed to respect VMAX: {req:.2f} s requested)")
     return text
 
 
