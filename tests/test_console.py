@@ -11,6 +11,7 @@ import math
 import os
 import signal
 import socket
+import time
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Any
@@ -466,6 +467,33 @@ async def test_recording_starts_and_stops_from_the_console(started, tmp_path: Pa
         await until(lambda: "stopped" in text_of(app, "#record-status"), what="stopped")
     assert path.stat().st_size > 0
     assert bridge.recorder.status().active is False
+
+
+async def test_a_recording_is_named_after_the_time_it_starts_not_the_console(
+    started, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 9: the default file name carried the console's start time."""
+    monkeypatch.chdir(tmp_path)  # the default file goes to the working directory
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+
+    def name_at(wall: float) -> str:
+        return time.strftime("session-%Y%m%d-%H%M%S.jsonl", time.localtime(wall))
+
+    async with app.run_test(size=NARROW) as pilot:
+        opened = name_at(time.time())
+        await pilot.press("7")
+        # the clock must have moved on to another second since the console opened
+        await until(lambda: name_at(time.time()) != opened, what="the next second")
+        before = name_at(time.time())
+        await pilot.press("r")
+        await until(lambda: "● REC" in text_of(app, "#status-line"), what="recording indicator")
+        after = name_at(time.time())
+        await pilot.press("r")
+        await until(lambda: "stopped" in text_of(app, "#record-status"), what="stopped")
+    files = sorted(p.name for p in tmp_path.glob("session-*.jsonl"))
+    assert len(files) == 1 and before <= files[0] <= after, (files, opened, before, after)
+    assert bridge.recorder.status().path == files[0]
 
 
 async def test_a_hangup_latches_a_hold_and_closes_the_session(started, tmp_path: Path) -> None:

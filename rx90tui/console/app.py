@@ -320,12 +320,7 @@ class ConsoleApp(App[int]):
                 self.bridge.stop_recording(), "stop recording", on_result=lambda _: panel.new_name()
             )
             return
-        path = panel.path
-        if not path:
-            self.notify("type a file name on the Recording panel first", severity="error")
-            self.action_show_panel("recording")
-            return
-        self.track(self.bridge.start_recording(path), "start recording")
+        self.track(self.bridge.start_recording(panel.path), "start recording")
 
     async def action_quit(self) -> None:
         def answered(yes: bool | None) -> None:

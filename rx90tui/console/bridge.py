@@ -582,16 +582,21 @@ class DaemonBridge:
         """The Move form's stop: the operator's stop (a latched hold)."""
         return self.operator_stop()
 
-    def start_recording(self, path: str) -> concurrent.futures.Future[Any]:
-        """Start recording the session to ``path`` (refused if a recording is active)."""
+    def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
+        """Start recording the session to ``path`` (refused if a recording is active); the
+        future's result is the file. Without ``path`` the file is named after the time the
+        recording starts (:func:`~rx90tui.record.recorder.default_session_name`)."""
 
         def start() -> str:
+            from rx90tui.record.recorder import default_session_name
+
             status = self._recording_status()
             if status is not None and status.active:
                 raise ValueError(f"already recording to {status.path}")
-            self._start_recorder(path)
+            file = path or default_session_name(self.daemon.clock.wall())
+            self._start_recorder(file)
             self._take_snapshot()
-            return path
+            return file
 
         return self.submit(start)
 

@@ -34,6 +34,7 @@ import logging
 import os
 import shutil
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -71,6 +72,12 @@ DECIMATION = 10
 BATCH_EVENTS = 4096
 
 Opener = Callable[[Path], BinaryIO]
+
+
+def default_session_name(wall_s: float) -> str:
+    """The file name of a recording started at ``wall_s`` (Unix time, s), local time:
+    ``session-YYYYmmdd-HHMMSS.jsonl`` (in the working directory)."""
+    return time.strftime("session-%Y%m%d-%H%M%S.jsonl", time.localtime(wall_s))
 
 
 def open_exclusive(path: Path) -> BinaryIO:
@@ -454,6 +461,7 @@ __all__ = [
     "Recorder",
     "RecorderStatus",
     "RecordingSource",
+    "default_session_name",
     "open_exclusive",
     "HIGH_RATE_KINDS",
     "URGENT_KINDS",

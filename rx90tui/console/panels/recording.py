@@ -3,8 +3,6 @@ start/stop action (``r``, from every panel)."""
 
 from __future__ import annotations
 
-import time
-
 from rich.text import Text
 from textual.app import ComposeResult
 from textual.containers import Horizontal
@@ -13,11 +11,6 @@ from textual.widgets import Button, Input, Static
 from rx90tui.console.bridge import RecordingStatus, Snapshot
 from rx90tui.console.format import human_bytes
 from rx90tui.console.panels.base import Panel
-
-
-def default_session_name() -> str:
-    """A new file name in the working directory: ``session-YYYYmmdd-HHMMSS.jsonl``."""
-    return time.strftime("session-%Y%m%d-%H%M%S.jsonl")
 
 
 def recording_text(status: RecordingStatus | None) -> Text:
@@ -51,7 +44,12 @@ class RecordingPanel(Panel):
         yield Static("", id="record-status", classes="message")
         with Horizontal(classes="row"):
             yield Static("file", classes="label")
-            yield Input(default_session_name(), compact=True, id="record-path")
+            # empty: the file is named when the recording starts, not when the console did
+            yield Input(
+                placeholder="session-YYYYmmdd-HHMMSS.jsonl (named when recording starts)",
+                compact=True,
+                id="record-path",
+            )
             yield Button("Start/stop (r)", compact=True, id="record-toggle")
         yield Static(
             "Records what came in, what was decided and what the arm did (JSON Lines); "
@@ -60,11 +58,13 @@ class RecordingPanel(Panel):
         )
 
     @property
-    def path(self) -> str:
-        return self.query_one("#record-path", Input).value.strip()
+    def path(self) -> str | None:
+        """The file name typed, or None: a name from the time the recording starts."""
+        return self.query_one("#record-path", Input).value.strip() or None
 
     def new_name(self) -> None:
-        self.query_one("#record-path", Input).value = default_session_name()
+        """After a recording: the next one is named when it starts."""
+        self.query_one("#record-path", Input).value = ""
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         if event.button.id == "record-toggle":
