@@ -99,6 +99,53 @@ def test_signal_stops_the_daemon_cleanly(demo_daemon, sig) -> None:
         pass  # the port is closed
 
 
+def test_the_daemon_log_names_each_source_once(tmp_path: Path) -> None:
+    """Issue 9: ``rx90tui.ihm: ihm: listening`` and ``site site Opto …: connected``."""
+    ports = {name: free_port() for name in ("ihm", "dreams", "opto")}
+    cfg = tmp_path / "ports.toml"
+    cfg.write_text("".join(f"[platforms.{n}]\nport = {p}\n" for n, p in ports.items()))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rx90tui", "daemon", "--demo", "--config", str(cfg)],
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    lines: list[str] = []
+
+    def read_until(pattern: str) -> None:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            if not line and proc.poll() is not None:
+                break
+            lines.append(line)
+            if re.search(pattern, line):
+                return
+        raise AssertionError(f"no line matching {pattern!r} in:\n{''.join(lines)}")
+
+    try:
+        read_until("daemon running")
+        # an IHM client connects and selects the simulated Optotrak: the site connects
+        assert rx90tui("ihm", "--config", str(cfg), "10 0 1 0 1 0 0 0 0 0 1 0").returncode == 0
+        read_until(r"Opto .*: connected")
+    finally:
+        proc.terminate()
+        proc.wait(30)
+        lines += proc.stderr.readlines()
+        proc.stderr.close()
+    text = "".join(lines)
+    assert re.search(rf"rx90tui\.ihm: listening on 127\.0\.0\.1:{ports['ihm']}$", text, re.M)
+    assert re.search(rf"rx90tui\.events: site Opto 127\.0\.0\.1:{ports['opto']}: connected", text)
+    assert re.search(r"rx90tui\.events: ihm 127\.0\.0\.1:\d+: connected", text)
+    # no line says its source twice: "rx90tui.ihm: ihm:", "site site", "ihm ihm"
+    doubled = [
+        line
+        for line in lines
+        if re.search(r"rx90tui\.(\w+): \1:", line) or re.search(r"\b([A-Za-z]+) \1\b", line)
+    ]
+    assert not doubled, doubled
+
+
 def test_ihm_client_reports_a_daemon_that_is_not_there() -> None:
     out = rx90tui("ihm", "--port", str(free_port()), "1000")
     assert out.returncode == 2 and "cannot connect" in out.stderr

@@ -70,7 +70,8 @@ class Listener:
         server = await asyncio.start_server(self._accept, host, port, limit=1 << 16)
         old, self._server = self._server, server
         self.address = (host, port)
-        self.log.info("%s: listening on %s:%s", self.role, host, self.port)
+        # the logger is named after the role (rx90tui.ihm): the message does not repeat it
+        self.log.info("listening on %s:%s", host, self.port)
         if old is not None:
             old.close()  # existing connections stay open (SPEC §2.2)
 
@@ -79,14 +80,12 @@ class Listener:
         host = peer.rsplit(":", 1)[0]
         if not self._allowed(host):
             self.refused += 1
-            self.log.warning("%s: refused %s (not in the allow-list)", self.role, peer)
+            self.log.warning("refused %s (not in the allow-list)", peer)
             writer.close()
             return
         if len(self._tasks) >= self.max_clients:
             self.refused += 1
-            self.log.warning(
-                "%s: refused %s (limit of %d clients)", self.role, peer, self.max_clients
-            )
+            self.log.warning("refused %s (limit of %d clients)", peer, self.max_clients)
             writer.close()
             return
         task = asyncio.current_task()
