@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import csv
 import struct
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 import zlib
 
@@ -17,7 +19,7 @@ from rx90tui.record import cli as record_cli
 from rx90tui.record.format import read_session
 from rx90tui.record.plot import MEASURED_COLOR, nice_ticks, plot_session
 from rx90tui.record.recorder import Recorder, RecordingSource
-from rx90tui.record.session import CSV_COLUMNS, format_summary, summarize
+from rx90tui.record.session import CSV_COLUMNS, collapse_repeats, format_summary, summarize
 
 
 class ManualClock:
@@ -209,3 +211,58 @@ def test_plot_ticks_are_round_and_cover_the_range():
     assert nice_ticks(0.0, 3.0, 6) == [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
     # ticks are multiples of the step, inside the range
     assert nice_ticks(-57.3, 12.0, 4) == [-40.0, -20.0, 0.0]
+
+
+def test_info_collapses_a_stretch_of_repeated_holds_into_one_line_each(tmp_path):
+    """Issue 9: 24 s of a watchdog flapping printed 3,400 lines; now one line per event of
+    the repeating cycle, with its count and its first and last time."""
+    daemon = ScriptedDaemon()
+    path = tmp_path / "flapping.jsonl"
+    recorder = Recorder(daemon.recording_source(), path)
+    recorder.start()
+    state, bus, clock = daemon.state, daemon.bus, daemon.clock
+    clock.t = 101.0
+    bus.publish(SafetyActed("jump", "sample jumped 0.2 m"), "teleop")  # before the stretch
+    for i in range(1200):  # 24 s: every 20 ms the watchdog trips and clears again
+        clock.t = 102.0 + i * 0.02
+        bus.publish(SafetyActed("watchdog", "no sample for 120 ms"), "teleop")
+        state.add_hold("watchdog", "transient", "no sample for 120 ms", "teleop")
+        clock.t += 0.01
+        state.clear_hold("watchdog", "teleop")
+    clock.t = 127.0
+    state.add_hold("operator_stop", "latched", "stop requested from console", "console")
+    recorder.stop()
+
+    result = subprocess.run(
+        [sys.executable, "-m", "rx90tui", "session", "info", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stderr
+    safety = result.stdout.split("safety events:\n", 1)[1].splitlines()
+    assert safety == [
+        "       1.000 s  safety jump: sample jumped 0.2 m  (teleop)",
+        "       2.000 s  safety watchdog: no sample for 120 ms  (teleop)  1200 times, last at 25.980 s",
+        "       2.000 s  hold watchdog (transient) set: no sample for 120 ms  (teleop)  1200 times, last at 25.980 s",
+        "       2.010 s  hold watchdog (transient) cleared: no sample for 120 ms  (teleop)  1200 times, last at 25.990 s",
+        "      27.000 s  hold operator_stop (latched) set: stop requested from console  (console)",
+    ]  # fmt: skip
+    assert len(result.stdout.splitlines()) < 60
+    assert "  hold        2401\n" in result.stdout  # every event is still counted
+
+
+def test_repeats_collapse_only_when_they_follow_each_other():
+    entries = [
+        (0.0, "teleop", "a"),
+        (1.0, "teleop", "a"),
+        (2.0, "teleop", "b"),
+        (3.0, "teleop", "a"),
+    ]
+    assert [(r.what, r.count, r.first_t, r.last_t) for r in collapse_repeats(entries)] == [
+        ("a", 2, 0.0, 1.0),
+        ("b", 1, 2.0, 2.0),
+        ("a", 1, 3.0, 3.0),
+    ]
+    other_source = [(0.0, "teleop", "a"), (1.0, "console", "a")]
+    assert [r.count for r in collapse_repeats(other_source)] == [1, 1]
