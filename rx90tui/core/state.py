@@ -13,7 +13,16 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
-from rx90tui.core.events import EventBus
+from rx90tui.core.events import (
+    ConnectionChanged,
+    EventBus,
+    HoldChanged,
+    LineRejected,
+    ParamChanged,
+    PlatformChanged,
+    StateChanged,
+    TeleopStatusChanged,
+)
 from rx90tui.core.holds import Hold, HoldKind, Holds
 from rx90tui.core.params import (
     DEFAULT_PARAMS,
@@ -93,7 +102,7 @@ class DaemonState:
             if old != value:
                 self.fields[name] = value
                 changed[name] = value
-                self.bus.publish("param", source, name=name, old=old, new=value)
+                self.bus.publish(ParamChanged(name, old, value), source)
         return changed
 
     def set_state(self, name: str, value: int, source: str = "daemon") -> None:
@@ -104,7 +113,7 @@ class DaemonState:
         old = self.fields[name]
         if old != value:
             self.fields[name] = value
-            self.bus.publish("state", source, name=name, old=old, new=value)
+            self.bus.publish(StateChanged(name, old, value), source)
 
     # -- platforms -----------------------------------------------------------------------
     def set_platform(
@@ -125,14 +134,7 @@ class DaemonState:
             return False
         entry = self.platforms.set_address(number, host, port)
         self.bus.publish(
-            "platform",
-            source,
-            number=number,
-            name=entry.name,
-            host=host,
-            port=port,
-            old_host=old.host,
-            old_port=old.port,
+            PlatformChanged(number, entry.name, host, port, old.host, old.port), source
         )
         return True
 
@@ -143,15 +145,13 @@ class DaemonState:
     def add_hold(self, name: str, kind: HoldKind, reason: str, source: str = "daemon") -> None:
         hold = Hold(name, kind, reason, source, self.bus.clock.now())
         if self.holds.add(hold):
-            self.bus.publish("hold", source, name=name, kind=kind, reason=reason, active=True)
+            self.bus.publish(HoldChanged(name, kind, reason, active=True), source)
 
     def clear_hold(self, name: str, source: str = "daemon") -> bool:
         hold = self.holds.remove(name)
         if hold is None:
             return False
-        self.bus.publish(
-            "hold", source, name=name, kind=hold.kind, reason=hold.reason, active=False
-        )
+        self.bus.publish(HoldChanged(name, hold.kind, hold.reason, active=False), source)
         return True
 
     def clear_latched(self, source: str) -> list[str]:
@@ -170,24 +170,20 @@ class DaemonState:
         new = TeleopStatus(status, detail)
         if new != self.teleop:
             self.teleop = new
-            self.bus.publish("teleop", source, status=status, detail=detail)
+            self.bus.publish(TeleopStatusChanged(status, detail), source)
 
     def add_client(self, role: str, peer: str) -> int:
         self._client_ids += 1
         self.clients[self._client_ids] = ClientInfo(role, peer, self.bus.clock.now())
-        self.bus.publish("connection", f"{role} {peer}", role=role, peer=peer, up=True, detail="")
+        self.bus.publish(ConnectionChanged(role, peer, up=True), f"{role} {peer}")
         return self._client_ids
 
     def remove_client(self, client_id: int, detail: str = "") -> None:
         info = self.clients.pop(client_id, None)
         if info is not None:
             self.bus.publish(
-                "connection",
+                ConnectionChanged(info.role, info.peer, up=False, detail=detail),
                 f"{info.role} {info.peer}",
-                role=info.role,
-                peer=info.peer,
-                up=False,
-                detail=detail,
             )
 
     def clients_of(self, role: str) -> list[ClientInfo]:
@@ -198,7 +194,7 @@ class DaemonState:
         self.rejected[protocol] += 1
         if isinstance(raw, bytes):
             raw = raw[:200].decode("ascii", "backslashreplace")
-        self.bus.publish("rejected", source, protocol=protocol, reason=reason, raw=raw[:200])
+        self.bus.publish(LineRejected(protocol, reason, raw[:200]), source)
 
 
 def changed_since_previous(
