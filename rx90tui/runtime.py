@@ -93,7 +93,7 @@ class Session:
         current = self.recorder
         if current is not None and current.status().active:
             raise ValueError(f"already recording to {current.path}")
-        recorder = Recorder(self.daemon, path)
+        recorder = Recorder(self.daemon.recording_source(), path)
         recorder.start()
         self.recorder = recorder
         log.info("recording to %s", path)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import csv
 import struct
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 import zlib
 
@@ -12,12 +14,12 @@ import pytest
 
 from rx90tui.commands import session as record_cli
 from rx90tui.config import parse_config
-from rx90tui.core.events import EventBus
+from rx90tui.core.events import EventBus, JointsSampled, MoveReported, SafetyActed, SampleReceived
 from rx90tui.core.state import DaemonState
 from rx90tui.record.format import read_session
 from rx90tui.record.plot import MEASURED_COLOR, nice_ticks, plot_session
-from rx90tui.record.recorder import Recorder
-from rx90tui.record.session import CSV_COLUMNS, format_summary, summarize
+from rx90tui.record.recorder import Recorder, RecordingSource
+from rx90tui.record.session import CSV_COLUMNS, collapse_repeats, format_summary, summarize
 
 
 class ManualClock:
@@ -43,37 +45,42 @@ class ScriptedDaemon:
     def call_soon(self, fn, *args) -> None:
         raise RuntimeError("daemon not started")
 
+    def recording_source(self) -> RecordingSource:
+        return RecordingSource(
+            self.bus,
+            self.clock,
+            self.state,
+            self.config.to_mapping,
+            self.config.record,
+            self.call_soon,
+        )
+
 
 @pytest.fixture
 def session_path(tmp_path):
     """A 3-second session: samples at 100 Hz, telemetry at 50 Hz, changes, a hold, a move."""
     daemon = ScriptedDaemon()
     path = tmp_path / "demo.jsonl"
-    recorder = Recorder(daemon, path)
+    recorder = Recorder(daemon.recording_source(), path)
     recorder.start()
     bus, clock = daemon.bus, daemon.clock
     for i in range(300):
         clock.t = 100.0 + i * 0.01
         x = 0.001 * i
-        bus.publish(
-            "sample",
-            "site 0",
-            site=0,
-            raw=f"{x!r} 0 0 0 0 0 0",
-            values=(clock.t, x, 0.0, 0.0, 0.0, 0.0, 0.0),
-        )
+        values = (clock.t, x, 0.0, 0.0, 0.0, 0.0, 0.0)
+        bus.publish(SampleReceived(0, f"{x!r} 0 0 0 0 0 0", values), "site 0")
         if i % 2 == 0:
-            q = [0.0, -1.0 + x, 2.0, 0.0, 1.0, -x]
-            bus.publish("joints", "arm", commanded=[v + 0.01 for v in q], measured=q)
+            q = (0.0, -1.0 + x, 2.0, 0.0, 1.0, -x)
+            bus.publish(JointsSampled(clock.t, tuple(v + 0.01 for v in q), q), "arm")
         if i == 50:
             daemon.state.set_params({"CoefDem": 0.5}, "ihm 127.0.0.1:4000")
         if i == 120:
             daemon.state.set_params({"Susp": 1}, "console")
             daemon.state.add_hold("watchdog", "transient", "no sample for 120 ms")
-            bus.publish("safety", "teleop", name="watchdog", detail="no sample for 120 ms")
+            bus.publish(SafetyActed("watchdog", "no sample for 120 ms"), "teleop")
         if i == 200:
             daemon.state.clear_hold("watchdog")
-            bus.publish("move", "console", outcome="rejected", order={}, reason="SiteM is 0")
+            bus.publish(MoveReported("rejected", reason="SiteM is 0"), "console")
             daemon.state.reject("p3", "ihm 127.0.0.1:4000", "unknown first token", "42 1 2")
     clock.t = 103.0
     recorder.stop()
@@ -120,20 +127,20 @@ def test_the_csv_export_has_one_row_per_joints_or_sample_event_with_the_recorded
         rows = list(csv.DictReader(f))
     assert list(rows[0].keys()) == CSV_COLUMNS
     session = read_session(session_path)
-    recorded = [e for e in session.events if e.kind in ("joints", "sample")]
+    recorded = [e for e in session.events if isinstance(e.payload, JointsSampled | SampleReceived)]
     assert len(rows) == len(recorded) == 450
     start = session.header["t"]
     for row, event in zip(rows, recorded, strict=True):
         assert row["kind"] == event.kind
         assert float(row["t_s"]) == event.t - start and float(row["wall_s"]) == event.wall
-        if event.kind == "joints":
+        if isinstance(event.payload, JointsSampled):
             for i in range(6):
-                assert float(row[f"commanded_q{i + 1}_rad"]) == event.data["commanded"][i]
-                assert float(row[f"measured_q{i + 1}_rad"]) == event.data["measured"][i]
+                assert float(row[f"commanded_q{i + 1}_rad"]) == event.payload.commanded_rad[i]
+                assert float(row[f"measured_q{i + 1}_rad"]) == event.payload.measured_rad[i]
             assert row["x_m"] == "" and row["site"] == ""
         else:
             names = ["site_time_s", "x_m", "y_m", "z_m", "phi_rad", "theta_rad", "psi_rad"]
-            assert [float(row[n]) for n in names] == event.data["values"]
+            assert tuple(float(row[n]) for n in names) == event.payload.values
             assert row["site"] == "0" and row["measured_q1_rad"] == ""
 
 
@@ -204,3 +211,58 @@ def test_plot_ticks_are_round_and_cover_the_range():
     assert nice_ticks(0.0, 3.0, 6) == [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
     # ticks are multiples of the step, inside the range
     assert nice_ticks(-57.3, 12.0, 4) == [-40.0, -20.0, 0.0]
+
+
+def test_info_collapses_a_stretch_of_repeated_holds_into_one_line_each(tmp_path):
+    """Issue 9: 24 s of a watchdog flapping printed 3,400 lines; now one line per event of
+    the repeating cycle, with its count and its first and last time."""
+    daemon = ScriptedDaemon()
+    path = tmp_path / "flapping.jsonl"
+    recorder = Recorder(daemon.recording_source(), path)
+    recorder.start()
+    state, bus, clock = daemon.state, daemon.bus, daemon.clock
+    clock.t = 101.0
+    bus.publish(SafetyActed("jump", "sample jumped 0.2 m"), "teleop")  # before the stretch
+    for i in range(1200):  # 24 s: every 20 ms the watchdog trips and clears again
+        clock.t = 102.0 + i * 0.02
+        bus.publish(SafetyActed("watchdog", "no sample for 120 ms"), "teleop")
+        state.add_hold("watchdog", "transient", "no sample for 120 ms", "teleop")
+        clock.t += 0.01
+        state.clear_hold("watchdog", "teleop")
+    clock.t = 127.0
+    state.add_hold("operator_stop", "latched", "stop requested from console", "console")
+    recorder.stop()
+
+    result = subprocess.run(
+        [sys.executable, "-m", "rx90tui", "session", "info", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stderr
+    safety = result.stdout.split("safety events:\n", 1)[1].splitlines()
+    assert safety == [
+        "       1.000 s  safety jump: sample jumped 0.2 m  (teleop)",
+        "       2.000 s  safety watchdog: no sample for 120 ms  (teleop)  1200 times, last at 25.980 s",
+        "       2.000 s  hold watchdog (transient) set: no sample for 120 ms  (teleop)  1200 times, last at 25.980 s",
+        "       2.010 s  hold watchdog (transient) cleared: no sample for 120 ms  (teleop)  1200 times, last at 25.990 s",
+        "      27.000 s  hold operator_stop (latched) set: stop requested from console  (console)",
+    ]  # fmt: skip
+    assert len(result.stdout.splitlines()) < 60
+    assert "  hold        2401\n" in result.stdout  # every event is still counted
+
+
+def test_repeats_collapse_only_when_they_follow_each_other():
+    entries = [
+        (0.0, "teleop", "a"),
+        (1.0, "teleop", "a"),
+        (2.0, "teleop", "b"),
+        (3.0, "teleop", "a"),
+    ]
+    assert [(r.what, r.count, r.first_t, r.last_t) for r in collapse_repeats(entries)] == [
+        ("a", 2, 0.0, 1.0),
+        ("b", 1, 2.0, 2.0),
+        ("a", 1, 3.0, 3.0),
+    ]
+    other_source = [(0.0, "teleop", "a"), (1.0, "console", "a")]
+    assert [r.count for r in collapse_repeats(other_source)] == [1, 1]

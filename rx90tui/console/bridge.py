@@ -30,7 +30,19 @@ from typing import Any
 
 from rx90tui.arm.robot import JointState
 from rx90tui.config import Config
-from rx90tui.core.events import Event
+from rx90tui.core.events import (
+    ConnectionChanged,
+    Event,
+    HoldChanged,
+    JointsSampled,
+    LineRejected,
+    MoveReported,
+    ParamChanged,
+    PlatformChanged,
+    SafetyActed,
+    StateChanged,
+    TeleopStatusChanged,
+)
 from rx90tui.core.holds import Hold
 from rx90tui.core.params import FLAG_NAMES, PARAM_NAMES, validate_param
 from rx90tui.core.platforms import MAX_HOST_CHARS, TABLE_SIZE, Platform
@@ -38,7 +50,7 @@ from rx90tui.core.state import ClientInfo, TeleopStatus
 from rx90tui.daemon import Daemon
 from rx90tui.demo import demo_config
 from rx90tui.protocols.p3_ihm import MoveOrder
-from rx90tui.record.recorder import Recorder
+from rx90tui.record.recorder import Recorder, default_session_name
 from rx90tui.runtime import Session
 from rx90tui.sim.site_sim import SiteSimulator
 
@@ -58,6 +70,21 @@ JOINT_HISTORY_S = 20.0
 
 LOG_LINES_KEPT = 2000
 
+#: The events after which the snapshot is taken again.
+CHANGE_KINDS = frozenset(
+    {
+        ParamChanged,
+        StateChanged,
+        PlatformChanged,
+        HoldChanged,
+        TeleopStatusChanged,
+        LineRejected,
+        ConnectionChanged,
+        MoveReported,
+        SafetyActed,
+    }
+)
+
 
 class BridgeError(RuntimeError):
     """The daemon could not start, or did not answer in time."""
@@ -73,13 +100,14 @@ class Change:
 
 @dataclass(frozen=True)
 class MoveReport:
-    """The last move event: its outcome (executed/slowed/rejected/preempted/finished) and why."""
+    """The last move event: its outcome (executed/slowed/rejected/preempted/finished), why,
+    and the whole event (``detail``: the order, the plan)."""
 
     outcome: str
     source: str
     wall: float
     reason: str
-    detail: dict[str, Any]
+    detail: MoveReported
 
 
 @dataclass(frozen=True)
@@ -355,38 +383,23 @@ class DaemonBridge:
     # -- daemon-thread side: subscribers and snapshots --------------------------------------
     def _subscribe(self, daemon: Daemon) -> None:
         bus = daemon.bus
-        self._unsubscribe.append(
-            bus.subscribe(
-                self._on_change,
-                {
-                    "param",
-                    "state",
-                    "platform",
-                    "hold",
-                    "teleop",
-                    "rejected",
-                    "connection",
-                    "move",
-                    "safety",
-                },
-            )
-        )
-        self._unsubscribe.append(bus.subscribe(self._on_joints, {"joints"}))
+        self._unsubscribe.append(bus.subscribe(self._on_change, CHANGE_KINDS))
+        self._unsubscribe.append(bus.subscribe(self._on_joints, {JointsSampled}))
         self._unsubscribe.append(daemon.motion.subscribe(self._after_cycle))
 
     def _on_change(self, event: Event) -> None:
         self._version += 1
-        if event.kind == "param":
-            self._last_change[event.data["name"]] = Change(event.source, event.wall)
-        elif event.kind == "move":
-            d = event.data
-            self._last_move = MoveReport(
-                outcome=str(d.get("outcome", "")),
-                source=event.source,
-                wall=event.wall,
-                reason=str(d.get("reason") or ""),
-                detail={k: v for k, v in d.items() if k not in ("outcome", "reason")},
-            )
+        match event.payload:
+            case ParamChanged(name=name):
+                self._last_change[name] = Change(event.source, event.wall)
+            case MoveReported() as move:
+                self._last_move = MoveReport(
+                    outcome=move.outcome,
+                    source=event.source,
+                    wall=event.wall,
+                    reason=move.reason or "",
+                    detail=move,
+                )
         if not self._snapshot_pending and self._loop is not None:
             # Coalesce: one snapshot after the current burst of events (a ``10`` line changes
             # up to eleven parameters), taken once they are all applied.
@@ -394,8 +407,9 @@ class DaemonBridge:
             self._loop.call_soon(self._take_snapshot)
 
     def _on_joints(self, event: Event) -> None:
-        d = event.data
-        reading = JointReading(float(d["t"]), tuple(d["measured"]), tuple(d["commanded"]))
+        joints = event.payload
+        assert isinstance(joints, JointsSampled)  # subscribed to these only
+        reading = JointReading(joints.tick_t_s, joints.measured_rad, joints.commanded_rad)
         with self._joints_lock:
             self._joints.append(reading)
             while self._joints and reading.t - self._joints[0].t > JOINT_HISTORY_S:
@@ -561,13 +575,16 @@ class DaemonBridge:
         """The Move form's stop: the operator's stop (a latched hold)."""
         return self.operator_stop()
 
-    def start_recording(self, path: str) -> concurrent.futures.Future[Any]:
-        """Start recording the session to ``path`` (refused if a recording is active)."""
+    def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
+        """Start recording the session to ``path`` (refused if a recording is active); the
+        future's result is the file. Without ``path`` the file is named after the time the
+        recording starts (:func:`~rx90tui.record.recorder.default_session_name`)."""
 
         def start() -> str:
-            self._session().start_recording(path)
+            file = path or default_session_name(self._session().daemon.clock.wall())
+            self._session().start_recording(file)
             self._take_snapshot()
-            return path
+            return file
 
         return self.submit(start)
 
