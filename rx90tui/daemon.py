@@ -39,7 +39,7 @@ from rx90tui.net.server import Listener
 from rx90tui.net.site_client import SiteClient
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.protocols.p2_telemetry import format_telemetry
-from rx90tui.protocols.p3_ihm import MoveOrder
+from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 from rx90tui.teleop.pipeline import Teleoperation
 from rx90tui.teleop.stack import PoseStack
 
@@ -492,7 +492,7 @@ class Daemon:
             return
         cartesian = self.state["ArtCart"] == 1
         try:
-            if order.kind == 0:
+            if order.kind == MOVE_JOINTS:
                 outcome = self.motion.start_move(
                     q_target=np.asarray(order.values, dtype=float),
                     duration_s=order.duration_s,

@@ -112,6 +112,14 @@ def test_a_null_line_holds_for_the_requested_time() -> None:
     np.testing.assert_array_equal(plan.at(0.3)[0], Q0)
 
 
+def test_a_line_beyond_ruckigs_duration_limit_is_refused_with_its_code() -> None:
+    with pytest.raises(MoveRejected) as err:
+        _plan(_shifted([0.0, 0.05, 0.0]), tps=10_000.0)
+    assert err.value.reason.startswith(
+        "the planner could not time this straight line (Ruckig error -101: trajectory duration"
+    )
+
+
 @pytest.mark.parametrize(
     ("offset_m", "needle"),
     [

@@ -191,6 +191,7 @@ joint_min_deg = [-150, -200, -50, -200, -100, -200]
 vmax_deg_s = [100, 100, 100, 100, 100, 100]
 tool_xyz_m = [0, 0, 0.12]
 control_period_s = 0.002
+max_move_duration_s = 30
 """
     table = tomllib.loads(text)["arm"]
     s = ArmSettings.from_mapping(table, source="cell.toml")
@@ -198,6 +199,7 @@ control_period_s = 0.002
     assert s.vmax_rad_s == pytest.approx(np.radians([100.0] * 6))
     assert s.tool_xyz_m == (0.0, 0.0, 0.12)
     assert s.control_period_s == 0.002
+    assert s.max_move_duration_s == 30.0
     assert ArmSettings.from_mapping(s.to_mapping()) == s
 
 
@@ -226,6 +228,9 @@ def test_settings_relative_urdf_path_is_relative_to_the_config_file(tmp_path: pa
         ({"wrist_singular_deg": -1}, "arm.wrist_singular_deg", "[0, 90)"),
         ({"urdf_path": "missing.urdf"}, "arm.urdf_path", "no such file"),
         ({"tool_rpy_rad": [0, 0]}, "arm.tool_rpy_rad", "list of 3"),
+        ({"max_move_duration_s": 0}, "arm.max_move_duration_s", "(0, 7600]"),
+        ({"max_move_duration_s": 8000}, "arm.max_move_duration_s", "planner's limit"),
+        ({"max_move_duration_s": "2 min"}, "arm.max_move_duration_s", "number"),
     ],
 )
 def test_settings_reject_bad_values_naming_key_and_file(

@@ -51,12 +51,12 @@ class Watch:
 
 
 @contextlib.asynccontextmanager
-async def running(lag_s: float = 0.0, connect: bool = True):
+async def running(lag_s: float = 0.0, connect: bool = True, arm_settings: ArmSettings = SETTINGS):
     clock = SimulatedClock()
-    arm = SimulatedArm(SETTINGS, clock, lag_s=lag_s)
+    arm = SimulatedArm(arm_settings, clock, lag_s=lag_s)
     if connect:
         await arm.connect()
-    controller = MotionController(SETTINGS, MODEL, arm, clock)
+    controller = MotionController(arm_settings, MODEL, arm, clock)
     watch = Watch()
     controller.subscribe(watch)
     task = asyncio.create_task(controller.run())
@@ -182,6 +182,26 @@ async def test_a_bad_move_order_is_rejected_whole_and_the_running_move_goes_on(o
         assert ctrl.mode == Mode.MOVE and ctrl.current_move is running_move
         assert await clock.run_until(lambda: ctrl.mode == Mode.HOLD, 1.0, 0.05)
         np.testing.assert_allclose(arm.measured().q, target, atol=1e-6)
+
+
+async def test_a_move_order_longer_than_the_maximum_duration_is_refused_whole() -> None:
+    async with running(arm_settings=ArmSettings(max_move_duration_s=1.0)) as (clock, _, ctrl, _):
+        target = _joints_deg(40, -50, 120, 0, 60, 0)
+        running_move = ctrl.start_move(q_target=target, duration_s=1.0, cartesian=False)
+        with pytest.raises(MoveRejected) as err:
+            ctrl.start_move(q_target=target, duration_s=1.5, cartesian=False)
+        assert err.value.reason == "tps 1.5 s is longer than arm.max_move_duration_s = 1 s"
+        # asked for 0.5 s, but 120° of J1 needs longer than the maximum within the limits
+        far = _joints_deg(120, -60, 135, 0, 60, 0)
+        for cartesian in (False, True):
+            with pytest.raises(MoveRejected) as err:
+                ctrl.start_move(q_target=far, duration_s=0.5, cartesian=cartesian)
+            assert "s within the joint limits, longer than arm.max_move_duration_s = 1 s" in (
+                err.value.reason
+            )
+        assert ctrl.mode == Mode.MOVE and ctrl.current_move is running_move
+        assert await clock.run_until(lambda: ctrl.mode == Mode.HOLD, 1.1, 0.05)
+        np.testing.assert_allclose(ctrl.commanded.q, target, atol=1e-6)
 
 
 async def test_stop_decelerates_within_limits_and_holds() -> None:

@@ -8,7 +8,7 @@ import numpy as np
 
 from rx90tui.arm.model import Pose
 from rx90tui.protocols.p2_telemetry import parse_telemetry
-from rx90tui.protocols.p3_ihm import MoveOrder, format_ihm_line
+from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder, format_ihm_line
 from tests.conftest import LineClient, wait_for
 
 TARGET = "10000 1 0.5 0.1 0.4 3.1416 0 0 2"  # the issue's acceptance order: tool down, in front
@@ -16,7 +16,7 @@ TARGET = "10000 1 0.5 0.1 0.4 3.1416 0 0 2"  # the issue's acceptance order: too
 
 def joint_order(q_rad, duration_s: float) -> str:
     """A legacy joint move order, formatted by the project's own P3 codec."""
-    return format_ihm_line(MoveOrder(0, tuple(float(v) for v in q_rad), duration_s))
+    return format_ihm_line(MoveOrder(MOVE_JOINTS, tuple(float(v) for v in q_rad), duration_s))
 
 
 async def connected(d) -> tuple[LineClient, np.ndarray]:
@@ -177,4 +177,30 @@ async def test_robot_off_while_moving_brakes_within_the_limits_then_lets_go(daem
     _, last_measured = after[-1]
     assert np.allclose(last_measured.v, 0.0, atol=1e-9)
     assert np.allclose(d.motion.measured.q, d.motion.commanded.q, atol=1e-9)
+    await ihm.close()
+
+
+async def test_orders_with_extreme_durations_are_refused_with_the_reason(daemon_factory) -> None:
+    """Issue 9 item 2: `tps` 10000 leaked Ruckig's -101; `tps` 1000 moved for 16 minutes."""
+    d = await daemon_factory(params={"SiteM": 3, "RobotRX90": 1})
+    moves = await _moves(d)
+    ihm, q = await connected(d)
+    await ihm.send("10000 0 0.5 -1.0 2.3 0 1 0 10000")
+    await ihm.send("10000 0 0.5 -1.0 2.3 0 1 0 1000")
+    await ihm.send("10000 1 0.5 0.1 0.4 3.1416 0 0 1000")
+    await wait_for(lambda: len(moves) >= 3, what="three move outcomes")
+    assert [e.data["outcome"] for e in moves] == ["rejected"] * 3
+    assert [e.data["reason"] for e in moves] == [
+        "tps 10000 s is longer than arm.max_move_duration_s = 120 s",
+        "tps 1000 s is longer than arm.max_move_duration_s = 120 s",
+        "tps 1000 s is longer than arm.max_move_duration_s = 120 s",
+    ]
+    assert d.state.rejected["ihm"] == 0  # well-formed lines: refused orders, not bad lines
+    # the arm did not move, and a sensible order still runs
+    assert d.motion.mode.value == "hold" and d.motion.current_move is None
+    np.testing.assert_array_equal(d.motion.commanded.q, q)
+    await ihm.send("10000 0 0.5 -1.0 2.3 0 1 0 100")
+    await wait_for(lambda: len(moves) == 4)
+    assert moves[-1].data["outcome"] == "executed"
+    assert moves[-1].data["duration_s"] == 100.0
     await ihm.close()

@@ -13,11 +13,17 @@ from hypothesis import strategies as st
 
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import (
+    RUCKIG_ERRORS,
+    RUCKIG_MAX_DURATION_S,
     JointLimits,
     MoveRejected,
     OnlineGenerator,
+    PlannerFailure,
+    _call_ruckig,
+    _with_jerk_nudges,
     braking_distance,
     clamp_target_for_braking,
+    describe_ruckig_failure,
     plan_joint_move,
     plan_stop,
     quintic_min_duration,
@@ -332,3 +338,76 @@ def test_a_reversal_from_speed_that_would_overshoot_a_range_is_refused() -> None
     with pytest.raises(MoveRejected) as err:
         plan_joint_move(q0, v0, ZERO, target, 1.0, LIMITS)
     assert "J6" in err.value.reason and "overshoot" in err.value.reason
+
+
+# --- planner failures: every one a clear reason --------------------------------------------
+
+
+@pytest.mark.parametrize("code", sorted(RUCKIG_ERRORS))
+def test_every_ruckig_error_code_is_described_with_its_number_and_meaning(code: int) -> None:
+    text = describe_ruckig_failure(code)
+    assert text == f"Ruckig error {code}: {RUCKIG_ERRORS[code]}"
+
+
+def test_every_error_of_the_binding_enum_has_a_description() -> None:
+    codes = {int(r.value) for r in ruckig.Result} - {0, 1}
+    assert codes <= set(RUCKIG_ERRORS)
+
+
+def _raises(error: Exception):
+    def attempt() -> ruckig.Result:
+        raise error
+
+    return attempt
+
+
+@pytest.mark.parametrize(
+    ("attempt", "code", "fragment"),
+    [
+        # the binding's enum lacks -101 and -104: converting them raises ValueError
+        (_raises(ValueError("-101 is not a valid Result.")), -101, "numerical limit of 7600 s"),
+        (_raises(ValueError("-104 is not a valid Result.")), -104, "zero limits"),
+        (_raises(ValueError("-7 is not a valid Result.")), -7, "does not know"),
+        (lambda: ruckig.Result.ErrorExecutionTimeCalculation, -110, "execution time"),
+        (lambda: ruckig.Result.ErrorInvalidInput, -100, "invalid input"),
+        (_raises(ruckig.RuckigError("error in step 1")), None, "error in step 1"),
+        (_raises(RuntimeError("std::bad_alloc")), None, "bad_alloc"),
+        (_raises(ValueError("something else")), None, "something else"),
+    ],
+)
+def test_every_way_ruckig_fails_becomes_a_planner_failure(attempt, code, fragment) -> None:
+    with pytest.raises(PlannerFailure) as caught:
+        _call_ruckig(attempt)
+    assert caught.value.code == code
+    assert fragment in str(caught.value)
+    if code is not None:
+        assert f"Ruckig error {code}" in str(caught.value)
+
+
+def test_jerk_nudges_give_up_at_once_on_a_too_long_trajectory() -> None:
+    calls = []
+
+    def attempt() -> ruckig.Result:
+        calls.append(1)
+        raise ValueError("-101 is not a valid Result.")
+
+    inp = ruckig.InputParameter(6)
+    inp.max_jerk = LIMITS.jmax.tolist()
+    with pytest.raises(PlannerFailure) as caught:
+        _with_jerk_nudges(inp, attempt)
+    assert caught.value.code == -101 and len(calls) == 1
+    assert list(inp.max_jerk) == LIMITS.jmax.tolist()  # restored
+
+
+def test_a_move_beyond_ruckigs_duration_limit_is_refused_with_its_code() -> None:
+    # The order, `10000 0 0.5 -1.0 2.3 0 1 0 10000`, straight to the planner.
+    q0 = SETTINGS.start_pose_rad
+    target = np.array([0.5, -1.0, 2.3, 0.0, 1.0, 0.0])
+    with pytest.raises(MoveRejected) as caught:
+        plan_joint_move(q0, ZERO, ZERO, target, 10_000.0, LIMITS)
+    assert caught.value.reason == (
+        "the planner could not time this joint move (Ruckig error -101: trajectory duration "
+        f"beyond the planner's numerical limit of {RUCKIG_MAX_DURATION_S:g} s)"
+    )
+    # just below the limit it plans
+    assert plan_joint_move(q0, ZERO, ZERO, target, 7_000.0, LIMITS).duration == 7_000.0

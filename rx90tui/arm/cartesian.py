@@ -34,6 +34,7 @@ from rx90tui.arm.rotations import rotation_angle_between
 from rx90tui.arm.trajectory import (
     JointLimits,
     MoveRejected,
+    PlannerFailure,
     _as_vector,
     _check_in_range,
     _with_jerk_nudges,
@@ -413,7 +414,8 @@ def _time_path(
     inp.minimum_duration = float(min_duration_s)
     trajectory = ruckig.Trajectory(1)
     otg = ruckig.Ruckig(1)
-    result = _with_jerk_nudges(inp, lambda: otg.calculate(inp, trajectory))
-    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-        raise MoveRejected(f"trajectory generator failed on the line ({result.name})")
+    try:
+        _with_jerk_nudges(inp, lambda: otg.calculate(inp, trajectory))
+    except PlannerFailure as failure:
+        raise MoveRejected(f"the planner could not time this straight line ({failure})") from None
     return trajectory

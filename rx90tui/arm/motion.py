@@ -243,7 +243,8 @@ class MotionController:
         Give the target as joints (``q_target``, rad) or as a tool pose in World
         (``pose_target``). ``cartesian`` (``ArtCart``) selects a straight line of the tool;
         otherwise the move is in joint space (a pose target then goes to its IK solution
-        nearest the current joints). ``duration_s`` is the minimum duration (``tps``).
+        nearest the current joints). ``duration_s`` is the minimum duration (``tps``), at most
+        ``settings.max_move_duration_s``, as is the duration the move is planned to take.
         A running move is preempted from the current state. Raises :class:`MoveRejected`
         (with the reason) and changes nothing when the order cannot be made.
         """
@@ -255,37 +256,24 @@ class MotionController:
             or duration_s <= 0.0
         ):
             raise MoveRejected(f"duration must be a positive number of seconds, got {duration_s!r}")
-        start = self._commanded
-        brake: MovePlan | None = None
-        if cartesian:
-            if pose_target is None:
-                q_goal = _joint_vector(q_target)
-                pose_target = self.model.fk(q_goal)
-            else:
-                q_goal = None
-            q_from = start.q
-            if not self._at_rest(start):
-                # A straight line can only start from rest: brake first, then the line.
-                brake = plan_stop(start.q, start.v, start.a, self.limits)
-                q_from = brake.target
-            line = plan_cartesian_move(
-                self.model, q_from, pose_target, duration_s, self.limits, self._ik_solve
+        longest_s = self.settings.max_move_duration_s
+        if duration_s > longest_s:
+            # Refused before planning: Ruckig cannot even time a move over 7600 s.
+            raise MoveRejected(
+                f"tps {duration_s:g} s is longer than arm.max_move_duration_s = {longest_s:g} s"
             )
-            if q_goal is not None and np.max(np.abs(line.target - q_goal)) > 1e-6:
-                raise MoveRejected(
-                    "the straight line to these joints' pose ends in another arm configuration"
-                )
-            plans: list[Plan] = [line] if brake is None else [brake, line]
-            target = line.target
+        if cartesian:
+            plans = self._plan_line(q_target, pose_target, duration_s)
         else:
-            if q_target is not None:
-                q_goal = _joint_vector(q_target)
-            else:
-                q_goal = self._solve_pose(pose_target, start.q)
-            plans = [plan_joint_move(start.q, start.v, start.a, q_goal, duration_s, self.limits)]
-            target = plans[0].target
-        brake_s = 0.0 if brake is None else brake.duration
+            plans = [self._plan_joints(q_target, pose_target, duration_s)]
+        target = plans[-1].target
+        brake_s = plans[0].duration if len(plans) == 2 else 0.0
         total = sum(p.duration for p in plans)
+        if total > longest_s:
+            raise MoveRejected(
+                f"this move would take {total:.3f} s within the joint limits, longer than "
+                f"arm.max_move_duration_s = {longest_s:g} s"
+            )
         preempted = self._move.outcome if self._move is not None else None
         outcome = MoveOutcome(
             move_id=next(self._move_ids),
@@ -305,6 +293,42 @@ class MotionController:
         self._mode = Mode.MOVE
         log.info("move order accepted: %s", outcome.describe())
         return outcome
+
+    def _plan_joints(
+        self, q_target: np.ndarray | None, pose_target: Pose | None, duration_s: float
+    ) -> MovePlan:
+        """A joint-space move from the commanded state (a pose goes to its nearest IK)."""
+        start = self._commanded
+        if q_target is not None:
+            q_goal = _joint_vector(q_target)
+        else:
+            assert pose_target is not None
+            q_goal = self._solve_pose(pose_target, start.q)
+        return plan_joint_move(start.q, start.v, start.a, q_goal, duration_s, self.limits)
+
+    def _plan_line(
+        self, q_target: np.ndarray | None, pose_target: Pose | None, duration_s: float
+    ) -> list[Plan]:
+        """A straight line of the tool, preceded by a stop when the arm is moving."""
+        start = self._commanded
+        q_goal = None
+        if pose_target is None:
+            q_goal = _joint_vector(q_target)
+            pose_target = self.model.fk(q_goal)
+        q_from = start.q
+        brake: MovePlan | None = None
+        if not self._at_rest(start):
+            # A straight line can only start from rest: brake first, then the line.
+            brake = plan_stop(start.q, start.v, start.a, self.limits)
+            q_from = brake.target
+        line = plan_cartesian_move(
+            self.model, q_from, pose_target, duration_s, self.limits, self._ik_solve
+        )
+        if q_goal is not None and np.max(np.abs(line.target - q_goal)) > 1e-6:
+            raise MoveRejected(
+                "the straight line to these joints' pose ends in another arm configuration"
+            )
+        return [line] if brake is None else [brake, line]
 
     def _solve_pose(self, pose: Pose, q_near: np.ndarray) -> np.ndarray:
         try:

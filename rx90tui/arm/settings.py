@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from rx90tui.arm.trajectory import RUCKIG_MAX_DURATION_S
 from rx90tui.errors import ConfigError
 
 N_JOINTS = 6
@@ -63,6 +64,13 @@ class ArmSettings:
     singular_slow_cond: float = 17.0
     singular_halt_cond: float = 30.0
     wrist_singular_deg: float = 1.0
+    # The longest move order accepted, s: a `tps` above it, or a move that would take longer
+    # (a line slowed by the limits), is refused. The slowest joint move with the default
+    # limits — every joint across its whole range — takes 3.3 s, so 120 s leaves room for
+    # deliberately slow moves and narrowed limits, while a `tps` typed in milliseconds (1000
+    # for one second) is refused instead of tying the arm up for a quarter of an hour. At most
+    # Ruckig's own limit, 7600 s.
+    max_move_duration_s: float = 120.0
 
     def __post_init__(self) -> None:
         _validate(self, source=None)
@@ -153,7 +161,13 @@ _VECTOR6 = {
     "start_pose_deg",
 }
 _VECTOR3 = {"tool_xyz_m", "tool_rpy_rad"}
-_SCALARS = {"control_period_s", "singular_slow_cond", "singular_halt_cond", "wrist_singular_deg"}
+_SCALARS = {
+    "control_period_s",
+    "singular_slow_cond",
+    "singular_halt_cond",
+    "wrist_singular_deg",
+    "max_move_duration_s",
+}
 
 
 def _number(key: str, raw: Any, source: str | None) -> float:
@@ -236,5 +250,11 @@ def _validate(s: ArmSettings, source: str | None) -> None:
         )
     if not 0.0 <= s.wrist_singular_deg < 90.0:
         fail("wrist_singular_deg", f"must be in [0, 90) degrees, got {s.wrist_singular_deg}")
+    if not 0.0 < s.max_move_duration_s <= RUCKIG_MAX_DURATION_S:
+        fail(
+            "max_move_duration_s",
+            f"must be in (0, {RUCKIG_MAX_DURATION_S:g}] s (the planner's limit), "
+            f"got {s.max_move_duration_s}",
+        )
     if not s.urdf_path.is_file():
         fail("urdf_path", f"no such file: {s.urdf_path}")

@@ -21,6 +21,7 @@ position extrema, and streamed targets are clamped with the braking distance in 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -39,6 +40,72 @@ QUINTIC_PEAK_SPEED_RATIO = 1.875
 #: Relative jerk reductions tried, in turn, when Ruckig fails on a numerically degenerate input.
 _JERK_NUDGES = (1.0, 1.0 - 1e-9, 1.0 - 1e-7, 1.0 - 1e-5)
 
+#: Ruckig's longest trajectory (s): above it, it answers -101 (``ErrorTrajectoryDuration``;
+#: ``pantor/ruckig``, ``calculator_target.hpp``: ``if (duration > 7.6e3)``).
+RUCKIG_MAX_DURATION_S = 7.6e3
+
+#: Ruckig's result codes (``pantor/ruckig``, ``include/ruckig/result.hpp``), in words. The
+#: Python binding's ``Result`` enum (ruckig 0.19.4) lacks -101 and -104: a call returning one
+#: raises ``ValueError("-101 is not a valid Result.")`` instead of returning it.
+RUCKIG_ERRORS: dict[int, str] = {
+    -1: "unclassified error",
+    -100: "invalid input",
+    -101: f"trajectory duration beyond the planner's numerical limit of {RUCKIG_MAX_DURATION_S:g} s",
+    -102: "positional limits",
+    -104: "zero limits conflict",
+    -110: "execution time calculation",
+    -111: "synchronization calculation",
+}
+
+#: The binding's message for a result code its enum does not know.
+_UNKNOWN_RESULT = re.compile(r"^\s*(-?\d+) is not a valid Result")
+
+
+class PlannerFailure(Exception):
+    """Ruckig could not compute a trajectory.
+
+    ``code`` is Ruckig's result code (None when the binding raised without one); ``detail``
+    what the binding said, if anything. ``str()`` is one phrase for the operator, e.g.
+    "Ruckig error -101: trajectory duration beyond the planner's numerical limit of 7600 s".
+    """
+
+    def __init__(self, code: int | None, detail: str = "") -> None:
+        self.code = code
+        self.detail = detail
+        super().__init__(describe_ruckig_failure(code, detail))
+
+
+def describe_ruckig_failure(code: int | None, detail: str = "") -> str:
+    """Ruckig's failure in words: its code and meaning (unknown codes are said to be so)."""
+    if code is None:
+        text = "Ruckig failed without a result code"
+    else:
+        meaning = RUCKIG_ERRORS.get(code, "a result code this project does not know")
+        text = f"Ruckig error {code}: {meaning}"
+    return f"{text} ({detail})" if detail else text
+
+
+def _result_code(result: ruckig.Result | int) -> int:
+    return int(result.value) if isinstance(result, ruckig.Result) else int(result)
+
+
+def _call_ruckig(attempt: Callable[[], ruckig.Result]) -> ruckig.Result:
+    """``attempt()``, with every way the binding fails turned into :class:`PlannerFailure`."""
+    try:
+        result = attempt()
+    except ruckig.RuckigError as error:
+        raise PlannerFailure(None, str(error)) from None
+    except ValueError as error:  # a result code the binding's enum lacks
+        match = _UNKNOWN_RESULT.match(str(error))
+        if match is None:
+            raise PlannerFailure(None, str(error)) from None
+        raise PlannerFailure(int(match.group(1))) from None
+    except RuntimeError as error:  # a C++ exception the binding did not translate
+        raise PlannerFailure(None, str(error)) from None
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise PlannerFailure(_result_code(result))
+    return result
+
 
 def _with_jerk_nudges(
     inp: ruckig.InputParameter, attempt: Callable[[], ruckig.Result]
@@ -50,20 +117,21 @@ def _with_jerk_nudges(
     between two profile shapes — e.g. a 90° move of J6 with this project's default limits,
     whose jerk, acceleration and speed are in round ratios. A jerk limit lowered by 1e-9 moves
     the input off that boundary; the result stays within the true limits. The limits are
-    restored afterwards.
+    restored afterwards. Returns ``Working`` or ``Finished``; raises :class:`PlannerFailure`
+    (the last attempt's) when every attempt failed.
     """
     jerk = list(inp.max_jerk)
-    result = ruckig.Result.Error
+    failure = PlannerFailure(None, "no attempt made")
     try:
         for nudge in _JERK_NUDGES:
             inp.max_jerk = [j * nudge for j in jerk]
             try:
-                result = attempt()
-            except ruckig.RuckigError:
-                continue
-            if result in (ruckig.Result.Working, ruckig.Result.Finished):
-                break
-        return result
+                return _call_ruckig(attempt)
+            except PlannerFailure as error:
+                failure = error
+                if error.code == -101:  # too long a trajectory: no nudge shortens it
+                    break
+        raise failure
     finally:
         inp.max_jerk = jerk
 
@@ -348,9 +416,10 @@ def plan_joint_move(
     inp.minimum_duration = float(min_duration_s)
     trajectory = ruckig.Trajectory(n)
     otg = ruckig.Ruckig(n)
-    result = _with_jerk_nudges(inp, lambda: otg.calculate(inp, trajectory))
-    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-        raise MoveRejected(f"trajectory generator failed ({result.name})")
+    try:
+        _with_jerk_nudges(inp, lambda: otg.calculate(inp, trajectory))
+    except PlannerFailure as failure:
+        raise MoveRejected(f"the planner could not time this joint move ({failure})") from None
     _check_extrema(trajectory, limits)
     return MovePlan(trajectory, q0, target, float(min_duration_s))
 
@@ -438,9 +507,10 @@ def plan_stop(
     _set_limits(inp, limits)
     trajectory = ruckig.Trajectory(n)
     otg = ruckig.Ruckig(n)
-    result = _with_jerk_nudges(inp, lambda: otg.calculate(inp, trajectory))
-    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-        raise MoveRejected(f"trajectory generator failed to plan a stop ({result.name})")
+    try:
+        _with_jerk_nudges(inp, lambda: otg.calculate(inp, trajectory))
+    except PlannerFailure as failure:
+        raise MoveRejected(f"the planner could not plan a stop ({failure})") from None
     _check_extrema(trajectory, limits)
     rest = np.asarray(trajectory.at_time(trajectory.duration)[0])
     return MovePlan(trajectory, q0, rest, float(trajectory.duration))
@@ -548,9 +618,10 @@ class OnlineGenerator:
                 self._v = np.zeros(self.dofs)
                 self._a = np.zeros(self.dofs)
             return self.state()
-        result = _with_jerk_nudges(self._inp, lambda: self._otg.update(self._inp, self._out))
-        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-            raise RuntimeError(f"online trajectory generator failed ({result.name})")
+        try:
+            result = _with_jerk_nudges(self._inp, lambda: self._otg.update(self._inp, self._out))
+        except PlannerFailure as failure:
+            raise RuntimeError(f"online trajectory generator failed ({failure})") from None
         self._out.pass_to_input(self._inp)
         self._q = np.asarray(self._out.new_position)
         self._v = np.asarray(self._out.new_velocity)

@@ -54,7 +54,9 @@ CMD_MOVE_ORDER = "10000"
 PLATFORM_NUMBERS = range(10)
 #: The original kept ``char AddIP[30]``: 29 characters and the NUL.
 MAX_HOST_CHARS = 29
+#: ``10000`` move order ``type``: V1..V6 are the joints q1..q6 (rad).
 MOVE_JOINTS = 0
+#: ``10000`` move order ``type``: V1..V6 are the tool's ``x y z`` (m) ``phi theta psi`` (rad).
 MOVE_CARTESIAN = 1
 
 _HOST_LABEL = re.compile(r"[A-Za-z0-9](?:[A-Za-z0-9-]*[A-Za-z0-9])?")
@@ -190,7 +192,8 @@ class AskStates:
 class MoveOrder:
     """``10000 type V1..V6 tps``: a move order.
 
-    ``kind`` 0: ``values`` are joint angles q1..q6 in radians; 1: the tool pose
+    ``kind`` :data:`MOVE_JOINTS` (0): ``values`` are joint angles q1..q6 in radians;
+    :data:`MOVE_CARTESIAN` (1): the tool pose
     ``x y z`` (metres) ``phi theta psi`` (radians). ``duration_s`` seconds, finite and > 0.
     Validated on construction; raises :class:`BadLine`.
     """

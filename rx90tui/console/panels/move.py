@@ -21,7 +21,7 @@ from rx90tui.console.bridge import MoveReport, Snapshot
 from rx90tui.console.format import clock_time, parse_number
 from rx90tui.console.panels.base import Panel
 from rx90tui.protocols.errors import BadLine
-from rx90tui.protocols.p3_ihm import MoveOrder
+from rx90tui.protocols.p3_ihm import MOVE_CARTESIAN, MOVE_JOINTS, MoveOrder
 
 #: READY in the V+ joint convention (the arm straight up), degrees.
 READY_DEG = (0.0, -90.0, 90.0, 0.0, 0.0, 0.0)
@@ -32,7 +32,7 @@ CART_UNITS = ("mm", "mm", "mm", "°", "°", "°")
 
 def joint_order(values_deg: list[float], duration_s: float) -> MoveOrder:
     """A type-0 move order from joint angles in degrees (raises BadLine if invalid)."""
-    return MoveOrder(0, tuple(math.radians(v) for v in values_deg), duration_s)
+    return MoveOrder(MOVE_JOINTS, tuple(math.radians(v) for v in values_deg), duration_s)
 
 
 def cartesian_order(values_mm_deg: list[float], duration_s: float) -> MoveOrder:
@@ -46,7 +46,7 @@ def cartesian_order(values_mm_deg: list[float], duration_s: float) -> MoveOrder:
         math.radians(pitch),
         math.radians(yaw),
     )
-    return MoveOrder(1, values, duration_s)
+    return MoveOrder(MOVE_CARTESIAN, values, duration_s)
 
 
 def describe_move(report: MoveReport) -> Text:
