@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -18,6 +19,7 @@ from rx90tui.arm.rotations import (
     rot_z,
     rotation_angle_between,
     rpy_to_matrix,
+    scale_rotation,
     zyz_to_matrix,
 )
 
@@ -123,3 +125,27 @@ def test_rpy_round_trip_in_the_snapping_band(
     """Pitches within the gimbal threshold of ±90°: snapping phi to 0 stays within 1e-12 rad."""
     R = rpy_to_matrix(phi, side * (math.pi / 2 - gap), psi)
     assert rotation_angle_between(R, rpy_to_matrix(*matrix_to_rpy(R))) < 1e-12
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3), st.floats(0.0, 2.0))
+def test_scale_rotation_scales_the_angle_about_the_same_axis(
+    vector: list[float], scale: float
+) -> None:
+    r = pin.exp3(np.array(vector))
+    angle = rotation_angle_between(np.eye(3), r)
+    scaled = scale_rotation(r, scale)
+    assert is_rotation(scaled)
+    assert rotation_angle_between(np.eye(3), scaled) == pytest.approx(
+        2 * math.pi - scale * angle if scale * angle > math.pi else scale * angle,
+        abs=1e-7,
+    )
+    # the same axis: scaled and r commute
+    np.testing.assert_allclose(scaled @ r, r @ scaled, atol=1e-9)
+
+
+def test_scaling_a_half_turn_keeps_its_axis() -> None:
+    half = pin.exp3(np.array([0.0, math.pi, 0.0]))
+    quarter = scale_rotation(half, 0.5)
+    np.testing.assert_allclose(np.abs(pin.log3(quarter)), [0.0, math.pi / 2, 0.0], atol=1e-6)
+    np.testing.assert_array_equal(scale_rotation(half, 1.0), half)

@@ -6,8 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from rx90tui.arm.model import Pose
 from rx90tui.arm.rotations import rotation_angle_between, rpy_to_matrix
@@ -17,9 +15,6 @@ from rx90tui.teleop.mapping import (
     Mapping,
     calibration_pose,
     hand_in_world,
-    rotation_exp,
-    rotation_log,
-    scale_rotation,
     target_tool_pose,
 )
 from rx90tui.teleop.settings import Calibration
@@ -86,22 +81,3 @@ def test_relative_orientation_applies_the_hand_rotation_in_world_axes() -> None:
 def test_relative_mapping_without_a_reference_is_an_error() -> None:
     with pytest.raises(ValueError, match="reference"):
         target_tool_pose(sample(), calibration_pose(CAL), Mapping(False, True, 1.0), None)
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3), st.floats(0.0, 2.0))
-def test_log_exp_and_scale_are_consistent(vector: list[float], scale: float) -> None:
-    r = rotation_exp(np.array(vector))
-    np.testing.assert_allclose(rotation_exp(rotation_log(r)), r, atol=1e-9)
-    angle = rotation_angle_between(np.eye(3), r)
-    assert rotation_angle_between(np.eye(3), scale_rotation(r, scale)) == pytest.approx(
-        min(scale * angle, 2 * math.pi - scale * angle)
-        if scale * angle > math.pi
-        else scale * angle,
-        abs=1e-7,
-    )
-
-
-def test_log_of_a_half_turn_keeps_its_axis() -> None:
-    r = rotation_exp(np.array([0.0, math.pi, 0.0]))
-    np.testing.assert_allclose(np.abs(rotation_log(r)), [0.0, math.pi, 0.0], atol=1e-6)

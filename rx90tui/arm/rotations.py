@@ -3,6 +3,8 @@
 - **RPY** (the trackers' `phi theta psi`, SPEC §3 P1): roll about x, then pitch about y, then
   yaw about z, all in the fixed frame: R = Rz(psi) · Ry(theta) · Rx(phi).
   Returned with theta in [−π/2, π/2], phi and psi in (−π, π].
+- **axis-angle** (a vector whose direction is the axis and whose norm the angle): Pinocchio's
+  ``pin.log3`` / ``pin.exp3``, used to scale a rotation (:func:`scale_rotation`).
 - **V+ y/p/r** (the Stäubli controller's `TRANS(x, y, z, y, p, r)`): intrinsic Z-Y-Z Euler
   angles, R = Rz(y) · Ry(p) · Rz(r). Returned with p in [0, π], y and r in (−π, π].
 
@@ -16,6 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import ArrayLike
 
 # Below this, cos(theta) (or sin(p)) counts as exactly zero: the first angle is then arbitrary
@@ -108,6 +111,17 @@ def rotation_angle_between(Ra: ArrayLike, Rb: ArrayLike) -> float:
     )
     cos_part = 0.5 * (d[0][0] + d[1][1] + d[2][2] - 1.0)
     return math.atan2(sin_part, cos_part)
+
+
+def scale_rotation(R: ArrayLike, scale: float) -> np.ndarray:
+    """The rotation about the same axis as ``R`` by ``scale`` times its angle (1 = unchanged).
+
+    Through the axis-angle vector, ``exp3(scale · log3(R))`` (Pinocchio's ``log3`` returns
+    the angle in [0, π] and keeps the axis of a half turn).
+    """
+    if scale == 1.0:
+        return np.asarray(R, dtype=float)
+    return pin.exp3(scale * pin.log3(np.asarray(R, dtype=float)))
 
 
 def is_rotation(R: ArrayLike, tol: float = 1e-6) -> bool:

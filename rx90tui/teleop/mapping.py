@@ -28,13 +28,12 @@ Mapping (``ABS_POS``, ``ABS_ORI``, ``CoefDem``, SPEC §2.1):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from rx90tui.arm.model import Pose
-from rx90tui.arm.rotations import rpy_to_matrix
+from rx90tui.arm.rotations import rpy_to_matrix, scale_rotation
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.teleop.settings import Calibration
 
@@ -62,58 +61,12 @@ def calibration_pose(calibration: Calibration) -> Pose:
     return Pose(np.asarray(calibration.xyz_m, dtype=float), rpy_to_matrix(*calibration.rpy_rad))
 
 
-def hand_in_tracker(sample: PoseSample) -> Pose:
-    """The sample's pose in its tracker frame (P1: x y z m, R = Rz(psi)·Ry(theta)·Rx(phi))."""
-    return Pose.from_xyz_rpy(sample.x, sample.y, sample.z, sample.phi, sample.theta, sample.psi)
-
-
 def hand_in_world(sample: PoseSample, tracker_in_world: Pose) -> Pose:
     """The sample's pose in World: ``tracker_in_world · hand_in_tracker`` (no scaling)."""
     rotation = tracker_in_world.rotation
     local = np.array([sample.x, sample.y, sample.z])
     hand_rotation = rpy_to_matrix(sample.phi, sample.theta, sample.psi)
     return Pose(tracker_in_world.position_m + rotation @ local, rotation @ hand_rotation)
-
-
-def rotation_log(rotation: np.ndarray) -> np.ndarray:
-    """Axis-angle vector (rad) of a rotation matrix: its direction the axis, its norm the angle.
-
-    Accurate near 0 and near π (where the axis is read from the symmetric part).
-    """
-    r = np.asarray(rotation, dtype=float)
-    skew = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / 2.0
-    sin_angle = float(np.linalg.norm(skew))
-    cos_angle = max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) / 2.0))
-    angle = math.atan2(sin_angle, cos_angle)
-    if angle < 1e-12:
-        return skew.copy()
-    if math.pi - angle < 1e-6:
-        # sin ≈ 0: the axis from R + I = 2 a aᵀ (its largest column), sign from the skew part.
-        sym = (r + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(sym)))
-        axis = sym[:, k] / math.sqrt(max(sym[k, k], 1e-300))
-        if float(axis @ skew) < 0.0:
-            axis = -axis
-        return axis * angle
-    return skew * (angle / sin_angle)
-
-
-def rotation_exp(vector: np.ndarray) -> np.ndarray:
-    """Rotation matrix of an axis-angle vector (rad): Rodrigues' formula."""
-    v = np.asarray(vector, dtype=float)
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = v / angle
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * kx + (1.0 - math.cos(angle)) * (kx @ kx)
-
-
-def scale_rotation(rotation: np.ndarray, scale: float) -> np.ndarray:
-    """The rotation about the same axis by ``scale`` times the angle (1 = unchanged)."""
-    if scale == 1.0:
-        return np.asarray(rotation, dtype=float)
-    return rotation_exp(scale * rotation_log(rotation))
 
 
 def target_tool_pose(
@@ -154,10 +107,6 @@ __all__ = [
     "EngagementReference",
     "Mapping",
     "calibration_pose",
-    "hand_in_tracker",
     "hand_in_world",
-    "rotation_exp",
-    "rotation_log",
-    "scale_rotation",
     "target_tool_pose",
 ]
