@@ -253,7 +253,61 @@ def plan_cartesian_move(
             path, None, q0, q0.copy(), target_pose, float(min_duration_s), length_m, angle_rad
         )
 
-    pose_at = _slerp_pose(start_pose, target_pose)
+    # The target first, for a clear reason when it is the target itself that cannot be had
+    # (on the way there, an unreachable target shows up as the stretched-arm singularity).
+    _check_line_target(model, target_pose, q0, ik_solve)
+    solve = _line_solver(model, _slerp_pose(start_pose, target_pose), limits, ik_solve, halt_cond)
+    # The start joints are the arm's own: the line starts exactly where the arm is.
+    solve(0.0, q0)
+    # at least MIN_STEPS knots, so that a line shorter than one step is still straight (the
+    # joint spline through two knots alone strays ~10 µm from a 5 mm line)
+    n_steps = max(
+        MIN_STEPS, math.ceil(length_m / position_step_m), math.ceil(angle_rad / angle_step_rad)
+    )
+    s_knots, q_knots = _sample_line(solve, q0, n_steps, joint_step_rad, limits)
+    path = CubicJointPath.through(s_knots, q_knots)
+    lo, hi = path.position_extrema()
+    _check_in_range("the joint path between samples (lowest)", lo, limits)
+    _check_in_range("the joint path between samples (highest)", hi, limits)
+
+    profile = _time_path(path, min_duration_s, limits)
+    return CartesianPlan(
+        path,
+        profile,
+        q0,
+        q_knots[-1].copy(),
+        target_pose,
+        float(min_duration_s),
+        length_m,
+        angle_rad,
+    )
+
+
+def _check_line_target(
+    model: ArmModel, target_pose: Pose, q0: np.ndarray, ik_solve: IKSolve
+) -> None:
+    """MoveRejected, naming why, when the line's target pose has no usable joint solution."""
+    try:
+        ik_solve(model, target_pose, q0)
+    except ik.NearSingular as error:
+        raise MoveRejected(f"the line's target pose is singular: {error.reason}") from None
+    except ik.OutOfRange as error:
+        raise MoveRejected(
+            f"the line's target pose is outside the joint ranges: {error.reason}"
+        ) from None
+    except ik.IKError as error:
+        raise MoveRejected(f"the line's target pose is unreachable: {error.reason}") from None
+
+
+def _line_solver(
+    model: ArmModel,
+    pose_at: Callable[[float], Pose],
+    limits: JointLimits,
+    ik_solve: IKSolve,
+    halt_cond: float,
+) -> Callable[[float, np.ndarray], np.ndarray]:
+    """IK of the line's pose at ``s``, nearest ``q_near``: MoveRejected (saying where on the
+    line) when it is unreachable, leaves a joint range or comes near a singularity."""
 
     def solve(s: float, q_near: np.ndarray) -> np.ndarray:
         pose = pose_at(s)
@@ -279,25 +333,18 @@ def plan_cartesian_move(
             )
         return q
 
-    # The target first, for a clear reason when it is the target itself that cannot be had
-    # (on the way there, an unreachable target shows up as the stretched-arm singularity).
-    try:
-        ik_solve(model, target_pose, q0)
-    except ik.NearSingular as error:
-        raise MoveRejected(f"the line's target pose is singular: {error.reason}") from None
-    except ik.OutOfRange as error:
-        raise MoveRejected(
-            f"the line's target pose is outside the joint ranges: {error.reason}"
-        ) from None
-    except ik.IKError as error:
-        raise MoveRejected(f"the line's target pose is unreachable: {error.reason}") from None
-    # The start joints are the arm's own: the line starts exactly where the arm is.
-    solve(0.0, q0)
-    # at least MIN_STEPS knots, so that a line shorter than one step is still straight (the
-    # joint spline through two knots alone strays ~10 µm from a 5 mm line)
-    n_steps = max(
-        MIN_STEPS, math.ceil(length_m / position_step_m), math.ceil(angle_rad / angle_step_rad)
-    )
+    return solve
+
+
+def _sample_line(
+    solve: Callable[[float, np.ndarray], np.ndarray],
+    q0: np.ndarray,
+    n_steps: int,
+    joint_step_rad: float,
+    limits: JointLimits,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The path knots ``(s, q)``: ``n_steps`` even steps of s, each refined (:func:`_refine`)
+    until no joint moves more than ``joint_step_rad`` between two knots."""
     s_samples = [0.0]
     q_samples = [q0]
     for k in range(1, n_steps + 1):
@@ -314,25 +361,7 @@ def plan_cartesian_move(
             s_samples,
             q_samples,
         )
-
-    s_knots = np.array(s_samples)
-    q_knots = np.vstack(q_samples)
-    path = CubicJointPath.through(s_knots, q_knots)
-    lo, hi = path.position_extrema()
-    _check_in_range("the joint path between samples (lowest)", lo, limits)
-    _check_in_range("the joint path between samples (highest)", hi, limits)
-
-    profile = _time_path(path, min_duration_s, limits)
-    return CartesianPlan(
-        path,
-        profile,
-        q0,
-        q_knots[-1].copy(),
-        target_pose,
-        float(min_duration_s),
-        length_m,
-        angle_rad,
-    )
+    return np.array(s_samples), np.vstack(q_samples)
 
 
 def _refine(
