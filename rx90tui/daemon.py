@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -41,7 +40,6 @@ from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.protocols.p2_telemetry import format_telemetry
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 from rx90tui.teleop.pipeline import Teleoperation
-from rx90tui.teleop.stack import PoseStack
 
 log = logging.getLogger("rx90tui.daemon")
 
@@ -66,25 +64,18 @@ class Daemon:
         # the arm
         self.model = ArmModel(config.arm)
         self.robot = SimulatedArm(config.arm, self.clock)
-        self.motion = MotionController(
-            config.arm,
-            self.model,
-            self.robot,
-            self.clock,
-            joint_margin_rad=math.radians(config.teleop.joint_margin_deg),
-        )
+        self.motion = MotionController(config.arm, self.model, self.robot, self.clock)
         self.motion.subscribe_moves(self._move_ended)
 
         # teleoperation
-        self.stack = PoseStack(config.teleop.stack_size)
         self.teleop = Teleoperation(
             state=self.state,
             motion=self.motion,
             model=self.model,
-            stack=self.stack,
             settings=config.teleop,
             clock=self.clock,
         )
+        self.stack = self.teleop.stack  # teleoperation's pose stack (counters; site stops clear it)
 
         # servers and clients
         limit = config.daemon.client_buffer_bytes
@@ -456,9 +447,9 @@ class Daemon:
 
     # -- inputs --------------------------------------------------------------------------
     def handle_sample(self, site: int, sample: PoseSample, raw: str) -> None:
-        """A master-site pose line arrived: record it, stack it, let teleoperation see it."""
+        """A master-site pose line arrived: publish it (the recording), hand it to
+        teleoperation (which stacks it)."""
         now = self.clock.now()
-        stamped = self.stack.push(now, site, sample)
         self.bus.publish(
             "sample",
             f"site {site}",
@@ -475,7 +466,7 @@ class Daemon:
             ),
         )
         try:
-            self.teleop.on_sample(stamped)
+            self.teleop.on_sample(site, sample, now)
         except Exception:  # never let a pipeline bug end the site connection
             self.teleop.fail_safe("teleoperation failed on a sample")
 

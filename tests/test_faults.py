@@ -30,12 +30,12 @@ async def test_a_pipeline_error_holds_the_arm_and_teleoperation_recovers() -> No
         await stream(0.5)
         assert d.teleop.engaged and np.max(np.abs(d.motion.commanded.v)) > 1e-3  # following
 
-        real_follow = d.teleop._follow_target
+        real_follow = d.teleop._take
 
         def broken(*args, **kwargs):
             raise RuntimeError("injected bug")
 
-        d.teleop._follow_target = broken
+        d.teleop._take = broken
         await stream(0.3)
         assert d.teleop.errors > 0
         assert await clock.run_until(lambda: np.max(np.abs(d.motion.commanded.v)) < 1e-9, 2.0)
@@ -49,7 +49,7 @@ async def test_a_pipeline_error_holds_the_arm_and_teleoperation_recovers() -> No
         assert not d._tasks[1].done()  # the teleoperation loop is still alive
         d.teleop.tick = real_tick
 
-        d.teleop._follow_target = real_follow
+        d.teleop._take = real_follow
         t_hand = t
         await stream(0.5)  # good samples again: it re-engages and follows the hand from here
         assert d.teleop.engaged and t > t_hand

@@ -25,6 +25,8 @@ MODEL = ArmModel(SETTINGS)
 LIMITS = JointLimits.from_settings(SETTINGS)
 PERIOD = SETTINGS.control_period_s
 TOL = 1e-9
+#: Margin (rad) kept from each end of a joint range while streaming (MoveIt Servo's default).
+MARGIN = 0.1
 
 
 class Watch:
@@ -225,24 +227,22 @@ async def test_streaming_follows_targets_and_clamps_at_the_margin() -> None:
     async with running() as (clock, arm, ctrl, watch):
         q = arm.measured().q.copy()
         goal = q + _joints_deg(10, 5, -5, 10, 10, 10)
-        ctrl.stream_target(goal)
+        ctrl.stream_target(goal, margin_rad=MARGIN)
         assert ctrl.mode == Mode.STREAM
         assert await clock.run_until(
             lambda: np.allclose(arm.measured().q, goal, atol=1e-9), 2.0, 0.02
         )
         beyond = goal.copy()
         beyond[0] = LIMITS.q_max[0] + 1.0
-        bound = ctrl.stream_target(beyond)
+        bound = ctrl.stream_target(beyond, margin_rad=MARGIN)
         assert bound[0] and not any(bound[1:])
         await clock.advance(3.0)
-        assert arm.measured().q[0] == pytest.approx(
-            LIMITS.q_max[0] - ctrl.joint_margin_rad, abs=1e-9
-        )
+        assert arm.measured().q[0] == pytest.approx(LIMITS.q_max[0] - MARGIN, abs=1e-9)
         assert ctrl.joint_bound[0]
-        ctrl.stream_target(goal)  # back away from the bound: the status clears
+        ctrl.stream_target(goal, margin_rad=MARGIN)  # back away from the bound: the status clears
         assert not any(ctrl.joint_bound)
         with pytest.raises(ValueError):
-            ctrl.stream_target(np.full(6, math.nan))
+            ctrl.stream_target(np.full(6, math.nan), margin_rad=MARGIN)
 
 
 async def test_streaming_preempts_a_move_from_its_current_state() -> None:
@@ -253,7 +253,7 @@ async def test_streaming_preempts_a_move_from_its_current_state() -> None:
             q_target=_joints_deg(60, -60, 135, 0, 60, 0), duration_s=1.0, cartesian=False
         )
         await clock.advance(0.5)
-        ctrl.stream_target(_joints_deg(-20, -60, 135, 0, 60, 0))
+        ctrl.stream_target(_joints_deg(-20, -60, 135, 0, 60, 0), margin_rad=MARGIN)
         assert ends == [MoveEnd.PREEMPTED] and ctrl.mode == Mode.STREAM
         await clock.advance(3.0)
         np.testing.assert_allclose(
@@ -286,7 +286,7 @@ async def test_a_robot_switched_on_later_is_picked_up_where_it_stands() -> None:
     async with running(connect=False) as (clock, arm, ctrl, watch):
         await clock.advance(0.1)
         assert arm.status == RX90_STAT_OFF and arm.commands_ignored == 0
-        ctrl.stream_target(arm.measured().q + 0.05)
+        ctrl.stream_target(arm.measured().q + 0.05, margin_rad=MARGIN)
         await clock.advance(0.5)  # the controller computes; the arm, off, stays
         np.testing.assert_array_equal(arm.measured().q, SETTINGS.start_pose_rad)
         await arm.connect()
@@ -429,11 +429,15 @@ def test_property_random_orders_never_exceed_a_limit_and_a_move_ends_on_target(
                     _, target, spread, count = act
                     rng = np.random.default_rng(count)
                     for _ in range(count):
-                        ctrl.stream_target(target + rng.normal(scale=spread, size=6))
+                        ctrl.stream_target(
+                            target + rng.normal(scale=spread, size=6), margin_rad=MARGIN
+                        )
                         await clock.advance(PERIOD * int(rng.integers(1, 6)))
                 elif kind == "beyond":
                     _, high, wait = act
-                    ctrl.stream_target(np.where(high, LIMITS.q_max + 1.0, LIMITS.q_min - 1.0))
+                    ctrl.stream_target(
+                        np.where(high, LIMITS.q_max + 1.0, LIMITS.q_min - 1.0), margin_rad=MARGIN
+                    )
                     await clock.advance(wait)
                 else:
                     ctrl.stop()

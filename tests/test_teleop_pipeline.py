@@ -1,6 +1,6 @@
 """The teleoperation pipeline on the simulated clock: real model, real Ruckig, simulated arm.
 
-Samples are pushed as the daemon's site client would (stack, then ``on_sample``); the clock
+Samples are handed over as the daemon does (``on_sample(site, sample, now)``); the clock
 is advanced explicitly, so timing assertions (``Retard``, the watchdog) are exact.
 """
 
@@ -25,7 +25,6 @@ from rx90tui.core.state import DaemonState
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.teleop.pipeline import Teleoperation
 from rx90tui.teleop.settings import TeleopSettings
-from rx90tui.teleop.stack import PoseStack
 
 # A well-conditioned pose with room in every direction (the default start pose sits 7.5°
 # from J3's range, see the report): condition number < 12 within ±15 cm.
@@ -46,13 +45,11 @@ class Rig:
         self.model = ArmModel(self.arm)
         self.robot = SimulatedArm(self.arm, self.clock)
         self.motion = MotionController(self.arm, self.model, self.robot, self.clock)
-        self.stack = PoseStack(10_000)
         self.teleop = Teleoperation(
             state=self.state,
             motion=self.motion,
             model=self.model,
-            stack=self.stack,
-            settings=teleop or TeleopSettings(),
+            settings=teleop or TeleopSettings(stack_size=10_000),
             clock=self.clock,
         )
         self.events: list[Event] = []
@@ -79,8 +76,7 @@ class Rig:
 
     def send(self, pose: tuple[float, ...], site: int = 0) -> None:
         self.site_t += 1.0 / RATE_HZ
-        stamped = self.stack.push(self.clock.now(), site, PoseSample(self.site_t, *pose))
-        self.teleop.on_sample(stamped)
+        self.teleop.on_sample(site, PoseSample(self.site_t, *pose), self.clock.now())
 
     async def stream(self, hand: Hand, duration_s: float, site: int = 0) -> None:
         """Send ``hand(t)`` at RATE_HZ for ``duration_s`` (t from 0), advancing the clock."""
@@ -330,7 +326,6 @@ async def test_engagement_is_refused_at_a_singular_pose() -> None:
         state=rig.state,
         motion=rig.motion,
         model=rig.model,
-        stack=rig.stack,
         settings=TeleopSettings(),
         clock=rig.clock,
     )
@@ -403,3 +398,22 @@ async def test_engaging_brings_a_running_move_order_to_a_stop_first() -> None:
         assert rig.teleop.engaged
         assert np.max(np.abs(rig.motion.commanded.q - q_goal)) > 0.05  # the move did not finish
         rig.check_limits()
+
+
+def test_a_joint_margin_that_leaves_no_joint_range_is_refused_at_construction() -> None:
+    arm = ArmSettings(
+        joint_min_deg=(-40.0, -227.5, -52.5, -270.0, -105.0, -270.0),
+        joint_max_deg=(40.0, 47.5, 232.5, 270.0, 120.0, 270.0),
+        start_pose_deg=START_DEG,
+    )
+    clock = SimulatedClock()
+    model = ArmModel(arm)
+    motion = MotionController(arm, model, SimulatedArm(arm, clock), clock)
+    with pytest.raises(ValueError, match="leaves no joint range"):
+        Teleoperation(
+            state=DaemonState(EventBus(clock)),
+            motion=motion,
+            model=model,
+            settings=TeleopSettings(joint_margin_deg=45.0),
+            clock=clock,
+        )

@@ -21,7 +21,6 @@ from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.teleop.pipeline import Teleoperation
 from rx90tui.teleop.safety import Workspace
 from rx90tui.teleop.settings import TeleopSettings
-from rx90tui.teleop.stack import PoseStack
 
 ARM = ArmSettings(start_pose_deg=(0.0, 0.0, 0.0, 0.0, 90.0, 0.0))
 MODEL = ArmModel(ARM)
@@ -59,10 +58,7 @@ async def run_stream(segments: list) -> None:
     robot = SimulatedArm(ARM, clock)
     await robot.connect()
     motion = MotionController(ARM, MODEL, robot, clock)
-    stack = PoseStack(5000)
-    teleop = Teleoperation(
-        state=state, motion=motion, model=MODEL, stack=stack, settings=TELEOP, clock=clock
-    )
+    teleop = Teleoperation(state=state, motion=motion, model=MODEL, settings=TELEOP, clock=clock)
     problems: list[str] = []
     vmax, amax = ARM.vmax_rad_s * (1 + 1e-9), ARM.amax_rad_s2 * (1 + 1e-9)
 
@@ -97,8 +93,7 @@ async def run_stream(segments: list) -> None:
                 hand += np.array(inc)
                 t += 0.01
                 await clock.advance(0.01)
-                stamped = stack.push(clock.now(), 0, PoseSample(t, *hand))
-                teleop.on_sample(stamped)
+                teleop.on_sample(0, PoseSample(t, *hand), clock.now())
                 if problems:
                     raise AssertionError(problems[0])
         await clock.advance(1.0)  # let everything come to rest

@@ -6,7 +6,7 @@ One mode at a time:
 - ``MOVE``: executing a planned move order (a joint :class:`~rx90tui.arm.trajectory.MovePlan`
   or a straight-line :class:`~rx90tui.arm.cartesian.CartesianPlan`);
 - ``STREAM``: Ruckig's online generator towards a target that teleoperation updates (clamped
-  within the joint ranges, with the braking distance in mind);
+  within the joint ranges less the streamer's margin, with the braking distance in mind);
 - ``STOPPING``: decelerating to rest within the limits, then ``HOLD``.
 
 Every setpoint is checked against the joint ranges, VMAX and AMAX before it is commanded;
@@ -44,6 +44,7 @@ from rx90tui.arm.trajectory import (
     MovePlan,
     MoveRejected,
     OnlineGenerator,
+    check_joint_margin,
     clamp_target_for_braking,
     plan_joint_move,
     plan_stop,
@@ -54,10 +55,6 @@ log = logging.getLogger(__name__)
 
 #: Relative slack on the speed and acceleration checks (floating-point round-off only).
 LIMIT_TOLERANCE = 1e-9
-
-#: Default margin (rad) kept from each end of a joint range while streaming: MoveIt Servo's
-#: ``joint_limit_margin`` default (0.1 rad).
-DEFAULT_JOINT_MARGIN_RAD = 0.1
 
 #: Below this speed (rad/s) and acceleration (rad/s²) on every joint the arm counts as at rest.
 _REST_TOLERANCE = 1e-9
@@ -147,7 +144,6 @@ class MotionController:
         clock: Clock,
         *,
         ik_solve: IKSolve = ik.solve_nearest,
-        joint_margin_rad: float = DEFAULT_JOINT_MARGIN_RAD,
     ) -> None:
         self.settings = settings
         self.model = model
@@ -156,16 +152,12 @@ class MotionController:
         self.limits = JointLimits.from_settings(settings)
         self.period_s = float(settings.control_period_s)
         self._ik_solve = ik_solve
-        if not math.isfinite(joint_margin_rad) or joint_margin_rad < 0.0:
-            raise ValueError(f"joint margin must be a non-negative angle, got {joint_margin_rad}")
-        if np.any(self.limits.q_min + 2.0 * joint_margin_rad >= self.limits.q_max):
-            raise ValueError(f"a joint margin of {joint_margin_rad} rad leaves no joint range")
-        self.joint_margin_rad = float(joint_margin_rad)
         self._generator = OnlineGenerator(self.limits, self.period_s)
         self._mode = Mode.HOLD
         self._move: _RunningMove | None = None
         self._stream_raw_target: np.ndarray | None = None
         self._stream_target: np.ndarray | None = None
+        self._stream_margin_rad = 0.0  # the streamer's margin from each end of a joint range
         self._stream_bound = np.zeros(6, dtype=bool)
         self._drive_enabled = True
         self._move_ids = itertools.count(1)
@@ -336,13 +328,17 @@ class MotionController:
         except ik.IKError as error:
             raise MoveRejected(f"no joint solution for the target pose: {error.reason}") from None
 
-    def stream_target(self, q_target: np.ndarray) -> tuple[bool, ...]:
+    def stream_target(self, q_target: np.ndarray, *, margin_rad: float) -> tuple[bool, ...]:
         """Enter or continue ``STREAM`` towards ``q_target`` (rad), clamped for braking.
 
-        Preempts a running move order from the current state. Returns (and sets)
-        :attr:`joint_bound`. Raises ValueError for a target that is not six finite values.
+        The target is kept ``margin_rad`` (rad) inside each end of every joint range: the
+        margin is the streamer's (teleoperation's ``joint_margin_deg``), used until the next
+        target. Preempts a running move order from the current state. Returns (and sets)
+        :attr:`joint_bound`. Raises ValueError for a target that is not six finite values,
+        or a margin that is negative or leaves no joint range.
         """
         raw = _joint_vector(q_target, error=ValueError)
+        check_joint_margin(margin_rad, self.limits)
         if self._mode == Mode.MOVE:
             self._end_move(MoveEnd.PREEMPTED)
         if self._mode in (Mode.MOVE, Mode.HOLD):
@@ -350,6 +346,7 @@ class MotionController:
             self._generator.reset(c.q, c.v, c.a)
         self._mode = Mode.STREAM
         self._stream_raw_target = raw
+        self._stream_margin_rad = float(margin_rad)
         self._stream_target = None
         self._apply_stream_target()
         return self.joint_bound
@@ -359,7 +356,7 @@ class MotionController:
         assert self._stream_raw_target is not None
         c = self._commanded
         target, bound = clamp_target_for_braking(
-            c.q, c.v, self._stream_raw_target, self.limits, self.joint_margin_rad
+            c.q, c.v, self._stream_raw_target, self.limits, self._stream_margin_rad
         )
         if (
             self._stream_target is None

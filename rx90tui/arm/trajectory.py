@@ -274,6 +274,15 @@ def clamp_target_for_braking(
     return np.array(clamped), np.array(bound)
 
 
+def check_joint_margin(margin_rad: float, limits: JointLimits) -> None:
+    """ValueError unless ``margin_rad`` (rad) is a finite non-negative angle that leaves part
+    of every joint range once taken from both of its ends."""
+    if not isinstance(margin_rad, int | float) or not math.isfinite(margin_rad) or margin_rad < 0:
+        raise ValueError(f"joint margin must be a non-negative angle, got {margin_rad!r}")
+    if np.any(limits.q_min + 2.0 * margin_rad >= limits.q_max):
+        raise ValueError(f"a joint margin of {margin_rad} rad leaves no joint range")
+
+
 def _float_list(value: np.ndarray, n: int) -> list[float]:
     """``value`` as n floats (ValueError for another shape)."""
     arr = np.asarray(value, dtype=float)

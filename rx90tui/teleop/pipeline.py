@@ -1,11 +1,13 @@
 """Teleoperation (``rx90Teleop``, SPEC §5, issue 4): tracker samples → safe, smooth arm motion.
 
-One sample at a time: P1 pose of the selected site → site calibration (tracker frame → World)
-→ mapping (``ABS_POS`` / ``ABS_ORI``, ``CoefDem``, :mod:`rx90tui.teleop.mapping`) → jump
-rejection → workspace clamp → IK (nearest solution to the previous joint target) → skip if
-unchanged → singularity scaling → the motion controller's online Ruckig generator
-(``MotionController.stream_target``, which clamps for the braking distance within the joint
-margin). The safety rules are in :mod:`rx90tui.teleop.safety`.
+One sample at a time: P1 pose of the selected site → site calibration (tracker frame → World,
+once, on arrival) → the pose stack → mapping (``ABS_POS`` / ``ABS_ORI``, ``CoefDem``,
+:mod:`rx90tui.teleop.mapping`) → jump rejection → the follow step (workspace clamp → IK
+nearest the previous joint target → skip if unchanged → singularity scaling: the pure
+:func:`rx90tui.teleop.follow.follow_step`) → the motion controller's online Ruckig generator
+(``MotionController.stream_target``, which clamps for the braking distance within
+``joint_margin_deg``). This module keeps the bookkeeping: engagement, holds, status,
+counters. The safety rules are in :mod:`rx90tui.teleop.safety`.
 
 Engagement (``BEGIN=1``) is taken on the first applied sample after start, ``Susp`` 1 → 0, a
 ``SiteM`` change, a (re)connection of the site, a mode change (``ABS_POS``, ``ABS_ORI``,
@@ -25,7 +27,8 @@ hold (watchdog, jump). It never makes the arm jump:
   target of a relative engagement after the workspace clamp (the arm may rest outside the
   teleoperation workspace after a move order).
 
-``Retard`` = 0: each sample is processed on arrival (:meth:`Teleoperation.on_sample`);
+Teleoperation owns the pose stack (:attr:`Teleoperation.stack`): every sample goes on it on
+arrival (:meth:`Teleoperation.on_sample`). ``Retard`` = 0: the sample is applied at once;
 ``Retard`` > 0: the control loop (:meth:`Teleoperation.run`) applies, each cycle, the newest
 sample whose arrival + ``Retard`` has passed.
 
@@ -43,9 +46,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rx90tui.arm import ik
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController
+from rx90tui.arm.trajectory import check_joint_margin
 from rx90tui.clock import Clock
 from rx90tui.core.events import Event
 from rx90tui.core.holds import JUMP, SINGULARITY, WATCHDOG, WORKSPACE
@@ -53,6 +56,7 @@ from rx90tui.core.params import SITE_IHM, SITE_NAMES
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.teleop import safety
+from rx90tui.teleop.follow import FollowRules, FollowVerdict, Step, follow_step, singular_reason
 from rx90tui.teleop.mapping import (
     EngagementReference,
     Mapping,
@@ -102,30 +106,27 @@ class Teleoperation:
         state: DaemonState,
         motion: MotionController,
         model: ArmModel,
-        stack: PoseStack,
         settings: TeleopSettings,
         clock: Clock,
     ) -> None:
+        """Raises ValueError when ``joint_margin_deg`` leaves no part of a joint range."""
         self.state = state
         self.motion = motion
         self.model = model
-        self.stack = stack
         self.settings = settings
         self.clock = clock
-        arm = model.settings
-        self.period_s = float(arm.control_period_s)
-        # The configured margin is the one the motion controller clamps streamed targets with.
-        motion.joint_margin_rad = math.radians(settings.joint_margin_deg)
-        self.workspace = safety.Workspace(
-            settings.workspace_min_m, settings.workspace_max_m, settings.floor_z_m
-        )
+        #: the pose stack (SPEC §5): every sample on arrival, applied after ``Retard``
+        self.stack = PoseStack(settings.stack_size)
+        self.period_s = float(model.settings.control_period_s)
+        # Streamed targets stay this far inside each joint range (the motion controller
+        # clamps them with it, for the braking distance).
+        self._joint_margin_rad = math.radians(settings.joint_margin_deg)
+        check_joint_margin(self._joint_margin_rad, motion.limits)
+        self._rules = FollowRules.from_settings(settings, model, motion.limits)
+        self.workspace = self._rules.workspace
         self._tracker_in_world = {
             site: calibration_pose(settings.calibration[key]) for site, key in enumerate(SITE_KEYS)
         }
-        self._tool_offset_m = np.asarray(model.tool_in_flange.translation, dtype=float)
-        self._tool_rotation = np.asarray(model.tool_in_flange.rotation, dtype=float)
-        self._jump_max_rad = math.radians(settings.jump_max_deg)
-        self._joint_jump_max_rad = math.radians(settings.joint_jump_max_deg)
 
         self.live_pose: Pose | None = None
         self.delayed_pose: Pose | None = None
@@ -145,7 +146,6 @@ class Teleoperation:
         self._last_arrival: float | None = None  # newest sample of the selected site
         self._connected_since: float | None = None  # samples older than this are stale
         self._active_safety: set[str] = set()
-        self._hand_cache: tuple[StampedSample, Pose] | None = None
         self._cond_previous = math.nan  # condition number of the joint target last streamed
         self._verdict: tuple[str, str] | None = None  # singularity status, when not "ok"
         self.errors = 0  # unexpected pipeline errors (each held the arm)
@@ -207,15 +207,24 @@ class Teleoperation:
         if self.engaged:
             self._refresh_engaged_status()
 
-    def on_sample(self, stamped: StampedSample) -> None:
-        """A sample arrived (already on the stack). ``Retard`` = 0: processed at once."""
-        if stamped.site == self.state["SiteM"]:
-            self._last_arrival = stamped.arrival
-            self.live_pose = self._hand(stamped)
+    def on_sample(self, site: int, sample: PoseSample, now: float) -> None:
+        """A sample from master site ``site`` arrived at ``now`` (daemon clock, s).
+
+        Its hand pose in World is computed once, here; the sample goes on the stack and, with
+        ``Retard`` = 0, is applied at once.
+        """
+        tracker = self._tracker_in_world.get(site)
+        hand = None if tracker is None else hand_in_world(sample, tracker)
+        self.stack.push(now, site, sample, hand)
+        if site == self.state["SiteM"]:
+            self._last_arrival = now
+            self.live_pose = hand
         if self.state["Retard"] == 0.0:
-            due = self.stack.take_due(stamped.arrival, 0.0)
+            # The newest due sample is this one; older ones still stacked (Retard was just
+            # lowered to 0) are dropped, as the control loop would.
+            due = self.stack.take_due(now, 0.0)
             if due is not None:
-                self._apply(due, stamped.arrival)
+                self._apply(due, now)
 
     def on_connection(self, site: int, up: bool) -> None:
         """The site (re)connected or dropped: a drop holds the arm; re-engage on a sample."""
@@ -277,7 +286,9 @@ class Teleoperation:
             return
         if self._connected_since is not None and stamped.arrival < self._connected_since:
             return  # from a previous connection
-        hand = self._hand(stamped)
+        hand = stamped.hand_in_world
+        if hand is None:
+            raise ValueError(f"site {stamped.site} is not a master site (0-2)")
         self.delayed_pose = hand
         blocked = self._blocker()
         if blocked is not None:
@@ -305,7 +316,7 @@ class Teleoperation:
             self.state.set_teleop("waiting", "waiting for the robot link")
             return
         q = motion.commanded.q.copy()
-        singular = self._singular_reason(q)
+        singular = singular_reason(self.model, q)
         if singular is not None:
             self._safety_hold(SINGULARITY, f"engagement refused: {singular}")
             self.state.set_teleop("holding", f"engagement refused: {singular}")
@@ -334,19 +345,17 @@ class Teleoperation:
         target = target_tool_pose(
             sample, self._tracker_in_world[int(self.state["SiteM"])], mapping, reference, hand
         )
-        clamped, _ = safety.clamp_tool_target(
-            target,
-            self._tool_offset_m,
-            self._tool_rotation,
-            self.workspace,
-            self.settings.workspace_guard_m,
-        )
-        too_far = safety.jump_reason(tool, clamped, self.settings.jump_max_m, self._jump_max_rad)
-        if too_far is not None:
+        verdict = follow_step(self._rules, target, q, self.motion.commanded, engaged_from=tool)
+        if verdict.step is Step.TOO_FAR:
             if mapping.abs_pos or mapping.abs_ori:
-                why = f"absolute engagement refused: {too_far}; bring the tracker to the tool"
+                why = (
+                    f"absolute engagement refused: {verdict.reason}; bring the tracker to the tool"
+                )
             else:
-                why = f"engagement refused, the tool is outside the teleoperation workspace: {too_far}"
+                why = (
+                    "engagement refused, the tool is outside the teleoperation workspace: "
+                    f"{verdict.reason}"
+                )
             if not from_rest:
                 self._halt_arm()
             self.engaged = False
@@ -369,7 +378,7 @@ class Teleoperation:
             "log", "teleop", level="info", message=f"{what}: {self._mode_text(mapping)}"
         )
         self.state.set_teleop("engaged", self._mode_text(mapping))
-        self._follow_target(target, arrival)
+        self._take(verdict, arrival)
 
     def _follow(self, sample: PoseSample, hand: Pose, arrival: float) -> None:
         assert self._mapping is not None and self._mapped_previous is not None
@@ -389,121 +398,69 @@ class Teleoperation:
             self.counters.skipped += 1  # the hand did not move: nothing to compute
             return
         jump = safety.jump_reason(
-            self._mapped_previous, target, self.settings.jump_max_m, self._jump_max_rad
+            self._mapped_previous, target, self.settings.jump_max_m, self._rules.jump_max_rad
         )
         if jump is not None:
             self._reject_jump(jump)
             return
         self._mapped_previous = target
-        self._follow_target(target, arrival)
-
-    def _follow_target(self, target: Pose, arrival: float) -> None:
-        """Workspace clamp → IK → skip → singularity scaling → the trajectory generator."""
         assert self._q_target is not None
-        commanded = self.motion.commanded
-        stopping = None
-        if commanded.v.any():
-            limits = self.motion.limits
-            stopping = safety.stopping_displacement(
-                self.model.jacobian(commanded.q), commanded.v, commanded.a, limits.amax, limits.jmax
-            )
-        clamped, faces = safety.clamp_tool_target(
-            target,
-            self._tool_offset_m,
-            self._tool_rotation,
-            self.workspace,
-            self.settings.workspace_guard_m,
-            stopping,
+        verdict = follow_step(
+            self._rules, target, self._q_target, self.motion.commanded, self._cond_previous
         )
-        if faces:
+        self._take(verdict, arrival)
+
+    def _take(self, verdict: FollowVerdict, arrival: float) -> None:
+        """Act on a follow step: workspace hold, then the step's holds, status and setpoint."""
+        if verdict.faces:
             self._workspace_detail = (
-                f"the flange is held at the workspace edge ({', '.join(faces)})"
+                f"the flange is held at the workspace edge ({', '.join(verdict.faces)})"
             )
             self._safety_hold(WORKSPACE, self._workspace_detail)
         else:
             self._workspace_detail = ""
             self._clear_safety(WORKSPACE)
-        try:
-            q_solution = ik.solve_nearest(self.model, clamped, self._q_target, check_singular=False)
-        except ik.IKError as error:
+        step = verdict.step
+        if step is Step.UNREACHABLE:
             self.counters.unreachable += 1
-            if isinstance(error, ik.OutOfRange):
+            if verdict.out_of_range:
                 self._verdict = (
                     "joint_bound",
                     "target outside the joint ranges: held at the last one in range",
                 )
             else:
                 self._verdict = ("holding", "target out of reach: held at the last reachable one")
-            self._safety_note(REACH, f"target not followed: {error.reason}")
+            self._safety_note(REACH, f"target not followed: {verdict.reason}")
             self.state.set_teleop(*self._verdict)
             return
         self._clear_note(REACH)
-        joint_jump = safety.joint_jump_reason(self._q_target, q_solution, self._joint_jump_max_rad)
-        if joint_jump is not None:
-            self._reject_jump(joint_jump)
-            return
-        if np.abs(q_solution - self._q_target).max() <= self.settings.skip_tolerance_rad:
+        if step is Step.JOINT_JUMP:
+            self._reject_jump(verdict.reason)
+        elif step is Step.SKIP:
             self.counters.skipped += 1
-            return
-        q_now = self.motion.commanded.q
-        arm = self.model.settings
-        cond_target = self._condition(q_solution)
-        # "Now": the arm heads for the previous target; its condition number is kept from the
-        # previous sample (one SVD a sample instead of two).
-        cond_now = self._cond_previous
-        if not math.isfinite(cond_now):
-            cond_now = self.model.condition_number(q_now)
-        verdict = safety.singularity_scale(
-            cond_now,
-            cond_target,
-            arm.singular_slow_cond,
-            arm.singular_halt_cond,
-            self.settings.singular_leaving_multiplier,
-        )
-        if verdict.status == "halted":
-            why = (
-                f"halted before a singularity: condition number {verdict.cond_target:.1f} ahead "
-                f"(halt at {arm.singular_halt_cond:g})"
-            )
-            self._safety_hold(SINGULARITY, why)
+        elif step is Step.HALTED:
+            self._safety_hold(SINGULARITY, verdict.reason)
             self._verdict = ("halted", "singularity ahead: halted in that direction")
             self.state.set_teleop(*self._verdict)
-            return
+        elif step is Step.STREAM:
+            self._stream(verdict, arrival)
+
+    def _stream(self, verdict: FollowVerdict, arrival: float) -> None:
+        """Hand the step's joint setpoint to the trajectory generator."""
+        assert verdict.q_send is not None and verdict.singularity is not None
         self._clear_safety(SINGULARITY)
-        self.condition_target = verdict.cond_target
-        # Slowing: a step of the scaled fraction of the way from the arm to the solution.
-        slowed = verdict.scale < 1.0
-        q_send = q_now + verdict.scale * (q_solution - q_now) if slowed else q_solution
-        self._cond_previous = math.nan if slowed else cond_target
-        self.motion.stream_target(q_send)
+        self.condition_target = verdict.singularity.cond_target
+        self._cond_previous = verdict.cond_next
+        self.motion.stream_target(verdict.q_send, margin_rad=self._joint_margin_rad)
         self.latency_s.append(self.clock.now() - arrival)
         self.counters.streamed += 1
-        self._q_target = q_send
-        self.target_pose = clamped
-        if verdict.status == "slowed":
+        self._q_target = verdict.q_send
+        self.target_pose = verdict.target
+        if verdict.singularity.status == "slowed":
             self._verdict = ("slowed", "approaching a singularity: motion slowed")
         else:
             self._verdict = None
         self._refresh_engaged_status()
-
-    # -- helpers --------------------------------------------------------------------------
-    def _condition(self, q: np.ndarray) -> float:
-        """The condition number, infinite inside the wrist band (|J5| < wrist_singular_deg)."""
-        if self._singular_reason(q, wrist_only=True) is not None:
-            return math.inf
-        return self.model.condition_number(q)
-
-    def _singular_reason(self, q: np.ndarray, wrist_only: bool = False) -> str | None:
-        arm = self.model.settings
-        j5_deg = math.degrees(float(self.model.to_model(q)[4]))
-        if abs(j5_deg) < arm.wrist_singular_deg:
-            return f"wrist singular (J5 = {j5_deg:.2f}°)"
-        if wrist_only:
-            return None
-        cond = self.model.condition_number(q)
-        if cond >= arm.singular_halt_cond:
-            return f"singular pose (condition number {cond:.1f} ≥ {arm.singular_halt_cond:g})"
-        return None
 
     def _reject_jump(self, reason: str) -> None:
         self.counters.jumps += 1
@@ -623,18 +580,6 @@ class Teleoperation:
         pos = "absolute" if mapping.abs_pos else "relative"
         ori = "absolute" if mapping.abs_ori else "relative"
         return f"position {pos}, orientation {ori}, CoefDem {mapping.coef_dem:g}"
-
-    def _hand(self, stamped: StampedSample) -> Pose:
-        """The sample's hand pose in World (computed once per sample: live, then applied)."""
-        cached = self._hand_cache
-        if cached is not None and cached[0] is stamped:
-            return cached[1]
-        tracker = self._tracker_in_world.get(stamped.site)
-        if tracker is None:
-            raise ValueError(f"site {stamped.site} is not a master site (0-2)")
-        hand = hand_in_world(stamped.pose, tracker)
-        self._hand_cache = (stamped, hand)
-        return hand
 
     def _site_name(self) -> str:
         return SITE_NAMES.get(int(self.state["SiteM"]), str(self.state["SiteM"]))

@@ -10,17 +10,23 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+from rx90tui.arm.model import Pose
 from rx90tui.protocols.p1_site import PoseSample
 
 
 @dataclass(frozen=True, slots=True)
 class StampedSample:
-    """A pose as received: ``arrival`` on the daemon's clock (s), the site number, the pose."""
+    """A pose as received: ``arrival`` on the daemon's clock (s), the site number, the pose.
+
+    ``hand_in_world`` is the pose in the robot's World frame (the site's calibration applied,
+    once, on arrival; None for a site without a calibration).
+    """
 
     arrival: float
     site: int
     pose: PoseSample
     seq: int
+    hand_in_world: Pose | None = None
 
 
 class PoseStack:
@@ -34,11 +40,14 @@ class PoseStack:
         self.last_arrival: float | None = None
         self.newest: StampedSample | None = None
 
-    def push(self, arrival: float, site: int, pose: PoseSample) -> StampedSample:
+    def push(
+        self, arrival: float, site: int, pose: PoseSample, hand_in_world: Pose | None = None
+    ) -> StampedSample:
+        """Stack a sample that arrived at ``arrival`` (s, daemon clock) and return it stamped."""
         if len(self._samples) == self.capacity:
             self.overflowed += 1
         self.received += 1
-        sample = StampedSample(arrival, site, pose, self.received)
+        sample = StampedSample(arrival, site, pose, self.received, hand_in_world)
         self._samples.append(sample)
         self.last_arrival = arrival
         self.newest = sample

@@ -1,0 +1,231 @@
+"""The follow step of teleoperation, as a pure function: a target tool pose → a joint setpoint.
+
+:func:`follow_step` takes one mapped tool target (World) and decides, without changing
+anything, what the arm should do about it:
+
+workspace clamp (the flange stays in the box, with the stopping distance at the current speed)
+→ at engagement, the first target must be within a jump of the tool → IK, nearest the previous
+joint target → joint jump check (a configuration change is not followed) → skip a target equal
+to the previous one → singularity scaling (MoveIt Servo's rule on the condition number) → the
+joint setpoint to stream.
+
+The verdict (:class:`FollowVerdict`) says which of these ended the step and why; the pipeline
+(:mod:`rx90tui.teleop.pipeline`) turns it into holds, status, counters and the streamed target.
+
+Joint values rad (user convention), positions m, condition numbers dimensionless.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rx90tui.arm import ik
+from rx90tui.arm.model import ArmModel, Pose
+from rx90tui.arm.robot import JointState
+from rx90tui.arm.trajectory import JointLimits
+from rx90tui.teleop import safety
+from rx90tui.teleop.settings import TeleopSettings
+
+
+class Step(enum.Enum):
+    """Where the follow step ended."""
+
+    STREAM = "stream"  # a joint setpoint to stream (``q_send``)
+    SKIP = "skip"  # the solution is the previous joint target (within skip_tolerance_rad)
+    UNREACHABLE = "unreachable"  # no joint solution for the clamped target
+    JOINT_JUMP = "joint_jump"  # the solution is another arm configuration
+    HALTED = "halted"  # a singularity ahead: no step in that direction
+    TOO_FAR = "too_far"  # engagement: the first target is farther than a jump from the tool
+
+
+@dataclass(frozen=True)
+class FollowRules:
+    """What the follow step needs that does not change while teleoperating.
+
+    ``guard_m``, ``jump_max_m`` m; ``jump_max_rad``, ``joint_jump_max_rad``,
+    ``skip_tolerance_rad`` rad; the singularity thresholds are the arm's
+    (``model.settings.singular_slow_cond`` / ``singular_halt_cond``); ``tool_offset_m`` and
+    ``tool_rotation`` the tool in the flange frame (the workspace bounds the flange).
+    """
+
+    model: ArmModel
+    limits: JointLimits
+    workspace: safety.Workspace
+    tool_offset_m: np.ndarray
+    tool_rotation: np.ndarray
+    guard_m: float
+    jump_max_m: float
+    jump_max_rad: float
+    joint_jump_max_rad: float
+    skip_tolerance_rad: float
+    leaving_multiplier: float
+
+    @classmethod
+    def from_settings(
+        cls, settings: TeleopSettings, model: ArmModel, limits: JointLimits
+    ) -> FollowRules:
+        """The rules of a ``[teleop]`` table for this arm."""
+        return cls(
+            model=model,
+            limits=limits,
+            workspace=safety.Workspace(
+                settings.workspace_min_m, settings.workspace_max_m, settings.floor_z_m
+            ),
+            tool_offset_m=np.asarray(model.tool_in_flange.translation, dtype=float),
+            tool_rotation=np.asarray(model.tool_in_flange.rotation, dtype=float),
+            guard_m=settings.workspace_guard_m,
+            jump_max_m=settings.jump_max_m,
+            jump_max_rad=math.radians(settings.jump_max_deg),
+            joint_jump_max_rad=math.radians(settings.joint_jump_max_deg),
+            skip_tolerance_rad=settings.skip_tolerance_rad,
+            leaving_multiplier=settings.singular_leaving_multiplier,
+        )
+
+
+@dataclass(frozen=True)
+class FollowVerdict:
+    """What one follow step decided.
+
+    ``target`` is the tool target after the workspace clamp (World), ``faces`` the workspace
+    faces it was held at (empty: not clamped). ``reason`` says why the step ended short of
+    streaming (for a hold or a note); ``out_of_range`` tells, for :attr:`Step.UNREACHABLE`,
+    that a solution exists outside the joint ranges. For :attr:`Step.STREAM`: ``q_send`` is
+    the joint setpoint (rad), ``singularity`` the scaling applied, and ``cond_next`` the
+    condition number to take as the arm's "now" on the next step (nan: compute it then).
+    """
+
+    step: Step
+    target: Pose
+    faces: tuple[str, ...] = ()
+    reason: str = ""
+    out_of_range: bool = False
+    q_send: np.ndarray | None = None
+    singularity: safety.SingularityScale | None = None
+    cond_next: float = math.nan
+
+
+def follow_step(
+    rules: FollowRules,
+    target: Pose,
+    q_previous_rad: np.ndarray,
+    commanded: JointState,
+    cond_now: float = math.nan,
+    engaged_from: Pose | None = None,
+) -> FollowVerdict:
+    """Decide what to do about one tool ``target`` (World); see the module docstring.
+
+    ``q_previous_rad`` is the joint target last streamed (the IK stays nearest to it);
+    ``commanded`` the motion controller's current setpoint; ``cond_now`` the condition number
+    of the pose the arm heads for, when the previous step knew it (nan: computed here).
+    ``engaged_from`` is the tool's pose at engagement, for the first target only: a clamped
+    target farther than a jump from it ends the step (:attr:`Step.TOO_FAR`).
+    """
+    model, limits = rules.model, rules.limits
+    stopping = None
+    if commanded.v.any():
+        stopping = safety.stopping_displacement(
+            model.jacobian(commanded.q), commanded.v, commanded.a, limits.amax, limits.jmax
+        )
+    clamped, faces_list = safety.clamp_tool_target(
+        target,
+        rules.tool_offset_m,
+        rules.tool_rotation,
+        rules.workspace,
+        rules.guard_m,
+        stopping,
+    )
+    faces = tuple(faces_list)
+    if engaged_from is not None:
+        too_far = safety.jump_reason(engaged_from, clamped, rules.jump_max_m, rules.jump_max_rad)
+        if too_far is not None:
+            return FollowVerdict(Step.TOO_FAR, clamped, faces, too_far)
+    try:
+        q_solution = ik.solve_nearest(model, clamped, q_previous_rad, check_singular=False)
+    except ik.IKError as error:
+        out_of_range = isinstance(error, ik.OutOfRange)
+        return FollowVerdict(Step.UNREACHABLE, clamped, faces, error.reason, out_of_range)
+    joint_jump = safety.joint_jump_reason(q_previous_rad, q_solution, rules.joint_jump_max_rad)
+    if joint_jump is not None:
+        return FollowVerdict(Step.JOINT_JUMP, clamped, faces, joint_jump)
+    if np.abs(q_solution - q_previous_rad).max() <= rules.skip_tolerance_rad:
+        return FollowVerdict(Step.SKIP, clamped, faces)
+    return _scale_for_singularity(rules, clamped, faces, q_solution, commanded.q, cond_now)
+
+
+def _scale_for_singularity(
+    rules: FollowRules,
+    clamped: Pose,
+    faces: tuple[str, ...],
+    q_solution: np.ndarray,
+    q_now: np.ndarray,
+    cond_now: float,
+) -> FollowVerdict:
+    """The last part of the step: MoveIt Servo's singularity scaling of the step to take."""
+    model = rules.model
+    arm = model.settings
+    cond_target = condition_with_wrist(model, q_solution)
+    # "Now": the arm heads for the previous target, whose condition number the previous step
+    # computed (one SVD a sample instead of two).
+    if not math.isfinite(cond_now):
+        cond_now = model.condition_number(q_now)
+    verdict = safety.singularity_scale(
+        cond_now,
+        cond_target,
+        arm.singular_slow_cond,
+        arm.singular_halt_cond,
+        rules.leaving_multiplier,
+    )
+    if verdict.status == "halted":
+        why = (
+            f"halted before a singularity: condition number {verdict.cond_target:.1f} ahead "
+            f"(halt at {arm.singular_halt_cond:g})"
+        )
+        return FollowVerdict(Step.HALTED, clamped, faces, why, singularity=verdict)
+    # Slowing: a step of the scaled fraction of the way from the arm to the solution.
+    slowed = verdict.scale < 1.0
+    q_send = q_now + verdict.scale * (q_solution - q_now) if slowed else q_solution
+    return FollowVerdict(
+        Step.STREAM,
+        clamped,
+        faces,
+        q_send=q_send,
+        singularity=verdict,
+        cond_next=math.nan if slowed else cond_target,
+    )
+
+
+def condition_with_wrist(model: ArmModel, q_rad: np.ndarray) -> float:
+    """The Jacobian's condition number, infinite inside the wrist band (|J5| <
+    ``wrist_singular_deg``), where the condition number alone understates the danger."""
+    if singular_reason(model, q_rad, wrist_only=True) is not None:
+        return math.inf
+    return model.condition_number(q_rad)
+
+
+def singular_reason(model: ArmModel, q_rad: np.ndarray, wrist_only: bool = False) -> str | None:
+    """Why the pose ``q_rad`` is singular (wrist band, or condition number at the halt
+    threshold; the wrist only when ``wrist_only``), or None."""
+    arm = model.settings
+    j5_deg = math.degrees(float(model.to_model(q_rad)[4]))
+    if abs(j5_deg) < arm.wrist_singular_deg:
+        return f"wrist singular (J5 = {j5_deg:.2f}°)"
+    if wrist_only:
+        return None
+    cond = model.condition_number(q_rad)
+    if cond >= arm.singular_halt_cond:
+        return f"singular pose (condition number {cond:.1f} ≥ {arm.singular_halt_cond:g})"
+    return None
+
+
+__all__ = [
+    "FollowRules",
+    "FollowVerdict",
+    "Step",
+    "condition_with_wrist",
+    "follow_step",
+    "singular_reason",
+]

@@ -1,0 +1,86 @@
+"""The pure follow step (target tool pose → joint setpoint and verdict), on the real model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rx90tui.arm.model import ArmModel, Pose
+from rx90tui.arm.robot import JointState
+from rx90tui.arm.rotations import rot_z
+from rx90tui.arm.settings import ArmSettings
+from rx90tui.arm.trajectory import JointLimits
+from rx90tui.teleop.follow import FollowRules, Step, follow_step, singular_reason
+from rx90tui.teleop.settings import TeleopSettings
+
+# A well-conditioned pose with room in every direction (as in test_teleop_pipeline.py).
+ARM = ArmSettings(start_pose_deg=(0.0, 0.0, 0.0, 0.0, 90.0, 0.0))
+MODEL = ArmModel(ARM)
+RULES = FollowRules.from_settings(TeleopSettings(), MODEL, JointLimits.from_settings(ARM))
+Q0 = ARM.start_pose_rad
+TOOL = MODEL.fk(Q0)
+AT_REST = JointState.at_rest(0.0, Q0)
+
+
+def _moved(d_m, rotation: np.ndarray | None = None) -> Pose:
+    return Pose(
+        TOOL.position_m + np.asarray(d_m, dtype=float),
+        TOOL.rotation @ (np.eye(3) if rotation is None else rotation),
+    )
+
+
+def test_a_small_step_streams_the_ik_solution_and_keeps_its_condition_number() -> None:
+    target = _moved([0.01, 0.0, -0.01])
+    verdict = follow_step(RULES, target, Q0, AT_REST)
+    assert verdict.step is Step.STREAM and not verdict.faces
+    assert verdict.singularity is not None and verdict.singularity.status == "ok"
+    np.testing.assert_allclose(MODEL.fk(verdict.q_send).position_m, target.position_m, atol=1e-9)
+    assert verdict.cond_next == pytest.approx(MODEL.condition_number(verdict.q_send))
+    # pure: the same inputs give the same verdict, and are left as they were
+    again = follow_step(RULES, target, Q0, AT_REST)
+    np.testing.assert_array_equal(again.q_send, verdict.q_send)
+    np.testing.assert_array_equal(Q0, ARM.start_pose_rad)
+
+
+def test_the_previous_target_again_is_skipped() -> None:
+    assert follow_step(RULES, TOOL, Q0, AT_REST).step is Step.SKIP
+
+
+def test_a_target_out_of_reach_is_unreachable_with_the_ik_reason() -> None:
+    verdict = follow_step(RULES, _moved([0.0, 0.0, 0.5]), Q0, AT_REST)
+    assert verdict.step is Step.UNREACHABLE and verdict.reason and not verdict.out_of_range
+
+
+def test_a_target_past_the_workspace_is_clamped_onto_its_face() -> None:
+    top = RULES.workspace.upper_m[2] - RULES.guard_m
+    lifted = Pose(np.array([TOOL.position_m[0], 0.0, 1.5]), TOOL.rotation)
+    verdict = follow_step(RULES, lifted, Q0, AT_REST)
+    assert verdict.faces == ("z max",)
+    assert verdict.target.position_m[2] == pytest.approx(top)
+
+
+def test_a_configuration_change_is_a_joint_jump() -> None:
+    # the tool turned 90° about its own axis: J6 alone would turn 90° (limit 30°)
+    verdict = follow_step(RULES, _moved([0.0, 0.0, 0.0], rot_z(math.radians(90.0))), Q0, AT_REST)
+    assert verdict.step is Step.JOINT_JUMP and "J6" in verdict.reason
+
+
+def test_a_step_into_the_wrist_singularity_halts() -> None:
+    q_near = Q0.copy()
+    q_near[4] = math.radians(2.0)
+    q_singular = q_near.copy()
+    q_singular[4] = math.radians(0.5)
+    assert singular_reason(MODEL, q_singular, wrist_only=True) is not None
+    verdict = follow_step(RULES, MODEL.fk(q_singular), q_near, JointState.at_rest(0.0, q_near))
+    assert verdict.step is Step.HALTED and "singularity" in verdict.reason
+    assert verdict.q_send is None
+
+
+def test_engagement_refuses_a_first_target_farther_than_a_jump_from_the_tool() -> None:
+    far = _moved([0.10, 0.0, 0.0])
+    verdict = follow_step(RULES, far, Q0, AT_REST, engaged_from=TOOL)
+    assert verdict.step is Step.TOO_FAR and "mm in one sample" in verdict.reason
+    near = _moved([0.01, 0.0, 0.0])
+    assert follow_step(RULES, near, Q0, AT_REST, engaged_from=TOOL).step is Step.STREAM
