@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -50,10 +49,9 @@ from rx90tui.net.server import Listener
 from rx90tui.net.site_client import SiteClient
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.protocols.p2_telemetry import format_telemetry
-from rx90tui.protocols.p3_ihm import MoveOrder
+from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 from rx90tui.record.recorder import RecordingSource
 from rx90tui.teleop.pipeline import Teleoperation
-from rx90tui.teleop.stack import PoseStack
 
 log = logging.getLogger("rx90tui.daemon")
 
@@ -82,25 +80,18 @@ class Daemon:
         # the arm
         self.model = ArmModel(config.arm)
         self.robot = SimulatedArm(config.arm, self.clock)
-        self.motion = MotionController(
-            config.arm,
-            self.model,
-            self.robot,
-            self.clock,
-            joint_margin_rad=math.radians(config.teleop.joint_margin_deg),
-        )
+        self.motion = MotionController(config.arm, self.model, self.robot, self.clock)
         self.motion.subscribe_moves(self._move_ended)
 
         # teleoperation
-        self.stack = PoseStack(config.teleop.stack_size)
         self.teleop = Teleoperation(
             state=self.state,
             motion=self.motion,
             model=self.model,
-            stack=self.stack,
             settings=config.teleop,
             clock=self.clock,
         )
+        self.stack = self.teleop.stack  # teleoperation's pose stack (counters; site stops clear it)
 
         # servers and clients
         limit = config.daemon.client_buffer_bytes
@@ -459,9 +450,9 @@ class Daemon:
 
     # -- inputs --------------------------------------------------------------------------
     def handle_sample(self, site: int, sample: PoseSample, raw: str) -> None:
-        """A master-site pose line arrived: record it, stack it, let teleoperation see it."""
+        """A master-site pose line arrived: publish it (the recording), hand it to
+        teleoperation (which stacks it)."""
         now = self.clock.now()
-        stamped = self.stack.push(now, site, sample)
         values = (
             sample.site_time,
             sample.x,
@@ -473,7 +464,7 @@ class Daemon:
         )
         self.bus.publish(SampleReceived(site, raw, values), f"site {site}")
         try:
-            self.teleop.on_sample(stamped)
+            self.teleop.on_sample(site, sample, now)
         except Exception:  # never let a pipeline bug end the site connection
             self.teleop.fail_safe("teleoperation failed on a sample")
 
@@ -486,7 +477,7 @@ class Daemon:
             return
         cartesian = self.state["ArtCart"] == 1
         try:
-            if order.kind == 0:
+            if order.kind == MOVE_JOINTS:
                 outcome = self.motion.start_move(
                     q_target=np.asarray(order.values, dtype=float),
                     duration_s=order.duration_s,

@@ -25,6 +25,8 @@ MODEL = ArmModel(SETTINGS)
 LIMITS = JointLimits.from_settings(SETTINGS)
 PERIOD = SETTINGS.control_period_s
 TOL = 1e-9
+#: Margin (rad) kept from each end of a joint range while streaming (MoveIt Servo's default).
+MARGIN = 0.1
 
 
 class Watch:
@@ -51,12 +53,12 @@ class Watch:
 
 
 @contextlib.asynccontextmanager
-async def running(lag_s: float = 0.0, connect: bool = True):
+async def running(lag_s: float = 0.0, connect: bool = True, arm_settings: ArmSettings = SETTINGS):
     clock = SimulatedClock()
-    arm = SimulatedArm(SETTINGS, clock, lag_s=lag_s)
+    arm = SimulatedArm(arm_settings, clock, lag_s=lag_s)
     if connect:
         await arm.connect()
-    controller = MotionController(SETTINGS, MODEL, arm, clock)
+    controller = MotionController(arm_settings, MODEL, arm, clock)
     watch = Watch()
     controller.subscribe(watch)
     task = asyncio.create_task(controller.run())
@@ -184,6 +186,26 @@ async def test_a_bad_move_order_is_rejected_whole_and_the_running_move_goes_on(o
         np.testing.assert_allclose(arm.measured().q, target, atol=1e-6)
 
 
+async def test_a_move_order_longer_than_the_maximum_duration_is_refused_whole() -> None:
+    async with running(arm_settings=ArmSettings(max_move_duration_s=1.0)) as (clock, _, ctrl, _):
+        target = _joints_deg(40, -50, 120, 0, 60, 0)
+        running_move = ctrl.start_move(q_target=target, duration_s=1.0, cartesian=False)
+        with pytest.raises(MoveRejected) as err:
+            ctrl.start_move(q_target=target, duration_s=1.5, cartesian=False)
+        assert err.value.reason == "tps 1.5 s is longer than arm.max_move_duration_s = 1 s"
+        # asked for 0.5 s, but 120° of J1 needs longer than the maximum within the limits
+        far = _joints_deg(120, -60, 135, 0, 60, 0)
+        for cartesian in (False, True):
+            with pytest.raises(MoveRejected) as err:
+                ctrl.start_move(q_target=far, duration_s=0.5, cartesian=cartesian)
+            assert "s within the joint limits, longer than arm.max_move_duration_s = 1 s" in (
+                err.value.reason
+            )
+        assert ctrl.mode == Mode.MOVE and ctrl.current_move is running_move
+        assert await clock.run_until(lambda: ctrl.mode == Mode.HOLD, 1.1, 0.05)
+        np.testing.assert_allclose(ctrl.commanded.q, target, atol=1e-6)
+
+
 async def test_stop_decelerates_within_limits_and_holds() -> None:
     async with running() as (clock, arm, ctrl, watch):
         ends: list[MoveEnd] = []
@@ -205,24 +227,22 @@ async def test_streaming_follows_targets_and_clamps_at_the_margin() -> None:
     async with running() as (clock, arm, ctrl, watch):
         q = arm.measured().q.copy()
         goal = q + _joints_deg(10, 5, -5, 10, 10, 10)
-        ctrl.stream_target(goal)
+        ctrl.stream_target(goal, margin_rad=MARGIN)
         assert ctrl.mode == Mode.STREAM
         assert await clock.run_until(
             lambda: np.allclose(arm.measured().q, goal, atol=1e-9), 2.0, 0.02
         )
         beyond = goal.copy()
         beyond[0] = LIMITS.q_max[0] + 1.0
-        bound = ctrl.stream_target(beyond)
+        bound = ctrl.stream_target(beyond, margin_rad=MARGIN)
         assert bound[0] and not any(bound[1:])
         await clock.advance(3.0)
-        assert arm.measured().q[0] == pytest.approx(
-            LIMITS.q_max[0] - ctrl.joint_margin_rad, abs=1e-9
-        )
+        assert arm.measured().q[0] == pytest.approx(LIMITS.q_max[0] - MARGIN, abs=1e-9)
         assert ctrl.joint_bound[0]
-        ctrl.stream_target(goal)  # back away from the bound: the status clears
+        ctrl.stream_target(goal, margin_rad=MARGIN)  # back away from the bound: the status clears
         assert not any(ctrl.joint_bound)
         with pytest.raises(ValueError):
-            ctrl.stream_target(np.full(6, math.nan))
+            ctrl.stream_target(np.full(6, math.nan), margin_rad=MARGIN)
 
 
 async def test_streaming_preempts_a_move_from_its_current_state() -> None:
@@ -233,7 +253,7 @@ async def test_streaming_preempts_a_move_from_its_current_state() -> None:
             q_target=_joints_deg(60, -60, 135, 0, 60, 0), duration_s=1.0, cartesian=False
         )
         await clock.advance(0.5)
-        ctrl.stream_target(_joints_deg(-20, -60, 135, 0, 60, 0))
+        ctrl.stream_target(_joints_deg(-20, -60, 135, 0, 60, 0), margin_rad=MARGIN)
         assert ends == [MoveEnd.PREEMPTED] and ctrl.mode == Mode.STREAM
         await clock.advance(3.0)
         np.testing.assert_allclose(
@@ -266,7 +286,7 @@ async def test_a_robot_switched_on_later_is_picked_up_where_it_stands() -> None:
     async with running(connect=False) as (clock, arm, ctrl, watch):
         await clock.advance(0.1)
         assert arm.status == RX90_STAT_OFF and arm.commands_ignored == 0
-        ctrl.stream_target(arm.measured().q + 0.05)
+        ctrl.stream_target(arm.measured().q + 0.05, margin_rad=MARGIN)
         await clock.advance(0.5)  # the controller computes; the arm, off, stays
         np.testing.assert_array_equal(arm.measured().q, SETTINGS.start_pose_rad)
         await arm.connect()
@@ -409,11 +429,15 @@ def test_property_random_orders_never_exceed_a_limit_and_a_move_ends_on_target(
                     _, target, spread, count = act
                     rng = np.random.default_rng(count)
                     for _ in range(count):
-                        ctrl.stream_target(target + rng.normal(scale=spread, size=6))
+                        ctrl.stream_target(
+                            target + rng.normal(scale=spread, size=6), margin_rad=MARGIN
+                        )
                         await clock.advance(PERIOD * int(rng.integers(1, 6)))
                 elif kind == "beyond":
                     _, high, wait = act
-                    ctrl.stream_target(np.where(high, LIMITS.q_max + 1.0, LIMITS.q_min - 1.0))
+                    ctrl.stream_target(
+                        np.where(high, LIMITS.q_max + 1.0, LIMITS.q_min - 1.0), margin_rad=MARGIN
+                    )
                     await clock.advance(wait)
                 else:
                     ctrl.stop()

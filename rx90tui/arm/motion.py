@@ -6,7 +6,7 @@ One mode at a time:
 - ``MOVE``: executing a planned move order (a joint :class:`~rx90tui.arm.trajectory.MovePlan`
   or a straight-line :class:`~rx90tui.arm.cartesian.CartesianPlan`);
 - ``STREAM``: Ruckig's online generator towards a target that teleoperation updates (clamped
-  within the joint ranges, with the braking distance in mind);
+  within the joint ranges less the streamer's margin, with the braking distance in mind);
 - ``STOPPING``: decelerating to rest within the limits, then ``HOLD``.
 
 Every setpoint is checked against the joint ranges, VMAX and AMAX before it is commanded;
@@ -44,6 +44,7 @@ from rx90tui.arm.trajectory import (
     MovePlan,
     MoveRejected,
     OnlineGenerator,
+    check_joint_margin,
     clamp_target_for_braking,
     plan_joint_move,
     plan_stop,
@@ -54,10 +55,6 @@ log = logging.getLogger(__name__)
 
 #: Relative slack on the speed and acceleration checks (floating-point round-off only).
 LIMIT_TOLERANCE = 1e-9
-
-#: Default margin (rad) kept from each end of a joint range while streaming: MoveIt Servo's
-#: ``joint_limit_margin`` default (0.1 rad).
-DEFAULT_JOINT_MARGIN_RAD = 0.1
 
 #: Below this speed (rad/s) and acceleration (rad/s²) on every joint the arm counts as at rest.
 _REST_TOLERANCE = 1e-9
@@ -147,7 +144,6 @@ class MotionController:
         clock: Clock,
         *,
         ik_solve: IKSolve = ik.solve_nearest,
-        joint_margin_rad: float = DEFAULT_JOINT_MARGIN_RAD,
     ) -> None:
         self.settings = settings
         self.model = model
@@ -156,16 +152,12 @@ class MotionController:
         self.limits = JointLimits.from_settings(settings)
         self.period_s = float(settings.control_period_s)
         self._ik_solve = ik_solve
-        if not math.isfinite(joint_margin_rad) or joint_margin_rad < 0.0:
-            raise ValueError(f"joint margin must be a non-negative angle, got {joint_margin_rad}")
-        if np.any(self.limits.q_min + 2.0 * joint_margin_rad >= self.limits.q_max):
-            raise ValueError(f"a joint margin of {joint_margin_rad} rad leaves no joint range")
-        self.joint_margin_rad = float(joint_margin_rad)
         self._generator = OnlineGenerator(self.limits, self.period_s)
         self._mode = Mode.HOLD
         self._move: _RunningMove | None = None
         self._stream_raw_target: np.ndarray | None = None
         self._stream_target: np.ndarray | None = None
+        self._stream_margin_rad = 0.0  # the streamer's margin from each end of a joint range
         self._stream_bound = np.zeros(6, dtype=bool)
         self._drive_enabled = True
         self._lockout: str | None = None  # why new targets are refused (see lock())
@@ -275,7 +267,8 @@ class MotionController:
         Give the target as joints (``q_target``, rad) or as a tool pose in World
         (``pose_target``). ``cartesian`` (``ArtCart``) selects a straight line of the tool;
         otherwise the move is in joint space (a pose target then goes to its IK solution
-        nearest the current joints). ``duration_s`` is the minimum duration (``tps``).
+        nearest the current joints). ``duration_s`` is the minimum duration (``tps``), at most
+        ``settings.max_move_duration_s``, as is the duration the move is planned to take.
         A running move is preempted from the current state. Raises :class:`MoveRejected`
         (with the reason) and changes nothing when the order cannot be made.
         """
@@ -289,37 +282,24 @@ class MotionController:
             or duration_s <= 0.0
         ):
             raise MoveRejected(f"duration must be a positive number of seconds, got {duration_s!r}")
-        start = self._commanded
-        brake: MovePlan | None = None
-        if cartesian:
-            if pose_target is None:
-                q_goal = _joint_vector(q_target)
-                pose_target = self.model.fk(q_goal)
-            else:
-                q_goal = None
-            q_from = start.q
-            if not self._at_rest(start):
-                # A straight line can only start from rest: brake first, then the line.
-                brake = plan_stop(start.q, start.v, start.a, self.limits)
-                q_from = brake.target
-            line = plan_cartesian_move(
-                self.model, q_from, pose_target, duration_s, self.limits, self._ik_solve
+        longest_s = self.settings.max_move_duration_s
+        if duration_s > longest_s:
+            # Refused before planning: Ruckig cannot even time a move over 7600 s.
+            raise MoveRejected(
+                f"tps {duration_s:g} s is longer than arm.max_move_duration_s = {longest_s:g} s"
             )
-            if q_goal is not None and np.max(np.abs(line.target - q_goal)) > 1e-6:
-                raise MoveRejected(
-                    "the straight line to these joints' pose ends in another arm configuration"
-                )
-            plans: list[Plan] = [line] if brake is None else [brake, line]
-            target = line.target
+        if cartesian:
+            plans = self._plan_line(q_target, pose_target, duration_s)
         else:
-            if q_target is not None:
-                q_goal = _joint_vector(q_target)
-            else:
-                q_goal = self._solve_pose(pose_target, start.q)
-            plans = [plan_joint_move(start.q, start.v, start.a, q_goal, duration_s, self.limits)]
-            target = plans[0].target
-        brake_s = 0.0 if brake is None else brake.duration
+            plans = [self._plan_joints(q_target, pose_target, duration_s)]
+        target = plans[-1].target
+        brake_s = plans[0].duration if len(plans) == 2 else 0.0
         total = sum(p.duration for p in plans)
+        if total > longest_s:
+            raise MoveRejected(
+                f"this move would take {total:.3f} s within the joint limits, longer than "
+                f"arm.max_move_duration_s = {longest_s:g} s"
+            )
         preempted = self._move.outcome if self._move is not None else None
         outcome = MoveOutcome(
             move_id=next(self._move_ids),
@@ -340,19 +320,59 @@ class MotionController:
         log.info("move order accepted: %s", outcome.describe())
         return outcome
 
+    def _plan_joints(
+        self, q_target: np.ndarray | None, pose_target: Pose | None, duration_s: float
+    ) -> MovePlan:
+        """A joint-space move from the commanded state (a pose goes to its nearest IK)."""
+        start = self._commanded
+        if q_target is not None:
+            q_goal = _joint_vector(q_target)
+        else:
+            assert pose_target is not None
+            q_goal = self._solve_pose(pose_target, start.q)
+        return plan_joint_move(start.q, start.v, start.a, q_goal, duration_s, self.limits)
+
+    def _plan_line(
+        self, q_target: np.ndarray | None, pose_target: Pose | None, duration_s: float
+    ) -> list[Plan]:
+        """A straight line of the tool, preceded by a stop when the arm is moving."""
+        start = self._commanded
+        q_goal = None
+        if pose_target is None:
+            q_goal = _joint_vector(q_target)
+            pose_target = self.model.fk(q_goal)
+        q_from = start.q
+        brake: MovePlan | None = None
+        if not self._at_rest(start):
+            # A straight line can only start from rest: brake first, then the line.
+            brake = plan_stop(start.q, start.v, start.a, self.limits)
+            q_from = brake.target
+        line = plan_cartesian_move(
+            self.model, q_from, pose_target, duration_s, self.limits, self._ik_solve
+        )
+        if q_goal is not None and np.max(np.abs(line.target - q_goal)) > 1e-6:
+            raise MoveRejected(
+                "the straight line to these joints' pose ends in another arm configuration"
+            )
+        return [line] if brake is None else [brake, line]
+
     def _solve_pose(self, pose: Pose, q_near: np.ndarray) -> np.ndarray:
         try:
             return np.asarray(self._ik_solve(self.model, pose, q_near), dtype=float)
         except ik.IKError as error:
             raise MoveRejected(f"no joint solution for the target pose: {error.reason}") from None
 
-    def stream_target(self, q_target: np.ndarray) -> tuple[bool, ...]:
+    def stream_target(self, q_target: np.ndarray, *, margin_rad: float) -> tuple[bool, ...]:
         """Enter or continue ``STREAM`` towards ``q_target`` (rad), clamped for braking.
 
-        Preempts a running move order from the current state. Returns (and sets)
-        :attr:`joint_bound`. Raises ValueError for a target that is not six finite values.
+        The target is kept ``margin_rad`` (rad) inside each end of every joint range: the
+        margin is the streamer's (teleoperation's ``joint_margin_deg``), used until the next
+        target. Preempts a running move order from the current state. Returns (and sets)
+        :attr:`joint_bound`. Raises ValueError for a target that is not six finite values,
+        or a margin that is negative or leaves no joint range.
         """
         raw = _joint_vector(q_target, error=ValueError)
+        check_joint_margin(margin_rad, self.limits)
         if self._lockout is not None:  # braking to let go: nothing restarts the arm
             self.refused_after_lock += 1
             return self.joint_bound
@@ -363,6 +383,7 @@ class MotionController:
             self._generator.reset(c.q, c.v, c.a)
         self._mode = Mode.STREAM
         self._stream_raw_target = raw
+        self._stream_margin_rad = float(margin_rad)
         self._stream_target = None
         self._apply_stream_target()
         return self.joint_bound
@@ -372,7 +393,7 @@ class MotionController:
         assert self._stream_raw_target is not None
         c = self._commanded
         target, bound = clamp_target_for_braking(
-            c.q, c.v, self._stream_raw_target, self.limits, self.joint_margin_rad
+            c.q, c.v, self._stream_raw_target, self.limits, self._stream_margin_rad
         )
         if (
             self._stream_target is None
