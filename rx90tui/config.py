@@ -21,15 +21,20 @@ Sections:
 from __future__ import annotations
 
 import ipaddress
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from rx90tui.core.params import DEFAULT_PARAMS, PARAM_NAMES, ParamValueError, validate_param
-from rx90tui.core.platforms import MAX_HOST_CHARS, PLATFORM_KEYS
+from rx90tui.core.platforms import (
+    PLATFORM_KEYS,
+    listen_addresses_clash,
+    validate_host,
+    validate_port,
+)
 from rx90tui.errors import ConfigError
+from rx90tui.settings_util import boolean, check_unknown, integer, real
 
 DEFAULT_PLATFORMS: dict[str, tuple[str, int]] = {
     "opto": ("127.0.0.1", 5001),
@@ -65,6 +70,18 @@ class DaemonSettings:
     site_backoff_initial_s: float = 0.1
     site_backoff_max_s: float = 1.0  # a site that comes back is reconnected within 2 s
     real_arm: bool = False  # SPEC §6: on a real arm RobotRX90 always starts at 0
+    # a legacy ``100 3|4 …`` line may move a listener off loopback only when this is true
+    remote_listen: bool = False
+    # true: a connection's first ``10`` line never releases Susp nor changes SiteM
+    first_line_keeps_clutch: bool = False
+    # what RX90_Stat says to a legacy client while a latched hold is on (HOLD_SHOWS_AS)
+    hold_shows_as: str = "fault"
+
+
+#: ``[daemon] hold_shows_as``: the ``RX90_Stat`` a ``1000`` reply carries while a latched hold
+#: is on. ``"fault"`` -1 (a legacy client sees the arm cannot move), ``"off"`` 0, ``"link"``
+#: the robot link's own state (the hold is invisible to legacy clients, as before).
+HOLD_SHOWS_AS: dict[str, int | None] = {"fault": -1, "off": 0, "link": None}
 
 
 @dataclass(frozen=True)
@@ -129,51 +146,25 @@ class Config:
 
 
 def _check_host(key: str, value: Any, source: str | None) -> str:
-    if not isinstance(value, str) or not value.strip():
-        raise ConfigError(key, "must be a non-empty string (IP address or host name)", source)
-    if len(value) > MAX_HOST_CHARS:
-        raise ConfigError(key, f"must be at most {MAX_HOST_CHARS} characters", source)
-    return value.strip()
+    """The one address rule of the platform table (as for a ``100`` line), nothing stripped."""
+    try:
+        return validate_host(value, "host")
+    except ValueError as exc:
+        raise ConfigError(key, str(exc), source) from None
 
 
 def _check_port(key: str, value: Any, source: str | None, listen: bool = False) -> int:
     """A port 1..65535; a listening port may also be 0 (any free port, shown once bound)."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(key, f"must be an integer port, got {value!r}", source)
-    lo = 0 if listen else 1
-    if not lo <= value <= 65535:
-        raise ConfigError(key, f"must be within {lo}..65535, got {value}", source)
-    return value
-
-
-def _check_number(key: str, value: Any, source: str | None, lo: float, hi: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(key, f"must be a finite number, got {value!r}", source)
-    if not lo <= value <= hi:
-        raise ConfigError(key, f"must be within [{lo:g}, {hi:g}], got {value:g}", source)
-    return float(value)
-
-
-def _check_int(key: str, value: Any, source: str | None, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(key, f"must be an integer, got {value!r}", source)
-    if not lo <= value <= hi:
-        raise ConfigError(key, f"must be within {lo}..{hi}, got {value}", source)
-    return value
+    try:
+        return validate_port(value, "port", any_port=listen)
+    except ValueError as exc:
+        raise ConfigError(key, str(exc), source) from None
 
 
 def _check_table(key: str, value: Any, source: str | None) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise ConfigError(key, "must be a table", source)
     return value
-
-
-def _unknown(section: str, table: dict[str, Any], known: set[str], source: str | None) -> None:
-    for key in table:
-        if key not in known:
-            raise ConfigError(
-                f"{section}.{key}", f"unknown key (known: {', '.join(sorted(known))})", source
-            )
 
 
 def _allow_list(key: str, value: Any, source: str | None) -> tuple[str, ...]:
@@ -190,27 +181,30 @@ def _allow_list(key: str, value: Any, source: str | None) -> tuple[str, ...]:
 def _parse_daemon(table: dict[str, Any], source: str | None) -> DaemonSettings:
     d = DaemonSettings()
     known = set(DaemonSettings.__dataclass_fields__)
-    _unknown("daemon", table, known, source)
+    check_unknown("daemon", table, known, source)
     kw: dict[str, Any] = {}
     for key, value in table.items():
         k = f"daemon.{key}"
         if key == "telemetry_rate_hz":
-            kw[key] = _check_number(k, value, source, 1.0, 1000.0)
+            kw[key] = real(k, value, source, 1.0, 1000.0)
         elif key == "states_reply":
             if value not in ("states", "all"):
                 raise ConfigError(k, f'must be "states" or "all", got {value!r}', source)
             kw[key] = value
         elif key == "max_clients":
-            kw[key] = _check_int(k, value, source, 1, 1024)
+            kw[key] = integer(k, value, source, 1, 1024)
         elif key == "client_buffer_bytes":
-            kw[key] = _check_int(k, value, source, 4096, 64 * 1024 * 1024)
+            kw[key] = integer(k, value, source, 4096, 64 * 1024 * 1024)
         elif key in ("ihm_allow", "dreams_allow"):
             kw[key] = _allow_list(k, value, source)
         elif key in ("site_backoff_initial_s", "site_backoff_max_s"):
-            kw[key] = _check_number(k, value, source, 0.01, 1.9)
-        elif key == "real_arm":
-            if not isinstance(value, bool):
-                raise ConfigError(k, "must be true or false", source)
+            kw[key] = real(k, value, source, 0.01, 1.9)
+        elif key in ("real_arm", "remote_listen", "first_line_keeps_clutch"):
+            kw[key] = boolean(k, value, source)
+        elif key == "hold_shows_as":
+            if value not in HOLD_SHOWS_AS:
+                choices = ", ".join(f'"{c}"' for c in HOLD_SHOWS_AS)
+                raise ConfigError(k, f"must be one of {choices}, got {value!r}", source)
             kw[key] = value
     d = DaemonSettings(**{**d.__dict__, **kw})
     if d.site_backoff_initial_s > d.site_backoff_max_s:
@@ -222,7 +216,7 @@ def _parse_daemon(table: dict[str, Any], source: str | None) -> DaemonSettings:
 
 def _parse_params(table: dict[str, Any], source: str | None) -> dict[str, int | float]:
     params = dict(DEFAULT_PARAMS)
-    _unknown("params", table, set(PARAM_NAMES), source)
+    check_unknown("params", table, set(PARAM_NAMES), source)
     for key, value in table.items():
         if isinstance(value, bool):
             value = int(value)
@@ -237,10 +231,10 @@ def _parse_params(table: dict[str, Any], source: str | None) -> dict[str, int | 
 
 def _parse_platforms(table: dict[str, Any], source: str | None) -> dict[str, tuple[str, int]]:
     platforms = dict(DEFAULT_PLATFORMS)
-    _unknown("platforms", table, set(PLATFORM_KEYS), source)
+    check_unknown("platforms", table, set(PLATFORM_KEYS), source)
     for name, entry in table.items():
         entry = _check_table(f"platforms.{name}", entry, source)
-        _unknown(f"platforms.{name}", entry, {"host", "port"}, source)
+        check_unknown(f"platforms.{name}", entry, {"host", "port"}, source)
         host, port = platforms[name]
         if "host" in entry:
             host = _check_host(f"platforms.{name}.host", entry["host"], source)
@@ -249,11 +243,22 @@ def _parse_platforms(table: dict[str, Any], source: str | None) -> dict[str, tup
                 f"platforms.{name}.port", entry["port"], source, listen=name in ("ihm", "dreams")
             )
         platforms[name] = (host, port)
+    # two listeners on one address would fail at start with "address already in use", as if
+    # another program held the port: say which two keys clash instead
+    if listen_addresses_clash(platforms["ihm"], platforms["dreams"]):
+        host, port = platforms["dreams"]
+        raise ConfigError(
+            "platforms.dreams",
+            f"listens on {host}:{port}, the address platforms.ihm listens on "
+            f"({platforms['ihm'][0]}:{platforms['ihm'][1]}): give the two listeners "
+            "different ports",
+            source,
+        )
     return platforms
 
 
 def _parse_demo(table: dict[str, Any], source: str | None) -> DemoSettings:
-    _unknown("demo", table, set(DemoSettings.__dataclass_fields__), source)
+    check_unknown("demo", table, set(DemoSettings.__dataclass_fields__), source)
     kw: dict[str, Any] = {}
     for key, value in table.items():
         k = f"demo.{key}"
@@ -262,11 +267,11 @@ def _parse_demo(table: dict[str, Any], source: str | None) -> DemoSettings:
                 raise ConfigError(k, f'must be "opto", "fob" or "souris", got {value!r}', source)
             kw[key] = value
         elif key == "rate_hz":
-            kw[key] = _check_number(k, value, source, 1.0, 2000.0)
+            kw[key] = real(k, value, source, 1.0, 2000.0)
         elif key == "amplitude_m":
-            kw[key] = _check_number(k, value, source, 0.0, 0.5)
+            kw[key] = real(k, value, source, 0.0, 0.5)
         elif key == "period_s":
-            kw[key] = _check_number(k, value, source, 0.5, 600.0)
+            kw[key] = real(k, value, source, 0.5, 600.0)
     return DemoSettings(**kw)
 
 

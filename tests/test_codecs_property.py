@@ -121,7 +121,7 @@ host_names = st.from_regex(
     fullmatch=True,
 ).filter(lambda h: len(h) <= 29 and not re.fullmatch(r"[0-9.]+", h))
 hosts = st.one_of(host_names, st.ip_addresses(v=4).map(str))
-set_platforms = st.builds(SetPlatform, st.integers(0, 9), st.integers(1, 65535), hosts)
+set_platforms = st.builds(SetPlatform, st.integers(0, 4), st.integers(1, 65535), hosts)
 move_orders = st.builds(
     MoveOrder,
     st.sampled_from([0, 1]),
@@ -144,7 +144,7 @@ def assert_valid_ihm_command(cmd: IhmCommand) -> None:
         assert type(values[9]) is float and COEFDEM_MIN <= values[9] <= COEFDEM_MAX
         assert type(values[10]) is float and RETARD_MIN <= values[10] <= RETARD_MAX
     elif isinstance(cmd, SetPlatform):
-        assert 0 <= cmd.number <= 9 and 1 <= cmd.port <= 65535
+        assert 0 <= cmd.number <= 4 and 1 <= cmd.port <= 65535
         assert 1 <= len(cmd.host) <= 29
         assert all(HOST_LABEL.fullmatch(label) for label in cmd.host.split("."))
     elif isinstance(cmd, MoveOrder):

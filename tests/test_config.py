@@ -95,3 +95,53 @@ def test_the_program_does_not_start_on_a_bad_file(tmp_path: Path, before_command
 def test_missing_file_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="cannot read"):
         load_config(tmp_path / "missing.toml")
+
+
+@pytest.mark.parametrize(
+    ("ihm", "dreams"),
+    [
+        ('host = "127.0.0.1"\nport = 27031', 'host = "127.0.0.1"\nport = 27031'),
+        ('host = "0.0.0.0"\nport = 27031', 'host = "127.0.0.1"\nport = 27031'),
+        ('host = "localhost"\nport = 27031', 'host = "127.0.0.1"\nport = 27031'),
+    ],
+)
+def test_two_listeners_on_one_address_are_a_configuration_error(
+    tmp_path: Path, ihm: str, dreams: str
+) -> None:
+    """It used to start and fail with "address already in use", pointing at another program."""
+    path = tmp_path / "dup.toml"
+    path.write_text(f"[platforms.ihm]\n{ihm}\n[platforms.dreams]\n{dreams}\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "rx90tui", "daemon", "--config", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "configuration error" in proc.stderr
+    assert "platforms.ihm" in proc.stderr and "platforms.dreams" in proc.stderr
+    assert "already in use" not in proc.stderr
+
+
+def test_listeners_on_different_ports_or_any_free_port_are_fine() -> None:
+    parse_config({"platforms": {"ihm": {"port": 0}, "dreams": {"port": 0}}})
+    parse_config({"platforms": {"ihm": {"host": "0.0.0.0", "port": 7031}}})
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("[daemon]\nremote_listen = 1\n", "daemon.remote_listen"),
+        ("[daemon]\nfirst_line_keeps_clutch = 'yes'\n", "daemon.first_line_keeps_clutch"),
+        ("[daemon]\nhold_shows_as = 'red'\n", "daemon.hold_shows_as"),
+        ("[platforms.opto]\nhost = 'my_host'\n", "platforms.opto.host"),
+    ],
+)
+def test_new_daemon_keys_and_the_host_rule_name_the_key(
+    tmp_path: Path, text: str, key: str
+) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert info.value.key == key

@@ -41,9 +41,9 @@ def test_nineteen_fields_in_wire_order() -> None:
     assert len(PARAM_NAMES) == 11 and len(STATE_NAMES) == 8
 
 
-def test_platform_numbers_and_room_for_ten() -> None:
+def test_platform_numbers_and_the_table_holds_every_one() -> None:
     assert (OPTO, FOB, SOURIS, IHM, DREAMS) == (0, 1, 2, 3, 4)
-    assert TABLE_SIZE == 10
+    assert TABLE_SIZE == 5  # the five assigned platforms: no entry that no panel shows
 
 
 def test_set_params_publishes_each_change_with_its_source(state: DaemonState) -> None:
@@ -103,7 +103,14 @@ def test_holds_latched_and_transient(state: DaemonState) -> None:
 def test_platform_validation(state: DaemonState) -> None:
     assert state.set_platform(0, "tabasco", 5001, "config")
     assert not state.set_platform(0, "tabasco", 5001, "config")
-    for bad in ((10, "h", 1), (0, "h", 0), (0, "h", 70000), (0, "", 1), (0, "x" * 30, 1)):
+    for bad in (
+        (10, "h", 1),
+        (5, "h", 1),
+        (0, "h", 0),
+        (0, "h", 70000),
+        (0, "", 1),
+        (0, "x" * 30, 1),
+    ):
         with pytest.raises(ValueError):
             state.set_platform(*bad, "ihm")
     assert state.platforms[0].address == "tabasco:5001"
@@ -127,3 +134,13 @@ def test_a_failing_subscriber_does_not_stop_the_others(state: DaemonState) -> No
     state.bus.subscribe(seen.append)
     state.set_params({"Susp": 1}, "console")
     assert len(seen) == 1 and state["Susp"] == 1
+
+
+def test_a_listener_cannot_be_moved_onto_the_other_listener(state: DaemonState) -> None:
+    state.set_platform(IHM, "127.0.0.1", 7031, "config")
+    state.set_platform(DREAMS, "127.0.0.1", 7032, "config")
+    for host in ("127.0.0.1", "0.0.0.0", "localhost"):
+        with pytest.raises(ValueError, match="DREAMS listener"):
+            state.set_platform(IHM, host, 7032, "ihm")
+    assert state.platforms[IHM].address == "127.0.0.1:7031"
+    assert state.set_platform(IHM, "127.0.0.2", 7032, "ihm")  # another interface is fine

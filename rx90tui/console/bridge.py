@@ -31,8 +31,13 @@ from typing import Any
 from rx90tui.config import Config
 from rx90tui.core.events import Event
 from rx90tui.core.holds import TERMINAL_LOST, Hold
-from rx90tui.core.params import FLAG_NAMES, PARAM_NAMES, validate_param
-from rx90tui.core.platforms import MAX_HOST_CHARS, PLATFORM_KEYS, TABLE_SIZE, Platform
+from rx90tui.core.params import FLAG_NAMES
+from rx90tui.core.platforms import (
+    PLATFORM_KEYS,
+    Platform,
+    validate_address,
+    validate_platform_number,
+)
 from rx90tui.core.state import ClientInfo, TeleopStatus
 
 log = logging.getLogger("rx90tui.console")
@@ -175,15 +180,10 @@ class _BufferHandler(logging.Handler):
 
 
 def validate_platform(number: int, host: str, port: int) -> None:
-    """The platform table's rules (as for a ``100 N Port AddIP`` line); raises ValueError."""
-    if not 0 <= number < TABLE_SIZE:
-        raise ValueError(f"platform number must be 0..{TABLE_SIZE - 1}, got {number}")
-    if not 1 <= port <= 65535:
-        raise ValueError(f"port must be 1..65535, got {port}")
-    if not host or len(host) > MAX_HOST_CHARS or any(c.isspace() for c in host):
-        raise ValueError(
-            f"host must be 1..{MAX_HOST_CHARS} characters without spaces, got {host!r}"
-        )
+    """The one address rule of a ``100 N Port AddIP`` line and of the state, for the panel's
+    immediate feedback (:func:`~rx90tui.core.platforms.validate_address`); raises ValueError."""
+    validate_platform_number(number, "platform number")
+    validate_address(host, port, host_label="host", port_label="port")
 
 
 class DaemonBridge:
@@ -526,10 +526,8 @@ class DaemonBridge:
         return future
 
     def set_param(self, name: str, value: int | float) -> concurrent.futures.Future[Any]:
-        """Set one parameter from the console. Validates first: raises ParamValueError."""
-        if name not in PARAM_NAMES:
-            raise ValueError(f"{name} is not a parameter")
-        value = validate_param(name, value)
+        """Set one parameter from the console. The state validates it (once, for every front
+        end): a bad value comes back as the future's ParamValueError, and changes nothing."""
         return self.submit(self._apply_params, {name: value})
 
     def toggle(self, name: str) -> concurrent.futures.Future[Any]:
@@ -555,8 +553,8 @@ class DaemonBridge:
         return self.submit(self.daemon.clear_holds, "console")
 
     def set_platform(self, number: int, host: str, port: int) -> concurrent.futures.Future[Any]:
-        """Same effect as ``100 N Port AddIP``. Validates first: raises ValueError."""
-        validate_platform(number, host, port)
+        """Same effect as ``100 N Port AddIP``. The state validates it with the one address
+        rule: a bad address comes back as the future's ValueError, and changes nothing."""
         return self.submit(self.daemon.set_platform, number, host, port, "console")
 
     def move(self, order: Any) -> concurrent.futures.Future[Any]:

@@ -1,25 +1,40 @@
 """The platform table (SPEC §2.2): the single home of every address.
 
 Platform numbers are those of the legacy protocol: ``Opto 0``, ``FoB 1``, ``Souris 2``,
-``Ihm 3``, ``DREAMS 4``; the table has room for 10. For a master site (0-2) the address is
-where the daemon connects; for ``Ihm`` and ``DREAMS`` it is where the daemon listens.
+``Ihm 3``, ``DREAMS 4``. For a master site (0-2) the address is where the daemon connects;
+for ``Ihm`` and ``DREAMS`` it is where the daemon listens.
+
+The one address rule (:func:`validate_address`, :func:`validate_platform_number`) lives at
+codec level in :mod:`rx90tui.protocols.addresses`, so that the P3 codec can use it without
+importing the core; it is re-exported here for the state, the console and the configuration.
+The original's table had room for ten entries; only the five above were ever assigned, and
+numbers 5..9 are refused everywhere (one rule: no entry exists that no panel shows).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
-OPTO, FOB, SOURIS, IHM, DREAMS = 0, 1, 2, 3, 4
-TABLE_SIZE = 10
-MAX_HOST_CHARS = 29  # the original's char[30] field
+from rx90tui.protocols.addresses import (
+    DREAMS,
+    FOB,
+    IHM,
+    MAX_HOST_CHARS,
+    OPTO,
+    PLATFORM_NAMES,
+    PLATFORM_NUMBERS,
+    SOURIS,
+    is_loopback_host,
+    listen_addresses_clash,
+    validate_address,
+    validate_host,
+    validate_platform_number,
+    validate_port,
+)
 
-PLATFORM_NAMES: dict[int, str] = {
-    OPTO: "Opto",
-    FOB: "FoB",
-    SOURIS: "Souris",
-    IHM: "Ihm",
-    DREAMS: "DREAMS",
-}
+#: Entries in the table: the five assigned platforms.
+TABLE_SIZE = len(PLATFORM_NUMBERS)
 #: configuration keys of the named platforms (``[platforms.<key>]``)
 PLATFORM_KEYS: dict[str, int] = {
     "opto": OPTO,
@@ -52,15 +67,15 @@ class Platform:
 
 
 class PlatformTable:
-    """Ten platform entries, indexed by their legacy number."""
+    """The five platform entries, indexed by their legacy number."""
 
     def __init__(self) -> None:
-        self._entries = [Platform(n) for n in range(TABLE_SIZE)]
+        self._entries = [Platform(n) for n in PLATFORM_NUMBERS]
 
     def __getitem__(self, number: int) -> Platform:
         return self._entries[number]
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Platform]:
         return iter(self._entries)
 
     def set_address(self, number: int, host: str, port: int) -> Platform:
@@ -76,5 +91,28 @@ class PlatformTable:
         return self._entries[number]
 
     def named(self) -> list[Platform]:
-        """The five platforms the legacy system names, in number order."""
-        return [self._entries[n] for n in sorted(PLATFORM_NAMES)]
+        """The five platforms the legacy system names, in number order (the whole table)."""
+        return list(self._entries)
+
+
+__all__ = [
+    "DREAMS",
+    "FOB",
+    "IHM",
+    "MAX_HOST_CHARS",
+    "OPTO",
+    "PLATFORM_KEYS",
+    "PLATFORM_NAMES",
+    "PLATFORM_NUMBERS",
+    "SITE_STATE",
+    "SOURIS",
+    "TABLE_SIZE",
+    "Platform",
+    "PlatformTable",
+    "is_loopback_host",
+    "listen_addresses_clash",
+    "validate_address",
+    "validate_host",
+    "validate_platform_number",
+    "validate_port",
+]

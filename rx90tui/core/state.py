@@ -23,7 +23,15 @@ from rx90tui.core.params import (
     ParamValueError,
     validate_param,
 )
-from rx90tui.core.platforms import MAX_HOST_CHARS, TABLE_SIZE, PlatformTable
+from rx90tui.core.platforms import (
+    DREAMS,
+    IHM,
+    PLATFORM_NAMES,
+    PlatformTable,
+    listen_addresses_clash,
+    validate_address,
+    validate_platform_number,
+)
 
 
 @dataclass(frozen=True)
@@ -110,16 +118,22 @@ class DaemonState:
     def set_platform(
         self, number: int, host: str, port: int, source: str, *, listen_any: bool = False
     ) -> bool:
-        """Set a platform's address; True if it changed. Validates (raises ValueError).
+        """Set a platform's address; True if it changed.
 
-        ``listen_any`` admits port 0 (from configuration only: listen on any free port).
+        Validates with the one address rule (:func:`~rx90tui.core.platforms.validate_address`)
+        and raises ``ValueError`` (a ``BadLine``) saying why, changing nothing. ``listen_any``
+        admits port 0 (from configuration only: listen on any free port).
         """
-        if not 0 <= number < TABLE_SIZE:
-            raise ValueError(f"platform number must be 0..{TABLE_SIZE - 1}, got {number}")
-        if not (0 if listen_any else 1) <= port <= 65535:
-            raise ValueError(f"port must be 1..65535, got {port}")
-        if not host or len(host) > MAX_HOST_CHARS:
-            raise ValueError(f"host must be 1..{MAX_HOST_CHARS} characters, got {host!r}")
+        number = validate_platform_number(number, "platform number")
+        validate_address(host, port, any_port=listen_any, host_label="host", port_label="port")
+        if number in (IHM, DREAMS):
+            other = self.platforms[DREAMS if number == IHM else IHM]
+            if listen_addresses_clash((host, port), (other.host, other.port)):
+                raise ValueError(
+                    f"{host}:{port} is where the {other.name} listener listens "
+                    f"({other.host}:{other.port}); the {PLATFORM_NAMES[number]} listener "
+                    "needs another port"
+                )
         old = self.platforms[number]
         if (old.host, old.port) == (host, port):
             return False

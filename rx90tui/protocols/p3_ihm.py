@@ -28,9 +28,7 @@ Decisions taken here (documented in ``docs/protocols.md``):
 
 from __future__ import annotations
 
-import ipaddress
 import math
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -42,6 +40,7 @@ from rx90tui.core.params import (
     ParamValueError,
     validate_param,
 )
+from rx90tui.protocols.addresses import validate_address, validate_platform_number
 from rx90tui.protocols.errors import BadLine, show_token
 from rx90tui.protocols.numbers import parse_int, parse_real, split_fields
 
@@ -50,15 +49,8 @@ CMD_SET_PLATFORM = "100"
 CMD_ASK_STATES = "1000"
 CMD_MOVE_ORDER = "10000"
 
-#: Platform numbers the table has room for (SPEC §2.2: ten; 0..4 are assigned).
-PLATFORM_NUMBERS = range(10)
-#: The original kept ``char AddIP[30]``: 29 characters and the NUL.
-MAX_HOST_CHARS = 29
 MOVE_JOINTS = 0
 MOVE_CARTESIAN = 1
-
-_HOST_LABEL = re.compile(r"[A-Za-z0-9](?:[A-Za-z0-9-]*[A-Za-z0-9])?")
-_NUMERIC_HOST = re.compile(r"[0-9.]+")
 
 
 def _number_text(value: int | float) -> str:
@@ -127,40 +119,13 @@ class SetParams:
         return cls(tuple(params[name] for name in PARAM_NAMES))
 
 
-def validate_host(host: str) -> str:
-    """Return ``host`` if it is an IPv4 literal or an RFC 1123 host name of ≤ 29 characters.
-
-    A name made only of digits and dots must be a dotted-quad IPv4 address without leading
-    zeros (``010.0.0.1`` would be octal to ``inet_aton``, decimal to others). Raises
-    :class:`BadLine`.
-    """
-    if not host:
-        raise BadLine("AddIP must not be empty")
-    if len(host) > MAX_HOST_CHARS:
-        raise BadLine(
-            f"AddIP must be at most {MAX_HOST_CHARS} characters (the original's char[30]), "
-            f"got {len(host)}"
-        )
-    if _NUMERIC_HOST.fullmatch(host):
-        try:
-            ipaddress.IPv4Address(host)
-        except ValueError:
-            raise BadLine(f"AddIP {show_token(host)} is not a valid IPv4 address") from None
-        return host
-    if not all(_HOST_LABEL.fullmatch(label) for label in host.split(".")):
-        raise BadLine(
-            f"AddIP {show_token(host)} is not an IPv4 address nor a host name "
-            "(letters, digits and inner hyphens, labels separated by dots)"
-        )
-    return host
-
-
 @dataclass(frozen=True)
 class SetPlatform:
-    """``100 N Port AddIP``: platform ``number`` (0..9) is at ``host``:``port``.
+    """``100 N Port AddIP``: platform ``number`` (0..4) is at ``host``:``port``.
 
     For a master site it is where the daemon connects; for 3 (Ihm) and 4 (DREAMS) where it
-    listens (SPEC §2.2). Validated on construction; raises :class:`BadLine`.
+    listens (SPEC §2.2). Validated on construction with the one address rule of
+    :mod:`rx90tui.protocols.addresses`; raises :class:`BadLine`.
     """
 
     number: int
@@ -168,17 +133,8 @@ class SetPlatform:
     host: str
 
     def __post_init__(self) -> None:
-        if isinstance(self.number, bool) or not isinstance(self.number, int):
-            raise BadLine(f"N must be an integer, got {self.number!r}")
-        if self.number not in PLATFORM_NUMBERS:
-            raise BadLine(f"N must be within 0..{PLATFORM_NUMBERS[-1]}, got {self.number}")
-        if isinstance(self.port, bool) or not isinstance(self.port, int):
-            raise BadLine(f"Port must be an integer, got {self.port!r}")
-        if not 1 <= self.port <= 65535:
-            raise BadLine(f"Port must be within 1..65535, got {self.port}")
-        if not isinstance(self.host, str):
-            raise BadLine(f"AddIP must be a string, got {self.host!r}")
-        validate_host(self.host)
+        validate_platform_number(self.number, "N")
+        validate_address(self.host, self.port, host_label="AddIP", port_label="Port")
 
 
 @dataclass(frozen=True)
