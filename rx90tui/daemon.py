@@ -424,7 +424,7 @@ class Daemon:
             client, self.site_client = self.site_client, None
 
             async def reconnect() -> None:
-                await client.stop()
+                await client.stop(f"closed by the daemon: address changed ({source})")
                 await self.reconcile()
 
             asyncio.ensure_future(reconnect())

@@ -4,10 +4,12 @@
 from __future__ import annotations
 
 import os
+import queue
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -159,3 +161,36 @@ def test_kin_commands_through_the_main_program() -> None:
     assert json.loads(ik.stdout)
     far = rx90tui("kin", "ik", "3", "0", "0", "0", "0", "0", timeout=60)
     assert far.returncode == 1 and "reach" in far.stderr  # the reason there is none
+
+
+def test_a_site_down_at_start_says_why_at_warning(tmp_path: Path) -> None:
+    """The headless log used to show only ``Opto_Stat: 0 -> -1`` at INFO."""
+    ports = {name: free_port() for name in ("ihm", "dreams", "opto")}
+    cfg = tmp_path / "down.toml"
+    cfg.write_text(
+        "[params]\nSiteM = 0\nRobotRX90 = 0\n"
+        + "".join(f"[platforms.{n}]\nport = {p}\n" for n, p in ports.items())
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rx90tui", "daemon", "--config", str(cfg)],
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    # a reader thread, so that a daemon that never logs the line fails the test, not hangs it
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(x) for x in proc.stderr], daemon=True).start()
+    seen: list[str] = []
+    try:
+        deadline = time.monotonic() + 30
+        while not any("cannot connect" in x for x in seen):
+            try:
+                seen.append(lines.get(timeout=max(0.0, deadline - time.monotonic())))
+            except queue.Empty:
+                raise AssertionError("no 'cannot connect' line in:\n" + "".join(seen)) from None
+        line = next(x for x in seen if "cannot connect" in x)
+        assert "WARNING" in line and "site Opto" in line and "connection refused" in line
+        assert f"127.0.0.1:{ports['opto']}" in line
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(20)

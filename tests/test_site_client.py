@@ -86,3 +86,68 @@ async def test_100_for_the_connected_site_reconnects_it_there(daemon_factory) ->
     await wait_for(lambda: d.state["Opto_Stat"] == 1)
     assert d.state.platforms[0].port == new.port
     await c.close(), await old.stop(), await new.stop()
+
+
+def opto_stat_changes(d) -> list[tuple[int, int]]:
+    changes: list[tuple[int, int]] = []
+    d.bus.subscribe(
+        lambda e: (
+            changes.append((e.data["old"], e.data["new"]))
+            if e.data["name"] == "Opto_Stat"
+            else None
+        ),
+        {"state"},
+    )
+    return changes
+
+
+def site_drops(d) -> list[str]:
+    drops: list[str] = []
+    d.bus.subscribe(
+        lambda e: (
+            drops.append(e.data["detail"])
+            if e.data.get("role") == "site" and not e.data["up"]
+            else None
+        ),
+        {"connection"},
+    )
+    return drops
+
+
+async def test_deselecting_a_site_goes_1_to_0_and_says_the_daemon_closed_it(daemon_factory) -> None:
+    """It used to report 1 -> -1 (a fault, to a Java IHM polling 1000) then 0, and log
+    "closed by the site" although the daemon closed it."""
+    site = await SiteServer().start()
+    d = await daemon_factory(params={"SiteM": 0, "RobotRX90": 0}, site_ports={"opto": site.port})
+    await wait_for(lambda: d.state["Opto_Stat"] == 1, what="connected")
+    changes, drops = opto_stat_changes(d), site_drops(d)
+    c = await LineClient.connect(d.ihm_listener.port)
+    await c.send("10 0 1 3 0 0 0 0 0 0 1.0 0.0")  # SiteM 3: the site is deselected
+    await wait_for(lambda: drops, what="the site disconnected")
+    await wait_for(lambda: d.state["SockListen_Stat"] == 0, what="the site task ended")
+    assert changes == [(1, 0)]
+    assert drops == ["closed by the daemon"]
+    assert (await c.ask_states())[4] == "0"
+    await c.close(), await site.stop()
+
+
+async def test_stopping_the_daemon_closes_the_site_1_to_0(daemon_factory) -> None:
+    site = await SiteServer().start()
+    d = await daemon_factory(params={"SiteM": 0, "RobotRX90": 0}, site_ports={"opto": site.port})
+    await wait_for(lambda: d.state["Opto_Stat"] == 1, what="connected")
+    changes, drops = opto_stat_changes(d), site_drops(d)
+    await d.stop()
+    assert changes == [(1, 0)] and drops == ["closed by the daemon"]
+    await site.stop()
+
+
+async def test_a_site_that_closes_is_still_a_fault(daemon_factory) -> None:
+    site = await SiteServer().start()
+    d = await daemon_factory(params={"SiteM": 0, "RobotRX90": 0}, site_ports={"opto": site.port})
+    await wait_for(lambda: site.writers, what="connected")
+    changes, drops = opto_stat_changes(d), site_drops(d)
+    for w in site.writers:
+        w.close()
+    await wait_for(lambda: drops, what="the drop seen")
+    assert drops == ["closed by the site"] and changes[0] == (1, -1)
+    await site.stop()
