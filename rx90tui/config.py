@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rx90tui.core.holds import HOLD_SHOWS_AS
 from rx90tui.core.params import DEFAULT_PARAMS, PARAM_NAMES, ParamValueError, validate_param
 from rx90tui.core.platforms import (
     PLATFORM_KEYS,
@@ -74,14 +75,8 @@ class DaemonSettings:
     remote_listen: bool = False
     # true: a connection's first ``10`` line never releases Susp nor changes SiteM
     first_line_keeps_clutch: bool = False
-    # what RX90_Stat says to a legacy client while a latched hold is on (HOLD_SHOWS_AS)
+    # what RX90_Stat says to a legacy client while a latched hold is on (core.holds)
     hold_shows_as: str = "fault"
-
-
-#: ``[daemon] hold_shows_as``: the ``RX90_Stat`` a ``1000`` reply carries while a latched hold
-#: is on. ``"fault"`` -1 (a legacy client sees the arm cannot move), ``"off"`` 0, ``"link"``
-#: the robot link's own state (the hold is invisible to legacy clients, as before).
-HOLD_SHOWS_AS: dict[str, int | None] = {"fault": -1, "off": 0, "link": None}
 
 
 @dataclass(frozen=True)

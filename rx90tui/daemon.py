@@ -94,6 +94,9 @@ class Daemon:
             buffer_limit=limit,
             on_move=self.handle_move_order,
             on_platform=self._platform_changed,
+            remote_listen=config.daemon.remote_listen,
+            first_line_keeps_clutch=config.daemon.first_line_keeps_clutch,
+            hold_shows_as=config.daemon.hold_shows_as,
         )
         self.dreams = DreamsServer(self.state, buffer_limit=limit)
         self.ihm_listener = Listener(

@@ -13,6 +13,13 @@ from typing import Literal
 
 HoldKind = Literal["transient", "latched"]
 
+#: How a latched hold shows to a legacy IHM client, which cannot see holds (``[daemon]
+#: hold_shows_as``): the ``RX90_Stat`` its ``1000`` reply carries while one is on.
+#: ``"fault"`` -1: the arm cannot move, as when the robot link failed (the default);
+#: ``"off"`` 0: as when the robot is not requested; ``"link"`` (None): the robot link's own
+#: state, so the hold is invisible to legacy clients (the behaviour before this option).
+HOLD_SHOWS_AS: dict[str, int | None] = {"fault": -1, "off": 0, "link": None}
+
 # Well-known hold names.
 OPERATOR_STOP = "operator_stop"
 TERMINAL_LOST = "terminal_lost"
