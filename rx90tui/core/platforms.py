@@ -59,7 +59,7 @@ class Platform:
 
     @property
     def name(self) -> str:
-        return PLATFORM_NAMES.get(self.number, f"P{self.number}")
+        return PLATFORM_NAMES[self.number]
 
     @property
     def address(self) -> str:
