@@ -2,9 +2,9 @@
 
 The daemon runs on its own thread (see ``bridge.py`` for why); this app only reads the bridge's
 buffers on a 10 Hz timer and sends actions with ``DaemonBridge.submit``. Keys are plain letters
-and F-keys, which survive ssh and tmux; every action is in the footer and the command palette
-(``ctrl+p``). Animations are off. Losing the terminal (SIGHUP) latches the ``terminal_lost``
-hold and closes the session cleanly.
+and F-keys, which survive ssh and tmux; every action is in the key bar and the command palette
+(``ctrl+p``), both made from the one registry, ``actions.py``. Animations are off. Losing the
+terminal (SIGHUP) latches the ``terminal_lost`` hold and closes the session cleanly.
 
 ``create_app`` is the factory shared by the CLI (:func:`run_console`), the tests and the
 screenshot script.
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import functools
 import logging
 import os
 import signal
@@ -32,13 +33,14 @@ from textual.widgets import Static, TabbedContent, TabPane
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.config import Config
+from rx90tui.console.actions import ACTIONS, GLOBAL, TABS, Action, bindings_for, hint, hints
 from rx90tui.console.bridge import BridgeError, DaemonBridge, Snapshot
 from rx90tui.console.format import human_bytes
 from rx90tui.console.keybar import KeyBar
-from rx90tui.console.panels.base import Panel
+from rx90tui.console.panels.base import ActionDone, Panel, report_outcome
 from rx90tui.console.panels.log import LogPanel
 from rx90tui.console.panels.move import MovePanel
-from rx90tui.console.panels.parameters import TOGGLE_KEYS, ParametersPanel
+from rx90tui.console.panels.parameters import ParametersPanel
 from rx90tui.console.panels.platforms import PlatformsPanel
 from rx90tui.console.panels.recording import RecordingPanel
 from rx90tui.console.panels.status import TELEOP_STYLES, StatusPanel
@@ -59,7 +61,7 @@ WIDE_COLUMNS = 110
 
 @dataclass(frozen=True)
 class PanelSpec:
-    """One tab: its id, title, number key and widget class."""
+    """One tab: its id, title, number key (from ``actions.TABS``) and widget class."""
 
     id: str
     title: str
@@ -67,17 +69,18 @@ class PanelSpec:
     widget: type[Panel]
 
 
-PANELS: tuple[PanelSpec, ...] = (
-    PanelSpec("parameters", "Parameters", "1", ParametersPanel),
-    PanelSpec("platforms", "Platforms", "2", PlatformsPanel),
-    PanelSpec("status", "Status", "3", StatusPanel),
-    PanelSpec("move", "Move", "4", MovePanel),
-    PanelSpec("telemetry", "Telemetry", "5", TelemetryPanel),
-    PanelSpec("log", "Log", "6", LogPanel),
-    PanelSpec("recording", "Recording", "7", RecordingPanel),
+_PANEL_WIDGETS: dict[str, type[Panel]] = {
+    "parameters": ParametersPanel,
+    "platforms": PlatformsPanel,
+    "status": StatusPanel,
+    "move": MovePanel,
+    "telemetry": TelemetryPanel,
+    "log": LogPanel,
+    "recording": RecordingPanel,
+}
+PANELS: tuple[PanelSpec, ...] = tuple(
+    PanelSpec(t.id, t.title, t.key, _PANEL_WIDGETS[t.id]) for t in TABS
 )
-
-_PANELS_GROUP = Binding.Group("Panels", compact=True)
 
 
 def status_line(snap: Snapshot | None) -> Text:
@@ -105,7 +108,8 @@ def status_line(snap: Snapshot | None) -> Text:
     if latched:
         text.append("  ")
         text.append(
-            f" HOLD {', '.join(h.name for h in latched)} (F10 clears) ", style="bold white on red"
+            f" HOLD {', '.join(h.name for h in latched)} ({hint('clear-holds')} clears) ",
+            style="bold white on red",
         )
     elif transient:
         text.append(f"  hold {', '.join(h.name for h in transient)}", style="bold yellow")
@@ -146,27 +150,7 @@ class ConsoleApp(App[int]):
     CSS_PATH = "console.tcss"
     ENABLE_COMMAND_PALETTE = True
 
-    BINDINGS = [
-        *(
-            Binding(
-                f"{p.key},f{p.key}",
-                f"show_panel('{p.id}')",
-                p.title,
-                group=_PANELS_GROUP,
-                id=f"panel-{p.id}",
-            )
-            for p in PANELS
-        ),
-        # The safety keys: F-keys work even while typing in an input (priority), letters elsewhere.
-        Binding("f8", "clutch", "Clutch", priority=True, id="clutch"),
-        Binding("f9", "stop", "STOP", priority=True, id="stop"),
-        Binding("f10", "clear_holds", "Clear holds", priority=True, id="clear-holds"),
-        Binding("c", "clutch", "Clutch", show=False),
-        Binding("s", "stop", "STOP", show=False),
-        Binding("x", "clear_holds", "Clear holds", show=False),
-        Binding("r", "toggle_recording", "Rec", id="record"),
-        Binding("q", "quit", "Quit", id="quit"),
-    ]
+    BINDINGS = bindings_for(GLOBAL)
 
     def __init__(self, bridge: DaemonBridge, *, handle_signals: bool = True) -> None:
         super().__init__()
@@ -193,7 +177,8 @@ class ConsoleApp(App[int]):
         with self._tabs:
             for p in PANELS:
                 with TabPane(f"{p.key} {p.title}", id=p.id):
-                    panel = self._panels[p.id] = p.widget(id=f"panel-{p.id}")
+                    panel = p.widget(self.bridge, self.model, id=f"panel-{p.id}")
+                    self._panels[p.id] = panel
                     yield panel
         # Not Textual's Footer: it rebuilds a widget per key on every focus change (keybar.py).
         yield KeyBar()
@@ -253,6 +238,10 @@ class ConsoleApp(App[int]):
         panel.last_version = -1
         self.refresh_view()
 
+    def on_action_done(self, _message: ActionDone) -> None:
+        # The daemon ran an action of the console: show its effect now, not at the next tick.
+        self.refresh_view()
+
     # -- actions reporting ------------------------------------------------------------------
     def track(
         self,
@@ -260,42 +249,15 @@ class ConsoleApp(App[int]):
         what: str,
         *,
         on_result: Callable[[Any], None] | None = None,
-        on_error: Callable[[str], None] | None = None,
     ) -> None:
-        """Report an action's outcome once the daemon ran it (the daemon never waits on us)."""
-        waited = asyncio.wrap_future(future)
-
-        def done(f: asyncio.Future[Any]) -> None:
-            exc = f.exception()
-            if exc is not None:
-                why = f"{what}: {exc}"
-                if on_error is not None:
-                    on_error(str(exc))
-                else:
-                    self.bridge.note(f"console: {why}", logging.WARNING)
-                    self.notify(why, title="refused", severity="error")
-                return
-            self.refresh_view()
-            if on_result is not None:
-                on_result(f.result())
-
-        waited.add_done_callback(done)
+        """Report a global action's outcome once the daemon ran it (it never waits on us)."""
+        report_outcome(self, self.bridge, future, what, on_result=on_result)
 
     # -- actions -------------------------------------------------------------------------
     def action_show_panel(self, panel_id: str) -> None:
         if self._tabs is not None:
             self._tabs.active = panel_id
             self.panel(panel_id).focus()  # now: the next key is for this panel
-
-    def action_toggle_param(self, name: str) -> None:
-        self.track(self.bridge.toggle(name), f"toggle {name}")
-
-    def action_next_site(self) -> None:
-        snap = self.bridge.snapshot()
-        if snap is None:
-            return
-        site = (int(snap.fields["SiteM"]) + 1) % len(SITE_NAMES)
-        self.track(self.bridge.set_param("SiteM", site), "SiteM")
 
     def action_clutch(self) -> None:
         """Suspend / resume teleoperation (``Susp``): the clutch."""
@@ -304,7 +266,10 @@ class ConsoleApp(App[int]):
     def action_stop(self) -> None:
         """The stop: a latched hold until explicitly cleared (SPEC §2.3)."""
         self.track(self.bridge.operator_stop(), "stop")
-        self.notify("STOP: latched hold; the arm holds. F10 (or x) clears it.", severity="warning")
+        self.notify(
+            f"STOP: latched hold; the arm holds. {hints('clear-holds')} clears it.",
+            severity="warning",
+        )
 
     def action_clear_holds(self) -> None:
         def cleared(names: list[str]) -> None:
@@ -313,19 +278,9 @@ class ConsoleApp(App[int]):
         self.track(self.bridge.clear_holds(), "clear holds", on_result=cleared)
 
     def action_toggle_recording(self) -> None:
-        snap = self.bridge.snapshot()
-        panel = self._panels["recording"]
-        if snap is not None and snap.recording is not None and snap.recording.active:
-            self.track(
-                self.bridge.stop_recording(), "stop recording", on_result=lambda _: panel.new_name()
-            )
-            return
-        path = panel.path
-        if not path:
-            self.notify("type a file name on the Recording panel first", severity="error")
-            self.action_show_panel("recording")
-            return
-        self.track(self.bridge.start_recording(path), "start recording")
+        """Start / stop recording from any panel (the file name is the Recording panel's)."""
+        if not self.query_one(RecordingPanel).toggle():
+            self.action_show_panel("recording")  # to type the missing file name
 
     async def action_quit(self) -> None:
         def answered(yes: bool | None) -> None:
@@ -362,93 +317,24 @@ class ConsoleApp(App[int]):
 
     # -- command palette ----------------------------------------------------------------------
     def get_system_commands(self, screen: Screen) -> Iterable[SystemCommand]:
-        yield from super().get_system_commands(screen)
-        yield SystemCommand(
-            "Clutch: suspend / resume (F8, c)",
-            "Toggle Susp: the arm holds while open",
-            self.action_clutch,
-        )
-        yield SystemCommand(
-            "STOP (F9, s)", "Latched hold: the arm holds until cleared", self.action_stop
-        )
-        yield SystemCommand(
-            "Clear holds (F10, x)",
-            "The explicit clear of every latched hold",
-            self.action_clear_holds,
-        )
-        yield SystemCommand(
-            "Recording: start / stop (r)",
-            "Record the session to the Recording panel's file",
-            self.action_toggle_recording,
-        )
-        for p in PANELS:
+        """Textual's own commands, then every action of the registry with its keys."""
+        for command in super().get_system_commands(screen):
+            if command.callback != self.action_quit:  # ours below says what quitting does
+                yield command
+        for action in ACTIONS:
             yield SystemCommand(
-                f"Panel: {p.title} ({p.key}, F{p.key})",
-                f"Show the {p.title} panel",
-                _bind(self.action_show_panel, p.id),
+                action.palette_title, action.help, functools.partial(self.run_palette, action)
             )
-        for name, key in TOGGLE_KEYS.items():
-            if name != "Susp":
-                yield SystemCommand(
-                    f"Toggle {name} ({key})",
-                    "Parameters panel",
-                    _bind(self.action_toggle_param, name),
-                )
-        yield SystemCommand("Next master site SiteM (m)", "Parameters panel", self.action_next_site)
-        params = self._panels["parameters"]
-        for name, key in (("CoefDem", "e"), ("Retard", "w")):
-            yield SystemCommand(
-                f"Edit {name} ({key})",
-                "Parameters panel",
-                _then(self, "parameters", _bind(params.action_edit, name)),
-            )
-        platforms = self._panels["platforms"]
-        yield SystemCommand(
-            "Platforms: Next platform to edit (n)",
-            "Platforms panel",
-            _then(self, "platforms", platforms.action_next_platform),
-        )
-        yield SystemCommand(
-            "Platforms: Apply the edit (enter)",
-            "Platforms panel",
-            _then(self, "platforms", platforms.action_apply),
-        )
-        move = self._panels["move"]
-        yield SystemCommand(
-            "Move: Go joints (j)", "Move panel", _then(self, "move", move.action_go_joints)
-        )
-        yield SystemCommand(
-            "Move: Go Cartesian (l)", "Move panel", _then(self, "move", move.action_go_cartesian)
-        )
-        yield SystemCommand(
-            "Move: READY preset (h)", "Move panel", _then(self, "move", move.action_preset_ready)
-        )
-        yield SystemCommand(
-            "Move: current pose preset (n)",
-            "Move panel",
-            _then(self, "move", move.action_preset_current),
-        )
-        logp = self._panels["log"]
-        yield SystemCommand(
-            "Log: filter (f)", "Log panel", _then(self, "log", logp.action_edit_filter)
-        )
-        yield SystemCommand(
-            "Log: cycle the level (v)", "Log panel", _then(self, "log", logp.action_cycle_level)
-        )
 
-
-def _bind(fn: Callable[..., Any], *args: Any) -> Callable[[], Any]:
-    return lambda: fn(*args)
-
-
-def _then(app: ConsoleApp, panel_id: str, fn: Callable[[], Any]) -> Callable[[], None]:
-    """Show ``panel_id``, then run a panel action (the palette reaches every panel's actions)."""
-
-    def run() -> None:
-        app.action_show_panel(panel_id)
-        app.call_after_refresh(fn)
-
-    return run
+    async def run_palette(self, action: Action) -> None:
+        """Run an action chosen in the palette: a panel's once its panel is shown (its keys,
+        its focus and its widgets are then those the operator sees)."""
+        if action.scope == GLOBAL:
+            await self.run_action(action.action)
+            return
+        self.action_show_panel(action.scope)
+        panel = self.panel(action.scope)
+        self.call_after_refresh(self.run_action, action.action, panel)
 
 
 def create_app(bridge: DaemonBridge, *, handle_signals: bool = True) -> ConsoleApp:

@@ -1,19 +1,70 @@
-"""What every panel shares: access to the bridge, cheap text updates, action reporting."""
+"""What every panel shares: the bridge it was given, cheap text updates, action reporting.
+
+A panel gets what it uses in its constructor (the bridge, the UI thread's arm model) and
+never reaches up to the app: it works inside any Textual app, and ``console/app.py`` is the
+only module that knows every panel. What a panel has to tell the app travels as a message
+(:class:`ActionDone`) or as an action string of :mod:`rx90tui.console.actions`.
+"""
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures
+import logging
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from rich.text import Text
+from textual.app import App
 from textual.containers import VerticalScroll
+from textual.message import Message
+from textual.widget import Widget
 from textual.widgets import Static
 
+from rx90tui.arm.model import ArmModel
 from rx90tui.console.bridge import DaemonBridge, Snapshot
 
-if TYPE_CHECKING:
-    from rx90tui.console.app import ConsoleApp
+
+class ActionDone(Message):
+    """The daemon has run an action from the console: the app redraws at once, not at the
+    next refresh tick (so the operator sees the effect of a key within a frame)."""
+
+    def __init__(self, what: str) -> None:
+        super().__init__()
+        self.what = what
+
+
+def report_outcome(
+    node: Widget | App[Any],
+    bridge: DaemonBridge,
+    future: concurrent.futures.Future[Any],
+    what: str,
+    *,
+    on_result: Callable[[Any], None] | None = None,
+    on_error: Callable[[str], None] | None = None,
+) -> None:
+    """When the daemon has run an action: post :class:`ActionDone` from ``node`` and call
+    ``on_result``; or call ``on_error``, by default a warning in the log and a notification.
+
+    The UI never waits on the daemon: this returns at once, the outcome comes on the UI loop.
+    """
+    waited = asyncio.wrap_future(future)
+
+    def done(f: asyncio.Future[Any]) -> None:
+        exc = f.exception()
+        if exc is not None:
+            if on_error is not None:
+                on_error(str(exc))
+            else:
+                why = f"{what}: {exc}"
+                bridge.note(f"console: {why}", logging.WARNING)
+                node.notify(why, title="refused", severity="error")
+            return
+        node.post_message(ActionDone(what))
+        if on_result is not None:
+            on_result(f.result())
+
+    waited.add_done_callback(done)
 
 
 class Panel(VerticalScroll):
@@ -26,19 +77,15 @@ class Panel(VerticalScroll):
     Panel .heading { text-style: bold; height: 1; margin-top: 1; }
     """
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+        """``bridge``: the daemon this panel shows and acts on; ``model``: the UI thread's own
+        kinematic model (Pinocchio's work area is per thread, so never the daemon's)."""
         super().__init__(**kwargs)
+        self.bridge = bridge
+        self.model = model
         self._shown: dict[str, object] = {}
         self._widgets: dict[str, Static] = {}
         self.last_version = -1
-
-    @property
-    def console(self) -> ConsoleApp:
-        return self.app  # type: ignore[return-value]
-
-    @property
-    def bridge(self) -> DaemonBridge:
-        return self.console.bridge
 
     def show(self, widget_id: str, content: str | Text) -> None:
         """Update a Static only when its content changed (rendering is what costs).
@@ -66,7 +113,7 @@ class Panel(VerticalScroll):
         on_error: Callable[[str], None] | None = None,
     ) -> None:
         """When the daemon has run an action: call ``on_result``, or show why it failed."""
-        self.console.track(future, what, on_result=on_result, on_error=on_error)
+        report_outcome(self, self.bridge, future, what, on_result=on_result, on_error=on_error)
 
 
 def fixed_height(widget: Static) -> bool:

@@ -7,11 +7,12 @@ import logging
 from typing import Any
 
 from textual.app import ComposeResult
-from textual.binding import Binding
 from textual.containers import Horizontal
 from textual.widgets import Input, Log, Static
 
-from rx90tui.console.bridge import LOG_LINES_KEPT, LogLine, Snapshot
+from rx90tui.arm.model import ArmModel
+from rx90tui.console.actions import bindings_for
+from rx90tui.console.bridge import LOG_LINES_KEPT, DaemonBridge, LogLine, Snapshot
 from rx90tui.console.format import clock_time
 from rx90tui.console.panels.base import Panel
 
@@ -38,7 +39,7 @@ def matches(line: LogLine, text: str, min_level: int) -> bool:
 
 
 class LogPanel(Panel):
-    """Keys: ``f`` edit the filter, ``v`` cycle the minimum level."""
+    """The log with a text filter and a minimum level (keys: actions.py)."""
 
     DEFAULT_CSS = """
     LogPanel { overflow-y: hidden; }
@@ -48,13 +49,10 @@ class LogPanel(Panel):
     LogPanel Log { height: 1fr; min-height: 5; }
     """
 
-    BINDINGS = [
-        Binding("f", "edit_filter", "Filter"),
-        Binding("v", "cycle_level", "Level"),
-    ]
+    BINDINGS = bindings_for("log")
 
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
+    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+        super().__init__(bridge, model, **kwargs)
         self._lines: list[LogLine] = []
         self._seq = 0
         self._level_index = 0

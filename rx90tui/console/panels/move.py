@@ -13,11 +13,12 @@ from typing import Any
 
 from rich.text import Text
 from textual.app import ComposeResult
-from textual.binding import Binding
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Static
 
-from rx90tui.console.bridge import MoveReport, Snapshot
+from rx90tui.arm.model import ArmModel
+from rx90tui.console.actions import app_action, bindings_for, hint
+from rx90tui.console.bridge import DaemonBridge, MoveReport, Snapshot
 from rx90tui.console.format import clock_time, parse_number
 from rx90tui.console.panels.base import Panel
 from rx90tui.protocols.errors import BadLine
@@ -71,7 +72,7 @@ def describe_move(report: MoveReport) -> Text:
 
 
 class MovePanel(Panel):
-    """Keys: ``j`` go (joints), ``l`` go (Cartesian), ``h`` READY preset, ``n`` current pose."""
+    """The two forms and their Go keys, the READY and current-pose presets (keys: actions.py)."""
 
     DEFAULT_CSS = """
     MovePanel Input { width: 9; }
@@ -81,15 +82,10 @@ class MovePanel(Panel):
     MovePanel #move-buttons { height: 1; margin-top: 1; }
     """
 
-    BINDINGS = [
-        Binding("j", "go_joints", "Go joints"),
-        Binding("l", "go_cartesian", "Go Cartesian"),
-        Binding("h", "preset_ready", "READY"),
-        Binding("n", "preset_current", "Current"),
-    ]
+    BINDINGS = bindings_for("move")
 
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
+    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+        super().__init__(bridge, model, **kwargs)
         self._last_form = "joints"
 
     def compose(self) -> ComposeResult:
@@ -107,11 +103,17 @@ class MovePanel(Panel):
             yield Static("duration s", classes="label")
             yield Input("2.0", compact=True, id="move-duration", select_on_focus=True)
         with Horizontal(id="move-buttons"):
-            yield Button("Go joints (j)", compact=True, id="move-go-joints")
-            yield Button("Go Cart. (l)", compact=True, id="move-go-cartesian")
-            yield Button("READY (h)", compact=True, id="move-ready")
-            yield Button("Current (n)", compact=True, id="move-current")
-            yield Button("STOP (F9)", compact=True, variant="error", id="move-stop")
+            yield Button(f"Go joints ({hint('go-joints')})", compact=True, id="move-go-joints")
+            yield Button(f"Go Cart. ({hint('go-cartesian')})", compact=True, id="move-go-cartesian")
+            yield Button(f"READY ({hint('preset-ready')})", compact=True, id="move-ready")
+            yield Button(f"Current ({hint('preset-current')})", compact=True, id="move-current")
+            yield Button(
+                f"STOP ({hint('stop')})",
+                compact=True,
+                variant="error",
+                id="move-stop",
+                action=app_action("stop"),  # the app's stop, exactly as its key
+            )
         yield Static("", classes="message", id="move-refusal")
         yield Static("", classes="message", id="move-outcome")
         yield Static("", classes="message", id="move-message")
@@ -134,7 +136,7 @@ class MovePanel(Panel):
             return
         q_deg = tuple(math.degrees(v) for v in reading.measured_rad)
         self._fill(JOINT_FIELDS, q_deg)
-        x, y, z, roll, pitch, yaw = self.console.model.fk(reading.measured_rad).to_xyz_rpy()
+        x, y, z, roll, pitch, yaw = self.model.fk(reading.measured_rad).to_xyz_rpy()
         self._fill(
             CART_FIELDS,
             (x * 1000, y * 1000, z * 1000, *(math.degrees(a) for a in (roll, pitch, yaw))),
@@ -187,7 +189,6 @@ class MovePanel(Panel):
             "move-go-cartesian": self.action_go_cartesian,
             "move-ready": self.action_preset_ready,
             "move-current": self.action_preset_current,
-            "move-stop": self.console.action_stop,
         }
         action = actions.get(event.button.id or "")
         if action is not None:

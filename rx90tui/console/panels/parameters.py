@@ -13,29 +13,15 @@ from typing import Any
 
 from rich.text import Text
 from textual.app import ComposeResult
-from textual.binding import Binding
 from textual.containers import Horizontal
 from textual.widgets import Checkbox, Input, Select, Static
 
-from rx90tui.console.bridge import Snapshot
+from rx90tui.arm.model import ArmModel
+from rx90tui.console.actions import REAL_PARAM_KEYS, TOGGLE_KEYS, bindings_for
+from rx90tui.console.bridge import DaemonBridge, Snapshot
 from rx90tui.console.format import clock_time, parse_number
 from rx90tui.console.panels.base import Panel
 from rx90tui.core.params import FIELD_BY_NAME, SITE_NAMES, ParamValueError
-
-#: The 0/1 parameters and the panel's key for each (``Susp`` is the global clutch key).
-TOGGLE_KEYS: dict[str, str] = {
-    "IHM_Telem": "t",
-    "DREAMS_Telem": "d",
-    "RobotRX90": "o",
-    "IGRIP": "g",
-    "ABS_POS": "p",
-    "ABS_ORI": "a",
-    "Susp": "c",
-    "ArtCart": "i",
-}
-REAL_PARAMS = {"CoefDem": "e", "Retard": "w"}
-
-_TOGGLE = Binding.Group("Toggle", compact=True)
 
 
 class Flag(Checkbox):
@@ -51,7 +37,7 @@ class Flag(Checkbox):
 
 
 class ParametersPanel(Panel):
-    """Fields 1-11. Keys: the letter beside each toggle, ``m`` next site, ``e``/``w`` edit."""
+    """Fields 1-11. Keys (actions.py): the letter beside each toggle, next site, edit a real."""
 
     DEFAULT_CSS = """
     ParametersPanel Checkbox { width: 22; }
@@ -62,19 +48,10 @@ class ParametersPanel(Panel):
     ParametersPanel #param-message { margin-top: 1; }
     """
 
-    BINDINGS = [
-        *(
-            Binding(key, f"app.toggle_param('{name}')", name, group=_TOGGLE)
-            for name, key in TOGGLE_KEYS.items()
-            if name != "Susp"
-        ),
-        Binding("m", "app.next_site", "Site"),
-        Binding("e", "edit('CoefDem')", "CoefDem"),
-        Binding("w", "edit('Retard')", "Retard"),
-    ]
+    BINDINGS = bindings_for("parameters")
 
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
+    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+        super().__init__(bridge, model, **kwargs)
         self._pending: dict[str, concurrent.futures.Future[Any]] = {}
 
     def compose(self) -> ComposeResult:
@@ -96,7 +73,7 @@ class ParametersPanel(Panel):
                 id="param-SiteM",
             )
             yield Static("", classes="source", id="src-SiteM")
-        for name, key in REAL_PARAMS.items():
+        for name, key in REAL_PARAM_KEYS.items():
             with Horizontal(classes="row"):
                 yield Static(f"{key} {name}", classes="param-label")
                 yield Input(
@@ -125,7 +102,7 @@ class ParametersPanel(Panel):
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         name = (event.input.id or "").removeprefix("param-")
-        if name not in REAL_PARAMS:
+        if name not in REAL_PARAM_KEYS:
             return
         event.stop()
         try:
@@ -134,6 +111,17 @@ class ParametersPanel(Panel):
             self.refuse(str(exc))
             return
         self._send(name, value)
+
+    def action_toggle_param(self, name: str) -> None:
+        """Flip a 0/1 parameter in the daemon (the checkbox follows the daemon's value)."""
+        self.report(self.bridge.toggle(name), f"toggle {name}")
+
+    def action_next_site(self) -> None:
+        """Select the next master site: ``SiteM`` 0 → 1 → 2 → 3 → 0."""
+        snap = self.bridge.snapshot()
+        if snap is None:
+            return
+        self._send("SiteM", (int(snap.fields["SiteM"]) + 1) % len(SITE_NAMES))
 
     def action_edit(self, name: str) -> None:
         self.query_one(f"#param-{name}", Input).focus()
@@ -156,7 +144,7 @@ class ParametersPanel(Panel):
         """A refused value: shown, logged, never applied."""
         self.show("param-message", Text(f"refused: {why}", style="bold red"))
         self.bridge.note(f"console: refused {why}", logging.WARNING)
-        self.console.notify(why, title="refused", severity="error")
+        self.notify(why, title="refused", severity="error")
 
     def tell(self, what: str) -> None:
         self.show("param-message", Text(what, style="green"))
@@ -166,7 +154,7 @@ class ParametersPanel(Panel):
         if snap.version == self.last_version:
             return
         self.last_version = snap.version
-        for name in (*TOGGLE_KEYS, "SiteM", *REAL_PARAMS):
+        for name in (*TOGGLE_KEYS, "SiteM", *REAL_PARAM_KEYS):
             change = snap.last_change.get(name)
             doc = FIELD_BY_NAME[name].doc
             src = f"{doc} · {change.source} {clock_time(change.wall)}" if change else doc

@@ -12,17 +12,18 @@ from typing import Any
 
 from rich.text import Text
 from textual.app import ComposeResult
-from textual.binding import Binding
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Select, Static
 
-from rx90tui.console.bridge import Snapshot, validate_platform
+from rx90tui.arm.model import ArmModel
+from rx90tui.console.actions import bindings_for
+from rx90tui.console.bridge import DaemonBridge, Snapshot, validate_platform
 from rx90tui.console.panels.base import Panel
 from rx90tui.core.platforms import IHM, PLATFORM_NAMES, SITE_STATE
 
 
 class PlatformsPanel(Panel):
-    """The five named platforms. Keys: ``n`` next platform to edit, ``enter`` applies."""
+    """The five named platforms and an editor for one (keys: actions.py)."""
 
     DEFAULT_CSS = """
     PlatformsPanel #platform-table { height: auto; margin-bottom: 1; }
@@ -33,13 +34,10 @@ class PlatformsPanel(Panel):
     PlatformsPanel .label { width: auto; padding: 0 1; }
     """
 
-    BINDINGS = [
-        Binding("n", "next_platform", "Next platform"),
-        Binding("enter", "apply", "Apply", show=False),
-    ]
+    BINDINGS = bindings_for("platforms")
 
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
+    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+        super().__init__(bridge, model, **kwargs)
         self._snap: Snapshot | None = None
 
     def compose(self) -> ComposeResult:
@@ -121,7 +119,7 @@ class PlatformsPanel(Panel):
     def refuse(self, why: str) -> None:
         self.show("platform-message", Text(f"refused: {why}", style="bold red"))
         self.bridge.note(f"console: platform edit refused: {why}", logging.WARNING)
-        self.console.notify(why, title="refused", severity="error")
+        self.notify(why, title="refused", severity="error")
 
     # -- redraw ----------------------------------------------------------------------------
     def update_view(self, snap: Snapshot) -> None:

@@ -10,6 +10,7 @@ from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Static
 
+from rx90tui.console.actions import hint
 from rx90tui.console.bridge import RecordingStatus, Snapshot
 from rx90tui.console.format import human_bytes
 from rx90tui.console.panels.base import Panel
@@ -39,7 +40,7 @@ def recording_text(status: RecordingStatus | None) -> Text:
 
 
 class RecordingPanel(Panel):
-    """The start/stop key ``r`` is global (it also works from the other panels)."""
+    """The recording's state, its file name, and start/stop (a global key: every panel has it)."""
 
     DEFAULT_CSS = """
     RecordingPanel #record-path { width: 1fr; }
@@ -52,7 +53,7 @@ class RecordingPanel(Panel):
         with Horizontal(classes="row"):
             yield Static("file", classes="label")
             yield Input(default_session_name(), compact=True, id="record-path")
-            yield Button("Start/stop (r)", compact=True, id="record-toggle")
+            yield Button(f"Start/stop ({hint('record')})", compact=True, id="record-toggle")
         yield Static(
             "Records what came in, what was decided and what the arm did (JSON Lines); "
             "a session file is never overwritten. Replay with `rx90tui replay FILE`.",
@@ -66,14 +67,32 @@ class RecordingPanel(Panel):
     def new_name(self) -> None:
         self.query_one("#record-path", Input).value = default_session_name()
 
+    def toggle(self) -> bool:
+        """Stop the recording, or start one to the file typed here.
+
+        Returns False (and says why) when there is no file name: the caller shows this panel
+        so the operator can type one.
+        """
+        snap = self.bridge.snapshot()
+        if snap is not None and snap.recording is not None and snap.recording.active:
+            future = self.bridge.stop_recording()
+            self.report(future, "stop recording", on_result=lambda _: self.new_name())
+            return True
+        path = self.path
+        if not path:
+            self.notify("type a file name on the Recording panel first", severity="error")
+            return False
+        self.report(self.bridge.start_recording(path), "start recording")
+        return True
+
     def on_button_pressed(self, event: Button.Pressed) -> None:
         if event.button.id == "record-toggle":
             event.stop()
-            self.console.action_toggle_recording()
+            self.toggle()
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         event.stop()
-        self.console.action_toggle_recording()
+        self.toggle()
 
     def update_view(self, snap: Snapshot) -> None:
         self.show("record-status", recording_text(snap.recording))

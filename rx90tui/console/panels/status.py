@@ -6,6 +6,7 @@ from rich.text import Text
 from textual.app import ComposeResult
 from textual.widgets import Static
 
+from rx90tui.console.actions import hints
 from rx90tui.console.bridge import Snapshot
 from rx90tui.console.format import state_glyph
 from rx90tui.console.panels.base import Panel
@@ -56,7 +57,7 @@ def holds_text(snap: Snapshot) -> Text:
         text.append(f" {h.kind.upper():<9} {h.name} ", style=style)
         text.append(f" {h.reason} (by {h.source})\n")
     if any(h.kind == "latched" for h in snap.holds):
-        text.append(" clear latched holds with F10 (or x)", style="italic")
+        text.append(f" clear latched holds with {hints('clear-holds')}", style="italic")
     return text
 
 

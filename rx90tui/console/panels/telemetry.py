@@ -23,7 +23,8 @@ from textual.app import ComposeResult
 from textual.strip import Strip
 from textual.widget import Widget
 
-from rx90tui.console.bridge import JointReading, Snapshot
+from rx90tui.arm.model import ArmModel
+from rx90tui.console.bridge import DaemonBridge, JointReading, Snapshot
 from rx90tui.console.format import range_bar, strip_chart
 from rx90tui.console.panels.base import Panel
 
@@ -81,8 +82,8 @@ class JointTable(Widget):
 class TelemetryPanel(Panel):
     """Read-only; redrawn only while shown."""
 
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
+    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+        super().__init__(bridge, model, **kwargs)
         self._charts: list[str] = []
         self._ticks = 0
         self._table: JointTable | None = None
@@ -95,7 +96,7 @@ class TelemetryPanel(Panel):
         reading = self.bridge.latest_joints()
         if reading is None or self._table is None:
             return
-        settings = self.console.config.arm
+        settings = self.bridge.config.arm
         lo_deg, hi_deg = settings.joint_min_deg, settings.joint_max_deg
         fixed = 4 + 9 + RANGE_BAR_WIDTH + 1 + 10 + 2
         plot_width = max(0, self.size.width - fixed - 2)
@@ -142,7 +143,7 @@ class TelemetryPanel(Panel):
         ]
 
     def _pose_text(self, reading: JointReading) -> str:
-        pose = self.console.model.flange_pose(reading.measured_rad)
+        pose = self.model.flange_pose(reading.measured_rad)
         x, y, z, roll, pitch, yaw = pose.to_xyz_rpy()
         # one line at 80 columns: x y z in mm, then roll pitch yaw in degrees
         return (
