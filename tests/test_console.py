@@ -16,14 +16,23 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from textual import events
+from textual.actions import parse as parse_action
+from textual.app import App, ComposeResult
+from textual.binding import Binding
+from textual.containers import ScrollableContainer
+from textual.screen import Screen
 from textual.widgets import Checkbox, Input, Static, TabbedContent
 
+from rx90tui.arm.model import ArmModel
 from rx90tui.config import parse_config
+from rx90tui.console.actions import ACTIONS, GLOBAL, Action
 from rx90tui.console.app import PANELS, ConfirmQuit, ConsoleApp, create_app, status_line
 from rx90tui.console.bridge import DaemonBridge
 from rx90tui.console.format import human_bytes, parse_number, range_bar, strip_chart
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.panels.log import LogPanel
+from rx90tui.console.panels.parameters import ParametersPanel
 from rx90tui.console.panels.telemetry import JointTable
 from rx90tui.core.holds import OPERATOR_STOP, TERMINAL_LOST
 from rx90tui.sim.site_sim import SiteSimulator
@@ -395,22 +404,177 @@ async def test_every_panel_is_reachable_and_fits(started, size: tuple[int, int])
                 what=f"{spec.title} laid out",
             )
             assert panel.region.right <= size[0] and panel.region.bottom <= size[1]
-        for spec in PANELS:  # the F-keys too
-            await pilot.press(f"f{spec.key}")
-            await until(lambda s=spec: app.focused is app.panel(s.id), what=f"F{spec.key}")
+        # (the F-keys, and every other key, are pressed in the action registry's test)
 
 
-async def test_every_footer_action_is_in_the_command_palette(started) -> None:
+async def test_two_panel_keys_in_one_burst_show_the_last_panel(
+    started, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Keys typed ahead arrive together (over SSH, one packet): the panel of the last key is
+    shown and stays shown; the switches do not bounce between the two panels."""
+    activations: list[str] = []
+    handler = ConsoleApp.on_tabbed_content_tab_activated
+
+    def counted(app: ConsoleApp, event: TabbedContent.TabActivated) -> None:
+        activations.append(event.pane.id or "")
+        handler(app, event)
+
+    monkeypatch.setattr(ConsoleApp, "on_tabbed_content_tab_activated", counted)
     bridge = await started(make_config())
     app = create_app(bridge, handle_signals=False)
-    async with app.run_test(size=NARROW):
-        titles = " ".join(c.title for c in app.get_system_commands(app.screen)).lower()
-        for binding in app.BINDINGS:
-            assert binding.description.lower() in titles, binding.description
-        for spec in PANELS:
-            for binding in app.panel(spec.id).BINDINGS:
-                if binding.show:
-                    assert binding.description.lower() in titles, (spec.id, binding.description)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.pause()
+        for key in ("4", "3"):  # queued together, as the terminal driver does with a burst
+            app.post_message(events.Key(key, key))
+        await until(lambda: app.focused is app.panel("status"), what="Status focused")
+        await pilot.pause()  # every widget's queue drained: the switches' messages are in
+        settled = len(activations)
+        for _ in range(5):  # ... and nothing more comes of them
+            await pilot.pause()
+            assert app.active_panel_id == "status" and app.focused is app.panel("status")
+        assert len(activations) == settled, activations[settled:]
+
+
+def _keys_of(bindings: list[Any]) -> set[str]:
+    """The keys of Textual bindings (``Binding`` or tuples, ``"a,b"`` meaning two keys)."""
+    return {
+        key.strip()
+        for b in bindings
+        for key in (b.key if isinstance(b, Binding) else b[0]).split(",")
+    }
+
+
+def test_no_key_is_bound_twice_and_safety_keys_do_not_type() -> None:
+    """The registry itself: on every panel each key means one thing, and the priority keys
+    (which act even inside an input) are F-keys, never keys that type."""
+    assert len({a.id for a in ACTIONS}) == len(ACTIONS)
+    scopes = {GLOBAL, *(spec.id for spec in PANELS)}
+    assert {a.scope for a in ACTIONS} <= scopes
+    global_keys = [k for a in ACTIONS if a.scope == GLOBAL for k in a.keys]
+    assert len(global_keys) == len(set(global_keys)), global_keys
+    # Textual's own keys stay Textual's (ctrl+q, ctrl+c, the palette, focus moves, scrolling).
+    textual_keys = _keys_of([*App.BINDINGS, *Screen.BINDINGS, *ScrollableContainer.BINDINGS])
+    textual_keys.add(ConsoleApp.COMMAND_PALETTE_BINDING)
+    assert not set(global_keys) & textual_keys
+    for spec in PANELS:
+        keys = [k for a in ACTIONS if a.scope == spec.id for k in a.keys]
+        assert len(keys) == len(set(keys)), (spec.id, keys)
+        assert not set(keys) & set(global_keys), spec.id  # a panel key would hide a global one
+        assert not set(keys) & textual_keys, spec.id
+        own = _keys_of(vars(spec.widget).get("BINDINGS", []))
+        assert own == set(keys), spec.id  # a panel's own keys are the registry's
+    assert _keys_of(ConsoleApp.BINDINGS) == set(global_keys)
+    panel_classes = {spec.id: spec.widget for spec in PANELS}
+    for action in ACTIONS:
+        if action.priority:
+            assert action.keys[0][0] == "f" and action.keys[0][1:].isdigit(), action.id
+        target = ConsoleApp if action.scope == GLOBAL else panel_classes[action.scope]
+        assert callable(getattr(target, f"action_{parse_action(action.action)[1]}", None)), (
+            action.id
+        )
+
+
+async def test_every_action_answers_its_keys_on_its_panels_and_the_palette(started) -> None:
+    """Through Textual's own key dispatch, each key of each action runs that action (a
+    panel's on its panel; a global one resolves to the app on all seven panels, and is
+    pressed on one of them); each action is among the command palette's commands, titled
+    with its keys, and that command runs it (a panel's once its panel is shown).
+
+    The action methods are replaced by recorders, so that STOP, quit or a move only say they
+    were asked for (what they then do is tested on its own above)."""
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        show = app.action_show_panel  # the real one, to move between panels
+        await pilot.pause()
+        calls: list[tuple[str, str, tuple[Any, ...]]] = []  # (scope, method, arguments)
+
+        def recorder(scope: str, name: str) -> Callable[..., None]:
+            def record(*args: Any) -> None:
+                calls.append((scope, name, args))
+                if name == "show_panel":
+                    show(*args)  # and show it: the palette shows a panel before its action
+
+            return record
+
+        for action in ACTIONS:
+            node = app if action.scope == GLOBAL else app.panel(action.scope)
+            name = parse_action(action.action)[1]
+            setattr(node, f"action_{name}", recorder(action.scope, name))
+
+        async def ran(action: Action, how: str, *, shown_first: bool = False) -> None:
+            _, name, args = parse_action(action.action)
+            expected = [(action.scope, name, args)]
+            if shown_first:
+                expected.insert(0, (GLOBAL, "show_panel", (action.scope,)))
+            await until(lambda: len(calls) >= len(expected), what=f"{action.id} by {how}")
+            assert calls == expected, how
+            calls.clear()
+
+        async def go_to(panel_id: str) -> None:
+            # A switch ends in messages (the tabs', the focus's): drain every widget's queue
+            # before and after, so that none lands after the next switch.
+            await pilot.pause()
+            show(panel_id)
+            await pilot.pause()
+            await until(lambda: app.focused is app.panel(panel_id), what=f"{panel_id} focused")
+            assert app.active_panel_id == panel_id
+
+        globals_ = [a for a in ACTIONS if a.scope == GLOBAL]
+        for i, spec in enumerate(PANELS):
+            await go_to(spec.id)
+            # Every global key resolves to its action on every panel (as Textual will look it
+            # up: the focused panel first, then the app) ...
+            active = app.screen.active_bindings
+            for action in globals_:
+                for key in action.keys:
+                    node, binding, enabled, _ = active[key]
+                    assert node is app and binding.action == action.action and enabled, key
+            # ... and pressing them runs them: the panel's own keys here, and the global
+            # actions spread over the seven panels (those that show a panel last).
+            mine = [a for a in ACTIONS if a.scope == spec.id] + sorted(
+                globals_[i :: len(PANELS)], key=lambda a: a.id.startswith("panel-")
+            )
+            for action in mine:
+                for key in action.keys:
+                    await pilot.press(key)
+                    await ran(action, f"{key} on {app.active_panel_id}")
+
+        commands = {c.title: c for c in app.get_system_commands(app.screen)}
+        for action in ACTIONS:
+            assert f"({action.keys_label})" in action.palette_title
+            command = commands[action.palette_title]
+            assert command.help == action.help
+            before = app.active_panel_id
+            await command.callback()
+            await ran(action, "palette", shown_first=action.scope != GLOBAL)
+            if app.active_panel_id != before:
+                await pilot.pause()  # the switch's messages all in, before the next switch
+            if action.scope != GLOBAL:
+                assert app.active_panel_id == action.scope
+
+
+async def test_a_panel_works_in_any_app_given_its_bridge(started) -> None:
+    """A panel needs only what it is given (the bridge, an arm model), not the console app:
+    the Parameters panel in a bare Textual app toggles the daemon's parameters and shows them."""
+    bridge = await started(make_config({"IHM_Telem": 0}))
+    state = bridge.daemon.state
+
+    class Bare(App[None]):
+        def compose(self) -> ComposeResult:
+            yield ParametersPanel(bridge, ArmModel(bridge.config.arm), id="panel")
+
+    app = Bare()
+    async with app.run_test(size=NARROW) as pilot:
+        panel = app.query_one(ParametersPanel)
+        panel.focus()
+        await pilot.press("t")
+        await until(lambda: state["IHM_Telem"] == 1, what="IHM_Telem toggled")
+        await until(lambda: bridge.snapshot().fields["IHM_Telem"] == 1, what="snapshot")
+        panel.update_view(bridge.snapshot())
+        assert checkbox(app, "IHM_Telem")
+        await pilot.press("m")  # next site: SiteM 3 -> 0
+        await until(lambda: state["SiteM"] == 0, what="SiteM 0")
 
 
 async def test_the_log_shows_rejected_lines_with_their_reason_and_filters(started) -> None:

@@ -125,17 +125,20 @@ def imports_of(module: str, known: set[str]) -> Iterator[Import]:
             yield found
 
 
+def within(module: str, packages: tuple[str, ...]) -> bool:
+    """Whether ``module`` is one of ``packages`` or inside one."""
+    return any(module == p or module.startswith(p + ".") for p in packages)
+
+
 def layer_of(module: str) -> str | None:
     if module == "rx90tui":
         return LAYER_OF["rx90tui"]
-    prefixes = [
-        p for p in LAYER_OF if p != "rx90tui" and (module == p or module.startswith(p + "."))
-    ]
+    prefixes = [p for p in LAYER_OF if p != "rx90tui" and within(module, (p,))]
     return LAYER_OF[max(prefixes, key=len)] if prefixes else None
 
 
 def console_rank(module: str) -> int:
-    prefixes = [p for p in CONSOLE_ORDER if module == p or module.startswith(p + ".")]
+    prefixes = [p for p in CONSOLE_ORDER if within(module, (p,))]
     return CONSOLE_ORDER[max(prefixes, key=len)] if prefixes else 0
 
 
@@ -156,11 +159,7 @@ def test_the_walk_finds_the_whole_package() -> None:
 
 def test_no_module_outside_the_console_imports_textual() -> None:
     """Import every module but the console's, in a fresh interpreter: Textual stays out."""
-    checked = [
-        m
-        for m in all_modules()
-        if not m.startswith(TEXTUAL_ALLOWED) and not m.startswith(NOT_IMPORTED)
-    ]
+    checked = [m for m in all_modules() if not within(m, TEXTUAL_ALLOWED + NOT_IMPORTED)]
     assert "rx90tui.daemon" in checked and "rx90tui.net.ihm_server" in checked
     # A finder first on sys.meta_path sees every import of Textual and names the rx90tui
     # module whose code asked for it (the innermost rx90tui frame), then lets it proceed.

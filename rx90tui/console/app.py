@@ -233,6 +233,11 @@ class ConsoleApp(App[int]):
     def on_tabbed_content_tab_activated(self, event: TabbedContent.TabActivated) -> None:
         # The shown panel takes the focus, so its keys work at once (and letters do not go
         # into one of its inputs until the operator tabs into it).
+        if event.pane.id != self.active_panel_id:
+            # A late message from an earlier switch (two panel keys in one burst, as typeahead
+            # over SSH arrives): focusing its panel would show it again, and its own message
+            # would then bring back the other one, back and forth for ever.
+            return
         panel = self.panel(event.pane.id or "")
         panel.focus()
         panel.last_version = -1
