@@ -341,7 +341,7 @@ async def test_stop_latches_until_cleared_whatever_the_legacy_side_sends(started
         await pilot.press("f8")
         await until(lambda: state["Susp"] == 1, what="clutch open")
         assert app.focused is j1 and j1.value == typed  # the key went to the clutch, not the input
-        assert "OPEN" in text_of(app, "#status-line")
+        await until(lambda: "OPEN" in text_of(app, "#status-line"), what="clutch shown open")
     await ihm.close()
 
 
