@@ -190,8 +190,8 @@ async def test_orders_with_extreme_durations_are_refused_with_the_reason(daemon_
     await ihm.send("10000 0 0.5 -1.0 2.3 0 1 0 1000")
     await ihm.send("10000 1 0.5 0.1 0.4 3.1416 0 0 1000")
     await wait_for(lambda: len(moves) >= 3, what="three move outcomes")
-    assert [e.data["outcome"] for e in moves] == ["rejected"] * 3
-    assert [e.data["reason"] for e in moves] == [
+    assert [e.payload.outcome for e in moves] == ["rejected"] * 3
+    assert [e.payload.reason for e in moves] == [
         "tps 10000 s is longer than arm.max_move_duration_s = 120 s",
         "tps 1000 s is longer than arm.max_move_duration_s = 120 s",
         "tps 1000 s is longer than arm.max_move_duration_s = 120 s",
@@ -202,6 +202,6 @@ async def test_orders_with_extreme_durations_are_refused_with_the_reason(daemon_
     np.testing.assert_array_equal(d.motion.commanded.q, q)
     await ihm.send("10000 0 0.5 -1.0 2.3 0 1 0 100")
     await wait_for(lambda: len(moves) == 4)
-    assert moves[-1].data["outcome"] == "executed"
-    assert moves[-1].data["duration_s"] == 100.0
+    assert moves[-1].payload.outcome == "executed"
+    assert moves[-1].payload.duration_s == 100.0
     await ihm.close()

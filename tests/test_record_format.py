@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from rx90tui.core.events import (
     KINDS,
+    ConnectionChanged,
     Event,
     EventBus,
     JointsSampled,
@@ -131,10 +132,8 @@ def test_the_on_disk_format_is_the_one_recorded_before_the_events_were_typed(tmp
         (103.5, lambda: state.reject("p3", "ihm 127.0.0.1:4000", "expected 12 fields, got 2", b"10 \xff")),
         (104.0, lambda: state.add_client("ihm", "127.0.0.1:4000")),
         (104.25, lambda: state.remove_client(next(iter(state.clients)), "closed by the client")),
-        # the master-site and IGRIP clients still publish in the transitional form (their
-        # owners move them to the typed events): it must record the same
-        (104.5, lambda: bus.publish("connection", opto, role="site", peer=opto, up=False, detail="connection lost: reset")),
-        (104.75, lambda: bus.publish("connection", "igrip 127.0.0.1:7000", role="igrip", peer="127.0.0.1:7000", up=True, detail="")),
+        (104.5, lambda: bus.publish(ConnectionChanged("site", opto, False, "connection lost: reset"), opto)),
+        (104.75, lambda: bus.publish(ConnectionChanged("igrip", "127.0.0.1:7000", True, ""), "igrip 127.0.0.1:7000")),
         (105.0, lambda: bus.publish(MoveReported("rejected", order, refusal), "ihm 127.0.0.1:4000")),
         (105.5, lambda: bus.publish(MoveReported("slowed", order, **plan), "console")),
         (108.0, lambda: bus.publish(MoveReported("finished", **plan), "arm")),

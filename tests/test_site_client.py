@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+from rx90tui.core.events import ConnectionChanged, StateChanged
 from tests.conftest import LineClient, SiteServer, free_port, wait_for
 
 POSE = "{t} 0.1 0.2 0.3 0.01 0.02 0.03\n"
@@ -47,8 +48,8 @@ async def test_site_drop_mid_line_loses_nothing_else_and_reconnects(daemon_facto
     site.drop_clients()
     drops = []
     d.bus.subscribe(
-        lambda e: drops.append(e) if e.data.get("role") == "site" and not e.data["up"] else None,
-        {"connection"},
+        lambda e: drops.append(e) if e.payload.role == "site" and not e.payload.up else None,
+        {ConnectionChanged},
     )
     await wait_for(lambda: site.connections == 2, timeout=3, what="reconnection")
     assert len(drops) == 1
@@ -92,11 +93,11 @@ def opto_stat_changes(d) -> list[tuple[int, int]]:
     changes: list[tuple[int, int]] = []
     d.bus.subscribe(
         lambda e: (
-            changes.append((e.data["old"], e.data["new"]))
-            if e.data["name"] == "Opto_Stat"
+            changes.append((e.payload.old, e.payload.new))
+            if e.payload.name == "Opto_Stat"
             else None
         ),
-        {"state"},
+        {StateChanged},
     )
     return changes
 
@@ -105,11 +106,11 @@ def site_drops(d) -> list[str]:
     drops: list[str] = []
     d.bus.subscribe(
         lambda e: (
-            drops.append(e.data["detail"])
-            if e.data.get("role") == "site" and not e.data["up"]
+            drops.append(e.payload.detail)
+            if e.payload.role == "site" and not e.payload.up
             else None
         ),
-        {"connection"},
+        {ConnectionChanged},
     )
     return drops
 

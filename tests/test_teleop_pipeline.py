@@ -19,7 +19,7 @@ from rx90tui.arm.robot import JointState
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.sim_arm import SimulatedArm
 from rx90tui.clock import SimulatedClock
-from rx90tui.core.events import Event, EventBus
+from rx90tui.core.events import Event, EventBus, SafetyActed, TeleopStatusChanged
 from rx90tui.core.holds import JUMP, OPERATOR_STOP, SINGULARITY, WATCHDOG, WORKSPACE
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.p1_site import PoseSample
@@ -91,7 +91,7 @@ class Rig:
         return {h.name for h in self.state.holds.active}
 
     def safety(self) -> list[str]:
-        return [e.data["name"] for e in self.events if e.kind == "safety"]
+        return [e.payload.name for e in self.events if isinstance(e.payload, SafetyActed)]
 
     def check_limits(self) -> None:
         """Every cycle so far: joints within range, |q̇| ≤ VMAX, |q̈| ≤ AMAX (1e-9 relative)."""
@@ -296,7 +296,7 @@ async def test_turning_through_the_wrist_singularity_slows_then_halts_within_vma
     async with Rig() as rig:
         await rig.stream(still(), 0.1)
         statuses: list[str] = []
-        rig.bus.subscribe(lambda e: statuses.append(e.data["status"]), {"teleop"})
+        rig.bus.subscribe(lambda e: statuses.append(e.payload.status), {TeleopStatusChanged})
         # turn the hand about the site's y axis by -120°: J5 (at 90°) would pass through 0
         await rig.stream(ramp(4, math.radians(-120), over_s=1.5), 2.5)
         assert "slowed" in statuses and "halted" in statuses

@@ -300,41 +300,6 @@ class Event:
         """The payload's recorded kind name (``"param"``, ``"joints"``, …)."""
         return self.payload.kind
 
-    @property
-    def data(self) -> dict[str, Any]:
-        """Transitional: the payload as a dict under its recorded names, for subscribers not
-        yet reading fields (teleop). Removed once every subscriber reads the payload."""
-        payload = self.payload
-        if isinstance(payload, UnknownEvent):
-            return payload.data
-        return {s.key: getattr(payload, s.attr) for s in schema(type(payload))}
-
-
-def from_legacy(kind: str, data: dict[str, Any]) -> Payload:
-    """Transitional: the typed payload of ``publish("kind", source, **data)`` (recorded names).
-
-    Raises ValueError for an unknown kind and TypeError for data that does not fit it.
-    """
-    cls = KINDS.get(kind)
-    if cls is None:
-        raise ValueError(f"unknown event kind {kind!r}")
-    return _from_recorded_names(cls, data)
-
-
-def _from_recorded_names(cls: type, data: dict[str, Any]) -> Any:
-    by_key = {s.key: s for s in schema(cls)}
-    kwargs: dict[str, Any] = {}
-    for key, value in data.items():
-        spec = by_key.get(key)
-        if spec is None:
-            raise TypeError(f"{cls.__name__} has no {key!r} (fields: {', '.join(by_key)})")
-        if spec.nested is not None and isinstance(value, dict):
-            value = _from_recorded_names(spec.nested, value)
-        elif spec.sequence and value is not None:
-            value = tuple(value)
-        kwargs[spec.attr] = value
-    return cls(**kwargs)
-
 
 Subscriber = Callable[[Event], None]
 
@@ -351,11 +316,11 @@ class EventBus:
         self._subscribers: list[tuple[Subscriber, frozenset[type] | None]] = []
 
     def subscribe(
-        self, callback: Subscriber, kinds: Iterable[type | str] | None = None
+        self, callback: Subscriber, kinds: Iterable[type] | None = None
     ) -> Callable[[], None]:
         """Call ``callback(event)`` for every event, or only those whose payload is one of the
-        classes ``kinds`` (a kind name is accepted during the transition)."""
-        classes = frozenset(KINDS[k] if isinstance(k, str) else k for k in kinds or ())
+        classes ``kinds``."""
+        classes = frozenset(kinds or ())
         entry = (callback, classes or None)
         self._subscribers.append(entry)
 
@@ -365,14 +330,8 @@ class EventBus:
 
         return unsubscribe
 
-    def publish(self, payload: Payload | str, source: str, /, **data: Any) -> Event:
-        """Deliver ``payload`` from ``source`` to the subscribers; return the envelope.
-
-        Transitional form: ``publish("kind", source, **data)`` with the recorded names builds
-        the typed payload (:func:`from_legacy`), so what is delivered and recorded is the same.
-        """
-        if isinstance(payload, str):
-            payload = from_legacy(payload, data)
+    def publish(self, payload: Payload, source: str, /) -> Event:
+        """Deliver ``payload`` from ``source`` to the subscribers; return the envelope."""
         event = Event(self.clock.now(), self.clock.wall(), source, payload)
         cls = type(payload)
         for callback, classes in tuple(self._subscribers):
@@ -407,6 +366,5 @@ __all__ = [
     "Subscriber",
     "TeleopStatusChanged",
     "UnknownEvent",
-    "from_legacy",
     "schema",
 ]

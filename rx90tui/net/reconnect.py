@@ -28,6 +28,7 @@ import socket
 from collections.abc import Awaitable, Callable
 
 from rx90tui.clock import Clock
+from rx90tui.core.events import ConnectionChanged
 from rx90tui.core.state import DaemonState
 
 #: Seconds between two WARNINGs about the same failure while retrying (clock time).
@@ -163,12 +164,7 @@ class ReconnectingClient:
 
     def _publish(self, source: str, host: str, port: int, up: bool, detail: str) -> None:
         self.state.bus.publish(
-            "connection",
-            source,
-            role=self.role,
-            peer=self.peer(host, port),
-            up=up,
-            detail=detail,
+            ConnectionChanged(self.role, self.peer(host, port), up, detail), source
         )
 
     def _note_failure(self, source: str, reason: str, delay_s: float) -> None:

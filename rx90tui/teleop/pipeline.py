@@ -50,7 +50,7 @@ from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController
 from rx90tui.arm.trajectory import check_joint_margin
 from rx90tui.clock import Clock
-from rx90tui.core.events import Event
+from rx90tui.core.events import Event, HoldChanged, LogNoted, ParamChanged, SafetyActed
 from rx90tui.core.holds import JUMP, SINGULARITY, WATCHDOG, WORKSPACE
 from rx90tui.core.params import SITE_IHM, SITE_NAMES
 from rx90tui.core.state import DaemonState
@@ -151,7 +151,7 @@ class Teleoperation:
         self.errors = 0  # unexpected pipeline errors (each held the arm)
         self._workspace_detail = ""
         self._refresh_idle_status()
-        state.bus.subscribe(self._on_event, {"param", "hold"})
+        state.bus.subscribe(self._on_event, {ParamChanged, HoldChanged})
 
     # -- inputs from the daemon -----------------------------------------------------------
     async def run(self) -> None:
@@ -250,15 +250,16 @@ class Teleoperation:
 
     # -- parameters and holds -------------------------------------------------------------
     def _on_event(self, event: Event) -> None:
-        data = event.data
-        if event.kind == "hold":
-            if data["kind"] != "latched":
+        payload = event.payload
+        if isinstance(payload, HoldChanged):
+            if payload.hold_kind != "latched":
                 return
-            if data["active"]:
+            if payload.active:
                 self._disengage(stop=True)
             self._refresh_idle_status()
             return
-        name, new = data["name"], data["new"]
+        assert isinstance(payload, ParamChanged)
+        name, new = payload.name, payload.new
         if name == "Susp":
             if new == 1:
                 self._disengage(stop=True)
@@ -374,9 +375,7 @@ class Teleoperation:
         self._clear_own_holds()
         self._verdict = None
         what = "engaged" if from_rest else "re-referenced"
-        self.state.bus.publish(
-            "log", "teleop", level="info", message=f"{what}: {self._mode_text(mapping)}"
-        )
+        self.state.bus.publish(LogNoted("info", f"{what}: {self._mode_text(mapping)}"), "teleop")
         self.state.set_teleop("engaged", self._mode_text(mapping))
         self._take(verdict, arrival)
 
@@ -508,7 +507,7 @@ class Teleoperation:
         if name not in self._active_safety:
             self._active_safety.add(name)
             log.warning("teleoperation %s: %s", name, reason)
-            self.state.bus.publish("safety", "teleop", name=name, detail=reason)
+            self.state.bus.publish(SafetyActed(name, reason), "teleop")
         self.state.add_hold(name, "transient", reason, "teleop")
 
     def _clear_safety(self, name: str) -> None:
@@ -521,7 +520,7 @@ class Teleoperation:
         if name not in self._active_safety:
             self._active_safety.add(name)
             log.info("teleoperation %s: %s", name, detail)
-            self.state.bus.publish("safety", "teleop", name=name, detail=detail)
+            self.state.bus.publish(SafetyActed(name, detail), "teleop")
 
     def _clear_note(self, name: str) -> None:
         self._active_safety.discard(name)
