@@ -504,6 +504,8 @@ class Daemon:
 
     def move_refusal(self) -> str | None:
         """Why a move order would be refused now (None: it would run)."""
+        if self._stopping:
+            return "the daemon is stopping: the arm brakes to rest and no move order runs"
         if self.state["SiteM"] != SITE_IHM:
             return f"move orders run only while the IHM is the master site (SiteM=3); SiteM is {self.state['SiteM']}"
         if self.state.latched:

@@ -87,7 +87,9 @@ def rotating_file_handler(
             log_file, maxBytes=max_bytes, backupCount=backups, encoding="utf-8"
         )
     except OSError as exc:
-        raise ConfigError(f"cannot open the log file {log_file}: {exc.strerror or exc}") from exc
+        raise ConfigError(
+            "log file", f"cannot open the log file {log_file}: {exc.strerror or exc}"
+        ) from exc
     handler.setFormatter(logging.Formatter(LOG_FORMAT))
     return handler
 

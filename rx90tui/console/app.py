@@ -45,6 +45,7 @@ from rx90tui.console.panels.platforms import PlatformsPanel
 from rx90tui.console.panels.recording import RecordingPanel
 from rx90tui.console.panels.status import TELEOP_STYLES, StatusPanel
 from rx90tui.console.panels.telemetry import TelemetryPanel
+from rx90tui.core.holds import PERMANENT
 from rx90tui.core.params import SITE_NAMES
 
 log = logging.getLogger("rx90tui.console")
@@ -105,7 +106,10 @@ def status_line(snap: Snapshot | None) -> Text:
     )
     latched = [h for h in snap.holds if h.kind == "latched"]
     transient = [h for h in snap.holds if h.kind != "latched"]
-    if latched:
+    if any(h.name in PERMANENT for h in latched):
+        text.append("  ")
+        text.append(" STOPPING: the arm brakes to rest ", style="bold white on red")
+    elif latched:
         text.append("  ")
         text.append(
             f" HOLD {', '.join(h.name for h in latched)} ({hint('clear-holds')} clears) ",
