@@ -93,7 +93,38 @@ class Daemon:
         )
         self.stack = self.teleop.stack  # teleoperation's pose stack (counters; site stops clear it)
 
-        # servers and clients
+        self._build_servers(config)
+
+        self._tasks: list[asyncio.Task] = []
+        self._reconcile_pending = False
+        self._reconciling = 0
+        self._braking: asyncio.Task | None = None
+        self._telemetry_t0: float | None = None
+        self.telemetry_lines = 0
+        self.telemetry_errors = 0
+        self.started = asyncio.Event()
+        self._stopping = False
+        self._stop_running = False
+        self._stopped = asyncio.Event()
+        self._teleop_task: asyncio.Task | None = None
+        self.failed = asyncio.Event()  # a task died: the session must stop (fatal_reason)
+        self.fatal_reason: str | None = None
+
+        for name, (host, port) in config.platforms.items():
+            number = PLATFORM_KEYS[name]
+            self.state.set_platform(
+                number, host, port, "config", listen_any=number in (IHM, DREAMS)
+            )
+        params = dict(config.params)
+        if config.daemon.real_arm:
+            params["RobotRX90"] = 0  # SPEC §6: a real arm is powered only when requested
+        self.state.set_params(params, "config")
+        self.bus.subscribe(self._on_change, {ParamChanged, HoldChanged})
+        self.bus.subscribe(self._on_param, {ParamChanged})
+
+    def _build_servers(self, config: Config) -> None:
+        """The legacy IHM and DREAMS servers with their listeners, and the IGRIP mirror (the
+        master-site client is made by the supervisor when a site is selected)."""
         limit = config.daemon.client_buffer_bytes
         self.ihm = IhmServer(
             self.state,
@@ -129,33 +160,6 @@ class Daemon:
             backoff_initial_s=config.daemon.site_backoff_initial_s,
             backoff_max_s=config.daemon.site_backoff_max_s,
         )
-
-        self._tasks: list[asyncio.Task] = []
-        self._reconcile_pending = False
-        self._reconciling = 0
-        self._braking: asyncio.Task | None = None
-        self._telemetry_t0: float | None = None
-        self.telemetry_lines = 0
-        self.telemetry_errors = 0
-        self.started = asyncio.Event()
-        self._stopping = False
-        self._stop_running = False
-        self._stopped = asyncio.Event()
-        self._teleop_task: asyncio.Task | None = None
-        self.failed = asyncio.Event()  # a task died: the session must stop (fatal_reason)
-        self.fatal_reason: str | None = None
-
-        for name, (host, port) in config.platforms.items():
-            number = PLATFORM_KEYS[name]
-            self.state.set_platform(
-                number, host, port, "config", listen_any=number in (IHM, DREAMS)
-            )
-        params = dict(config.params)
-        if config.daemon.real_arm:
-            params["RobotRX90"] = 0  # SPEC §6: a real arm is powered only when requested
-        self.state.set_params(params, "config")
-        self.bus.subscribe(self._on_change, {ParamChanged, HoldChanged})
-        self.bus.subscribe(self._on_param, {ParamChanged})
 
     # -- life cycle ----------------------------------------------------------------------
     async def start(self) -> None:

@@ -3,68 +3,33 @@
 
 from __future__ import annotations
 
-import os
-import queue
 import re
 import signal
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
 
 from tests.conftest import free_port
+from tests.procs import Program, ports_config, rx90tui
 
 TELEMETRY = re.compile(r"^TM TmPacket Telemetrie \d+\.\d{6}( -?\d+\.\d{6},){5} -?\d+\.\d{6};$")
-
-
-def rx90tui(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "rx90tui", *args], capture_output=True, text=True, timeout=timeout
-    )
-
-
-def wait_output(proc: subprocess.Popen, pattern: str, timeout: float = 30) -> str:
-    """Read the daemon's stderr until a line matches ``pattern``."""
-    deadline = time.monotonic() + timeout
-    seen = []
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line:
-            if proc.poll() is not None:
-                break
-            continue
-        seen.append(line)
-        if re.search(pattern, line):
-            return line
-    raise AssertionError(f"no line matching {pattern!r} in:\n{''.join(seen)}")
 
 
 @pytest.fixture
 def demo_daemon(tmp_path: Path):
     ports = {name: free_port() for name in ("ihm", "dreams", "opto")}
-    cfg = tmp_path / "ports.toml"
-    cfg.write_text("".join(f"[platforms.{n}]\nport = {p}\n" for n, p in ports.items()))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rx90tui", "daemon", "--demo", "--config", str(cfg)],
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    cfg = ports_config(tmp_path / "ports.toml", ports)
+    daemon = Program("daemon", "--demo", "--config", str(cfg))
     try:
-        wait_output(proc, "daemon running")
-        yield proc, cfg, ports
+        daemon.wait_line("daemon running")
+        yield daemon, cfg, ports
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait(10)
-        proc.stderr.close()
+        daemon.stop()
 
 
 def test_demo_telemetry_states_and_teleoperation_over_the_legacy_tools(demo_daemon) -> None:
-    proc, cfg, _ = demo_daemon
+    _, cfg, _ = demo_daemon
     out = rx90tui("dreams", "--config", str(cfg), "--count", "3")
     lines = out.stdout.splitlines()
     assert out.returncode == 0 and len(lines) == 3 and all(TELEMETRY.match(x) for x in lines), out
@@ -90,11 +55,10 @@ def test_demo_telemetry_states_and_teleoperation_over_the_legacy_tools(demo_daem
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_stops_the_daemon_cleanly(demo_daemon, sig) -> None:
-    proc, _, ports = demo_daemon
-    proc.send_signal(sig)
-    assert proc.wait(20) == 0
-    rest = proc.stderr.read()
-    assert "daemon stopped" in rest and "Traceback" not in rest
+    daemon, _, ports = demo_daemon
+    daemon.signal(sig)
+    assert daemon.wait(20) == 0
+    assert "daemon stopped" in daemon.text and "Traceback" not in daemon.text
     import socket
 
     with pytest.raises(OSError), socket.create_connection(("127.0.0.1", ports["ihm"]), timeout=2):
@@ -104,37 +68,17 @@ def test_signal_stops_the_daemon_cleanly(demo_daemon, sig) -> None:
 def test_the_daemon_log_names_each_source_once(tmp_path: Path) -> None:
     """Issue 9: ``rx90tui.ihm: ihm: listening`` and ``site site Opto …: connected``."""
     ports = {name: free_port() for name in ("ihm", "dreams", "opto")}
-    cfg = tmp_path / "ports.toml"
-    cfg.write_text("".join(f"[platforms.{n}]\nport = {p}\n" for n, p in ports.items()))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rx90tui", "daemon", "--demo", "--config", str(cfg)],
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    lines: list[str] = []
-
-    def read_until(pattern: str) -> None:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            line = proc.stderr.readline()
-            if not line and proc.poll() is not None:
-                break
-            lines.append(line)
-            if re.search(pattern, line):
-                return
-        raise AssertionError(f"no line matching {pattern!r} in:\n{''.join(lines)}")
-
+    cfg = ports_config(tmp_path / "ports.toml", ports)
+    daemon = Program("daemon", "--demo", "--config", str(cfg))
     try:
-        read_until("daemon running")
+        daemon.wait_line("daemon running")
         # an IHM client connects and selects the simulated Optotrak: the site connects
         assert rx90tui("ihm", "--config", str(cfg), "10 0 1 0 1 0 0 0 0 0 1 0").returncode == 0
-        read_until(r"Opto .*: connected")
+        daemon.wait_line(r"Opto .*: connected")
     finally:
-        proc.terminate()
-        proc.wait(30)
-        lines += proc.stderr.readlines()
-        proc.stderr.close()
+        daemon.stop()
+        daemon.wait()
+    lines = daemon.lines
     text = "".join(lines)
     assert re.search(rf"rx90tui\.ihm: listening on 127\.0\.0\.1:{ports['ihm']}$", text, re.M)
     assert re.search(rf"rx90tui\.events: site Opto 127\.0\.0\.1:{ports['opto']}: connected", text)
@@ -157,13 +101,9 @@ def test_site_sim_streams_p1_lines() -> None:
     import socket
 
     port = free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rx90tui", "site-sim", "opto", "--port", str(port), "--rate", "200"],
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    site = Program("site-sim", "opto", "--port", str(port), "--rate", "200")
     try:
-        wait_output(proc, "simulated master site")
+        site.wait_line("simulated master site")
         with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
             data = b""
             while data.count(b"\n") < 20:
@@ -175,9 +115,7 @@ def test_site_sim_streams_p1_lines() -> None:
         assert all(b > a for a, b in zip(times, times[1:], strict=False))
         assert all(abs(p.x) < 0.2 and abs(p.y) < 0.2 and abs(p.z) < 0.2 for p in samples)
     finally:
-        proc.kill()
-        proc.wait(10)
-        proc.stderr.close()
+        site.stop()
 
 
 def test_every_command_has_help() -> None:
@@ -213,31 +151,11 @@ def test_kin_commands_through_the_main_program() -> None:
 def test_a_site_down_at_start_says_why_at_warning(tmp_path: Path) -> None:
     """The headless log used to show only ``Opto_Stat: 0 -> -1`` at INFO."""
     ports = {name: free_port() for name in ("ihm", "dreams", "opto")}
-    cfg = tmp_path / "down.toml"
-    cfg.write_text(
-        "[params]\nSiteM = 0\nRobotRX90 = 0\n"
-        + "".join(f"[platforms.{n}]\nport = {p}\n" for n, p in ports.items())
-    )
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rx90tui", "daemon", "--config", str(cfg)],
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    # a reader thread, so that a daemon that never logs the line fails the test, not hangs it
-    lines: queue.Queue[str] = queue.Queue()
-    threading.Thread(target=lambda: [lines.put(x) for x in proc.stderr], daemon=True).start()
-    seen: list[str] = []
+    cfg = ports_config(tmp_path / "down.toml", ports, "[params]\nSiteM = 0\nRobotRX90 = 0\n")
+    daemon = Program("daemon", "--config", str(cfg))
     try:
-        deadline = time.monotonic() + 30
-        while not any("cannot connect" in x for x in seen):
-            try:
-                seen.append(lines.get(timeout=max(0.0, deadline - time.monotonic())))
-            except queue.Empty:
-                raise AssertionError("no 'cannot connect' line in:\n" + "".join(seen)) from None
-        line = next(x for x in seen if "cannot connect" in x)
+        line = daemon.wait_line("cannot connect")
         assert "WARNING" in line and "site Opto" in line and "connection refused" in line
         assert f"127.0.0.1:{ports['opto']}" in line
     finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(20)
+        daemon.stop()
