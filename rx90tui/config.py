@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 from rx90tui.core.holds import HOLD_SHOWS_AS
-from rx90tui.core.params import DEFAULT_PARAMS, PARAM_NAMES, ParamValueError, validate_param
 from rx90tui.core.platforms import (
     PLATFORM_KEYS,
     listen_addresses_clash,
@@ -35,6 +34,7 @@ from rx90tui.core.platforms import (
     validate_port,
 )
 from rx90tui.errors import ConfigError
+from rx90tui.protocols.ihm_param import DEFAULT_PARAMS, PARAM_NAMES, ParamValueError, validate_param
 from rx90tui.settings_util import boolean, check_unknown, integer, real
 
 DEFAULT_PLATFORMS: dict[str, tuple[str, int]] = {

@@ -39,7 +39,6 @@ from rx90tui.core.events import (
     SampleReceived,
 )
 from rx90tui.core.holds import OPERATOR_STOP, SHUTDOWN, TERMINAL_LOST
-from rx90tui.core.params import SITE_IHM
 from rx90tui.core.platforms import DREAMS, IHM, PLATFORM_KEYS
 from rx90tui.core.state import DaemonState
 from rx90tui.net.dreams_server import DreamsServer
@@ -47,6 +46,7 @@ from rx90tui.net.igrip_client import IgripClient
 from rx90tui.net.ihm_server import IhmServer
 from rx90tui.net.server import Listener
 from rx90tui.net.site_client import SiteClient
+from rx90tui.protocols.ihm_param import SITE_IHM
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.protocols.p2_telemetry import format_telemetry
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder

@@ -11,8 +11,8 @@ from collections.abc import Mapping
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rx90tui.core.params import COEFDEM_MAX, COEFDEM_MIN, RETARD_MAX, RETARD_MIN
 from rx90tui.protocols.errors import BadLine
+from rx90tui.protocols.ihm_param import COEFDEM_MAX, COEFDEM_MIN, RETARD_MAX, RETARD_MIN
 from rx90tui.protocols.lines import MAX_LINE_BYTES, decode_line
 from rx90tui.protocols.numbers import parse_int, parse_real
 from rx90tui.protocols.p1_site import PoseSample, format_pose_line, parse_pose_line

@@ -36,7 +36,7 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.clock": "base",
     "rx90tui.settings_util": "base",
     "rx90tui.protocols": "codecs",  # pure parse / format of the wire lines
-    "rx90tui.core": "state",  # IHM_Param fields, platforms, holds, the shared state, events
+    "rx90tui.core": "state",  # platforms, holds, the shared state, events
     "rx90tui.net": "services",
     "rx90tui.arm": "services",
     "rx90tui.teleop": "services",
@@ -49,18 +49,12 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.runtime": "services",  # the session runtime that hosts the daemon
     "rx90tui.console": "front ends",
     "rx90tui.tools": "front ends",  # the legacy line clients (rx90tui ihm / dreams)
-    "rx90tui.cli": "commands",
     "rx90tui.commands": "commands",
     "rx90tui.__main__": "commands",
-    "rx90tui.arm.kin_cli": "commands",
-    "rx90tui.record.cli": "commands",
 }
 #: Known imports against the layering in code this test does not own. Each one is reported;
 #: the list only ever shrinks (the test fails when an entry is gone, to keep it honest).
-KNOWN_UPWARD: set[tuple[str, str]] = {
-    # P3 codec checks '10' lines against the IHM_Param field table, which lives in core.
-    ("rx90tui.protocols.p3_ihm", "rx90tui.core.params"),
-}
+KNOWN_UPWARD: set[tuple[str, str]] = set()
 #: Inside the console: shared pieces, then the panels, then the app that assembles them.
 CONSOLE_ORDER: dict[str, int] = {"rx90tui.console.panels": 1, "rx90tui.console.app": 2}
 

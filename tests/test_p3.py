@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from rx90tui.core.params import DEFAULT_PARAMS, PARAM_NAMES
 from rx90tui.protocols.errors import BadLine
+from rx90tui.protocols.ihm_param import DEFAULT_PARAMS, PARAM_NAMES
 from rx90tui.protocols.lines import MAX_LINE_BYTES, decode_line
 from rx90tui.protocols.p3_ihm import (
     AskStates,

@@ -6,9 +6,9 @@ import pytest
 
 from rx90tui.clock import SimulatedClock
 from rx90tui.core.events import EventBus, HoldChanged, LineRejected, ParamChanged
-from rx90tui.core.params import FIELDS, PARAM_NAMES, STATE_NAMES, ParamValueError
 from rx90tui.core.platforms import DREAMS, FOB, IHM, OPTO, SOURIS, TABLE_SIZE
 from rx90tui.core.state import DaemonState, changed_since_previous
+from rx90tui.protocols.ihm_param import FIELDS, PARAM_NAMES, STATE_NAMES, ParamValueError
 
 
 @pytest.fixture

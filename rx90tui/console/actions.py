@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from textual.binding import Binding
 
-from rx90tui.core.params import FIELD_BY_NAME
+from rx90tui.protocols.ihm_param import FIELD_BY_NAME
 
 #: The scope of the actions that work on every panel (they run on the app).
 GLOBAL = "app"

@@ -46,7 +46,7 @@ from rx90tui.console.panels.recording import RecordingPanel
 from rx90tui.console.panels.status import TELEOP_STYLES, StatusPanel
 from rx90tui.console.panels.telemetry import TelemetryPanel
 from rx90tui.core.holds import PERMANENT
-from rx90tui.core.params import SITE_NAMES
+from rx90tui.protocols.ihm_param import SITE_NAMES
 
 log = logging.getLogger("rx90tui.console")
 

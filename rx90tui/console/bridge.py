@@ -44,7 +44,6 @@ from rx90tui.core.events import (
     TeleopStatusChanged,
 )
 from rx90tui.core.holds import Hold
-from rx90tui.core.params import FLAG_NAMES
 from rx90tui.core.platforms import (
     Platform,
     validate_address,
@@ -53,6 +52,7 @@ from rx90tui.core.platforms import (
 from rx90tui.core.state import ClientInfo, TeleopStatus
 from rx90tui.daemon import Daemon
 from rx90tui.demo import demo_config
+from rx90tui.protocols.ihm_param import FLAG_NAMES
 from rx90tui.protocols.p3_ihm import MoveOrder
 from rx90tui.record.recorder import Recorder, default_session_name
 from rx90tui.runtime import Session

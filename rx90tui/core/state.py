@@ -24,14 +24,6 @@ from rx90tui.core.events import (
     TeleopStatusChanged,
 )
 from rx90tui.core.holds import PERMANENT, Hold, HoldKind, Holds
-from rx90tui.core.params import (
-    DEFAULT_PARAMS,
-    FIELDS,
-    PARAM_NAMES,
-    STATE_NAMES,
-    ParamValueError,
-    validate_param,
-)
 from rx90tui.core.platforms import (
     DREAMS,
     IHM,
@@ -40,6 +32,14 @@ from rx90tui.core.platforms import (
     listen_addresses_clash,
     validate_address,
     validate_platform_number,
+)
+from rx90tui.protocols.ihm_param import (
+    DEFAULT_PARAMS,
+    FIELDS,
+    PARAM_NAMES,
+    STATE_NAMES,
+    ParamValueError,
+    validate_param,
 )
 
 

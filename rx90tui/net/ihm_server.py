@@ -25,12 +25,12 @@ import logging
 from collections.abc import Callable
 
 from rx90tui.core.holds import HOLD_SHOWS_AS
-from rx90tui.core.params import ParamValueError
 from rx90tui.core.platforms import DREAMS, IHM, PLATFORM_NAMES, is_loopback_host
 from rx90tui.core.state import DaemonState, changed_since_previous
 from rx90tui.net.linereader import TOO_LONG, read_lines
 from rx90tui.net.outbox import Outbox
 from rx90tui.protocols.errors import BadLine
+from rx90tui.protocols.ihm_param import ParamValueError
 from rx90tui.protocols.lines import MAX_LINE_BYTES, decode_line
 from rx90tui.protocols.p3_ihm import (
     AskStates,

@@ -32,7 +32,9 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from rx90tui.core.params import (
+from rx90tui.protocols.addresses import validate_address, validate_platform_number
+from rx90tui.protocols.errors import BadLine, show_token
+from rx90tui.protocols.ihm_param import (
     FIELD_BY_NAME,
     FIELDS,
     PARAM_NAMES,
@@ -40,8 +42,6 @@ from rx90tui.core.params import (
     ParamValueError,
     validate_param,
 )
-from rx90tui.protocols.addresses import validate_address, validate_platform_number
-from rx90tui.protocols.errors import BadLine, show_token
 from rx90tui.protocols.numbers import parse_int, parse_real, split_fields
 
 CMD_SET_PARAMS = "10"

@@ -34,7 +34,7 @@ from rx90tui.core.events import (
     SafetyActed,
     SampleReceived,
 )
-from rx90tui.core.params import PARAM_NAMES
+from rx90tui.protocols.ihm_param import PARAM_NAMES
 from rx90tui.record.format import Problem, SessionReader
 
 #: The longest cycle of safety events collapsed as a repeat (a hold set then cleared is 2; a

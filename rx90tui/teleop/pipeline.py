@@ -52,8 +52,8 @@ from rx90tui.arm.trajectory import check_joint_margin
 from rx90tui.clock import Clock
 from rx90tui.core.events import Event, HoldChanged, LogNoted, ParamChanged, SafetyActed
 from rx90tui.core.holds import JUMP, SINGULARITY, WATCHDOG, WORKSPACE
-from rx90tui.core.params import SITE_IHM, SITE_NAMES
 from rx90tui.core.state import DaemonState
+from rx90tui.protocols.ihm_param import SITE_IHM, SITE_NAMES
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.teleop import safety
 from rx90tui.teleop.follow import FollowRules, FollowVerdict, Step, follow_step, singular_reason

@@ -1,7 +1,7 @@
 """Parameters panel: the eleven ``IHM_Param`` parameters, each with who changed it last.
 
 Toggles for the eight 0/1 parameters, a selector for ``SiteM`` and inputs for ``CoefDem`` and
-``Retard``. Every value is validated here (``rx90tui.core.params.validate_param``) before it is
+``Retard``. Every value is validated here (``rx90tui.protocols.ihm_param.validate_param``) before it is
 sent: a bad one is refused with a message and never reaches the daemon.
 """
 
@@ -21,7 +21,7 @@ from rx90tui.console.actions import REAL_PARAM_KEYS, TOGGLE_KEYS, bindings_for
 from rx90tui.console.bridge import DaemonBridge, Snapshot
 from rx90tui.console.format import clock_time, parse_number
 from rx90tui.console.panels.base import Panel
-from rx90tui.core.params import FIELD_BY_NAME, SITE_NAMES, ParamValueError
+from rx90tui.protocols.ihm_param import FIELD_BY_NAME, SITE_NAMES, ParamValueError
 
 
 class Flag(Checkbox):

@@ -10,7 +10,7 @@ from rx90tui.console.actions import hints
 from rx90tui.console.bridge import Snapshot
 from rx90tui.console.format import state_glyph
 from rx90tui.console.panels.base import Panel
-from rx90tui.core.params import SITE_NAMES, STATE_NAMES
+from rx90tui.protocols.ihm_param import SITE_NAMES, STATE_NAMES
 
 #: Teleoperation statuses that mean the arm is held, and their colour.
 TELEOP_STYLES = {

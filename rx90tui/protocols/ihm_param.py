@@ -18,6 +18,10 @@ Names are kept exactly as the legacy protocol has them:
 - ``Retard``: artificial transmission delay in seconds on the master input.
 - ``RX90_Stat`` … ``SockListen_Stat``: robot link, DREAMS client, IHM telemetry flowing,
   IGRIP mirror, Optotrak / Flock of Birds / 3D mouse connected, site listener running.
+
+The table lives with the codecs because it *is* the wire format of the ``10`` line and of the
+``1000`` reply: the P3 codec parses against it, and the shared state (``core/state.py``) keeps
+its values.
 """
 
 from __future__ import annotations
