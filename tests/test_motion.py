@@ -466,3 +466,32 @@ async def test_a_failing_subscriber_does_not_stop_the_arm() -> None:
         await clock.advance(0.6)
         np.testing.assert_allclose(arm.measured().q, target, atol=1e-6)
         assert ctrl.callback_errors > 100
+
+
+async def test_the_stream_and_stop_previews_are_the_setpoints_that_follow() -> None:
+    async with running() as (clock, arm, ctrl, watch):
+        seen: list[np.ndarray] = []
+        ctrl.subscribe(lambda c, m: seen.append(c.q.copy()))
+        q = arm.measured().q.copy()
+        first = q + _joints_deg(10, 5, -5, 10, 10, 10)
+        beyond = first.copy()
+        beyond[0] = LIMITS.q_max[0] + 1.0  # clamped at the margin, as stream_target does
+        # From HOLD (40 periods of it), then from the moving state (to the end).
+        for goal, periods in ((first, 40), (beyond, None)):
+            path = ctrl.preview_stream(goal, margin_rad=MARGIN)
+            expected = path.setpoints()[:periods]
+            seen.clear()
+            ctrl.stream_target(goal, margin_rad=MARGIN)
+            await clock.advance(PERIOD * len(expected) + 1e-9)
+            assert len(seen) == len(expected)
+            np.testing.assert_allclose(np.array(seen), expected, rtol=0.0, atol=1e-12)
+        assert ctrl.mode == Mode.STREAM and np.max(np.abs(ctrl.commanded.v)) == 0.0
+        ctrl.stream_target(first, margin_rad=MARGIN)
+        await clock.advance(10 * PERIOD + 1e-9)
+        stop = ctrl.preview_stop()
+        assert stop is not None
+        seen.clear()
+        ctrl.stop()
+        await clock.advance(PERIOD * len(stop.setpoints()) + 1e-9)
+        np.testing.assert_allclose(np.array(seen), stop.setpoints(), rtol=0.0, atol=1e-12)
+        assert ctrl.mode == Mode.HOLD and ctrl.preview_stop() is None

@@ -11,7 +11,7 @@ from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.robot import JointState
 from rx90tui.arm.rotations import rot_z
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.arm.trajectory import JointLimits
+from rx90tui.arm.trajectory import JointLimits, OnlineGenerator
 from rx90tui.teleop.follow import FollowRules, Step, follow_step, singular_reason
 from rx90tui.teleop.settings import TeleopSettings
 
@@ -84,3 +84,27 @@ def test_engagement_refuses_a_first_target_farther_than_a_jump_from_the_tool() -
     assert verdict.step is Step.TOO_FAR and "mm in one sample" in verdict.reason
     near = _moved([0.01, 0.0, 0.0])
     assert follow_step(RULES, near, Q0, AT_REST, engaged_from=TOOL).step is Step.STREAM
+
+
+def test_a_step_whose_way_there_leaves_the_workspace_is_not_streamed() -> None:
+    # The property test's counterexample, 200 ms in: the flange (x 0.5315 m) rushes at the
+    # x-min face (0.48 m) of a small box, J3 still accelerating that way; the new target,
+    # 23 mm higher and back at the box's centre in x, is inside — the way there is not.
+    settings = TeleopSettings(
+        workspace_min_m=(0.48, -0.06, 0.38), workspace_max_m=(0.59, 0.06, 0.51), floor_z_m=0.40
+    )
+    limits = JointLimits.from_settings(ARM)
+    rules = FollowRules.from_settings(settings, MODEL, limits)
+    q = Q0 + np.array([0.0, 0.0062, -0.0139, 0.0, 0.0169, 0.0])
+    moving = JointState(0.0, q, np.array([0, 0.0746, -0.2759, 0, 0.2285, 0]),
+                        np.array([0, -0.25, -2.97, 0, 0, 0]))  # fmt: skip
+    generator = OnlineGenerator(limits, ARM.control_period_s)
+    generator.reset(moving.q, moving.v, moving.a)
+    target = _moved([0.0, 0.0, 0.0234])
+    assert follow_step(rules, target, Q0, moving).step is Step.STREAM  # no path check asked
+    verdict = follow_step(rules, target, Q0, moving, plan=generator.preview)
+    assert verdict.step is Step.OUTSIDE and verdict.q_send is None
+    assert "x min" in verdict.faces and "x min" in verdict.reason
+    # From rest, the same step is streamed: the way from rest stays inside.
+    generator.reset(Q0, np.zeros(6), np.zeros(6))
+    assert follow_step(rules, target, Q0, AT_REST, plan=generator.preview).step is Step.STREAM

@@ -23,7 +23,7 @@ from rx90tui.core.events import Event, EventBus
 from rx90tui.core.holds import JUMP, OPERATOR_STOP, SINGULARITY, WATCHDOG, WORKSPACE
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.p1_site import PoseSample
-from rx90tui.teleop.pipeline import Teleoperation
+from rx90tui.teleop.pipeline import WORKSPACE_PATH, Teleoperation
 from rx90tui.teleop.settings import TeleopSettings
 
 # A well-conditioned pose with room in every direction (the default start pose sits 7.5°
@@ -417,3 +417,41 @@ def test_a_joint_margin_that_leaves_no_joint_range_is_refused_at_construction() 
             settings=TeleopSettings(joint_margin_deg=45.0),
             clock=clock,
         )
+
+
+#: A small box around the start pose's flange (0.535, 0, 0.45) m, as in the property test.
+SMALL_BOX = TeleopSettings(
+    workspace_min_m=(0.48, -0.06, 0.38), workspace_max_m=(0.59, 0.06, 0.51), floor_z_m=0.40
+)
+
+
+async def test_a_target_behind_an_arm_rushing_at_a_face_never_takes_the_flange_past_it() -> None:
+    # The property test's counterexample, step by step (CoefDem 2, one sample every 10 ms):
+    # the hand moves the tool 39 mm towards the x-min face (the target stops at its guard),
+    # the arm accelerates for it; the hand then comes back up and the clamp, with the
+    # stopping distance of the speeding arm, puts the next targets behind the arm. Its
+    # joints brake, overshoot and return, and the flange path bulged 1.7 mm past the face
+    # — every *target* inside — before the watchdog held the silent hand.
+    xs = [0.0] * 4 + [-0.0078125, -0.015625, -0.01953125] + [-0.01953125] * 13
+    zs = [0.0] * 5 + [-0.0078125] * 13 + [0.0, 0.01171875]
+    hand = [(x, 0.0, z, 0.0, 0.0, 0.0) for x, z in zip(xs, zs, strict=True)]
+    async with Rig(SMALL_BOX, CoefDem=2.0) as rig:
+        for pose in hand:
+            await rig.clock.advance(1.0 / RATE_HZ)
+            rig.send(pose)
+        assert await rig.clock.run_until(lambda: WATCHDOG in rig.holds(), timeout=0.5)
+        assert await rig.clock.run_until(lambda: not rig.motion.commanded.v.any(), timeout=2.0)
+        box = rig.teleop.workspace
+        outside = [
+            rig.model.flange_pose(c.q).position_m
+            for c, _ in rig.cycles
+            if not box.contains(rig.model.flange_pose(c.q).position_m, tol_m=1e-9)
+        ]
+        assert not outside, f"{len(outside)} cycles outside, first at {outside[0]}"
+        # The refused target was said so: a safety event and the status, naming the face.
+        notes = [e.data for e in rig.events if e.kind == "safety"]
+        assert any(n["name"] == WORKSPACE_PATH and "(x min)" in n["detail"] for n in notes)
+        statuses = [e.data["detail"] for e in rig.events if e.kind == "teleop"]
+        assert any("x min" in d and "would cross" in d for d in statuses), statuses
+        assert rig.teleop.counters.kept_inside >= 1
+        rig.check_limits()

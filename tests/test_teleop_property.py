@@ -7,7 +7,7 @@ from __future__ import annotations
 import asyncio
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from rx90tui.arm.model import ArmModel
@@ -105,7 +105,30 @@ async def run_stream(segments: list) -> None:
         await asyncio.gather(*tasks, return_exceptions=True)
 
 
+_STILL = (0.0,) * 6
+
+
+def _hand(dx: float = 0.0, dz: float = 0.0) -> tuple[float, ...]:
+    return (dx, 0.0, dz, 0.0, 0.0, 0.0)
+
+
+#: The counterexample hypothesis found (CoefDem 2): the hand moves the tool -x towards the x-min
+#: face, then back up along it while the arm still rushes at the face, then falls silent (the
+#: watchdog holds). The second target lands behind the arm: its joints brake and overshoot,
+#: and the flange bulged 0.3 mm past the x-min face although every target was inside.
+RUSH_AT_THE_X_MIN_FACE = [
+    (
+        [_STILL] * 4
+        + [_hand(-0.0078125), _hand(-0.0078125, -0.0078125), _hand(-0.00390625)]
+        + [_STILL] * 6,
+        ("CoefDem", 2.0),
+    ),
+    ([_STILL] * 5 + [_hand(dz=0.0078125), _hand(dz=0.01171875)], None),
+]
+
+
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(segment, min_size=1, max_size=8))
+@example(RUSH_AT_THE_X_MIN_FACE)
 def test_every_cycle_within_range_speed_acceleration_and_workspace(segments: list) -> None:
     asyncio.run(run_stream(segments))

@@ -7,14 +7,18 @@ import math
 import numpy as np
 import pytest
 
-from rx90tui.arm.model import Pose
+from rx90tui.arm.model import ArmModel, Pose
+from rx90tui.arm.settings import ArmSettings
+from rx90tui.arm.trajectory import JointLimits, OnlineGenerator
 from rx90tui.errors import ConfigError
 from rx90tui.teleop.safety import (
+    FlangeChain,
     Workspace,
     clamp_position,
     clamp_tool_target,
     joint_jump_reason,
     jump_reason,
+    path_faces,
     singularity_scale,
     watchdog_expired,
 )
@@ -77,3 +81,84 @@ def test_settings_reject_bad_values() -> None:
         TeleopSettings.from_mapping({"watchdog": 0.1})
     s = TeleopSettings.from_mapping({"joint_jump_max_deg": 20, "workspace_guard_m": 0.02})
     assert s.joint_jump_max_deg == 20 and s.workspace_guard_m == 0.02
+
+
+ARM = ArmSettings(start_pose_deg=(0.0, 0.0, 0.0, 0.0, 90.0, 0.0))
+MODEL = ArmModel(ARM)
+CHAIN = FlangeChain(MODEL)
+#: Around the start pose's flange (0.535, 0, 0.45) m, as in the property test.
+SMALL_BOX = Workspace((0.48, -0.06, 0.38), (0.59, 0.06, 0.51), floor_z_m=0.40)
+
+
+def test_the_flange_chain_is_the_models_forward_kinematics_for_many_joints_at_once() -> None:
+    rng = np.random.default_rng(7)
+    q = rng.uniform(ARM.q_min_rad, ARM.q_max_rad, size=(300, 6))
+    expected = np.array([MODEL.flange_pose(row).position_m for row in q])
+    np.testing.assert_allclose(CHAIN.positions(q), expected, rtol=0.0, atol=1e-12)
+    # The RX90's links after each joint, end to end: 0.45 + 0.45 + 0.085 m, ..., 0.
+    np.testing.assert_allclose(CHAIN.reach_m, [0.985, 0.985, 0.535, 0.085, 0.085, 0.0])
+    # The excursion bound holds for any joint motion, from anywhere.
+    for _ in range(500):
+        q0 = rng.uniform(ARM.q_min_rad, ARM.q_max_rad)
+        dq = rng.uniform(-0.5, 0.5, size=6)
+        moved = np.linalg.norm(CHAIN.positions(q0 + dq)[0] - CHAIN.positions(q0)[0])
+        assert moved <= CHAIN.excursion_bound_m(dq) + 1e-12
+
+
+def _rushing_at_x_min() -> OnlineGenerator:
+    """The generator of an arm whose flange (x 0.5315 m) rushes at the x-min face (0.48 m)
+    of SMALL_BOX: J3 at -0.28 rad/s and still accelerating that way (the property test's
+    counterexample, 200 ms in)."""
+    gen = OnlineGenerator(JointLimits.from_settings(ARM), ARM.control_period_s)
+    q = ARM.start_pose_rad + np.array([0.0, 0.0062, -0.0139, 0.0, 0.0169, 0.0])
+    gen.reset(q, np.array([0, 0.0746, -0.2759, 0, 0.2285, 0]), np.array([0, -0.25, -2.97, 0, 0, 0]))
+    return gen
+
+
+def test_a_path_that_bulges_past_a_face_is_caught_though_both_ends_are_inside() -> None:
+    gen = _rushing_at_x_min()
+    q0 = gen.state()[0]
+    start = CHAIN.positions(q0)[0]
+    # The target behind the arm, 23 mm above the start pose: inside, and so is the arm now.
+    target = ARM.start_pose_rad + np.array([0.0, -0.0521, 0.0535, 0.0, -0.0014, 0.0])
+    assert SMALL_BOX.contains(start) and SMALL_BOX.contains(CHAIN.positions(target)[0])
+    path = gen.preview(target)
+    assert path_faces(CHAIN, path, SMALL_BOX, start) == ["x min"]
+    assert CHAIN.positions(path.setpoints())[:, 0].min() < 0.4785  # 1.5 mm past the face
+    # The quickest stop from there, though, stays inside (it ends 6 mm from the face, where
+    # the linear stopping estimate said 7 mm past it): a hold can stop the arm at once.
+    stop = gen.preview()
+    assert path_faces(CHAIN, stop, SMALL_BOX, start) == []
+    assert 0.485 < CHAIN.positions(stop.setpoints())[:, 0].min() < 0.487
+
+
+def test_a_path_far_from_every_face_is_passed_without_sampling() -> None:
+    gen = _rushing_at_x_min()
+    q0 = gen.state()[0]
+    path = gen.preview(q0)
+    # The excursion bound leaves room on every face of a big box: the setpoints are never
+    # computed (a path whose setpoints would fail proves it).
+    big = Workspace((-0.95, -0.95, -0.3), (0.95, 0.95, 0.95), floor_z_m=-0.35)
+
+    class Unsampled:
+        def extent_rad(self) -> np.ndarray:
+            return path.extent_rad()
+
+        def setpoints(self) -> np.ndarray:
+            raise AssertionError("sampled")
+
+    assert path_faces(CHAIN, Unsampled(), big, CHAIN.positions(q0)[0]) == []  # type: ignore[arg-type]
+
+
+def test_an_arm_outside_the_box_may_come_in_but_not_go_farther_out() -> None:
+    gen = OnlineGenerator(JointLimits.from_settings(ARM), ARM.control_period_s)
+    # At rest 2 cm below the floor (after a move order): a way up is allowed, a way down not.
+    q_low = ARM.start_pose_rad
+    start = MODEL.flange_pose(q_low).position_m
+    box = Workspace((0.48, -0.06, 0.38), (0.59, 0.06, 0.51), floor_z_m=start[2] + 0.02)
+    gen.reset(q_low, np.zeros(6), np.zeros(6))
+    up = q_low + np.array([0.0, -0.02, 0.04, 0.0, -0.02, 0.0])
+    down = q_low + np.array([0.0, 0.02, -0.04, 0.0, 0.02, 0.0])
+    assert CHAIN.positions(up)[0][2] > start[2] > CHAIN.positions(down)[0][2]
+    assert path_faces(CHAIN, gen.preview(up), box, start) == []
+    assert path_faces(CHAIN, gen.preview(down), box, start) == ["z floor"]

@@ -411,3 +411,54 @@ def test_a_move_beyond_ruckigs_duration_limit_is_refused_with_its_code() -> None
     )
     # just below the limit it plans
     assert plan_joint_move(q0, ZERO, ZERO, target, 7_000.0, LIMITS).duration == 7_000.0
+
+
+def _run_out(gen: OnlineGenerator) -> np.ndarray:
+    """Step ``gen`` until it finishes; the positions it produced, one row a period."""
+    rows = []
+    while not gen.finished:
+        rows.append(gen.step()[0])
+        assert len(rows) < 5000
+    return np.array(rows)
+
+
+# A moving state (rad, rad/s, rad/s²) of a teleoperated arm: J3 speeding and still accelerating.
+MOVING = (
+    SETTINGS.start_pose_rad + np.radians([0.0, 0.4, -0.8, 0.0, 1.0, 0.0]),
+    np.array([0.0, 0.075, -0.276, 0.0, 0.229, 0.0]),
+    np.array([0.0, -0.25, -2.97, 0.0, -0.01, 0.0]),
+)
+
+
+@pytest.mark.parametrize("independent", [None, np.array([0, 0, 1, 0, 0, 0], dtype=bool)])
+def test_the_preview_of_a_target_is_what_the_generator_then_commands(independent) -> None:
+    gen = OnlineGenerator(LIMITS, PERIOD)
+    gen.reset(*MOVING)
+    target = SETTINGS.start_pose_rad + np.radians([0.0, -3.0, 3.0, 0.0, -0.1, 0.0])
+    path = gen.preview(target, independent)
+    np.testing.assert_array_equal(gen.state()[0], MOVING[0])  # the preview changed nothing
+    gen.set_target(target, independent=independent)
+    commanded = _run_out(gen)
+    setpoints = path.setpoints()
+    assert setpoints.shape == commanded.shape
+    np.testing.assert_allclose(setpoints, commanded, rtol=0.0, atol=1e-12)
+    np.testing.assert_array_equal(setpoints[-1], target)
+    # The exact extrema bound every setpoint: J3 overshoots its start, then comes back.
+    extent = path.extent_rad()
+    assert np.all(np.abs(commanded - MOVING[0]).max(axis=0) <= extent + 1e-12)
+    assert extent[2] > abs(target[2] - MOVING[0][2])
+
+
+def test_the_preview_of_a_stop_and_of_a_stream_from_a_reset_are_what_follows() -> None:
+    gen = OnlineGenerator(LIMITS, PERIOD)
+    gen.reset(*MOVING)
+    stop = gen.preview()
+    gen.stop()
+    np.testing.assert_allclose(stop.setpoints(), _run_out(gen), rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(stop.end_rad, gen.state()[0], rtol=0.0, atol=1e-12)
+    # From elsewhere (a stream started from a move order resets the generator first).
+    target = MOVING[0] + 0.01
+    from_reset = gen.preview(target, start=MOVING)
+    gen.reset(*MOVING)
+    gen.set_target(target)
+    np.testing.assert_allclose(from_reset.setpoints(), _run_out(gen), rtol=0.0, atol=1e-12)

@@ -44,6 +44,7 @@ from rx90tui.arm.trajectory import (
     MovePlan,
     MoveRejected,
     OnlineGenerator,
+    PlannedPath,
     check_joint_margin,
     clamp_target_for_braking,
     plan_joint_move,
@@ -387,6 +388,29 @@ class MotionController:
         self._stream_target = None
         self._apply_stream_target()
         return self.joint_bound
+
+    def preview_stream(self, q_target: np.ndarray, *, margin_rad: float) -> PlannedPath:
+        """The setpoints :meth:`stream_target` ``(q_target, margin_rad=margin_rad)`` would lead
+        to, called now, if no other target followed: the same clamp for braking, the same
+        generator inputs, hence the same Ruckig trajectory. Changes nothing. The streamer uses
+        it to check where the arm would go (teleoperation: the flange inside its workspace)
+        before it commits to a target. Raises ValueError as :meth:`stream_target` does.
+        """
+        raw = _joint_vector(q_target, error=ValueError)
+        check_joint_margin(margin_rad, self.limits)
+        c = self._commanded
+        target, bound = clamp_target_for_braking(c.q, c.v, raw, self.limits, float(margin_rad))
+        if self._mode in (Mode.MOVE, Mode.HOLD):
+            # stream_target resets the generator to the commanded state first.
+            return self._generator.preview(target, bound, start=(c.q, c.v, c.a))
+        return self._generator.preview(target, bound)
+
+    def preview_stop(self) -> PlannedPath | None:
+        """The setpoints :meth:`stop` would lead to, called now, while streaming or stopping
+        (None in another mode: a move order's stop is planned from its plan). Changes nothing."""
+        if self._mode not in (Mode.STREAM, Mode.STOPPING):
+            return None
+        return self._generator.preview(None)
 
     def _apply_stream_target(self) -> None:
         """(Re)clamp the raw streamed target against the current state; retarget if it changed."""

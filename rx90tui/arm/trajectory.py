@@ -525,6 +525,47 @@ def plan_stop(
     return MovePlan(trajectory, q0, rest, float(trajectory.duration))
 
 
+@dataclass(frozen=True)
+class PlannedPath:
+    """The setpoints the online generator will command, from its state now, if nothing changes.
+
+    ``trajectory`` is Ruckig's (offline, the same inputs as the generator's next update, hence
+    the same trajectory); the generator samples it at ``period_s``, ``2·period_s``, … and lands
+    on ``end_rad`` at rest on the first cycle past its ``duration``. Joint values rad.
+    """
+
+    trajectory: ruckig.Trajectory
+    start_rad: np.ndarray
+    end_rad: np.ndarray
+    period_s: float
+
+    @property
+    def duration(self) -> float:
+        return float(self.trajectory.duration)
+
+    def extent_rad(self) -> np.ndarray:
+        """Per joint, the largest \\|q(t) − start\\| (rad) over the whole path (Ruckig's exact
+        position extrema: no sampling)."""
+        start = self.start_rad.tolist()
+        return np.array(
+            [
+                max(q0 - e.min, e.max - q0, 0.0)
+                for q0, e in zip(start, self.trajectory.position_extrema, strict=True)
+            ]
+        )
+
+    def setpoints(self) -> np.ndarray:
+        """The positions (k × dofs, rad) the generator commands, one per control period, the
+        last at rest at ``end_rad``."""
+        duration = self.duration
+        # Ruckig online reports Finished on the first cycle whose time passes the duration.
+        cycles = math.floor(duration / self.period_s) + 1
+        at_time = self.trajectory.at_time
+        rows = [at_time(k * self.period_s)[0] for k in range(1, cycles)]
+        rows.append(self.end_rad.tolist())
+        return np.array(rows)
+
+
 class OnlineGenerator:
     """Ruckig online: one jerk-limited step per control period towards a target that may change.
 
@@ -549,6 +590,10 @@ class OnlineGenerator:
         self._v = np.zeros(n)
         self._a = np.zeros(n)
         self._finished = True
+        # The previews' own planner and input (offline: they never disturb the online one).
+        self._preview_otg = ruckig.Ruckig(n)
+        self._preview_inp = ruckig.InputParameter(n)
+        _set_limits(self._preview_inp, limits)
         self.reset(self._q, self._v, self._a)
 
     @property
@@ -619,6 +664,61 @@ class OnlineGenerator:
         self._inp.target_velocity = [0.0] * n
         self._inp.target_acceleration = [0.0] * n
         self._finished = not (np.any(self._v) or np.any(self._a))
+
+    def preview(
+        self,
+        q_target_rad: np.ndarray | None = None,
+        independent: np.ndarray | None = None,
+        *,
+        start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    ) -> PlannedPath:
+        """The path the generator would follow after :meth:`set_target` ``(q_target_rad,
+        independent=independent)`` — or :meth:`stop` when ``q_target_rad`` is None — were
+        called now, after :meth:`reset` ``(*start)`` when ``start`` (q, v, a) is given (what a
+        stream started from rest or from a move order does). Changes nothing; the generator's
+        next update computes the same trajectory from the same inputs. Raises RuntimeError
+        when Ruckig fails, as :meth:`step` would.
+        """
+        n = self.dofs
+        inp = self._preview_inp
+        if start is None:
+            q0, v0, a0 = self._q, self._v, self._a
+        else:
+            q0, v0, a0 = (_vector(x, n) for x in start)
+        inp.current_position = q0.tolist()
+        inp.current_velocity = v0.tolist()
+        inp.current_acceleration = a0.tolist()
+        inp.target_acceleration = [0.0] * n
+        inp.target_velocity = [0.0] * n
+        if q_target_rad is None:
+            inp.control_interface = ruckig.ControlInterface.Velocity
+            inp.synchronization = ruckig.Synchronization.No
+            inp.per_dof_synchronization = None
+        else:
+            target = _vector(q_target_rad, n)
+            inp.control_interface = ruckig.ControlInterface.Position
+            inp.target_position = target.tolist()
+            # set_target keeps the synchronisation the generator has (reset() sets Time).
+            inp.synchronization = (
+                ruckig.Synchronization.Time if start is not None else self._inp.synchronization
+            )
+            if independent is not None and np.any(independent):
+                inp.per_dof_synchronization = [
+                    ruckig.Synchronization.No if flag else ruckig.Synchronization.Time
+                    for flag in np.asarray(independent, dtype=bool)
+                ]
+            else:
+                inp.per_dof_synchronization = None
+        trajectory = ruckig.Trajectory(n)
+        try:
+            _with_jerk_nudges(inp, lambda: self._preview_otg.calculate(inp, trajectory))
+        except PlannerFailure as failure:
+            raise RuntimeError(f"online trajectory generator failed ({failure})") from None
+        if q_target_rad is None:
+            end = np.asarray(trajectory.at_time(trajectory.duration)[0])
+        else:
+            end = target
+        return PlannedPath(trajectory, q0.copy(), end, self.period_s)
 
     def step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance one control period; returns the new (q rad, v rad/s, a rad/s²)."""

@@ -7,7 +7,9 @@ workspace clamp (the flange stays in the box, with the stopping distance at the 
 → at engagement, the first target must be within a jump of the tool → IK, nearest the previous
 joint target → joint jump check (a configuration change is not followed) → skip a target equal
 to the previous one → singularity scaling (MoveIt Servo's rule on the condition number) → the
-joint setpoint to stream.
+workspace path check (every setpoint the generator would command on its way to the joint
+setpoint keeps the flange in the box, else the arm keeps heading for its previous target) →
+the joint setpoint to stream.
 
 The verdict (:class:`FollowVerdict`) says which of these ended the step and why; the pipeline
 (:mod:`rx90tui.teleop.pipeline`) turns it into holds, status, counters and the streamed target.
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +29,7 @@ import numpy as np
 from rx90tui.arm import ik
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.robot import JointState
-from rx90tui.arm.trajectory import JointLimits
+from rx90tui.arm.trajectory import JointLimits, PlannedPath
 from rx90tui.teleop import safety
 from rx90tui.teleop.settings import TeleopSettings
 
@@ -39,6 +42,7 @@ class Step(enum.Enum):
     UNREACHABLE = "unreachable"  # no joint solution for the clamped target
     JOINT_JUMP = "joint_jump"  # the solution is another arm configuration
     HALTED = "halted"  # a singularity ahead: no step in that direction
+    OUTSIDE = "outside"  # the way to the solution leaves the workspace: not streamed
     TOO_FAR = "too_far"  # engagement: the first target is farther than a jump from the tool
 
 
@@ -49,7 +53,8 @@ class FollowRules:
     ``guard_m``, ``jump_max_m`` m; ``jump_max_rad``, ``joint_jump_max_rad``,
     ``skip_tolerance_rad`` rad; the singularity thresholds are the arm's
     (``model.settings.singular_slow_cond`` / ``singular_halt_cond``); ``tool_offset_m`` and
-    ``tool_rotation`` the tool in the flange frame (the workspace bounds the flange).
+    ``tool_rotation`` the tool in the flange frame (the workspace bounds the flange);
+    ``chain`` the flange's kinematics for the path check (of ``model``).
     """
 
     model: ArmModel
@@ -63,6 +68,7 @@ class FollowRules:
     joint_jump_max_rad: float
     skip_tolerance_rad: float
     leaving_multiplier: float
+    chain: safety.FlangeChain
 
     @classmethod
     def from_settings(
@@ -83,6 +89,7 @@ class FollowRules:
             joint_jump_max_rad=math.radians(settings.joint_jump_max_deg),
             skip_tolerance_rad=settings.skip_tolerance_rad,
             leaving_multiplier=settings.singular_leaving_multiplier,
+            chain=safety.FlangeChain(model),
         )
 
 
@@ -108,6 +115,11 @@ class FollowVerdict:
     cond_next: float = math.nan
 
 
+#: What the streamer would command towards a joint setpoint (rad) from the arm's state now
+#: (``MotionController.preview_stream`` with the streamer's joint margin).
+PathPlanner = Callable[[np.ndarray], PlannedPath]
+
+
 def follow_step(
     rules: FollowRules,
     target: Pose,
@@ -115,6 +127,7 @@ def follow_step(
     commanded: JointState,
     cond_now: float = math.nan,
     engaged_from: Pose | None = None,
+    plan: PathPlanner | None = None,
 ) -> FollowVerdict:
     """Decide what to do about one tool ``target`` (World); see the module docstring.
 
@@ -122,7 +135,10 @@ def follow_step(
     ``commanded`` the motion controller's current setpoint; ``cond_now`` the condition number
     of the pose the arm heads for, when the previous step knew it (nan: computed here).
     ``engaged_from`` is the tool's pose at engagement, for the first target only: a clamped
-    target farther than a jump from it ends the step (:attr:`Step.TOO_FAR`).
+    target farther than a jump from it ends the step (:attr:`Step.TOO_FAR`). ``plan`` gives
+    the setpoints the generator would command towards the joint setpoint; when one of them
+    puts the flange outside the workspace the step ends (:attr:`Step.OUTSIDE`, the faces
+    added to ``faces``). None skips that check (a caller that streams nothing).
     """
     model, limits = rules.model, rules.limits
     stopping = None
@@ -153,7 +169,32 @@ def follow_step(
         return FollowVerdict(Step.JOINT_JUMP, clamped, faces, joint_jump)
     if np.abs(q_solution - q_previous_rad).max() <= rules.skip_tolerance_rad:
         return FollowVerdict(Step.SKIP, clamped, faces)
-    return _scale_for_singularity(rules, clamped, faces, q_solution, commanded.q, cond_now)
+    verdict = _scale_for_singularity(rules, clamped, faces, q_solution, commanded.q, cond_now)
+    if plan is None or verdict.step is not Step.STREAM:
+        return verdict
+    assert verdict.q_send is not None
+    return _check_path(rules, verdict, plan(verdict.q_send))
+
+
+def _check_path(rules: FollowRules, verdict: FollowVerdict, path: PlannedPath) -> FollowVerdict:
+    """The workspace path check: the streamed step's verdict, or :attr:`Step.OUTSIDE`.
+
+    The workspace clamp bounds the target, not the way there: from a moving state the joints'
+    profiles overshoot and the flange bulges off the line (SPEC's "never leaves the box" is
+    about every setpoint). Refusing the target keeps the generator on its previous trajectory,
+    which passed this check when it was streamed (from rest, trivially): by induction, every
+    setpoint of the stream stays inside.
+    """
+    start_m = rules.model.flange_pose(path.start_rad).position_m
+    crossed = safety.path_faces(rules.chain, path, rules.workspace, start_m)
+    if not crossed:
+        return verdict
+    faces = verdict.faces + tuple(f for f in crossed if f not in verdict.faces)
+    why = (
+        f"the way to this target from the arm's motion would take the flange past the "
+        f"workspace ({', '.join(crossed)}): the arm keeps to its previous target"
+    )
+    return FollowVerdict(Step.OUTSIDE, verdict.target, faces, why)
 
 
 def _scale_for_singularity(

@@ -3,7 +3,8 @@
 One sample at a time: P1 pose of the selected site → site calibration (tracker frame → World,
 once, on arrival) → the pose stack → mapping (``ABS_POS`` / ``ABS_ORI``, ``CoefDem``,
 :mod:`rx90tui.teleop.mapping`) → jump rejection → the follow step (workspace clamp → IK
-nearest the previous joint target → skip if unchanged → singularity scaling: the pure
+nearest the previous joint target → skip if unchanged → singularity scaling → the workspace
+path check, on the generator's own preview of the setpoints: the pure
 :func:`rx90tui.teleop.follow.follow_step`) → the motion controller's online Ruckig generator
 (``MotionController.stream_target``, which clamps for the braking distance within
 ``joint_margin_deg``). This module keeps the bookkeeping: engagement, holds, status,
@@ -56,7 +57,14 @@ from rx90tui.core.params import SITE_IHM, SITE_NAMES
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.teleop import safety
-from rx90tui.teleop.follow import FollowRules, FollowVerdict, Step, follow_step, singular_reason
+from rx90tui.teleop.follow import (
+    FollowRules,
+    FollowVerdict,
+    PathPlanner,
+    Step,
+    follow_step,
+    singular_reason,
+)
 from rx90tui.teleop.mapping import (
     EngagementReference,
     Mapping,
@@ -73,6 +81,9 @@ log = logging.getLogger("rx90tui.teleop")
 OWN_HOLDS = (WATCHDOG, JUMP, SINGULARITY, WORKSPACE)
 #: Safety note (an event, no hold) for targets with no joint solution.
 REACH = "reach"
+#: Safety note (an event, no hold of its own: the workspace hold is on) for targets not
+#: streamed because the way there would take the flange out of the workspace.
+WORKSPACE_PATH = "workspace_path"
 #: How many sample → target latencies are kept for the benchmarks.
 LATENCY_HISTORY = 100_000
 #: Parameters whose change re-references the mapping on the fly (no stop).
@@ -89,6 +100,7 @@ class TeleopCounters:
     jumps: int = 0  # samples rejected as a jump
     engagements: int = 0
     unreachable: int = 0  # samples whose target had no joint solution
+    kept_inside: int = 0  # targets not streamed: the way there would leave the workspace
 
 
 class Teleoperation:
@@ -123,6 +135,10 @@ class Teleoperation:
         self._joint_margin_rad = math.radians(settings.joint_margin_deg)
         check_joint_margin(self._joint_margin_rad, motion.limits)
         self._rules = FollowRules.from_settings(settings, model, motion.limits)
+        # What the generator would command towards a joint target, for the path check.
+        self._plan: PathPlanner = lambda q: motion.preview_stream(
+            q, margin_rad=self._joint_margin_rad
+        )
         self.workspace = self._rules.workspace
         self._tracker_in_world = {
             site: calibration_pose(settings.calibration[key]) for site, key in enumerate(SITE_KEYS)
@@ -345,7 +361,9 @@ class Teleoperation:
         target = target_tool_pose(
             sample, self._tracker_in_world[int(self.state["SiteM"])], mapping, reference, hand
         )
-        verdict = follow_step(self._rules, target, q, self.motion.commanded, engaged_from=tool)
+        verdict = follow_step(
+            self._rules, target, q, self.motion.commanded, engaged_from=tool, plan=self._plan
+        )
         if verdict.step is Step.TOO_FAR:
             if mapping.abs_pos or mapping.abs_ori:
                 why = (
@@ -406,16 +424,27 @@ class Teleoperation:
         self._mapped_previous = target
         assert self._q_target is not None
         verdict = follow_step(
-            self._rules, target, self._q_target, self.motion.commanded, self._cond_previous
+            self._rules,
+            target,
+            self._q_target,
+            self.motion.commanded,
+            self._cond_previous,
+            plan=self._plan,
         )
         self._take(verdict, arrival)
 
     def _take(self, verdict: FollowVerdict, arrival: float) -> None:
         """Act on a follow step: workspace hold, then the step's holds, status and setpoint."""
         if verdict.faces:
-            self._workspace_detail = (
-                f"the flange is held at the workspace edge ({', '.join(verdict.faces)})"
-            )
+            if verdict.step is Step.OUTSIDE:
+                self._workspace_detail = (
+                    f"the flange is held inside the workspace ({', '.join(verdict.faces)}): "
+                    "the way to the new target would cross its edge"
+                )
+            else:
+                self._workspace_detail = (
+                    f"the flange is held at the workspace edge ({', '.join(verdict.faces)})"
+                )
             self._safety_hold(WORKSPACE, self._workspace_detail)
         else:
             self._workspace_detail = ""
@@ -442,6 +471,12 @@ class Teleoperation:
             self._safety_hold(SINGULARITY, verdict.reason)
             self._verdict = ("halted", "singularity ahead: halted in that direction")
             self.state.set_teleop(*self._verdict)
+        elif step is Step.OUTSIDE:
+            # The generator keeps to its previous (checked) target; the next sample tries
+            # again from the arm's state then (the hold's detail disables the skip).
+            self.counters.kept_inside += 1
+            self._safety_note(WORKSPACE_PATH, f"target not streamed: {verdict.reason}")
+            self._refresh_engaged_status()
         elif step is Step.STREAM:
             self._stream(verdict, arrival)
 
@@ -449,6 +484,7 @@ class Teleoperation:
         """Hand the step's joint setpoint to the trajectory generator."""
         assert verdict.q_send is not None and verdict.singularity is not None
         self._clear_safety(SINGULARITY)
+        self._clear_note(WORKSPACE_PATH)
         self.condition_target = verdict.singularity.cond_target
         self._cond_previous = verdict.cond_next
         self.motion.stream_target(verdict.q_send, margin_rad=self._joint_margin_rad)
@@ -473,18 +509,17 @@ class Teleoperation:
         self.state.set_teleop("holding", reason)
 
     def _halt_arm(self) -> None:
-        """Bring streaming to rest: the quickest stop when it ends inside the workspace,
-        else let the generator finish at its last target (which is inside, by the clamp)."""
-        if self.motion.mode != Mode.STREAM:
+        """Bring streaming to rest: the quickest stop when every setpoint of it keeps the
+        flange inside the workspace, else let the generator finish at its last target (the
+        way there passed the same check when it was streamed)."""
+        motion = self.motion
+        if motion.mode != Mode.STREAM:
             return
-        commanded = self.motion.commanded
-        limits = self.motion.limits
-        stop = safety.stopping_displacement(
-            self.model.jacobian(commanded.q), commanded.v, commanded.a, limits.amax, limits.jmax
-        )
-        rest = self.model.flange_pose(commanded.q).position_m + stop
-        if self.workspace.contains(rest):
-            self.motion.stop()
+        stop = motion.preview_stop()
+        assert stop is not None  # streaming
+        start_m = self.model.flange_pose(stop.start_rad).position_m
+        if not safety.path_faces(self._rules.chain, stop, self.workspace, start_m):
+            motion.stop()
 
     def _arm_at_rest(self) -> bool:
         """HOLD, or streaming that has reached its target (see :meth:`_halt_arm`)."""
@@ -585,4 +620,4 @@ class Teleoperation:
         return SITE_NAMES.get(int(self.state["SiteM"]), str(self.state["SiteM"]))
 
 
-__all__ = ["OWN_HOLDS", "TeleopCounters", "Teleoperation"]
+__all__ = ["OWN_HOLDS", "REACH", "WORKSPACE_PATH", "TeleopCounters", "Teleoperation"]

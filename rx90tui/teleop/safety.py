@@ -6,10 +6,15 @@
   from the previous target, or whose joint solution is farther than ``joint_jump_max_deg``
   from the previous joint target (a configuration change such as a wrist flip), is not
   followed;
-- *workspace*: the flange never leaves a box (and never goes below a floor); targets are
-  clamped onto the box shrunk by ``workspace_guard_m`` (which absorbs the small departure of
-  the joint-space path from the straight line between two close targets) and, on the faces
-  the flange moves towards, by its stopping distance at the current speed;
+- *workspace*: the flange never leaves a box (and never goes below a floor). Targets are
+  clamped onto the box shrunk by ``workspace_guard_m`` and, on the faces the flange moves
+  towards, by its stopping distance at the current speed. Those clamps bound *targets*, not
+  the way there: from a moving state each joint's jerk-limited profile brakes, overshoots
+  and comes back, and the flange's path bulges away from the line between two targets (by
+  centimetres when a target lands behind a fast arm). So the path itself is checked
+  (:func:`path_faces`): every setpoint the generator would command towards a new target,
+  through the flange's kinematics (:class:`FlangeChain`), must be inside the box, or the
+  target is not streamed;
 - *singularities*: the Jacobian's condition number scales the motion — 1 below
   ``singular_slow_cond``, falling linearly to 0 at ``singular_halt_cond`` when the target is
   more singular than the arm's pose (approaching); when leaving, both thresholds are
@@ -26,8 +31,9 @@ from functools import cached_property
 
 import numpy as np
 
-from rx90tui.arm.model import Pose
+from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.rotations import rotation_angle_between
+from rx90tui.arm.trajectory import PlannedPath
 
 AXES = ("x", "y", "z")
 
@@ -198,6 +204,109 @@ def clamp_tool_target(
     return Pose._trusted(clamped + offset_world, target.rotation), faces
 
 
+#: Pinocchio's axis-aligned revolute joints → the coordinates (u, w) their rotation turns:
+#: u' = c·u − s·w, w' = s·u + c·w.
+_ROTATED_PLANES = {"JointModelRZ": (0, 1), "JointModelRX": (1, 2), "JointModelRY": (2, 0)}
+
+
+class FlangeChain:
+    """The flange's position (World, m) for many joint vectors at once, from the model's chain.
+
+    ``positions`` walks the chain from the flange back to the base with numpy over all the
+    vectors at once: one call for a path of a few hundred setpoints costs about what three
+    single Pinocchio forward kinematics do. ``reach_m[j]`` bounds the distance (m) from joint
+    j's axis to the flange in any configuration (the lengths of the links after it, end to
+    end), so that moving joint j by δ rad moves the flange by at most ``reach_m[j]·|δ|``, and
+    any joint motion whose joints stay within ``extent`` rad of where they started moves the
+    flange by at most ``reach_m · extent`` (:meth:`excursion_bound_m`).
+
+    Raises ValueError when the chain is not six revolute joints about the axes of their
+    frames, one after the other, or disagrees with the model's forward kinematics.
+    """
+
+    def __init__(self, model: ArmModel) -> None:
+        pin_model = model.pinocchio_model
+        flange = pin_model.frames[pin_model.getFrameId("flange")]
+        n = pin_model.njoints - 1
+        if flange.parentJoint != n or list(pin_model.parents)[1:] != list(range(n)):
+            raise ValueError("the flange kinematics need a serial chain ending at the flange")
+        self._planes: list[tuple[int, int]] = []
+        self._rotations: list[np.ndarray] = []
+        self._translations: list[np.ndarray] = []
+        for j in range(1, n + 1):
+            kind = pin_model.joints[j].shortname()
+            if kind not in _ROTATED_PLANES:
+                raise ValueError(f"joint {j} is a {kind}: the flange kinematics need RX/RY/RZ")
+            self._planes.append(_ROTATED_PLANES[kind])
+            placement = pin_model.jointPlacements[j]
+            self._rotations.append(np.array(placement.rotation))
+            self._translations.append(np.array(placement.translation))
+        self._flange_m = np.array(flange.placement.translation)
+        self._to_model = model.to_model
+        # From joint j's origin (on its axis) to the flange: the links after it, end to end.
+        lengths = [float(np.linalg.norm(t)) for t in self._translations[1:]]
+        lengths.append(float(np.linalg.norm(self._flange_m)))
+        self.reach_m = np.array([sum(lengths[j:]) for j in range(n)])
+        check = np.vstack([model.settings.start_pose_rad, np.linspace(-0.5, 0.7, n)])
+        expected = np.array([model.flange_pose(q).position_m for q in check])
+        if not np.allclose(self.positions(check), expected, rtol=0.0, atol=1e-9):
+            raise ValueError("the flange kinematics disagree with the model's")
+
+    def positions(self, q_user_rad: np.ndarray) -> np.ndarray:
+        """The flange positions (k × 3, World, m) of k joint vectors (k × 6, rad, user)."""
+        q = self._to_model(np.atleast_2d(np.asarray(q_user_rad, dtype=float)))
+        p = np.broadcast_to(self._flange_m, (q.shape[0], 3))
+        for j in range(q.shape[1] - 1, -1, -1):
+            u, w = self._planes[j]
+            c, s = np.cos(q[:, j]), np.sin(q[:, j])
+            turned = p.copy()
+            turned[:, u] = c * p[:, u] - s * p[:, w]
+            turned[:, w] = s * p[:, u] + c * p[:, w]
+            p = turned @ self._rotations[j].T + self._translations[j]
+        return p
+
+    def excursion_bound_m(self, extent_rad: np.ndarray) -> float:
+        """How far (m) the flange can get from where it starts while each joint stays within
+        ``extent_rad`` of its start: ``Σ reach_m[j]·extent[j]`` (one joint at a time, each
+        turning the flange on a circle no larger than its reach)."""
+        return float(self.reach_m @ np.abs(np.asarray(extent_rad, dtype=float)))
+
+
+def path_faces(
+    chain: FlangeChain, path: PlannedPath, workspace: Workspace, start_m: np.ndarray
+) -> list[str]:
+    """The workspace faces the flange would cross along ``path`` (empty: it stays inside).
+
+    Every setpoint of the path is checked — the very joint values the generator commands,
+    one per control period — except when the whole path provably stays inside: the joints'
+    exact extrema bound the flange's excursion from ``start_m`` (its position at the path's
+    start, m) through :meth:`FlangeChain.excursion_bound_m`, and when that much room is left
+    on every face, nothing needs computing. A face the flange already starts beyond (after a
+    move order, the arm may rest outside the box) only bounds it where it starts: it may come
+    in, never go farther out.
+    """
+    lower, upper, _ = workspace._corners
+    start = np.asarray(start_m, dtype=float).tolist()
+    lo = [min(b, p) for b, p in zip(lower, start, strict=True)]
+    hi = [max(b, p) for b, p in zip(upper, start, strict=True)]
+    bound = chain.excursion_bound_m(path.extent_rad())
+    if all(p - bound >= b for p, b in zip(start, lo, strict=True)) and all(
+        p + bound <= b for p, b in zip(start, hi, strict=True)
+    ):
+        return []
+    points = chain.positions(path.setpoints())
+    below = (points < np.array(lo)).any(axis=0).tolist()
+    above = (points > np.array(hi)).any(axis=0).tolist()
+    floor = workspace.floor_z_m >= workspace.min_m[2]
+    faces = []
+    for i, axis in enumerate(AXES):
+        if below[i]:
+            faces.append(f"{axis} {'floor' if i == 2 and floor else 'min'}")
+        if above[i]:
+            faces.append(f"{axis} max")
+    return faces
+
+
 @dataclass(frozen=True)
 class SingularityScale:
     """The verdict on a target's singularity: ``scale`` in [0, 1] of the step to take, and a
@@ -241,10 +350,12 @@ def singularity_scale(
 
 
 __all__ = [
+    "FlangeChain",
     "SingularityScale",
     "Workspace",
     "clamp_position",
     "clamp_tool_target",
+    "path_faces",
     "stopping_displacement",
     "joint_jump_reason",
     "jump_reason",
