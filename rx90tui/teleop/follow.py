@@ -180,10 +180,10 @@ def _check_path(rules: FollowRules, verdict: FollowVerdict, path: PlannedPath) -
     """The workspace path check: the streamed step's verdict, or :attr:`Step.OUTSIDE`.
 
     The workspace clamp bounds the target, not the way there: from a moving state the joints'
-    profiles overshoot and the flange bulges off the line (SPEC's "never leaves the box" is
-    about every setpoint). Refusing the target keeps the generator on its previous trajectory,
-    which passed this check when it was streamed (from rest, trivially): by induction, every
-    setpoint of the stream stays inside.
+    profiles overshoot and the flange bulges off the line, while "the flange never leaves the
+    box" is a property of every setpoint commanded. Refusing the target keeps the generator on
+    its previous trajectory, which passed this check when it was streamed (the first, from
+    rest): by induction, every setpoint of the stream stays inside.
     """
     start_m = rules.model.flange_pose(path.start_rad).position_m
     crossed = safety.path_faces(rules.chain, path, rules.workspace, start_m)

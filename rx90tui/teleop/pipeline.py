@@ -515,7 +515,12 @@ class Teleoperation:
         motion = self.motion
         if motion.mode != Mode.STREAM:
             return
-        stop = motion.preview_stop()
+        try:
+            stop = motion.preview_stop()
+        except RuntimeError:  # Ruckig failed on this state: stopping matters more
+            log.exception("planning the stop failed; the arm stops the quickest way")
+            motion.stop()
+            return
         assert stop is not None  # streaming
         start_m = self.model.flange_pose(stop.start_rad).position_m
         if not safety.path_faces(self._rules.chain, stop, self.workspace, start_m):
