@@ -449,9 +449,11 @@ async def test_a_target_behind_an_arm_rushing_at_a_face_never_takes_the_flange_p
         ]
         assert not outside, f"{len(outside)} cycles outside, first at {outside[0]}"
         # The refused target was said so: a safety event and the status, naming the face.
-        notes = [e.data for e in rig.events if e.kind == "safety"]
-        assert any(n["name"] == WORKSPACE_PATH and "(x min)" in n["detail"] for n in notes)
-        statuses = [e.data["detail"] for e in rig.events if e.kind == "teleop"]
+        notes = [e.payload for e in rig.events if isinstance(e.payload, SafetyActed)]
+        assert any(n.name == WORKSPACE_PATH and "(x min)" in n.detail for n in notes)
+        statuses = [
+            e.payload.detail for e in rig.events if isinstance(e.payload, TeleopStatusChanged)
+        ]
         assert any("x min" in d and "would cross" in d for d in statuses), statuses
         assert rig.teleop.counters.kept_inside >= 1
         rig.check_limits()
