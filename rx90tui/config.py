@@ -16,6 +16,7 @@ Sections:
 - ``[teleop]`` — the teleoperation pipeline and its safety rules.
 - ``[record]`` — session recording.
 - ``[demo]`` — the in-process simulated master site of ``--demo``.
+- ``[optotrak]`` — the Optotrak driver's rigid body (markers, fit rules; drivers/optotrak.py).
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ KNOWN_SECTIONS = {
     "teleop",
     "record",
     "demo",
+    "optotrak",
 }
 
 
@@ -106,6 +108,7 @@ class Config:
     teleop: Any = None  # TeleopSettings
     record: Any = None  # RecordSettings
     demo: DemoSettings = field(default_factory=DemoSettings)
+    optotrak: Any = None  # BodyLayout
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -139,6 +142,7 @@ class Config:
             "teleop": plain(self.teleop),
             "record": plain(self.record),
             "demo": plain(self.demo),
+            "optotrak": plain(self.optotrak),
             "source": self.source,
         }
 
@@ -284,6 +288,7 @@ def _parse_demo(table: dict[str, Any], source: str | None) -> DemoSettings:
 def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     """Validate a parsed TOML document into a :class:`Config`, or raise ConfigError."""
     from rx90tui.arm.settings import ArmSettings
+    from rx90tui.drivers.optotrak import BodyLayout
     from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
     from rx90tui.record.settings import RecordSettings
     from rx90tui.teleop.settings import TeleopSettings
@@ -308,6 +313,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         teleop=TeleopSettings.from_mapping(sections["teleop"], source),
         record=RecordSettings.from_mapping(sections["record"], source),
         demo=_parse_demo(sections["demo"], source),
+        optotrak=BodyLayout.from_mapping(sections["optotrak"], source),
         source=source,
         raw=data,
     )

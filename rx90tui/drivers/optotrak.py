@@ -1,0 +1,367 @@
+"""Optotrak: a rigid body's frame from whichever of its markers the camera sees (the original's
+``OptoRepere``, made robust to occlusion), and the driver that streams it as P1.
+
+Units: marker coordinates in millimetres (as NDI gives them), in the Optotrak's own frame;
+the streamed pose in metres and radians (P1, SPEC §3), ``R = Rz(psi)·Ry(theta)·Rx(phi)``.
+
+- **The body** (:class:`BodyLayout`): each marker's position in the body's frame (mm), from
+  configuration (``[optotrak] markers_mm``; 6 markers by default, a cube and a sphere layout
+  shipped in ``config/``). The streamed pose is that frame's pose in the Optotrak's frame.
+- **A missing marker**: NDI reports an occluded marker as about −3.697e28; any coordinate
+  ≤ :data:`MISSING_BELOW_MM` or not finite makes the marker missing.
+- **The fit** (:func:`fit_body`): least-squares rigid registration (Kabsch/Horn) on the
+  visible markers, with the reflection fix (a mirror image is never returned as a rotation).
+  At least 3 visible markers, not collinear (their spread off their best line at least
+  ``min_width_mm``), and a residual RMS within ``max_rms_mm``; otherwise the body is *lost*
+  with the reason, and nothing is streamed (never a wrong pose).
+- **Marker sources**: a replayed marker file (:func:`parse_marker_line`, format below) or the
+  simulator (:mod:`rx90tui.sim.optotrak_sim`). A driver for the real camera (NDI's closed API,
+  ``OAPI``) implements one function, :meth:`MarkerSource.next_frame`, returning the next
+  :class:`MarkerFrame` (a wrapper of ``DataGetNext3D``); :class:`OptotrakDriver` does the rest.
+
+The marker file: one frame per line, ``time x1 y1 z1 x2 y2 z2 … xN yN zN`` separated by
+spaces or tabs — the time in seconds, each marker's coordinates in mm, in the order of the
+layout; a missing marker is written as NDI writes it (``-3.697e28``) or as ``nan``. Blank lines
+and lines starting with ``#`` are skipped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import AsyncIterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from rx90tui.arm.rotations import matrix_to_rpy
+from rx90tui.drivers.stream import P1Stream
+from rx90tui.errors import ConfigError
+from rx90tui.protocols.p1_site import PoseSample
+from rx90tui.settings_util import check_unknown, real
+
+#: Any coordinate at or below this (mm) marks a missing marker (NDI writes about −3.697e28).
+MISSING_BELOW_MM = -1e28
+
+#: The default body: 6 markers (the original's OptoRepere), mm in the body frame — two
+#: non-parallel triangles, so that any 3 of them are not collinear.
+DEFAULT_MARKERS_MM: tuple[tuple[float, float, float], ...] = (
+    (0.0, 0.0, 0.0),
+    (60.0, 0.0, 0.0),
+    (0.0, 60.0, 0.0),
+    (0.0, 0.0, 60.0),
+    (45.0, 45.0, 0.0),
+    (0.0, 45.0, 45.0),
+)
+
+
+@dataclass(frozen=True)
+class BodyLayout:
+    """``[optotrak]``: the body's markers (mm, body frame) and the fit's acceptance rules.
+
+    - ``markers_mm``: each marker's position in the body frame, in the order of the source;
+    - ``max_rms_mm``: a fit whose residual RMS is larger is rejected (a marker seen at the
+      wrong place, a reflection, another body);
+    - ``min_width_mm``: the visible markers' RMS distance off their best-fit line must be at
+      least this, else they count as collinear (the rotation about that line is unknown).
+    """
+
+    markers_mm: tuple[tuple[float, float, float], ...] = DEFAULT_MARKERS_MM
+    max_rms_mm: float = 1.0
+    min_width_mm: float = 5.0
+
+    @classmethod
+    def from_mapping(
+        cls, table: Mapping[str, Any], source: str | None = None, section: str = "optotrak"
+    ) -> BodyLayout:
+        """Parse ``[optotrak]`` (or a layout file's top level); ConfigError naming the key."""
+        check_unknown(section, table, set(cls.__dataclass_fields__), source)
+        kw: dict[str, Any] = {}
+        if "markers_mm" in table:
+            key = f"{section}.markers_mm"
+            value = table["markers_mm"]
+            if not isinstance(value, list) or not 3 <= len(value) <= 256:
+                raise ConfigError(key, "must be a list of 3 to 256 markers [x, y, z] (mm)", source)
+            markers = []
+            for i, m in enumerate(value):
+                if not isinstance(m, list) or len(m) != 3:
+                    raise ConfigError(f"{key}[{i}]", "must be [x, y, z] (mm)", source)
+                markers.append(tuple(real(f"{key}[{i}][{j}]", v, source) for j, v in enumerate(m)))
+            kw["markers_mm"] = tuple(markers)
+        if "max_rms_mm" in table:
+            kw["max_rms_mm"] = real(f"{section}.max_rms_mm", table["max_rms_mm"], source, 0.01, 50)
+        if "min_width_mm" in table:
+            kw["min_width_mm"] = real(
+                f"{section}.min_width_mm", table["min_width_mm"], source, 0.1, 1000
+            )
+        layout = cls(**kw)
+        width = marker_width_mm(np.array(layout.markers_mm))
+        if width < layout.min_width_mm:
+            raise ConfigError(
+                f"{section}.markers_mm",
+                f"the markers are collinear (width {width:.3g} mm < min_width_mm "
+                f"{layout.min_width_mm:g}): no orientation can be fitted",
+                source,
+            )
+        return layout
+
+    @property
+    def count(self) -> int:
+        return len(self.markers_mm)
+
+    def to_mapping(self) -> dict[str, Any]:
+        return {
+            "markers_mm": [list(m) for m in self.markers_mm],
+            "max_rms_mm": self.max_rms_mm,
+            "min_width_mm": self.min_width_mm,
+        }
+
+
+def load_layout_file(path: str | Path) -> BodyLayout:
+    """A layout file (``config/optotrak_cube.toml``…): the ``[optotrak]`` keys at its top level
+    or in an ``[optotrak]`` table. ConfigError naming the file and the key."""
+    import tomllib
+
+    source = str(path)
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError("(file)", f"cannot read: {exc.strerror or exc}", source) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("(syntax)", f"not valid TOML: {exc}", source) from None
+    if set(data) == {"optotrak"} and isinstance(data["optotrak"], dict):
+        return BodyLayout.from_mapping(data["optotrak"], source)
+    return BodyLayout.from_mapping(data, source, section="layout")
+
+
+# -- one frame -----------------------------------------------------------------------------------
+class MarkerLineError(ValueError):
+    """A marker-file line that is not a frame (the reason says why)."""
+
+
+@dataclass(frozen=True)
+class MarkerFrame:
+    """One camera frame: its time (s) and each marker's position (N×3, mm; NaN rows missing)."""
+
+    time_s: float
+    markers_mm: np.ndarray
+
+
+def parse_marker_line(line: str, n_markers: int) -> MarkerFrame:
+    """``time x1 y1 z1 … xN yN zN`` (s, mm) → a frame; missing markers become NaN rows.
+
+    Raises :class:`MarkerLineError` for a wrong count, a non-number or a non-finite time.
+    """
+    fields = line.split()
+    if len(fields) != 1 + 3 * n_markers:
+        raise MarkerLineError(
+            f"{len(fields)} fields, expected {1 + 3 * n_markers} (time and x y z of "
+            f"{n_markers} markers)"
+        )
+    try:
+        values = [float(f) for f in fields]
+    except ValueError:
+        bad = next(f for f in fields if not _is_float(f))
+        raise MarkerLineError(f"{bad[:20]!r} is not a number") from None
+    if not math.isfinite(values[0]):
+        raise MarkerLineError("the time is not a finite number")
+    markers = np.array(values[1:], dtype=float).reshape(n_markers, 3)
+    markers[~visible_mask(markers)] = np.nan
+    return MarkerFrame(values[0], markers)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def visible_mask(markers_mm: np.ndarray) -> np.ndarray:
+    """Which markers are seen: every coordinate finite and above :data:`MISSING_BELOW_MM`."""
+    with np.errstate(invalid="ignore"):
+        return np.all(np.isfinite(markers_mm) & (markers_mm > MISSING_BELOW_MM), axis=1)
+
+
+def marker_width_mm(points_mm: np.ndarray) -> float:
+    """RMS distance (mm) of the points from their best-fit line (0 for collinear points)."""
+    if len(points_mm) < 2:
+        return 0.0
+    centred = points_mm - points_mm.mean(axis=0)
+    s = np.linalg.svd(centred, compute_uv=False)
+    return float(s[1] / math.sqrt(len(points_mm))) if len(s) > 1 else 0.0
+
+
+def rigid_fit(model: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Least-squares ``measured ≈ R·model + t`` (Kabsch/Horn): ``(R, t, rms)``.
+
+    ``R`` is always a proper rotation: when the best orthogonal matrix would be a reflection
+    (a mirrored point set, or coplanar points with noise) the singular direction of least
+    weight is flipped (Kabsch's fix), and the residual then says how bad the fit is.
+    ``rms``: root mean square of the residual distances, in the points' unit.
+    """
+    cm, cs = model.mean(axis=0), measured.mean(axis=0)
+    h = (model - cm).T @ (measured - cs)
+    u, _, vt = np.linalg.svd(h)
+    d = 1.0 if np.linalg.det(vt.T @ u.T) >= 0 else -1.0
+    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    translation = cs - rotation @ cm
+    residual = measured - (model @ rotation.T + translation)
+    rms = float(math.sqrt(np.mean(np.sum(residual * residual, axis=1))))
+    return rotation, translation, rms
+
+
+@dataclass(frozen=True)
+class BodyFit:
+    """The fit of one frame: the body's pose (``rotation``, ``position_mm``) in the Optotrak's
+    frame, or ``lost`` with the reason (then the pose is None). ``visible``: markers used."""
+
+    visible: int
+    rms_mm: float | None = None
+    rotation: np.ndarray | None = None
+    position_mm: np.ndarray | None = None
+    lost: str | None = None
+
+
+def fit_body(layout: BodyLayout, markers_mm: np.ndarray) -> BodyFit:
+    """The body's pose from the visible markers, or why there is none (see the module doc)."""
+    mask = visible_mask(markers_mm)
+    n = int(mask.sum())
+    if n < 3:
+        return BodyFit(n, lost=f"body lost: {n} of {layout.count} markers visible (3 needed)")
+    model = np.asarray(layout.markers_mm, dtype=float)[mask]
+    width = marker_width_mm(model)
+    if width < layout.min_width_mm:
+        return BodyFit(
+            n,
+            lost=f"body lost: the {n} visible markers are collinear "
+            f"(width {width:.2f} mm < {layout.min_width_mm:g} mm)",
+        )
+    rotation, translation, rms = rigid_fit(model, markers_mm[mask])
+    if not rms <= layout.max_rms_mm:  # also refuses a NaN
+        return BodyFit(
+            n,
+            rms_mm=rms,
+            lost=f"body lost: fit residual {rms:.2f} mm RMS over {layout.max_rms_mm:g} mm "
+            f"({n} markers)",
+        )
+    return BodyFit(n, rms, rotation, translation)
+
+
+# -- the driver ----------------------------------------------------------------------------------
+class MarkerSource(Protocol):
+    """Where frames come from. A real-camera driver implements :meth:`frames` around NDI's
+    ``DataGetNext3D`` (one blocking call a frame: run it in a thread, ``asyncio.to_thread``)."""
+
+    def frames(self) -> AsyncIterator[MarkerFrame | MarkerLineError]:
+        """Frames as they come (paced by the device or the replay rate); a bad frame is yielded
+        as the :class:`MarkerLineError` saying why (it is counted and skipped)."""
+        ...
+
+
+@dataclass
+class DriverCounters:
+    frames: int = 0
+    streamed: int = 0
+    lost: int = 0
+    bad_lines: int = 0
+    visible_hist: dict[int, int] = field(default_factory=dict)
+
+
+class OptotrakDriver:
+    """Frames from ``source`` → :func:`fit_body` → P1 samples on ``stream`` (a
+    :class:`~rx90tui.drivers.stream.P1Stream`), or ``device_lost`` with the reason."""
+
+    def __init__(self, layout: BodyLayout, source: MarkerSource, stream: P1Stream) -> None:
+        self.layout = layout
+        self.source = source
+        self.stream = stream
+        self.counters = DriverCounters()
+        self.log = stream.log
+        self._t0: float | None = None
+
+    def handle(self, frame: MarkerFrame | MarkerLineError) -> bool:
+        """One frame in; returns True if a pose was streamed."""
+        c = self.counters
+        if isinstance(frame, MarkerLineError):
+            c.bad_lines += 1
+            self.log.warning("optotrak: frame skipped: %s (%d so far)", frame, c.bad_lines)
+            return False
+        c.frames += 1
+        fit = fit_body(self.layout, frame.markers_mm)
+        c.visible_hist[fit.visible] = c.visible_hist.get(fit.visible, 0) + 1
+        if fit.lost is not None:
+            c.lost += 1
+            self.stream.device_lost(fit.lost)
+            return False
+        assert fit.rotation is not None and fit.position_mm is not None
+        phi, theta, psi = matrix_to_rpy(fit.rotation)
+        x, y, z = (fit.position_mm / 1000.0).tolist()
+        self.stream.send(PoseSample(frame.time_s, x, y, z, phi, theta, psi))
+        c.streamed += 1
+        return True
+
+    async def run(self) -> None:
+        """Until the source ends (a replay's last line) or the task is cancelled."""
+        async for frame in self.source.frames():
+            self.handle(frame)
+        c = self.counters
+        self.log.info(
+            "optotrak: source ended: %d frames, %d streamed, %d body lost, %d bad lines",
+            c.frames,
+            c.streamed,
+            c.lost,
+            c.bad_lines,
+        )
+
+
+class ReplaySource:
+    """Frames of a marker file, one every ``1/rate_hz`` s (``rate_hz`` 0: as fast as the
+    clients take them). A bad line is yielded as its error, naming the file and the line."""
+
+    def __init__(self, path: str | Path, n_markers: int, rate_hz: float) -> None:
+        self.path = Path(path)
+        self.n_markers = n_markers
+        self.rate_hz = rate_hz
+
+    async def frames(self) -> AsyncIterator[MarkerFrame | MarkerLineError]:
+        period = 1.0 / self.rate_hz if self.rate_hz > 0 else 0.0
+        t0 = time.monotonic()
+        n = 0
+        with open(self.path, encoding="ascii", errors="replace") as f:
+            for number, line in enumerate(f, 1):
+                text = line.strip()
+                if not text or text.startswith("#"):
+                    continue
+                n += 1
+                if period:
+                    await asyncio.sleep(max(0.0, t0 + n * period - time.monotonic()))
+                elif n % 64 == 0:
+                    await asyncio.sleep(0)  # let the clients' writers run
+                try:
+                    yield parse_marker_line(text, self.n_markers)
+                except MarkerLineError as exc:
+                    yield MarkerLineError(f"{self.path}:{number}: {exc}")
+
+
+__all__ = [
+    "DEFAULT_MARKERS_MM",
+    "MISSING_BELOW_MM",
+    "BodyFit",
+    "BodyLayout",
+    "MarkerFrame",
+    "MarkerLineError",
+    "MarkerSource",
+    "OptotrakDriver",
+    "ReplaySource",
+    "fit_body",
+    "load_layout_file",
+    "marker_width_mm",
+    "parse_marker_line",
+    "rigid_fit",
+    "visible_mask",
+]
