@@ -4,6 +4,7 @@ recovered within the noise, by both methods; degenerate sets are refused with th
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,9 +12,22 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rx90tui.arm.model import ArmModel, Pose
-from rx90tui.arm.rotations import rotation_angle_between, rpy_to_matrix
+from rx90tui.arm.rotations import matrix_to_rpy, rotation_angle_between, rpy_to_matrix
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.teleop.calibration import DegenerateSet, register_hand_eye, register_points
+from rx90tui.config import load_config
+from rx90tui.core.events import Event, JointsSampled, SampleReceived
+from rx90tui.record.format import encode_event, encode_header
+from rx90tui.teleop.calibration import (
+    CalibrationWriteError,
+    DegenerateSet,
+    register_hand_eye,
+    register_points,
+    write_calibration,
+)
+from rx90tui.teleop.mapping import calibration_pose
+from tests.procs import rx90tui
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 
 NOISE_M = 0.0005  # tracker position noise (0.5 mm)
 NOISE_RAD = math.radians(0.1)  # tracker orientation noise
@@ -68,9 +82,11 @@ def test_both_methods_recover_a_known_transform_within_noise(seed: int) -> None:
         # what matters to the operator: a point of the working volume, seen by the tracker,
         # lands where it is in World (the origin itself may be metres away, its error
         # amplified by the lever arm)
-        for point in rng.uniform(-0.6, 0.6, (20, 3)):
+        # (points within the box of the arm's positions: the volume the pairs sampled)
+        where = np.array([a.position_m for a in flanges])
+        for point in rng.uniform(where.min(axis=0), where.max(axis=0), (20, 3)):
             seen = truth.rotation.T @ (point - truth.position_m)
-            assert np.linalg.norm(x.position_m + x.rotation @ seen - point) < 0.004
+            assert np.linalg.norm(x.position_m + x.rotation @ seen - point) < 10 * NOISE_M
         assert reg.rms_position_m < 4 * NOISE_M
         assert len(reg.residuals) == len(SPREAD_DEG)
     he = register_hand_eye(flanges, sensors)
@@ -121,3 +137,96 @@ def test_a_degenerate_set_is_refused_with_the_reason() -> None:
     register_points(flanges, sensors, offset)
     with pytest.raises(DegenerateSet, match="single axis"):
         register_hand_eye(flanges, sensors)
+
+
+# -- the command, from a recorded session to the configuration file ------------------------------
+def write_session(path: Path, truth: Pose, offset: Pose, joints_deg, seed: int = 5) -> Path:
+    """A session as the recorder writes it: at each position the arm stands still 1.5 s
+    (joints at 50 Hz, the site's noisy samples at 100 Hz), and moves 0.5 s between."""
+    rng = np.random.default_rng(seed)
+    flanges, _ = pairs(rng, truth, offset, joints_deg)
+    out = [encode_header(part=0, t=0.0, wall=1.7e9, config={}, project_version="test")]
+    t = 0.0
+
+    def event(payload, source: str) -> None:
+        out.append(encode_event(Event(t, 1.7e9 + t, source, payload)))
+
+    previous = np.radians(joints_deg[0])
+    for q_deg, a in zip(joints_deg, flanges, strict=True):
+        q = np.radians(q_deg)
+        for k in range(25):  # moving: joints between the previous position and this one
+            t += 0.02
+            mid = previous + (q - previous) * (k + 1) / 25
+            event(JointsSampled(t, tuple(mid), tuple(mid)), "arm")
+        for k in range(150):  # still: samples every 10 ms, joints every 20 ms
+            t += 0.01
+            if k % 2 == 0:
+                event(JointsSampled(t, tuple(q), tuple(q)), "arm")
+            _, (b,) = pairs(rng, truth, offset, [q_deg])
+            values = (t, *b.position_m.tolist(), *matrix_to_rpy(b.rotation))
+            event(SampleReceived(0, " ".join(map(str, values)), values), "site 0")
+        previous = q
+    path.write_bytes(b"".join(out))
+    return path
+
+
+def test_calibrate_solves_from_a_session_and_writes_the_configuration(tmp_path: Path) -> None:
+    truth = Pose(np.array([1.2, -0.4, 0.3]), rpy_to_matrix(0.1, -0.2, 2.5))
+    offset = Pose(np.array([0.02, -0.01, 0.08]), rpy_to_matrix(0.3, 0.0, -0.4))
+    session = write_session(tmp_path / "cal.jsonl", truth, offset, SPREAD_DEG)
+    shipped = (CONFIG_DIR / "rx90tui.toml").read_text()
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text(shipped)
+    out = rx90tui("calibrate", "opto", "--session", str(session), "--config", str(cfg), "--write")
+    assert out.returncode == 0, out.stderr
+    assert "method: hand-eye" in out.stdout and out.stdout.count(" mm  ") == len(SPREAD_DEG)
+    assert (tmp_path / "cell.toml.bak").read_text() == shipped
+    cal = load_config(cfg).teleop.calibration
+    got = calibration_pose(cal["opto"])
+    assert rotation_angle_between(got.rotation, truth.rotation) < 0.005
+    assert np.linalg.norm(got.position_m - truth.position_m) < 0.01
+    assert cal["fob"] == load_config(CONFIG_DIR / "rx90tui.toml").teleop.calibration["fob"]
+    # the rest of the file is as it was: only the opto table's two keys changed (+ a comment)
+    before, after = shipped.splitlines(), cfg.read_text().splitlines()
+    changed = [line for line in after if line not in before]
+    assert len(changed) == 3 and changed[0].startswith("# rx90tui calibrate")
+    assert len(after) == len(before) + 1
+    # again, with the offset known: point registration; a second run replaces, not appends
+    x, y, z = offset.position_m.tolist()
+    out = rx90tui("calibrate", "opto", "--session", str(session), "--config", str(cfg),
+                  "--offset", str(x), str(y), str(z), "--write")  # fmt: skip
+    assert out.returncode == 0 and "method: points" in out.stdout, out.stderr
+    assert len(cfg.read_text().splitlines()) == len(before) + 1
+    got = calibration_pose(load_config(cfg).teleop.calibration["opto"])
+    assert np.linalg.norm(got.position_m - truth.position_m) < 0.01
+
+
+def test_calibrate_refuses_a_degenerate_session_and_leaves_the_file_alone(tmp_path: Path) -> None:
+    truth = Pose(np.array([1.0, 0.0, 0.0]), np.eye(3))
+    offset = Pose(np.zeros(3), np.eye(3))
+    flat = [[a, -60, 135, 0, 60, 0] for a in (-40, -20, 0, 20, 40)]
+    session = write_session(tmp_path / "flat.jsonl", truth, offset, flat)
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text("[params]\nSiteM = 0\n")
+    out = rx90tui("calibrate", "opto", "--session", str(session), "--config", str(cfg), "--write")
+    assert out.returncode == 1 and "coplanar" in out.stderr, out
+    assert cfg.read_text() == "[params]\nSiteM = 0\n" and not (tmp_path / "cell.toml.bak").exists()
+    few = write_session(tmp_path / "few.jsonl", truth, offset, SPREAD_DEG[:3])
+    out = rx90tui("calibrate", "opto", "--session", str(few), "--config", str(cfg))
+    assert out.returncode == 1 and "3 still instants" in out.stderr, out
+
+
+def test_a_calibration_table_is_appended_when_missing_and_refused_when_inline(
+    tmp_path: Path,
+) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("# my cell\n[params]\nSiteM = 0")
+    write_calibration(cfg, "fob", (0.1, 0.2, 0.3), (0.0, 0.5, -1.0), "rx90tui calibrate test")
+    assert cfg.read_text().startswith("# my cell\n[params]\nSiteM = 0\n")
+    cal = load_config(cfg).teleop.calibration["fob"]
+    assert cal.xyz_m == (0.1, 0.2, 0.3) and cal.rpy_rad == (0.0, 0.5, -1.0)
+    inline = "[teleop]\ncalibration = { opto = { xyz_m = [0, 0, 0] } }\n"
+    cfg.write_text(inline)
+    with pytest.raises(CalibrationWriteError, match="edit it by hand|by hand"):
+        write_calibration(cfg, "opto", (0.1, 0.2, 0.3), (0.0, 0.0, 0.0), "x")
+    assert cfg.read_text() == inline

@@ -6,6 +6,7 @@
 - :mod:`~rx90tui.commands.kin`: ``kin fk|ik``;
 - :mod:`~rx90tui.commands.session`: ``replay`` and ``session info|export|plot``;
 - :mod:`~rx90tui.commands.optotrak`: ``optotrak``, the Optotrak master-site driver;
+- :mod:`~rx90tui.commands.calibrate`: ``calibrate``, a tracker registered to the robot;
 - :mod:`~rx90tui.commands.common`: ``--config``/``-v``/``--log`` and logging set-up.
 
 Every command takes ``--config FILE`` (TOML; see ``config/rx90tui.toml``) and ``--help``.
@@ -18,7 +19,7 @@ import argparse
 import sys
 
 from rx90tui import __version__
-from rx90tui.commands import cell, clients, kin, optotrak, session, stand_ins
+from rx90tui.commands import calibrate, cell, clients, kin, optotrak, session, stand_ins
 from rx90tui.commands.common import add_common_args
 from rx90tui.errors import ConfigError
 
@@ -38,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     kin.add_parser(sub).set_defaults(func=kin.run)
     session.add_parsers(sub)
     optotrak.add_parsers(sub)
+    calibrate.add_parsers(sub)
     return parser
 
 

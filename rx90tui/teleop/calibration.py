@@ -25,15 +25,21 @@ about fewer than two distinct axes. Every solution reports its residual per pair
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import os
+import re
+import shutil
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from rx90tui.arm.model import Pose
-from rx90tui.arm.rotations import matrix_to_rpy, rotation_angle_between
+from rx90tui.arm.rotations import matrix_to_rpy, rotation_angle_between, rpy_to_matrix
+from rx90tui.core.events import Event, JointsSampled, SampleReceived
 from rx90tui.drivers.optotrak import rigid_fit
+from rx90tui.errors import ConfigError
 
 #: The set's positions must spread at least this far (RMS from their centre, m) …
 MIN_SPREAD_M = 0.05
@@ -225,13 +231,166 @@ def _hand_eye_jacobian(params, ra, ta, rb, tb) -> tuple[np.ndarray, np.ndarray]:
     return jac, err
 
 
+# -- pairs from a recorded session ---------------------------------------------------------------
+@dataclass(frozen=True)
+class StillPair:
+    """One stationary instant of a session: the arm's measured joints (rad, the configured
+    convention) and the site's mean sample there (sensor_in_tracker), with when (s)."""
+
+    t_s: float
+    joints_rad: tuple[float, ...]
+    sensor_in_tracker: Pose
+    samples: int
+
+
+def stationary_pairs(
+    events: Iterable[Event],
+    site: int,
+    still_s: float = 1.0,
+    joint_tol_rad: float = 1e-4,
+    sample_tol_m: float = 0.002,
+) -> tuple[list[StillPair], list[str]]:
+    """The instants where the arm stood still for ``still_s`` (every measured joint within
+    ``joint_tol_rad`` of the first) and the site's samples there: ``(pairs, skipped)``.
+
+    A stillness whose samples spread more than ``sample_tol_m`` RMS (the sensor moved, or the
+    tracker lost it) or that has fewer than 3 samples is skipped, with the reason.
+    """
+    pairs: list[StillPair] = []
+    skipped: list[str] = []
+    start: tuple[float, np.ndarray] | None = None
+    last_t = 0.0
+    samples: list[tuple[float, ...]] = []
+
+    def close(end_t: float) -> None:
+        if start is None or end_t - start[0] < still_s:
+            return
+        at = f"still at t={start[0]:.2f} s for {end_t - start[0]:.1f} s"
+        if len(samples) < 3:
+            skipped.append(f"{at}: {len(samples)} site samples (3 needed)")
+            return
+        values = np.array(samples)
+        positions = values[:, 1:4]
+        deviations = positions - positions.mean(axis=0)
+        spread = math.sqrt(float(np.mean(np.sum(deviations * deviations, axis=1))))
+        if spread > sample_tol_m:
+            skipped.append(f"{at}: the site's samples spread {1000 * spread:.1f} mm RMS")
+            return
+        rotation = _project_rotation(sum(rpy_to_matrix(*v[4:7]) for v in values))
+        pose = Pose(positions.mean(axis=0), rotation)
+        pairs.append(StillPair(start[0], tuple(start[1].tolist()), pose, len(samples)))
+
+    for event in events:
+        payload = event.payload
+        if isinstance(payload, JointsSampled):
+            q = np.asarray(payload.measured_rad, dtype=float)
+            if start is None or np.max(np.abs(q - start[1])) > joint_tol_rad:
+                close(last_t)
+                start, samples = (event.t, q), []
+            last_t = event.t
+        elif (
+            isinstance(payload, SampleReceived)
+            and payload.site == site
+            and start is not None
+            and len(payload.values) == 7
+            and all(map(math.isfinite, payload.values))
+        ):
+            samples.append(tuple(payload.values))
+    close(last_t)
+    return pairs, skipped
+
+
+# -- writing the result into the configuration file ----------------------------------------------
+class CalibrationWriteError(Exception):
+    """The configuration file was not changed (the reason says why)."""
+
+
+def _calibration_header(site: str) -> re.Pattern[str]:
+    return re.compile(rf"^\s*\[\s*teleop\s*\.\s*calibration\s*\.\s*{site}\s*\]\s*(#.*)?$")
+
+
+def write_calibration(
+    path: str | Path,
+    site: str,
+    xyz_m: Sequence[float],
+    rpy_rad: Sequence[float],
+    comment: str,
+) -> Path:
+    """Write ``[teleop.calibration.<site>]`` into the configuration file ``path``, keeping
+    the rest of the file as it is; the previous file is kept as ``FILE.bak``. Returns it.
+
+    The new text is first written beside the file and loaded as a configuration: only if it
+    is valid and holds exactly these values does it replace the file. Raises
+    :class:`CalibrationWriteError` (the file untouched) otherwise.
+    """
+    from rx90tui.config import load_config
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CalibrationWriteError(f"cannot read {path}: {exc.strerror or exc}") from None
+    keys = [
+        f"# {comment}\n",
+        f"xyz_m = [{', '.join(repr(float(v)) for v in xyz_m)}]\n",
+        f"rpy_rad = [{', '.join(repr(float(v)) for v in rpy_rad)}]\n",
+    ]
+    lines = text.splitlines(keepends=True)
+    header = _calibration_header(site)
+    at = next((i for i, line in enumerate(lines) if header.match(line)), None)
+    if at is not None:
+        end = next(
+            (j for j in range(at + 1, len(lines)) if lines[j].lstrip().startswith("[")),
+            len(lines),
+        )
+        kept = [
+            line
+            for line in lines[at + 1 : end]
+            if not re.match(r"\s*(xyz_m|rpy_rad)\s*=", line)
+            and not line.lstrip().startswith("# rx90tui calibrate")
+        ]
+        new_lines = lines[: at + 1] + keys + kept + lines[end:]
+    else:
+        if lines and not lines[-1].endswith("\n"):
+            lines[-1] += "\n"
+        new_lines = [*lines, "\n", f"[teleop.calibration.{site}]\n", *keys]
+    new_text = "".join(new_lines)
+    trial = path.with_name(path.name + ".calibrate-new")
+    try:
+        trial.write_text(new_text, encoding="utf-8")
+        try:
+            got = load_config(trial).teleop.calibration[site]
+        except ConfigError as exc:
+            raise CalibrationWriteError(
+                f"{path}: the edited file would not be a valid configuration ({exc}); "
+                f"add [teleop.calibration.{site}] by hand"
+            ) from None
+        if got.xyz_m != tuple(map(float, xyz_m)) or got.rpy_rad != tuple(map(float, rpy_rad)):
+            raise CalibrationWriteError(
+                f"{path}: [teleop.calibration.{site}] is written in a form this command does "
+                "not edit (an inline table, dotted keys or a multi-line array): edit it by hand"
+            )
+        backup = path.with_name(path.name + ".bak")
+        shutil.copy2(path, backup)
+        os.replace(trial, path)
+    except OSError as exc:
+        raise CalibrationWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        trial.unlink(missing_ok=True)
+    return backup
+
+
 __all__ = [
     "MIN_PAIRS",
+    "CalibrationWriteError",
     "DegenerateSet",
     "PairResidual",
     "Registration",
+    "StillPair",
     "check_orientations",
     "check_positions",
     "register_hand_eye",
     "register_points",
+    "stationary_pairs",
+    "write_calibration",
 ]

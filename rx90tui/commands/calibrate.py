@@ -1,0 +1,149 @@
+"""``rx90tui calibrate SITE --session FILE``: register a tracker to the robot (the original's
+``rx90RTLtoSNA``) from a recorded session, and write the result as ``[teleop.calibration.SITE]``.
+
+The procedure: fix the tracker's sensor to the tool, record a session (``--record FILE``)
+while the arm stands still at N ≥ 4 well-spread positions (move orders ``10000`` or the
+operator moving it), each for a second or more, with the site selected or not (the samples of
+a connected site are recorded either way). The session holds both the site's samples and the
+arm's measured joints; this command finds the still instants, solves, and reports.
+
+Exit status: 0 solved (and written with ``--write``); 1 refused (too few still instants, a
+degenerate set, a residual over ``--max-rms-mm``, a file that cannot be read or written);
+2 bad arguments or configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+import numpy as np
+
+from rx90tui.arm.model import ArmModel, Pose
+from rx90tui.commands.common import SITE_NUMBERS, add_common_args, load
+from rx90tui.record.format import SessionFormatError, SessionReader
+from rx90tui.teleop.calibration import (
+    CalibrationWriteError,
+    DegenerateSet,
+    Registration,
+    register_hand_eye,
+    register_points,
+    stationary_pairs,
+    write_calibration,
+)
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="register a tracker to the robot from a recorded session ([teleop.calibration])",
+        description="Solve the tracker frame's pose in World from the still instants of a "
+        "recorded session (the site's samples and the arm's measured joints): by point "
+        "registration when the sensor's offset on the flange is known (--offset), else as the "
+        "hand-eye problem A·Y = X·B. Prints the residual per still instant and overall; "
+        "--write puts the result into the --config file (the previous one kept as FILE.bak).",
+    )
+    add_common_args(p)
+    p.add_argument("site", choices=sorted(SITE_NUMBERS), help="the tracker to register")
+    p.add_argument("--session", required=True, metavar="FILE", help="the recorded session")
+    p.add_argument(
+        "--offset",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="the sensor's position in the flange frame (m), when known",
+    )
+    p.add_argument(
+        "--still",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="the arm counts as standing still after this long (s, default 1)",
+    )
+    p.add_argument(
+        "--max-rms-mm",
+        type=float,
+        default=5.0,
+        metavar="MM",
+        help="refuse a solution whose position residual RMS is larger (default 5 mm)",
+    )
+    p.add_argument("--write", action="store_true", help="write the result into the --config file")
+    p.set_defaults(func=cmd_calibrate)
+
+
+def _fail(message: str, code: int = 1) -> int:
+    print(f"rx90tui calibrate: {message}", file=sys.stderr)
+    return code
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    config = load(args)
+    config_path = getattr(args, "config", None)
+    if args.write and not config_path:
+        return _fail("--write needs --config FILE (the file to write the result into)", 2)
+    if not 0.05 <= args.still <= 600:
+        return _fail("--still must be within [0.05, 600] s", 2)
+    try:
+        reader = SessionReader(args.session)
+        pairs, skipped = stationary_pairs(reader, SITE_NUMBERS[args.site], args.still)
+    except SessionFormatError as exc:
+        return _fail(str(exc))
+    for reason in skipped:
+        print(f"skipped: {reason}")
+    if len(pairs) < 4:
+        return _fail(
+            f"{len(pairs)} still instants with {args.site} samples in {args.session} "
+            "(at least 4 needed): stand the arm still at more positions while recording"
+        )
+    model = ArmModel(config.arm)
+    flanges = [model.flange_pose(np.asarray(p.joints_rad)) for p in pairs]
+    sensors = [p.sensor_in_tracker for p in pairs]
+    try:
+        if args.offset is not None:
+            reg = register_points(flanges, sensors, Pose(np.asarray(args.offset), np.eye(3)))
+        else:
+            reg = register_hand_eye(flanges, sensors)
+    except DegenerateSet as exc:
+        return _fail(f"degenerate set of {len(pairs)} positions: {exc}")
+    _report(reg, [p.t_s for p in pairs])
+    if not 1000 * reg.rms_position_m <= args.max_rms_mm:
+        return _fail(
+            f"residual {1000 * reg.rms_position_m:.2f} mm RMS over --max-rms-mm "
+            f"{args.max_rms_mm:g}: not written (a pair taken while something moved, or a "
+            "wrong --offset)"
+        )
+    xyz, rpy = reg.xyz_rpy()
+    comment = (
+        f"rx90tui calibrate {time.strftime('%Y-%m-%d %H:%M')}: {reg.method}, {len(pairs)} "
+        f"positions, residual {1000 * reg.rms_position_m:.2f} mm RMS"
+    )
+    print(f"[teleop.calibration.{args.site}]")
+    print(f"xyz_m = [{', '.join(f'{v:.6f}' for v in xyz)}]")
+    print(f"rpy_rad = [{', '.join(f'{v:.6f}' for v in rpy)}]")
+    if args.write:
+        try:
+            backup = write_calibration(config_path, args.site, xyz, rpy, comment)
+        except CalibrationWriteError as exc:
+            return _fail(str(exc))
+        print(f"written into {config_path} (previous file: {backup})")
+    return 0
+
+
+def _report(reg: Registration, times: list[float]) -> None:
+    rotation = reg.rms_rotation_rad is not None
+    print(f"method: {reg.method}; residual per still instant:")
+    for t, r in zip(times, reg.residuals, strict=True):
+        extra = f"  {math.degrees(r.rotation_rad or 0.0):6.3f} deg" if rotation else ""
+        print(f"  t={t:10.2f} s  {1000 * r.position_m:7.3f} mm{extra}")
+    overall = f"overall: {1000 * reg.rms_position_m:.3f} mm RMS"
+    if reg.rms_rotation_rad is not None:
+        overall += f", {math.degrees(reg.rms_rotation_rad):.3f} deg RMS"
+    print(overall)
+    if reg.method == "hand-eye":
+        print(
+            "sensor in flange: xyz_m = ["
+            + ", ".join(f"{v:.6f}" for v in reg.sensor_in_flange.position_m)
+            + "]"
+        )
