@@ -144,7 +144,6 @@ def write_session(path: Path, truth: Pose, offset: Pose, joints_deg, seed: int =
     """A session as the recorder writes it: at each position the arm stands still 1.5 s
     (joints at 50 Hz, the site's noisy samples at 100 Hz), and moves 0.5 s between."""
     rng = np.random.default_rng(seed)
-    flanges, _ = pairs(rng, truth, offset, joints_deg)
     out = [encode_header(part=0, t=0.0, wall=1.7e9, config={}, project_version="test")]
     t = 0.0
 
@@ -152,7 +151,7 @@ def write_session(path: Path, truth: Pose, offset: Pose, joints_deg, seed: int =
         out.append(encode_event(Event(t, 1.7e9 + t, source, payload)))
 
     previous = np.radians(joints_deg[0])
-    for q_deg, a in zip(joints_deg, flanges, strict=True):
+    for q_deg in joints_deg:
         q = np.radians(q_deg)
         for k in range(25):  # moving: joints between the previous position and this one
             t += 0.02
