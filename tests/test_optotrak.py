@@ -24,7 +24,7 @@ from rx90tui.drivers.optotrak import (
 from rx90tui.errors import ConfigError
 from rx90tui.protocols.p1_site import parse_pose_line
 from tests.conftest import free_port
-from tests.procs import Program, rx90tui
+from tests.procs import Program, ports_config, rx90tui
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 NOISE_MM = 0.1
@@ -222,3 +222,29 @@ def test_bad_arguments_and_an_unreadable_replay_are_one_clear_line(tmp_path: Pat
     bad.write_text("[optotrak]\nmarkers_mm = [[0, 0, 0]]\n")
     out = rx90tui("optotrak", "--simulate", "--config", str(bad))
     assert out.returncode == 2 and "optotrak.markers_mm" in out.stderr
+
+
+def test_the_daemon_follows_the_simulated_optotrak_and_the_arm_moves(tmp_path: Path) -> None:
+    """End to end, as run on the cell: ``rx90tui optotrak --simulate`` on the Optotrak's
+    port, the daemon with ``SiteM = 0``; the telemetry's joints change."""
+    ports = {name: free_port() for name in ("ihm", "dreams", "opto")}
+    cfg = ports_config(
+        tmp_path / "cell.toml", ports, "[params]\nSiteM = 0\nDREAMS_Telem = 1\nRobotRX90 = 1\n"
+    )
+    driver = Program("optotrak", "--simulate", "--port", str(ports["opto"]), "--seed", "7")
+    daemon = None
+    try:
+        driver.wait_line(r"serving P1 on 127\.0\.0\.1:")
+        daemon = Program("daemon", "--config", str(cfg))
+        daemon.wait_line("daemon running")
+        driver.wait_line(r"client 127\.0\.0\.1:\d+ connected")
+        daemon.wait_line(r"teleoperation engaged", timeout=30)
+        lines = rx90tui("dreams", "--config", str(cfg), "--count", "100").stdout.splitlines()
+        assert len(lines) == 100
+        joints = [[float(v) for v in x.split(" ", 4)[4].rstrip(";").split(",")] for x in lines]
+        travel = np.max(np.abs(np.array(joints[-1]) - np.array(joints[0])))
+        assert travel > 1e-3, f"the arm did not move: {lines[0]} … {lines[-1]}"
+    finally:
+        if daemon is not None:
+            daemon.stop()
+        driver.stop()
