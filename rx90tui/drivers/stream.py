@@ -64,7 +64,8 @@ class P1Stream:
         except OSError:
             self._close_save()
             raise
-        self.log.info("%s: serving P1 on %s:%d", self.name, self.server.host, self.bound_port)
+        # the logger is named after the driver (rx90tui.drivers.NAME): no prefix in the text
+        self.log.info("serving P1 on %s:%d", self.server.host, self.bound_port)
 
     def send(self, sample: PoseSample) -> int:
         """Stream one sample to every client (and the save file); returns the deliveries.
@@ -92,15 +93,15 @@ class P1Stream:
                 self.lost_episodes += 1
             self.lost = reason
             self._lost_logged_at = now
-            self.log.warning("%s: %s; nothing is streamed until it is back", self.name, reason)
+            self.log.warning("%s; nothing is streamed until it is back", reason)
         elif now - self._lost_logged_at >= LOST_REPEAT_S:
             self._lost_logged_at = now
-            self.log.warning("%s: still: %s", self.name, reason)
+            self.log.warning("still: %s", reason)
 
     def device_ok(self) -> None:
         """The device is back (called by :meth:`send` too)."""
         if self.lost is not None:
-            self.log.info("%s: device back (was: %s); streaming", self.name, self.lost)
+            self.log.info("device back (was: %s); streaming", self.lost)
             self.lost = None
 
     async def stop(self) -> None:
