@@ -55,6 +55,7 @@ KNOWN_SECTIONS = {
     "teleop",
     "record",
     "demo",
+    "robot",
 }
 
 
@@ -106,6 +107,7 @@ class Config:
     teleop: Any = None  # TeleopSettings
     record: Any = None  # RecordSettings
     demo: DemoSettings = field(default_factory=DemoSettings)
+    robot: Any = None  # RobotSettings (the [robot] table: which backend drives the arm)
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -139,6 +141,7 @@ class Config:
             "teleop": plain(self.teleop),
             "record": plain(self.record),
             "demo": plain(self.demo),
+            "robot": plain(self.robot),
             "source": self.source,
         }
 
@@ -286,6 +289,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     from rx90tui.arm.settings import ArmSettings
     from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
     from rx90tui.record.settings import RecordSettings
+    from rx90tui.robots.settings import RobotSettings
     from rx90tui.teleop.settings import TeleopSettings
 
     for key in data:
@@ -308,6 +312,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         teleop=TeleopSettings.from_mapping(sections["teleop"], source),
         record=RecordSettings.from_mapping(sections["record"], source),
         demo=_parse_demo(sections["demo"], source),
+        robot=RobotSettings.from_mapping(sections["robot"], source),
         source=source,
         raw=data,
     )

@@ -23,6 +23,7 @@ import numpy as np
 from rx90tui import gcpolicy
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController, MoveEnd, MoveOutcome
+from rx90tui.arm.robot import Robot
 from rx90tui.arm.sim_arm import SimulatedArm
 from rx90tui.clock import Clock, MonotonicClock
 from rx90tui.config import Config
@@ -79,7 +80,7 @@ class Daemon:
 
         # the arm
         self.model = ArmModel(config.arm)
-        self.robot = SimulatedArm(config.arm, self.clock)
+        self.robot = self._build_robot(config)
         self.motion = MotionController(config.arm, self.model, self.robot, self.clock)
         self.motion.subscribe_moves(self._move_ended)
 
@@ -116,11 +117,28 @@ class Daemon:
                 number, host, port, "config", listen_any=number in (IHM, DREAMS)
             )
         params = dict(config.params)
-        if config.daemon.real_arm:
+        if config.daemon.real_arm or self._real_robot:
             params["RobotRX90"] = 0  # SPEC §6: a real arm is powered only when requested
         self.state.set_params(params, "config")
         self.bus.subscribe(self._on_change, {ParamChanged, HoldChanged})
         self.bus.subscribe(self._on_param, {ParamChanged})
+
+    @property
+    def _real_robot(self) -> bool:
+        """A backend that switches arm power on request (SPEC §6), not the simulated arm."""
+        return bool(getattr(self.robot, "powers_on_request", False))
+
+    def _build_robot(self, config: Config) -> Robot:
+        """The ``[robot]`` backend: the simulated arm, or the V+ serial terminal."""
+        robot_settings = config.robot
+        if robot_settings is not None and robot_settings.backend == "vplus":
+            from rx90tui.robots.vplus import VPlusRobot
+
+            def report(level: str, message: str) -> None:
+                self.bus.publish(LogNoted(level, message), "robot")
+
+            return VPlusRobot(robot_settings, config.arm, self.model, self.clock, report=report)
+        return SimulatedArm(config.arm, self.clock)
 
     def _build_servers(self, config: Config) -> None:
         """The legacy IHM and DREAMS servers with their listeners, and the IGRIP mirror (the
@@ -310,6 +328,9 @@ class Daemon:
             self.motion.stop()  # the clutch also stops a move order: decelerate and hold
 
     def _on_change(self, event: Event) -> None:
+        hold = event.payload
+        if isinstance(hold, HoldChanged) and hold.active and hold.hold_kind == "latched":
+            self._halt_robot()  # the legacy hold and every latched stop reach the controller
         if not self._reconcile_pending and not self._stopping:
             self._reconcile_pending = True
             asyncio.get_running_loop().call_soon(
@@ -346,7 +367,13 @@ class Daemon:
     async def _reconcile(self) -> None:
         state = self.state
         # robot task
-        if state["RobotRX90"] == 1 and self.robot.status != 1:
+        link_held = any(h.name == "robot_link" for h in state.holds.latched)
+        if self.robot.status == -1 and not link_held:
+            # the link failed while running: the arm holds until the operator clears it
+            why = self.robot.fault or "robot fault"
+            state.add_hold("robot_link", "latched", f"robot link failed: {why}")
+            link_held = True
+        if state["RobotRX90"] == 1 and self.robot.status != 1 and not link_held:
             try:
                 await self.robot.connect()
             except Exception as exc:  # the link failed: latched hold, the daemon keeps running
@@ -365,6 +392,8 @@ class Daemon:
                 self._braking = asyncio.ensure_future(self._release_when_at_rest())
         else:
             self.motion.drive_enabled = drive
+            if self._real_robot and state["RobotRX90"] != 1 and self.robot.status != 0:
+                await self.robot.disconnect()  # released and at rest: arm power off
         state.set_state("RX90_Stat", self.robot.status)
         # master site
         site = int(state["SiteM"])
@@ -500,6 +529,9 @@ class Daemon:
             self.bus.publish(MoveReported("rejected", ordered, reason), source)
             return
         self.teleop.on_move_started()
+        move_order = getattr(self.robot, "move_order", None)
+        if move_order is not None:  # a controller that runs the move itself
+            move_order(outcome.target_rad, outcome.cartesian)
         started = "slowed" if outcome.slowed else "executed"
         self.bus.publish(_move_report(started, outcome, ordered), source)
 
@@ -523,6 +555,7 @@ class Daemon:
 
     def operator_stop(self, source: str) -> None:
         """The operator's stop: a latched hold; the arm decelerates and holds."""
+        self._halt_robot()
         self.state.add_hold(OPERATOR_STOP, "latched", f"stop requested from {source}", source)
         self.motion.stop()
 
@@ -536,7 +569,18 @@ class Daemon:
         log.error("%s: latched hold, the arm holds; closing the session", reason)
 
     def clear_holds(self, source: str) -> list[str]:
-        return self.state.clear_latched(source)
+        cleared = self.state.clear_latched(source)
+        resume = getattr(self.robot, "resume", None)
+        if cleared and resume is not None:
+            resume()
+            self.motion.resync()  # the controller stopped where it was: continue from there
+        return cleared
+
+    def _halt_robot(self) -> None:
+        """A controller that runs moves itself is stopped first (``abort``), ahead of its queue."""
+        halt = getattr(self.robot, "halt", None)
+        if halt is not None:
+            halt()
 
     # -- outputs: telemetry (SPEC §3 P2) -------------------------------------------------
     async def _telemetry_loop(self) -> None:

@@ -8,7 +8,7 @@ import logging
 import signal
 
 from rx90tui.commands.common import add_common_args, load, log_to_file_only, setup_logging_for
-from rx90tui.config import Config
+from rx90tui.config import Config, parse_config
 
 log = logging.getLogger("rx90tui")
 
@@ -18,6 +18,24 @@ def add_session_args(p: argparse.ArgumentParser) -> None:
         "--demo", action="store_true", help="also start a simulated master site in-process"
     )
     p.add_argument("--record", metavar="FILE", help="record the session to FILE (JSON Lines)")
+    p.add_argument(
+        "--robot", choices=("sim", "vplus"), help="robot backend (overrides [robot] backend)"
+    )
+    p.add_argument("--device", metavar="PATH", help="V+ terminal serial port ([robot] device)")
+    p.add_argument("--baud", type=int, metavar="N", help="V+ terminal baud rate ([robot] baud)")
+
+
+def load_with_robot(args: argparse.Namespace) -> Config:
+    """The configuration, with ``--robot/--device/--baud`` applied over ``[robot]``."""
+    config = load(args)
+    table = dict(config.raw.get("robot", {}))
+    for key in ("robot", "device", "baud"):
+        value = getattr(args, key, None)
+        if value is not None:
+            table["backend" if key == "robot" else key] = value
+    if table == config.raw.get("robot", {}):
+        return config
+    return parse_config({**config.raw, "robot": table}, config.source)
 
 
 def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
@@ -33,7 +51,7 @@ def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction
 def cmd_console(args: argparse.Namespace) -> int:
     from rx90tui.console.app import run_console
 
-    config = load(args)
+    config = load_with_robot(args)
     log_to_file_only(args, config)
     return run_console(
         config, demo=args.demo, record=args.record, verbose=getattr(args, "verbose", False)
@@ -86,7 +104,7 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
 
 
 def cmd_daemon(args: argparse.Namespace) -> int:
-    config = load(args)
+    config = load_with_robot(args)
     log_file = setup_logging_for(args, config)
     if log_file:
         log.info("logging to %s", log_file)

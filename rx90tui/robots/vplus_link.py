@@ -240,6 +240,9 @@ class VPlusLink:
                     self._write(port, answer)
                     continue
                 self._pending = rest
+                if self._on_stray is not None:
+                    for line in reply.stray:  # printed before our echo: nobody asked for it
+                        self._on_stray(line)
                 if first is not None:
                     return Reply(
                         command,

@@ -1,0 +1,67 @@
+"""``[robot]``: which robot backend drives the arm, and how the V+ serial link behaves."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from rx90tui.errors import ConfigError
+from rx90tui.settings_util import check_unknown, integer, real
+
+BACKENDS = ("sim", "vplus")
+BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
+
+
+@dataclass(frozen=True)
+class RobotSettings:
+    """The ``[robot]`` table. Times s, speed % of the controller's maximum."""
+
+    backend: str = "sim"  # "sim": the simulated arm; "vplus": a Stäubli controller, V+ terminal
+    device: str = ""  # the serial port of the V+ terminal (e.g. /dev/ttyS0)
+    baud: int = 9600  # 8N1 (the controller's default: 9600)
+    command_timeout_s: float = 2.0  # a reply not finished by then: the controller is silent
+    power_timeout_s: float = 30.0  # `en po`: time to press HIGH POWER on the controller
+    calibrate_timeout_s: float = 120.0  # `calibrate` moves every joint: it takes a while
+    wake_tries: int = 3  # bare CRs sent to get a prompt before the link is declared dead
+    poll_period_s: float = 0.25  # `where` polls: the measured joints' refresh period
+    speed_percent: float = 10.0  # `speed N` set at connect (the monitor speed)
+    stream_period_s: float = 0.5  # teleoperation: at most one controller move this often
+    calibrate_answer: str = "Y"  # the answer to calibrate's Y/N question
+    not_calibrated_text: str = "not calibrated"  # in the `*` reply to a move before calibrate
+
+    @property
+    def real(self) -> bool:
+        """A real arm (SPEC §6: ``RobotRX90`` starts at 0; power only on request)."""
+        return self.backend != "sim"
+
+    @classmethod
+    def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> RobotSettings:
+        check_unknown("robot", table, set(cls.__dataclass_fields__), source)
+        kw: dict[str, Any] = {}
+        for key, value in table.items():
+            k = f"robot.{key}"
+            if key == "backend":
+                if value not in BACKENDS:
+                    raise ConfigError(k, f"must be one of {', '.join(BACKENDS)}", source)
+                kw[key] = value
+            elif key in ("device", "calibrate_answer", "not_calibrated_text"):
+                if not isinstance(value, str):
+                    raise ConfigError(k, "must be a string", source)
+                kw[key] = value
+            elif key == "baud":
+                if value not in BAUDS:
+                    raise ConfigError(k, f"must be one of {BAUDS}", source)
+                kw[key] = int(value)
+            elif key == "wake_tries":
+                kw[key] = integer(k, value, source, 1, 20)
+            elif key == "speed_percent":
+                kw[key] = real(k, value, source, 0.1, 100.0)
+            elif key in ("power_timeout_s", "calibrate_timeout_s"):
+                kw[key] = real(k, value, source, 0.1, 600.0)
+            else:
+                kw[key] = real(k, value, source, 0.01, 60.0)
+        settings = cls(**kw)
+        if settings.backend == "vplus" and not settings.device:
+            raise ConfigError("robot.device", "the vplus backend needs a serial device", source)
+        return settings
