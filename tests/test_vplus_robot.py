@@ -155,7 +155,7 @@ async def test_the_daemon_powers_the_arm_only_on_request_and_moves_it(
     )
     d.state.set_params({"RobotRX90": 0}, "test")
     await wait_for(lambda: not emu.powered, 10.0, "power off on release")
-    assert d.state["RX90_Stat"] == 0
+    await wait_for(lambda: d.state["RX90_Stat"] == 0, 10.0, "RX90_Stat 0 after the release")
 
 
 async def test_stop_reaches_the_controller_ahead_of_the_move(emulator_factory, daemon_factory):
