@@ -57,6 +57,7 @@ KNOWN_SECTIONS = {
     "record",
     "demo",
     "optotrak",
+    "robot",
 }
 
 
@@ -109,6 +110,7 @@ class Config:
     record: Any = None  # RecordSettings
     demo: DemoSettings = field(default_factory=DemoSettings)
     optotrak: Any = None  # BodyLayout
+    robot: Any = None  # RobotSettings (the [robot] table: which backend drives the arm)
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -143,6 +145,7 @@ class Config:
             "record": plain(self.record),
             "demo": plain(self.demo),
             "optotrak": plain(self.optotrak),
+            "robot": plain(self.robot),
             "source": self.source,
         }
 
@@ -291,6 +294,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     from rx90tui.drivers.optotrak import BodyLayout
     from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
     from rx90tui.record.settings import RecordSettings
+    from rx90tui.robots.settings import RobotSettings
     from rx90tui.teleop.settings import TeleopSettings
 
     for key in data:
@@ -314,6 +318,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         record=RecordSettings.from_mapping(sections["record"], source),
         demo=_parse_demo(sections["demo"], source),
         optotrak=BodyLayout.from_mapping(sections["optotrak"], source),
+        robot=RobotSettings.from_mapping(sections["robot"], source),
         source=source,
         raw=data,
     )
