@@ -8,7 +8,6 @@ import struct
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-import zlib
 
 import pytest
 
@@ -17,7 +16,7 @@ from rx90tui.config import parse_config
 from rx90tui.core.events import EventBus, JointsSampled, MoveReported, SafetyActed, SampleReceived
 from rx90tui.core.state import DaemonState
 from rx90tui.record.format import read_session
-from rx90tui.record.plot import MEASURED_COLOR, nice_ticks, plot_session
+from rx90tui.record.plot import MEASURED_COLOR, plot_session
 from rx90tui.record.recorder import Recorder, RecordingSource
 from rx90tui.record.session import CSV_COLUMNS, collapse_repeats, format_summary, summarize
 
@@ -144,25 +143,19 @@ def test_the_csv_export_has_one_row_per_joints_or_sample_event_with_the_recorded
             assert row["site"] == "0" and row["measured_q1_rad"] == ""
 
 
-def test_the_svg_plot_draws_measured_and_commanded_for_six_joints(session_path, tmp_path):
+def test_the_svg_plot_has_six_joint_panels_and_the_hand_live_and_delayed(session_path, tmp_path):
     out = tmp_path / "joints.svg"
     assert plot_session(session_path, out) == 150
-    root = ET.parse(out).getroot()
-    ns = {"svg": "http://www.w3.org/2000/svg"}
-    lines = root.findall("svg:polyline", ns)
-    measured = [
-        p for p in lines if p.get("stroke") == MEASURED_COLOR and p.get("stroke-width") == "2"
-    ]
-    dashed = [p for p in lines if p.get("stroke-dasharray")]
-    assert (
-        len([p for p in measured if len(p.get("points").split()) == 150]) == 6
-    )  # one curve a joint
-    assert len([p for p in dashed if len(p.get("points").split()) == 150]) == 6
-    texts = [t.text for t in root.findall("svg:text", ns)]
-    assert {f"J{i} (deg)" for i in range(1, 7)} <= set(texts) and "time (s)" in texts
+    root = ET.parse(out).getroot()  # a well-formed SVG document
+    assert root.tag == "{http://www.w3.org/2000/svg}svg"
+    texts = {"".join(t.itertext()).strip() for t in root.iter("{http://www.w3.org/2000/svg}text")}
+    assert {f"J{i} (deg)" for i in range(1, 7)} <= texts  # labels stay text (editable, searchable)
+    assert {"measured", "commanded", "x live", "x delayed", "site 0 hand (mm)"} <= texts
+    assert "safety event / hold set" in texts
+    assert 20_000 < out.stat().st_size < 2_000_000
 
 
-def test_the_png_plot_is_a_valid_png_with_the_curves_on_it(session_path, tmp_path):
+def test_the_png_plot_is_a_sane_png_with_the_curves_on_it(session_path, tmp_path):
     out = tmp_path / "joints.png"
     parser = argparse.ArgumentParser()
     record_cli.add_parsers(parser.add_subparsers())
@@ -170,22 +163,33 @@ def test_the_png_plot_is_a_valid_png_with_the_curves_on_it(session_path, tmp_pat
     assert args.func(args) == 0
     data = out.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
-    length, kind = struct.unpack(">I4s", data[8:16])
-    width, height, depth, colour = struct.unpack(">IIBB", data[16:26])
-    assert (kind, depth, colour) == (b"IHDR", 8, 2)
-    offset, idat = 8, b""
-    while offset < len(data):  # walk the chunks, checking every CRC
-        n, kind = struct.unpack(">I4s", data[offset : offset + 8])
-        body = data[offset + 8 : offset + 8 + n]
-        assert struct.unpack(">I", data[offset + 8 + n : offset + 12 + n])[0] == zlib.crc32(
-            kind + body
-        )
-        idat += body if kind == b"IDAT" else b""
-        offset += 12 + n
-    pixels = zlib.decompress(idat)
-    assert len(pixels) == height * (1 + 3 * width)
-    rgb = bytes(int(MEASURED_COLOR[i : i + 2], 16) for i in (1, 3, 5))
-    assert pixels.count(rgb) > 500  # the measured curves are drawn
+    kind = data[12:16]
+    width, height = struct.unpack(">II", data[16:24])
+    assert (kind, width, height) == (b"IHDR", 1200, 1000)
+    assert 20_000 < len(data) < 2_000_000
+    import matplotlib.image
+
+    rgb = (matplotlib.image.imread(out)[:, :, :3] * 255).round().astype(int)
+    measured = [int(MEASURED_COLOR[i : i + 2], 16) for i in (1, 3, 5)]
+    assert (abs(rgb - measured).sum(axis=2) < 30).sum() > 500  # the measured curves are drawn
+
+
+def test_without_matplotlib_the_plot_names_the_extra_to_install(session_path, tmp_path):
+    out = tmp_path / "joints.png"
+    blocked = (
+        "import sys; sys.modules['matplotlib'] = None;"  # import matplotlib raises ImportError
+        "from rx90tui.commands import main; sys.exit(main(sys.argv[1:]))"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", blocked, "session", "plot", str(session_path), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 1
+    assert result.stderr.startswith("rx90tui session plot: matplotlib is not installed")
+    assert "pip install 'rx90tui[plot]'" in result.stderr and "Traceback" not in result.stderr
+    assert not out.exists()
 
 
 def test_bad_requests_get_a_clear_error_and_an_exit_code(session_path, tmp_path, capsys):
@@ -205,12 +209,6 @@ def test_bad_requests_get_a_clear_error_and_an_exit_code(session_path, tmp_path,
     args = parser.parse_args(["session", "info", str(session_path)])
     assert args.func(args) == 0
     assert "parameter timeline" in capsys.readouterr().out
-
-
-def test_plot_ticks_are_round_and_cover_the_range():
-    assert nice_ticks(0.0, 3.0, 6) == [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
-    # ticks are multiples of the step, inside the range
-    assert nice_ticks(-57.3, 12.0, 4) == [-40.0, -20.0, 0.0]
 
 
 def test_info_collapses_a_stretch_of_repeated_holds_into_one_line_each(tmp_path):

@@ -12,8 +12,9 @@ import logging
 import sys
 from pathlib import Path
 
-from rx90tui.commands.common import SITE_NUMBERS, add_common_args, setup_logging
+from rx90tui.commands.common import SITE_NUMBERS, add_common_args, load, setup_logging
 from rx90tui.core.platforms import PLATFORM_KEYS
+from rx90tui.record.extras import FOXGLOVE_EXTRA, PLOT_EXTRA
 from rx90tui.record.format import SessionFormatError
 from rx90tui.record.replay import MAX_SPEED
 
@@ -72,22 +73,26 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser(
         "export",
-        help="joints and poses as CSV columns",
-        description="Write one CSV row per joints or sample event: t_s, wall_s, kind, commanded and "
-        "measured q1..q6 (rad), site, site_time_s, x_m y_m z_m phi_rad theta_rad psi_rad.",
+        help="joints and poses as CSV columns (PlotJuggler, spreadsheets); every event as MCAP (Foxglove)",
+        description="--csv: one CSV row per joints or sample event, time first: t_s, wall_s, kind, "
+        "commanded and measured q1..q6 (rad), site, site_time_s, x_m y_m z_m phi_rad theta_rad psi_rad "
+        "(PlotJuggler opens it as is, t_s as the time axis). --mcap: every event on its own topic "
+        "(/rx90/<kind>) with a JSON schema, the arm's link frames (/tf, foxglove.FrameTransforms) from "
+        f"the model's forward kinematics and the URDF, for Foxglove; needs {FOXGLOVE_EXTRA}.",
     )
     add_common_args(p)
     p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
-    p.add_argument(
-        "--csv", required=True, metavar="OUT", help="CSV file to write ('-': standard output)"
-    )
+    p.add_argument("--csv", metavar="OUT", help="CSV file to write ('-': standard output)")
+    p.add_argument("--mcap", metavar="OUT", help="MCAP file to write (overwritten)")
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser(
         "plot",
-        help="joints versus time, to an SVG or PNG file",
-        description="Plot the measured (solid) and commanded (dashed) joints, in degrees, versus time; "
-        "safety events are marked in red. The output's extension (.svg or .png) picks the format.",
+        help="joints versus time, to an SVG or PNG file (matplotlib)",
+        description="Plot the measured (solid) and commanded (dashed) joints, in degrees, versus time, "
+        "and the master site's hand position live (solid) and delayed by Retard (dashed) when the "
+        "session has samples; safety events are marked in red. The output's extension (.svg or .png) "
+        f"picks the format. Drawn by matplotlib: {PLOT_EXTRA}.",
     )
     add_common_args(p)
     p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
@@ -119,6 +124,18 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    if not args.csv and not args.mcap:
+        return _fail("session export", "give --csv OUT and/or --mcap OUT", 2)
+    if args.csv == "-" and args.mcap == "-":
+        return _fail("session export", "--mcap cannot write to standard output", 2)
+    if args.csv:
+        code = _export_csv(args)
+        if code:
+            return code
+    return _export_mcap(args) if args.mcap else 0
+
+
+def _export_csv(args: argparse.Namespace) -> int:
     from rx90tui.record.session import export_csv
 
     try:
@@ -137,13 +154,41 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_mcap(args: argparse.Namespace) -> int:
+    from rx90tui.record.extras import MissingExtraError
+    from rx90tui.record.mcap_export import export_mcap
+
+    if args.mcap == "-":
+        return _fail("session export", "--mcap needs a file (MCAP is written with seeks)", 2)
+    try:
+        report = export_mcap(args.file, args.mcap, load(args).arm)
+    except MissingExtraError as exc:
+        return _fail("session export", str(exc))
+    except SessionFormatError as exc:
+        return _fail("session export", str(exc))
+    except OSError as exc:
+        return _fail("session export", f"cannot write {args.mcap}: {exc.strerror or exc}")
+    except RuntimeError as exc:  # the SDK's writer reports I/O failures as RuntimeError
+        return _fail("session export", f"cannot write {args.mcap}: {exc}")
+    _report_problems("session export", report.problems)
+    print(
+        f"{report.messages} messages on {len(report.counts)} topics written to {args.mcap} "
+        f"(frames from {report.arm_note})",
+        file=sys.stderr,
+    )
+    return 0
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
+    from rx90tui.record.extras import MissingExtraError
     from rx90tui.record.plot import plot_session
 
     if Path(args.out).suffix.lower() not in (".svg", ".png"):
         return _fail("session plot", f"--out must end in .svg or .png, got {args.out!r}", 2)
     try:
         points = plot_session(args.file, args.out)
+    except MissingExtraError as exc:
+        return _fail("session plot", str(exc))
     except SessionFormatError as exc:
         return _fail("session plot", str(exc))
     except ValueError as exc:
