@@ -83,8 +83,8 @@ def test_every_event_is_on_its_kind_topic_with_its_schema_in_time_order(moving_s
 
     # every channel has its schema: JSON messages, a JSON schema naming the event class
     schemas = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
-    for topic, schema in schemas.items():
-        assert schema.encoding == "jsonschema" and summary.channels
+    for schema in schemas.values():
+        assert schema.encoding == "jsonschema"
         assert json.loads(schema.data)["type"] == "object"
     assert schemas["/rx90/joints"].name == "rx90tui.JointsSampled"
     assert schemas["/rx90/hold"].name == "rx90tui.HoldChanged"
@@ -124,6 +124,17 @@ def test_every_event_is_on_its_kind_topic_with_its_schema_in_time_order(moving_s
     assert lags[0] == pytest.approx(0.0, abs=1e-6) and lags[-1] == pytest.approx(0.1, abs=1e-6)
 
 
+def in_world(tree: dict, frame: str) -> pin.SE3:
+    """``frame``'s placement in world, composing the transforms of ``tree`` (child → (parent,
+    transform)) as Foxglove does."""
+    if frame == "world":
+        return pin.SE3.Identity()
+    parent, tf = tree[frame]
+    r, p = tf["rotation"], tf["translation"]
+    quat = pin.Quaternion(r["w"], r["x"], r["y"], r["z"])
+    return in_world(tree, parent) * pin.SE3(quat.matrix(), np.array([p["x"], p["y"], p["z"]]))
+
+
 def test_the_frames_are_the_models_forward_kinematics(moving_session, tmp_path):
     out = tmp_path / "moving.mcap"
     assert rx90tui("session", "export", str(moving_session), "--mcap", str(out)).returncode == 0
@@ -133,22 +144,12 @@ def test_the_frames_are_the_models_forward_kinematics(moving_session, tmp_path):
     model = ArmModel(parse_config({}).arm)
     for i in (0, 33, 66, 99):  # sampled instants across the sweep
         tree = {tf["child_frame_id"]: (tf["parent_frame_id"], tf) for tf in frames[i]["transforms"]}
-
-        def in_world(frame: str) -> pin.SE3:
-            if frame == "world":
-                return pin.SE3.Identity()
-            parent, tf = tree[frame]
-            r, p = tf["rotation"], tf["translation"]
-            quat = pin.Quaternion(r["w"], r["x"], r["y"], r["z"])
-            local = pin.SE3(quat.matrix(), np.array([p["x"], p["y"], p["z"]]))
-            return in_world(parent) * local
-
         q = joints[i]["measured"]
         flange, tool = model.flange_pose(q), model.fk(q)
-        composed = in_world("flange")
+        composed = in_world(tree, "flange")
         assert np.allclose(composed.translation, flange.position_m, atol=1e-9)
         assert np.allclose(composed.rotation, flange.rotation, atol=1e-9)
-        assert np.allclose(in_world("tool").translation, tool.position_m, atol=1e-9)
+        assert np.allclose(in_world(tree, "tool").translation, tool.position_m, atol=1e-9)
         assert {"link1", "link6", "mounting_face"} <= set(tree)
         ns = frames[i]["transforms"][0]["timestamp"]
         assert ns["sec"] > 1_600_000_000 and 0 <= ns["nsec"] < 1_000_000_000
