@@ -16,6 +16,7 @@ Sections:
 - ``[teleop]`` — the teleoperation pipeline and its safety rules.
 - ``[record]`` — session recording.
 - ``[demo]`` — the in-process simulated master site of ``--demo``.
+- ``[foxglove]`` — the live Foxglove view of ``--foxglove`` (see ``rx90tui.record.live``).
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ KNOWN_SECTIONS = {
     "teleop",
     "record",
     "demo",
+    "foxglove",
 }
 
 
@@ -106,6 +108,7 @@ class Config:
     teleop: Any = None  # TeleopSettings
     record: Any = None  # RecordSettings
     demo: DemoSettings = field(default_factory=DemoSettings)
+    foxglove: Any = None  # LiveSettings
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -139,6 +142,7 @@ class Config:
             "teleop": plain(self.teleop),
             "record": plain(self.record),
             "demo": plain(self.demo),
+            "foxglove": plain(self.foxglove),
             "source": self.source,
         }
 
@@ -285,7 +289,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     """Validate a parsed TOML document into a :class:`Config`, or raise ConfigError."""
     from rx90tui.arm.settings import ArmSettings
     from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
-    from rx90tui.record.settings import RecordSettings
+    from rx90tui.record.settings import LiveSettings, RecordSettings
     from rx90tui.teleop.settings import TeleopSettings
 
     for key in data:
@@ -308,6 +312,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         teleop=TeleopSettings.from_mapping(sections["teleop"], source),
         record=RecordSettings.from_mapping(sections["record"], source),
         demo=_parse_demo(sections["demo"], source),
+        foxglove=LiveSettings.from_mapping(sections["foxglove"], source),
         source=source,
         raw=data,
     )

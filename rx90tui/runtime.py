@@ -5,7 +5,9 @@ Every front end that hosts a daemon runs it through :class:`Session`: the headle
 (:mod:`rx90tui.console.bridge`). The start and the stop are written here once.
 
 Start: the recorder first (so that it holds the daemon's start-up events), then the demo site
-(so that the daemon's site client finds it listening), then the daemon.
+(so that the daemon's site client finds it listening), then the daemon, then the live Foxglove
+view when ``[foxglove] enabled`` (``--foxglove``; :mod:`rx90tui.record.live`), a subscriber of
+the daemon's bus.
 
 Stop, whatever asked for it (a signal, the console's quit, a hang-up, a fatal error):
 
@@ -14,7 +16,8 @@ Stop, whatever asked for it (a signal, the console's quit, a hang-up, a fatal er
    instant no source can give the arm a new target, and the arm brakes within its limits;
 2. :meth:`~rx90tui.daemon.Daemon.stop` stops the sources (teleoperation, the master-site
    client; move orders are refused by the hold), waits for the arm to be at rest (bounded by
-   its braking time), lets go of the drive, and closes the listeners and tasks;
+   its braking time), lets go of the drive, and closes the listeners and tasks; the live
+   Foxglove view stops right after it (it showed the whole stop);
 3. the recorder closes, after the daemon, so the recording holds the whole stop down to the
    arm at rest;
 4. the demo site closes last, after the daemon's client has left it.
@@ -31,6 +34,7 @@ from rx90tui.config import Config
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.daemon import Daemon
 from rx90tui.demo import demo_config, make_site_simulator
+from rx90tui.record.live import LivePublisher
 from rx90tui.record.recorder import Recorder
 from rx90tui.sim.site_sim import SiteSimulator
 
@@ -62,6 +66,8 @@ class Session:
         self.daemon = Daemon(config, clock, quiet_gc=quiet_gc)
         self.simulator: SiteSimulator | None = make_site_simulator(config) if demo else None
         self.recorder: Recorder | None = None
+        #: the live Foxglove view (``[foxglove] enabled``), started after the daemon
+        self.live: LivePublisher | None = None
         self._initial_record = record
         self._stop_requested = asyncio.Event()
         self._stopped = asyncio.Event()
@@ -79,6 +85,16 @@ class Session:
             if self.simulator is not None:
                 await self.simulator.start()
             await self.daemon.start()
+            if getattr(self.config.foxglove, "enabled", False):
+                live = LivePublisher(
+                    self.daemon.bus,
+                    self.daemon.clock,
+                    self.config.arm,
+                    self.config.foxglove,
+                    float(self.daemon.state["Retard"]),
+                )
+                live.start()  # LiveStartError (an OSError) when it cannot
+                self.live = live
         except BaseException as exc:
             self.request_stop(f"could not start: {exc}")
             await self.stop()
@@ -140,6 +156,11 @@ class Session:
         self._stop_started = True
         try:
             await self.daemon.stop(self.stop_reason or "stop requested")
+            if self.live is not None:
+                try:
+                    self.live.stop()
+                except Exception:  # the daemon is stopped; report and go on closing
+                    log.exception("the foxglove live view did not stop cleanly")
             if self.recorder is not None:
                 try:
                     self.recorder.stop()

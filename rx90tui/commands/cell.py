@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import logging
 import signal
 
 from rx90tui.commands.common import add_common_args, load, log_to_file_only, setup_logging_for
 from rx90tui.config import Config
+from rx90tui.core.platforms import validate_port
+from rx90tui.errors import ConfigError
 
 log = logging.getLogger("rx90tui")
 
@@ -18,6 +21,29 @@ def add_session_args(p: argparse.ArgumentParser) -> None:
         "--demo", action="store_true", help="also start a simulated master site in-process"
     )
     p.add_argument("--record", metavar="FILE", help="record the session to FILE (JSON Lines)")
+    p.add_argument(
+        "--foxglove",
+        nargs="?",
+        type=int,
+        const=-1,
+        metavar="PORT",
+        help="serve the live cell to Foxglove (WebSocket on [foxglove] host, 127.0.0.1 by default; "
+        "PORT default [foxglove] port, 8765; 0 any free port); needs pip install 'rx90tui[foxglove]'",
+    )
+
+
+def with_foxglove(config: Config, args: argparse.Namespace) -> Config:
+    """``config`` with the live Foxglove view on when ``--foxglove [PORT]`` was given."""
+    port = getattr(args, "foxglove", None)
+    if port is None:
+        return config
+    live = dataclasses.replace(config.foxglove, enabled=True)
+    if port >= 0:
+        try:
+            live = dataclasses.replace(live, port=validate_port(port, "port", any_port=True))
+        except ValueError as exc:
+            raise ConfigError("--foxglove", str(exc)) from None
+    return dataclasses.replace(config, foxglove=live)
 
 
 def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
@@ -33,7 +59,7 @@ def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction
 def cmd_console(args: argparse.Namespace) -> int:
     from rx90tui.console.app import run_console
 
-    config = load(args)
+    config = with_foxglove(load(args), args)
     log_to_file_only(args, config)
     return run_console(
         config, demo=args.demo, record=args.record, verbose=getattr(args, "verbose", False)
@@ -86,7 +112,7 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
 
 
 def cmd_daemon(args: argparse.Namespace) -> int:
-    config = load(args)
+    config = with_foxglove(load(args), args)
     log_file = setup_logging_for(args, config)
     if log_file:
         log.info("logging to %s", log_file)

@@ -1,4 +1,5 @@
-"""``[record]``: session recording settings (see ``rx90tui.record``)."""
+"""``[record]``: session recording settings (see ``rx90tui.record``); ``[foxglove]``: the live
+Foxglove view's (see ``rx90tui.record.live``)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from rx90tui.core.platforms import validate_host, validate_port
+from rx90tui.errors import ConfigError
 from rx90tui.settings_util import boolean, check_unknown, integer, real
 
 
@@ -38,6 +41,43 @@ class RecordSettings:
                 kw[key] = integer(k, value, source, 0, 1 << 40)
             elif key == "compress_rotated":
                 kw[key] = boolean(k, value, source)
+        return cls(**kw)
+
+    def to_mapping(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class LiveSettings:
+    """``[foxglove]``: the live view's server address, and its rate (Hz) for the high-rate
+    topics (joints, frames, samples); ``buffer_events``: low-rate events held for the
+    publisher at most (beyond: dropped and counted)."""
+
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    port: int = 8765
+    rate_hz: float = 20.0
+    buffer_events: int = 50_000
+
+    @classmethod
+    def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> LiveSettings:
+        check_unknown("foxglove", table, set(cls.__dataclass_fields__), source)
+        kw: dict[str, Any] = {}
+        for key, value in table.items():
+            k = f"foxglove.{key}"
+            try:
+                if key == "enabled":
+                    kw[key] = boolean(k, value, source)
+                elif key == "host":
+                    kw[key] = validate_host(value, "host")
+                elif key == "port":
+                    kw[key] = validate_port(value, "port", any_port=True)
+                elif key == "rate_hz":
+                    kw[key] = real(k, value, source, 0.1, 200.0)
+                elif key == "buffer_events":
+                    kw[key] = integer(k, value, source, 100, 10_000_000)
+            except ValueError as exc:
+                raise ConfigError(k, str(exc), source) from None
         return cls(**kw)
 
     def to_mapping(self) -> dict[str, Any]:
