@@ -20,6 +20,11 @@ starting to move after each step. Reported:
 Targets: sample-to-target p99 < 1 ms; end-to-end within 3× the bare relay plus one control
 period and one telemetry period; no line lost at 1 kHz for 60 s (``--duration 60``).
 
+``--foxglove``: each rate is run twice, without and then with the live Foxglove view
+(``rx90tui.record.live``, at its default rate, a WebSocket client in a third process
+subscribed to every topic), and the control cycle's lateness of both runs is printed side
+by side: the live view must leave it within noise.
+
 ``measure(daemon_factory, rate_hz, duration_s)`` is the reusable part: the console's engineer
 adds ``--console`` by passing a factory that starts the console in the same process, and
 prints both runs side by side.
@@ -196,10 +201,35 @@ def _end_to_end(
     return out
 
 
+def _foxglove_client(port: int, ready: Any) -> None:
+    """A Foxglove client (another process): subscribe to every advertised topic, then read
+    until the server closes."""
+    import json
+
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"]) as ws:
+        channels: list[int] = []
+        while not channels:
+            message = ws.recv()
+            if isinstance(message, str) and json.loads(message)["op"] == "advertise":
+                channels = [c["id"] for c in json.loads(message)["channels"]]
+        subscriptions = [{"id": c, "channelId": c} for c in channels]
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": subscriptions}))
+        ready.set()
+        try:
+            while True:
+                ws.recv()
+        except ConnectionClosed:
+            return
+
+
 async def measure(
-    daemon_factory: DaemonFactory, rate_hz: float, duration_s: float
+    daemon_factory: DaemonFactory, rate_hz: float, duration_s: float, foxglove: bool = False
 ) -> dict[str, Any]:
-    """One run at ``rate_hz`` for ``duration_s``: the figures of the module docstring."""
+    """One run at ``rate_hz`` for ``duration_s``: the figures of the module docstring; with
+    ``foxglove`` the live view runs beside the daemon, a client subscribed to every topic."""
     parent, child_conn = mp.Pipe()
     child = mp.get_context("spawn").Process(target=_child, args=(child_conn, rate_hz, duration_s))
     child.start()
@@ -207,6 +237,18 @@ async def measure(
     site_port = await loop.run_in_executor(None, parent.recv)
     daemon = daemon_factory(site_port)
     await daemon.start()
+    live, viewer = None, None
+    if foxglove:
+        from rx90tui.record.live import LivePublisher
+        from rx90tui.record.settings import LiveSettings
+
+        live = LivePublisher(daemon.bus, daemon.clock, daemon.config.arm, LiveSettings(port=0))
+        live.start()
+        ctx = mp.get_context("spawn")
+        ready = ctx.Event()
+        viewer = ctx.Process(target=_foxglove_client, args=(live.port, ready))
+        viewer.start()
+        await loop.run_in_executor(None, ready.wait, 30.0)
     relay = Relay()
     relay_port = await relay.start(site_port)
     parent.send((daemon.dreams_listener.port, relay_port))
@@ -231,9 +273,15 @@ async def measure(
         "telemetry_period_s": 1.0 / daemon.config.daemon.telemetry_rate_hz,
         "rejected": dict(daemon.state.rejected),
         "jumps": daemon.teleop.counters.jumps,
+        "foxglove": foxglove,
+        "foxglove_messages": sum(live.published.values()) if live else 0,
     }
     relay.close()
     await daemon.stop()
+    if live is not None:
+        live.stop()
+    if viewer is not None:
+        viewer.join(10)
     child.join(5)
     return figures
 
@@ -245,7 +293,12 @@ def _ms(p: dict[str, float]) -> str:
 def report(f: dict[str, Any]) -> str:
     budget = 3 * f["relay_s"]["p99"] + f["control_period_s"] + f["telemetry_period_s"]
     lines = [
-        f"== {f['rate_hz']:g} Hz for {f['duration_s']:g} s, headless ==",
+        f"== {f['rate_hz']:g} Hz for {f['duration_s']:g} s, headless"
+        + (
+            f", live Foxglove view ({f['foxglove_messages']} messages) =="
+            if f["foxglove"]
+            else " =="
+        ),
         f"  sample → Ruckig target   {_ms(f['sample_to_target_s'])}   target p99 < 1 ms",
         f"  site → DREAMS (moving)   {_ms(f['end_to_end_s'])}   budget p99 {budget * 1e3:.3f} ms",
         f"  bare relay               {_ms(f['relay_s'])}",
@@ -256,9 +309,18 @@ def report(f: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-async def main(rates: list[float], duration_s: float) -> None:
+async def main(rates: list[float], duration_s: float, foxglove: bool = False) -> None:
     for rate in rates:
-        print(report(await measure(default_daemon, rate, duration_s)), flush=True)
+        without = await measure(default_daemon, rate, duration_s)
+        print(report(without), flush=True)
+        if foxglove:
+            with_view = await measure(default_daemon, rate, duration_s, foxglove=True)
+            print(report(with_view), flush=True)
+            print(
+                f"  lateness without / with the live view: {_ms(without['lateness_s'])}\n"
+                f"                                        {_ms(with_view['lateness_s'])}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
@@ -269,7 +331,12 @@ if __name__ == "__main__":
     parser.add_argument(
         "--rates", type=float, nargs="+", default=[1000.0, 100.0], help="tracker rates, Hz"
     )
+    parser.add_argument(
+        "--foxglove",
+        action="store_true",
+        help="run each rate again with the live Foxglove view and a client, side by side",
+    )
     args = parser.parse_args()
     if args.duration <= 0 or any(r <= 0 for r in args.rates):
         parser.error("duration and rates must be positive")
-    asyncio.run(main(args.rates, args.duration))
+    asyncio.run(main(args.rates, args.duration, args.foxglove))
