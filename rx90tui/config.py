@@ -17,6 +17,7 @@ Sections:
 - ``[record]`` — session recording.
 - ``[demo]`` — the in-process simulated master site of ``--demo``.
 - ``[optotrak]`` — the Optotrak driver's rigid body (markers, fit rules; drivers/optotrak.py).
+- ``[foxglove]`` — the live Foxglove view of ``--foxglove`` (see ``rx90tui.record.live``).
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ KNOWN_SECTIONS = {
     "demo",
     "optotrak",
     "robot",
+    "foxglove",
 }
 
 
@@ -111,6 +113,7 @@ class Config:
     demo: DemoSettings = field(default_factory=DemoSettings)
     optotrak: Any = None  # BodyLayout
     robot: Any = None  # RobotSettings (the [robot] table: which backend drives the arm)
+    foxglove: Any = None  # LiveSettings
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -146,6 +149,7 @@ class Config:
             "demo": plain(self.demo),
             "optotrak": plain(self.optotrak),
             "robot": plain(self.robot),
+            "foxglove": plain(self.foxglove),
             "source": self.source,
         }
 
@@ -293,7 +297,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     from rx90tui.arm.settings import ArmSettings
     from rx90tui.drivers.optotrak import BodyLayout
     from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
-    from rx90tui.record.settings import RecordSettings
+    from rx90tui.record.settings import LiveSettings, RecordSettings
     from rx90tui.robots.settings import RobotSettings
     from rx90tui.teleop.settings import TeleopSettings
 
@@ -319,6 +323,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         demo=_parse_demo(sections["demo"], source),
         optotrak=BodyLayout.from_mapping(sections["optotrak"], source),
         robot=RobotSettings.from_mapping(sections["robot"], source),
+        foxglove=LiveSettings.from_mapping(sections["foxglove"], source),
         source=source,
         raw=data,
     )

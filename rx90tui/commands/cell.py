@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import logging
 import signal
 
 from rx90tui.commands.common import add_common_args, load, log_to_file_only, setup_logging_for
 from rx90tui.config import Config, parse_config
+from rx90tui.core.platforms import validate_port
+from rx90tui.errors import ConfigError
 
 log = logging.getLogger("rx90tui")
 
@@ -23,6 +26,15 @@ def add_session_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--device", metavar="PATH", help="V+ terminal serial port ([robot] device)")
     p.add_argument("--baud", type=int, metavar="N", help="V+ terminal baud rate ([robot] baud)")
+    p.add_argument(
+        "--foxglove",
+        nargs="?",
+        type=int,
+        const=-1,
+        metavar="PORT",
+        help="serve the live cell to Foxglove (WebSocket on [foxglove] host, 127.0.0.1 by default; "
+        "PORT default [foxglove] port, 8765; 0 any free port); needs pip install 'rx90tui[foxglove]'",
+    )
 
 
 def load_with_robot(args: argparse.Namespace) -> Config:
@@ -38,6 +50,20 @@ def load_with_robot(args: argparse.Namespace) -> Config:
     return parse_config({**config.raw, "robot": table}, config.source)
 
 
+def with_foxglove(config: Config, args: argparse.Namespace) -> Config:
+    """``config`` with the live Foxglove view on when ``--foxglove [PORT]`` was given."""
+    port = getattr(args, "foxglove", None)
+    if port is None:
+        return config
+    live = dataclasses.replace(config.foxglove, enabled=True)
+    if port >= 0:
+        try:
+            live = dataclasses.replace(live, port=validate_port(port, "port", any_port=True))
+        except ValueError as exc:
+            raise ConfigError("--foxglove", str(exc)) from None
+    return dataclasses.replace(config, foxglove=live)
+
+
 def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
     """The console on the top-level parser, ``daemon`` as a subcommand."""
     add_session_args(parser)
@@ -51,7 +77,7 @@ def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction
 def cmd_console(args: argparse.Namespace) -> int:
     from rx90tui.console.app import run_console
 
-    config = load_with_robot(args)
+    config = with_foxglove(load_with_robot(args), args)
     log_to_file_only(args, config)
     return run_console(
         config, demo=args.demo, record=args.record, verbose=getattr(args, "verbose", False)
@@ -104,7 +130,7 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
 
 
 def cmd_daemon(args: argparse.Namespace) -> int:
-    config = load_with_robot(args)
+    config = with_foxglove(load_with_robot(args), args)
     log_file = setup_logging_for(args, config)
     if log_file:
         log.info("logging to %s", log_file)
