@@ -5,6 +5,7 @@
 - :mod:`~rx90tui.commands.stand_ins`: ``site-sim``, a simulated master site;
 - :mod:`~rx90tui.commands.kin`: ``kin fk|ik``;
 - :mod:`~rx90tui.commands.session`: ``replay`` and ``session info|export|plot``;
+- :mod:`~rx90tui.commands.trackers`: ``fob``, ``spacemouse`` (master-site drivers), ``fob-sim``, ``spnav-sim``;
 - :mod:`~rx90tui.commands.common`: ``--config``/``-v``/``--log`` and logging set-up.
 
 Every command takes ``--config FILE`` (TOML; see ``config/rx90tui.toml``) and ``--help``.
@@ -17,7 +18,7 @@ import argparse
 import sys
 
 from rx90tui import __version__
-from rx90tui.commands import cell, clients, kin, session, stand_ins
+from rx90tui.commands import cell, clients, kin, session, stand_ins, trackers
 from rx90tui.commands.common import add_common_args
 from rx90tui.errors import ConfigError
 
@@ -36,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     clients.add_parsers(sub)
     kin.add_parser(sub).set_defaults(func=kin.run)
     session.add_parsers(sub)
+    trackers.add_parsers(sub)
     return parser
 
 

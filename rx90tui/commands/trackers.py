@@ -1,0 +1,203 @@
+"""The master-site drivers as commands: ``fob``, ``spacemouse``, and their stand-ins
+``fob-sim`` (an emulated Bird on a pty) and ``spnav-sim`` (a spacenavd socket).
+
+Each driver is a P1 server (127.0.0.1 unless ``--host``; its port from ``--port``, else the
+platform's port in ``--config``), runs until SIGINT/SIGTERM, and keeps running through a
+missing, busy or unplugged device, saying why in the log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import signal
+import sys
+
+from rx90tui.commands.common import add_common_args, load, setup_logging_for
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fob", help="Flock of Birds driver: a Bird on a serial port, served as P1")
+    _common(p, "fob")
+    p.add_argument("--device", required=True, help="serial port of the Bird (e.g. /dev/ttyS0)")
+    p.add_argument("--baud", type=int, default=115200, help="as the Bird's DIP switches (115200)")
+    p.add_argument(
+        "--range",
+        type=int,
+        choices=(36, 72, 144),
+        default=36,
+        help="transmitter range, inches: 36 standard, 72, 144 Extended Range (default 36)",
+    )
+    p.add_argument(
+        "--silent",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="report the Bird silent after S s without a record (default 1)",
+    )
+    p.set_defaults(func=cmd_fob)
+
+    p = sub.add_parser("spacemouse", help="3D mouse driver: spacenavd or evdev, served as P1")
+    _common(p, "souris")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--spnav", metavar="SOCKET", help="spacenavd's socket (the default source)")
+    src.add_argument("--evdev", metavar="DEVICE", help="the puck's /dev/input/eventN")
+    p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="lines/s (100)")
+    p.add_argument("--translation-gain", type=float, default=0.10, metavar="M_S",
+                   help="m/s at full deflection (0.10)")  # fmt: skip
+    p.add_argument("--rotation-gain", type=float, default=0.5, metavar="RAD_S",
+                   help="rad/s at full deflection (0.5)")  # fmt: skip
+    p.add_argument("--full-scale", type=float, default=350.0,
+                   help="device units at full deflection (350)")  # fmt: skip
+    p.add_argument("--dead-zone", type=int, default=15, help="device units ignored (15)")
+    p.add_argument("--axes", default="x,y,z,rx,ry,rz",
+                   help="puck axis (and sign) for x y z phi theta psi (x,y,z,rx,ry,rz)")  # fmt: skip
+    p.add_argument("--box", type=float, default=0.15, metavar="M",
+                   help="the position stays within ±M of its start (0.15)")  # fmt: skip
+    p.add_argument("--max-angle", type=float, default=0.6, metavar="RAD",
+                   help="roll, pitch, yaw stay within ±RAD of the start (0.6)")  # fmt: skip
+    p.add_argument("--recentre-button", type=int, default=0, metavar="N", help="(0)")
+    p.add_argument("--mode-button", type=int, default=1, metavar="N",
+                   help="cycles both / translation only / rotation only (1)")  # fmt: skip
+    p.set_defaults(func=cmd_spacemouse)
+
+    p = sub.add_parser("fob-sim", help="an emulated Flock of Birds on a pseudo-terminal")
+    add_common_args(p)
+    p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="records/s (100)")
+    p.add_argument("--range", type=int, choices=(36, 72, 144), default=36)
+    p.add_argument("--link", metavar="PATH", help="also a symlink PATH to the pty")
+    p.set_defaults(func=cmd_fob_sim)
+
+    p = sub.add_parser("spnav-sim", help="a spacenavd stand-in on a UNIX socket")
+    add_common_args(p)
+    p.add_argument("--socket", required=True, metavar="PATH", help="the socket to create")
+    p.set_defaults(func=cmd_spnav_sim)
+
+
+def _common(p: argparse.ArgumentParser, platform: str) -> None:
+    add_common_args(p, log_file=True)
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
+    p.add_argument(
+        "--port", type=int, help=f"port to listen on (default: [platforms.{platform}] port)"
+    )
+    p.add_argument("--save", metavar="FILE", help="also write every line streamed to FILE")
+    p.set_defaults(platform=platform)
+
+
+async def _serve(name: str, args: argparse.Namespace, make_driver) -> int:
+    from rx90tui.drivers.stream import P1Stream
+
+    stream = P1Stream(name, args.host, args.port, save=args.save)
+    try:
+        await stream.start()
+    except OSError as exc:
+        what = f"save file {args.save}" if isinstance(exc, FileExistsError) else "listen"
+        print(f"rx90tui {name}: cannot start ({what}): {exc}", file=sys.stderr)
+        return 1
+    driver = make_driver(stream)
+    await driver.start()
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        await stop.wait()
+    finally:
+        await driver.stop()
+        await stream.stop()
+        stream.log.info("%s: stopped after %d lines", name, stream.sent)
+    return 0
+
+
+def _port(args: argparse.Namespace) -> None:
+    if args.port is None:
+        args.port = load(args).platforms[args.platform][1]
+
+
+def cmd_fob(args: argparse.Namespace) -> int:
+    from rx90tui.drivers.fob import FobDriver
+
+    setup_logging_for(args, load(args))
+    _port(args)
+    if args.baud <= 0 or not args.silent > 0:
+        print("rx90tui fob: --baud and --silent must be positive", file=sys.stderr)
+        return 2
+    return asyncio.run(
+        _serve(
+            "fob",
+            args,
+            lambda stream: FobDriver(
+                stream, args.device, baud=args.baud, range_in=args.range, silent_s=args.silent
+            ),
+        )
+    )
+
+
+def cmd_spacemouse(args: argparse.Namespace) -> int:
+    from rx90tui.drivers.spacemouse import DEFAULT_SPNAV_SOCKET, SpaceMouseDriver, settings_from
+
+    setup_logging_for(args, load(args))
+    _port(args)
+    try:
+        settings = settings_from(
+            args.translation_gain,
+            args.rotation_gain,
+            args.dead_zone,
+            args.axes,
+            args.box,
+            args.max_angle,
+            args.full_scale,
+            args.recentre_button,
+            args.mode_button,
+        )
+        if not 0 < args.rate <= 1000:
+            raise ValueError(f"--rate must be within (0, 1000] Hz, got {args.rate}")
+    except ValueError as exc:
+        print(f"rx90tui spacemouse: {exc}", file=sys.stderr)
+        return 2
+    spnav = None if args.evdev else (args.spnav or DEFAULT_SPNAV_SOCKET)
+    return asyncio.run(
+        _serve(
+            "spacemouse",
+            args,
+            lambda stream: SpaceMouseDriver(
+                stream, spnav=spnav, evdev=args.evdev, settings=settings, rate_hz=args.rate
+            ),
+        )
+    )
+
+
+def cmd_fob_sim(args: argparse.Namespace) -> int:
+    from rx90tui.sim.fob_sim import serve_forever
+
+    setup_logging_for(args, load(args))
+    if not 0 < args.rate <= 1000:
+        print("rx90tui fob-sim: --rate must be within (0, 1000] Hz", file=sys.stderr)
+        return 2
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(_until_signal(serve_forever(args.rate, args.range, args.link)))
+    return 0
+
+
+def cmd_spnav_sim(args: argparse.Namespace) -> int:
+    from rx90tui.sim.spnav_sim import serve_forever
+
+    setup_logging_for(args, load(args))
+    try:
+        with contextlib.suppress(KeyboardInterrupt):
+            asyncio.run(_until_signal(serve_forever(args.socket)))
+    except OSError as exc:
+        print(f"rx90tui spnav-sim: cannot listen on {args.socket}: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+async def _until_signal(coro) -> None:
+    """Run ``coro`` until SIGINT/SIGTERM, then cancel it (its clean-up runs)."""
+    task = asyncio.ensure_future(coro)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, task.cancel)
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
