@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import os
 import signal
 import sys
 
@@ -156,7 +157,9 @@ def cmd_spacemouse(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"rx90tui spacemouse: {exc}", file=sys.stderr)
         return 2
-    spnav = None if args.evdev else (args.spnav or DEFAULT_SPNAV_SOCKET)
+    # libspnav's own override, so the driver finds the socket the desktop's programs use.
+    default_socket = os.environ.get("SPNAV_SOCKET", DEFAULT_SPNAV_SOCKET)
+    spnav = None if args.evdev else (args.spnav or default_socket)
     return asyncio.run(
         _serve(
             "spacemouse",
