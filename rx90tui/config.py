@@ -17,6 +17,7 @@ Sections:
 - ``[record]`` — session recording.
 - ``[demo]`` — the in-process simulated master site of ``--demo``.
 - ``[optotrak]`` — the Optotrak driver's rigid body (markers, fit rules; drivers/optotrak.py).
+- ``[control]`` — the local control socket attached consoles use (control/settings.py).
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ KNOWN_SECTIONS = {
     "demo",
     "optotrak",
     "robot",
+    "control",
 }
 
 
@@ -111,6 +113,7 @@ class Config:
     demo: DemoSettings = field(default_factory=DemoSettings)
     optotrak: Any = None  # BodyLayout
     robot: Any = None  # RobotSettings (the [robot] table: which backend drives the arm)
+    control: Any = None  # ControlSettings (the [control] table: the local control socket)
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -291,6 +294,7 @@ def _parse_demo(table: dict[str, Any], source: str | None) -> DemoSettings:
 def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     """Validate a parsed TOML document into a :class:`Config`, or raise ConfigError."""
     from rx90tui.arm.settings import ArmSettings
+    from rx90tui.control.settings import ControlSettings
     from rx90tui.drivers.optotrak import BodyLayout
     from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
     from rx90tui.record.settings import RecordSettings
@@ -319,6 +323,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         demo=_parse_demo(sections["demo"], source),
         optotrak=BodyLayout.from_mapping(sections["optotrak"], source),
         robot=RobotSettings.from_mapping(sections["robot"], source),
+        control=ControlSettings.from_mapping(sections["control"], source),
         source=source,
         raw=data,
     )

@@ -5,7 +5,9 @@ Every front end that hosts a daemon runs it through :class:`Session`: the headle
 (:mod:`rx90tui.console.bridge`). The start and the stop are written here once.
 
 Start: the recorder first (so that it holds the daemon's start-up events), then the demo site
-(so that the daemon's site client finds it listening), then the daemon.
+(so that the daemon's site client finds it listening), then the daemon, then the local control
+socket attached consoles use (:mod:`rx90tui.control.server`; refused, and nothing runs, when
+another daemon serves that socket).
 
 Stop, whatever asked for it (a signal, the console's quit, a hang-up, a fatal error):
 
@@ -15,8 +17,9 @@ Stop, whatever asked for it (a signal, the console's quit, a hang-up, a fatal er
 2. :meth:`~rx90tui.daemon.Daemon.stop` stops the sources (teleoperation, the master-site
    client; move orders are refused by the hold), waits for the arm to be at rest (bounded by
    its braking time), lets go of the drive, and closes the listeners and tasks;
-3. the recorder closes, after the daemon, so the recording holds the whole stop down to the
-   arm at rest;
+3. the control socket closes (attached consoles watched the arm brake; their actions were
+   refused by the hold), then the recorder, after the daemon, so the recording holds the whole
+   stop down to the arm at rest;
 4. the demo site closes last, after the daemon's client has left it.
 """
 
@@ -28,6 +31,8 @@ from pathlib import Path
 
 from rx90tui.clock import Clock
 from rx90tui.config import Config
+from rx90tui.control.feed import Feed
+from rx90tui.control.server import ControlServer
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.daemon import Daemon
 from rx90tui.demo import demo_config, make_site_simulator
@@ -42,6 +47,8 @@ class Session:
 
     ``demo``: start the simulated master site too (and select it once started unless
     ``select_demo_site`` is False). ``record``: record the session to that file from the start.
+    ``feed``: the buffers a front end reads (the in-process console's); without one the
+    session makes its own when the control socket is enabled (``[control] enabled``).
     """
 
     def __init__(
@@ -53,6 +60,7 @@ class Session:
         quiet_gc: bool = True,
         clock: Clock | None = None,
         select_demo_site: bool = True,
+        feed: Feed | None = None,
     ) -> None:
         if demo:
             config = demo_config(config)
@@ -63,6 +71,14 @@ class Session:
         self.simulator: SiteSimulator | None = make_site_simulator(config) if demo else None
         self.recorder: Recorder | None = None
         self._initial_record = record
+        control = config.control
+        if feed is None and control is not None and control.enabled:
+            feed = Feed()
+        self.feed = feed
+        if feed is not None:
+            feed.bind(self.daemon, lambda: self.recorder, config.demo.site if demo else None)
+        enabled = control is not None and control.enabled and feed is not None
+        self.control: ControlServer | None = ControlServer(self, feed, control) if enabled else None
         self._stop_requested = asyncio.Event()
         self._stopped = asyncio.Event()
         self._stop_started = False
@@ -79,6 +95,10 @@ class Session:
             if self.simulator is not None:
                 await self.simulator.start()
             await self.daemon.start()
+            if self.feed is not None:
+                self.feed.start()
+            if self.control is not None:
+                await self.control.start()
         except BaseException as exc:
             self.request_stop(f"could not start: {exc}")
             await self.stop()
@@ -140,6 +160,10 @@ class Session:
         self._stop_started = True
         try:
             await self.daemon.stop(self.stop_reason or "stop requested")
+            if self.control is not None:
+                await self.control.close(self.stop_reason or "stop requested")
+            if self.feed is not None:
+                await self.feed.close()
             if self.recorder is not None:
                 try:
                     self.recorder.stop()

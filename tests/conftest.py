@@ -161,3 +161,17 @@ class SiteServer:
             self.server = None
 
     close = stop
+
+
+@pytest.fixture(autouse=True)
+def own_control_socket(monkeypatch: pytest.MonkeyPatch):
+    """Every test gets its own ``$XDG_RUNTIME_DIR``, so the daemons of tests running side by
+    side (and their subprocesses, which inherit it) never share a default control socket. A
+    short ``/tmp`` path: a UNIX socket's path is limited to 107 bytes."""
+    import shutil
+    import tempfile
+
+    directory = tempfile.mkdtemp(prefix="rx90-")
+    monkeypatch.setenv("XDG_RUNTIME_DIR", directory)
+    yield directory
+    shutil.rmtree(directory, ignore_errors=True)

@@ -19,37 +19,27 @@ import asyncio
 import concurrent.futures
 import contextlib
 import logging
-import math
 import sys
 import threading
-import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
 from typing import Any
 
-from rx90tui.arm.robot import JointState
 from rx90tui.config import Config
-from rx90tui.core.events import (
-    ConnectionChanged,
-    Event,
-    HoldChanged,
-    JointsSampled,
-    LineRejected,
-    MoveReported,
-    ParamChanged,
-    PlatformChanged,
-    SafetyActed,
-    StateChanged,
-    TeleopStatusChanged,
+from rx90tui.control.feed import (
+    JOINT_HISTORY_S,
+    LOG_LINES_KEPT,
+    SNAPSHOT_PERIOD_S,
+    BufferHandler,
+    Change,
+    Feed,
+    JointReading,
+    LogBuffer,
+    LogLine,
+    MoveReport,
+    RecordingStatus,
+    Snapshot,
 )
-from rx90tui.core.holds import Hold
-from rx90tui.core.platforms import (
-    Platform,
-    validate_address,
-    validate_platform_number,
-)
-from rx90tui.core.state import ClientInfo, TeleopStatus
+from rx90tui.core.platforms import validate_address, validate_platform_number
 from rx90tui.daemon import Daemon
 from rx90tui.demo import demo_config
 from rx90tui.protocols.ihm_param import FLAG_NAMES
@@ -60,157 +50,29 @@ from rx90tui.sim.site_sim import SiteSimulator
 
 log = logging.getLogger("rx90tui.console")
 
+__all__ = [  # what the panels import from here (the feed's types, re-exported)
+    "JOINT_HISTORY_S",
+    "LOG_LINES_KEPT",
+    "SNAPSHOT_PERIOD_S",
+    "BridgeError",
+    "Change",
+    "DaemonBridge",
+    "JointReading",
+    "LogLine",
+    "MoveReport",
+    "RecordingStatus",
+    "Snapshot",
+    "validate_platform",
+]
+
 #: The GIL switch interval while the console runs (s). CPython's default is 5 ms, longer than
 #: a control period: a thread woken from its sleep could wait that long for the GIL while the
 #: UI thread renders. 0.5 ms bounds that wait well inside the 4 ms period.
 SWITCH_INTERVAL_S = 0.0005
 
-#: How often the daemon thread refreshes the snapshot without a state event (s): the platform
-#: table's connected flags and the recording's size change without one.
-SNAPSHOT_PERIOD_S = 0.1
-
-#: Seconds of joint history kept for the Telemetry plot.
-JOINT_HISTORY_S = 20.0
-
-LOG_LINES_KEPT = 2000
-
-#: The events after which the snapshot is taken again.
-CHANGE_KINDS = frozenset(
-    {
-        ParamChanged,
-        StateChanged,
-        PlatformChanged,
-        HoldChanged,
-        TeleopStatusChanged,
-        LineRejected,
-        ConnectionChanged,
-        MoveReported,
-        SafetyActed,
-    }
-)
-
 
 class BridgeError(RuntimeError):
     """The daemon could not start, or did not answer in time."""
-
-
-@dataclass(frozen=True)
-class Change:
-    """Who last changed a parameter, and when (wall-clock seconds)."""
-
-    source: str
-    wall: float
-
-
-@dataclass(frozen=True)
-class MoveReport:
-    """The last move event: its outcome (executed/slowed/rejected/preempted/finished), why,
-    and the whole event (``detail``: the order, the plan)."""
-
-    outcome: str
-    source: str
-    wall: float
-    reason: str
-    detail: MoveReported
-
-
-@dataclass(frozen=True)
-class RecordingStatus:
-    """What the Recording panel shows (a copy of ``Recorder.status()``)."""
-
-    active: bool
-    path: str
-    bytes_written: int
-    events_written: int
-    events_dropped: int
-    error: str | None
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """An immutable copy of what the console shows, taken on the daemon thread.
-
-    ``version`` grows with every state event, so the UI redraws only when it changed.
-    """
-
-    version: int
-    taken_wall: float
-    fields: dict[str, int | float]
-    platforms: tuple[Platform, ...]
-    holds: tuple[Hold, ...]
-    teleop: TeleopStatus
-    clients: tuple[ClientInfo, ...]
-    rejected: dict[str, int]
-    last_change: dict[str, Change]
-    move: MoveReport | None
-    move_refusal: str | None
-    ihm_port: int | None
-    dreams_port: int | None
-    site_lines: int
-    telemetry_lines: int
-    recording: RecordingStatus | None
-    demo_site: str | None = None
-    arm_mode: str = "hold"  # the motion controller's mode: hold, move, stream, stopping
-    running: bool = True
-
-
-@dataclass(frozen=True)
-class JointReading:
-    """One telemetry-rate joint reading: monotonic time (s), joints (rad, user convention)."""
-
-    t: float
-    measured_rad: tuple[float, ...]
-    commanded_rad: tuple[float, ...]
-
-
-@dataclass(frozen=True)
-class LogLine:
-    """One line of the daemon's log, numbered so the UI can fetch only what is new."""
-
-    seq: int
-    wall: float
-    level: int
-    logger: str
-    message: str
-
-    @property
-    def level_name(self) -> str:
-        return logging.getLevelName(self.level)
-
-
-@dataclass
-class _LogBuffer:
-    """A thread-safe ring of :class:`LogLine` values."""
-
-    lines: deque[LogLine] = field(default_factory=lambda: deque(maxlen=LOG_LINES_KEPT))
-    seq: int = 0
-    lock: threading.Lock = field(default_factory=threading.Lock)
-
-    def add(self, wall: float, level: int, logger: str, message: str) -> None:
-        with self.lock:
-            self.seq += 1
-            self.lines.append(LogLine(self.seq, wall, level, logger, message))
-
-    def since(self, seq: int) -> list[LogLine]:
-        with self.lock:
-            if not self.lines or self.lines[-1].seq <= seq:
-                return []
-            return [line for line in self.lines if line.seq > seq]
-
-
-class _BufferHandler(logging.Handler):
-    """Sends the ``rx90tui`` loggers' records to the console's log ring, not to the terminal."""
-
-    def __init__(self, buffer: _LogBuffer) -> None:
-        super().__init__(logging.INFO)
-        self.buffer = buffer
-
-    def emit(self, record: logging.LogRecord) -> None:
-        try:
-            message = record.getMessage()
-        except Exception:  # a bad format string must not break the daemon's thread
-            message = str(record.msg)
-        self.buffer.add(record.created, record.levelno, record.name, message)
 
 
 def validate_platform(number: int, host: str, port: int) -> None:
@@ -226,6 +88,10 @@ class DaemonBridge:
     ``demo``: also start the simulated master site and select it once started, so the arm
     moves within seconds. ``record``: start a recorder on that file at launch.
     """
+
+    #: This console hosts the daemon: quitting it, or losing its terminal, stops the cell.
+    hosts_daemon = True
+    read_only = False
 
     def __init__(
         self,
@@ -248,28 +114,19 @@ class DaemonBridge:
         self._ready = threading.Event()
         self._start_error: BaseException | None = None
         self._previous_switch_interval: float | None = None
-        self._log = _LogBuffer()
-        self._log_handler = _BufferHandler(self._log)
-        self._joints: deque[JointReading] = deque()
-        self._joints_lock = threading.Lock()
-        self._latest_joints: JointReading | None = None
-        self._version = 0
-        self._snapshot_pending = False
-        self._next_snapshot_t = -math.inf  # the daemon clock's time of the next periodic snapshot
-        self._last_snapshot_t = -math.inf
-        self._last_change: dict[str, Change] = {}
-        self._last_move: MoveReport | None = None
-        self._snapshot: Snapshot | None = None
-        self._unsubscribe: list[Callable[[], None]] = []
+        self._log = LogBuffer()
+        self._log_handler = BufferHandler(self._log)
+        #: The buffers the UI reads, written on the daemon thread (also what the control
+        #: socket serves to attached consoles).
+        self.feed = Feed(self._log)
         self.stop_reason: str | None = None
-        self._closed = False
 
     # -- life cycle ----------------------------------------------------------------------
     def start(self, timeout_s: float = 30.0) -> None:
         """Start the daemon thread and wait until the daemon listens; raises BridgeError."""
         if self._thread is not None:
             raise BridgeError("the bridge is already started")
-        self._attach_logging()
+        self._log_handler.attach()
         if self.switch_interval_s is not None:
             self._previous_switch_interval = sys.getswitchinterval()
             sys.setswitchinterval(self.switch_interval_s)
@@ -310,14 +167,8 @@ class DaemonBridge:
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive() and self._start_error is None
 
-    def _attach_logging(self) -> None:
-        logger = logging.getLogger("rx90tui")
-        if logger.getEffectiveLevel() > logging.INFO:
-            logger.setLevel(logging.INFO)
-        logger.addHandler(self._log_handler)
-
     def _restore(self) -> None:
-        logging.getLogger("rx90tui").removeHandler(self._log_handler)
+        self._log_handler.detach()
         if self._previous_switch_interval is not None:
             sys.setswitchinterval(self._previous_switch_interval)
             self._previous_switch_interval = None
@@ -340,32 +191,14 @@ class DaemonBridge:
             record=self.record_path,
             quiet_gc=True,
             select_demo_site=self.select_demo_site,
+            feed=self.feed,
         )
-        self._subscribe(session.daemon)
-        try:
-            await session.start()
-        except BaseException:
-            self._unsubscribe_all()
-            raise
-        self._take_snapshot()
-        ticker = asyncio.ensure_future(self._snapshot_ticker())
+        await session.start()  # on a failure it has stopped (and closed the feed) already
         self._ready.set()
         try:
             await session.wait()
         finally:
-            ticker.cancel()
-            await asyncio.gather(ticker, return_exceptions=True)
             await session.stop()
-            self._unsubscribe_all()
-            self._closed = True  # a snapshot still scheduled must not overwrite the last one
-            snap = self._snapshot
-            if snap is not None:
-                self._snapshot = replace(snap, running=False, recording=self._recording_status())
-
-    def _unsubscribe_all(self) -> None:
-        for unsubscribe in self._unsubscribe:
-            unsubscribe()
-        self._unsubscribe.clear()
 
     @property
     def daemon(self) -> Daemon | None:
@@ -379,127 +212,20 @@ class DaemonBridge:
     def recorder(self) -> Recorder | None:
         return None if self.session is None else self.session.recorder
 
-    # -- daemon-thread side: subscribers and snapshots --------------------------------------
-    def _subscribe(self, daemon: Daemon) -> None:
-        bus = daemon.bus
-        self._unsubscribe.append(bus.subscribe(self._on_change, CHANGE_KINDS))
-        self._unsubscribe.append(bus.subscribe(self._on_joints, {JointsSampled}))
-        self._unsubscribe.append(daemon.motion.subscribe(self._after_cycle))
-
-    def _on_change(self, event: Event) -> None:
-        self._version += 1
-        match event.payload:
-            case ParamChanged(name=name):
-                self._last_change[name] = Change(event.source, event.wall)
-            case MoveReported() as move:
-                self._last_move = MoveReport(
-                    outcome=move.outcome,
-                    source=event.source,
-                    wall=event.wall,
-                    reason=move.reason or "",
-                    detail=move,
-                )
-        if not self._snapshot_pending and self._loop is not None:
-            # Coalesce: one snapshot after the current burst of events (a ``10`` line changes
-            # up to eleven parameters), taken once they are all applied.
-            self._snapshot_pending = True
-            self._loop.call_soon(self._take_snapshot)
-
-    def _on_joints(self, event: Event) -> None:
-        joints = event.payload
-        assert isinstance(joints, JointsSampled)  # subscribed to these only
-        reading = JointReading(joints.tick_t_s, joints.measured_rad, joints.commanded_rad)
-        with self._joints_lock:
-            self._joints.append(reading)
-            while self._joints and reading.t - self._joints[0].t > JOINT_HISTORY_S:
-                self._joints.popleft()
-            self._latest_joints = reading
-
-    async def _snapshot_ticker(self) -> None:
-        """The periodic snapshot, taken just after a control cycle (see :meth:`_after_cycle`).
-
-        This timer only stands in when the control loop is not cycling (it always is while
-        the daemon runs: it commands the hold too).
-        """
-        while True:
-            await asyncio.sleep(SNAPSHOT_PERIOD_S)
-            if self.daemon is not None and self._clock_now() - self._last_snapshot_t > (
-                2 * SNAPSHOT_PERIOD_S
-            ):
-                self._take_snapshot()
-
-    def _after_cycle(self, commanded: JointState, measured: JointState) -> None:
-        """Called by the motion controller after each cycle: the setpoint has been sent.
-
-        The periodic snapshot is scheduled from here so that it runs right after a cycle,
-        with most of a period to spare, instead of on a timer of its own that could fall just
-        before a control deadline and delay that wake-up. One comparison a cycle otherwise.
-        """
-        if commanded.t >= self._next_snapshot_t and not self._snapshot_pending:
-            self._next_snapshot_t = commanded.t + SNAPSHOT_PERIOD_S
-            self._snapshot_pending = True
-            self._loop.call_soon(self._take_snapshot)  # type: ignore[union-attr]
-
-    def _recording_status(self) -> RecordingStatus | None:
-        recorder = self.recorder
-        if recorder is None:
-            return None
-        s = recorder.status()
-        return RecordingStatus(
-            active=s.active,
-            path=s.path,
-            bytes_written=s.bytes_written,
-            events_written=s.events_written,
-            events_dropped=s.events_dropped,
-            error=s.error or None,
-        )
-
-    def _clock_now(self) -> float:
-        return float(self.daemon.clock.now())
-
     def _take_snapshot(self) -> None:
-        self._snapshot_pending = False
-        d = self.daemon
-        if d is None or self._closed:
-            return
-        self._last_snapshot_t = self._clock_now()
-        st = d.state
-        self._snapshot = Snapshot(
-            version=self._version,
-            taken_wall=time.time(),
-            fields=dict(st.fields),
-            platforms=tuple(st.platforms.named()),
-            holds=tuple(st.holds.active),
-            teleop=st.teleop,
-            clients=tuple(st.clients.values()),
-            rejected=dict(st.rejected),
-            last_change=dict(self._last_change),
-            move=self._last_move,
-            move_refusal=d.move_refusal(),
-            ihm_port=d.ihm_listener.port,
-            dreams_port=d.dreams_listener.port,
-            site_lines=d.site_client.lines if d.site_client is not None else 0,
-            telemetry_lines=d.telemetry_lines,
-            recording=self._recording_status(),
-            demo_site=self.config.demo.site if self.demo else None,
-            arm_mode=d.motion.mode.value,
-        )
+        self.feed.take_snapshot()
 
     # -- UI-thread side: reading ---------------------------------------------------------
     def snapshot(self) -> Snapshot | None:
         """The latest snapshot (None before the daemon started)."""
-        return self._snapshot
+        return self.feed.snapshot()
 
     def latest_joints(self) -> JointReading | None:
-        return self._latest_joints
+        return self.feed.latest_joints()
 
     def joint_history(self, seconds: float) -> list[JointReading]:
         """Joint readings of the last ``seconds`` (oldest first)."""
-        with self._joints_lock:
-            if not self._joints:
-                return []
-            t_end = self._joints[-1].t
-            return [r for r in self._joints if t_end - r.t <= seconds]
+        return self.feed.joint_history(seconds)
 
     def log_since(self, seq: int) -> list[LogLine]:
         """Log lines numbered after ``seq`` (oldest first)."""
