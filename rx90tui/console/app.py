@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
 import functools
 import logging
 import os
@@ -37,6 +38,7 @@ from rx90tui.console.actions import ACTIONS, GLOBAL, TABS, Action, bindings_for,
 from rx90tui.console.bridge import BridgeError, DaemonBridge, Snapshot
 from rx90tui.console.format import human_bytes
 from rx90tui.console.keybar import KeyBar
+from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import ActionDone, Panel, report_outcome
 from rx90tui.console.panels.log import LogPanel
 from rx90tui.console.panels.move import MovePanel
@@ -124,7 +126,8 @@ def status_line(snap: Snapshot | None) -> Text:
 
 
 class ConfirmQuit(ModalScreen[bool]):
-    """Quitting stops the daemon: ask first (an accidental ``q`` must not stop the cell)."""
+    """Quitting a hosting console stops the daemon: ask first (an accidental ``q`` must not
+    stop the cell). An attached console's quit only detaches it: the dialog says so."""
 
     DEFAULT_CSS = """
     ConfirmQuit { align: center middle; }
@@ -135,12 +138,24 @@ class ConfirmQuit(ModalScreen[bool]):
         Binding("n,escape", "answer(False)", "No"),
     ]
 
+    def __init__(self, hosts_daemon: bool = True) -> None:
+        super().__init__()
+        self.hosts_daemon = hosts_daemon
+
     def compose(self) -> ComposeResult:
-        with Vertical():
-            yield Static(
-                "Quit the console?\n\nThe daemon stops with it: the arm holds, IHM and DREAMS "
-                "clients are disconnected, the recording is closed.\n\n[b]y[/b] quit   [b]n[/b] stay"
+        if self.hosts_daemon:
+            what = (
+                "The daemon stops with it: the arm holds, IHM and DREAMS clients are "
+                "disconnected, the recording is closed."
             )
+        else:
+            what = (
+                "This console is attached: the daemon keeps running (the arm, IHM, DREAMS, "
+                "the recording and the other consoles carry on). Attach again with "
+                "[b]rx90tui attach[/b]."
+            )
+        with Vertical():
+            yield Static(f"Quit the console?\n\n{what}\n\n[b]y[/b] quit   [b]n[/b] stay")
         yield KeyBar()
 
     def action_answer(self, yes: bool) -> None:
@@ -156,9 +171,11 @@ class ConsoleApp(App[int]):
 
     BINDINGS = bindings_for(GLOBAL)
 
-    def __init__(self, bridge: DaemonBridge, *, handle_signals: bool = True) -> None:
+    def __init__(self, bridge: ConsoleBridge, *, handle_signals: bool = True) -> None:
         super().__init__()
         self.bridge = bridge
+        if not bridge.hosts_daemon:
+            self.sub_title = "attached, read-only" if bridge.read_only else "attached"
         self.config: Config = bridge.config
         # The UI thread's own kinematic model: Pinocchio's work area is per thread.
         self.model = ArmModel(bridge.config.arm)
@@ -274,11 +291,15 @@ class ConsoleApp(App[int]):
 
     def action_stop(self) -> None:
         """The stop: a latched hold until explicitly cleared (SPEC §2.3)."""
-        self.track(self.bridge.operator_stop(), "stop")
-        self.notify(
-            f"STOP: latched hold; the arm holds. {hints('clear-holds')} clears it.",
-            severity="warning",
-        )
+
+        def latched(_result: object) -> None:  # only once the daemon took it (a read-only
+            # console's STOP is refused, and says so instead)
+            self.notify(
+                f"STOP: latched hold; the arm holds. {hints('clear-holds')} clears it.",
+                severity="warning",
+            )
+
+        self.track(self.bridge.operator_stop(), "stop", on_result=latched)
 
     def action_clear_holds(self) -> None:
         def cleared(names: list[str]) -> None:
@@ -299,11 +320,13 @@ class ConsoleApp(App[int]):
 
         if isinstance(self.screen, ConfirmQuit):
             return
-        self.push_screen(ConfirmQuit(), answered)
+        self.push_screen(ConfirmQuit(self.bridge.hosts_daemon), answered)
 
     # -- losing the terminal ----------------------------------------------------------------
     def terminal_lost(self, why: str) -> None:
-        """SIGHUP (the SSH session dropped): a latched hold at once, then a clean close.
+        """SIGHUP (the SSH session dropped): a latched hold at once, then a clean close —
+        when this console hosts the daemon; an attached console only detaches (its bridge's
+        ``terminal_lost`` records it and holds nothing).
 
         The session (recording, sockets, daemon) is closed here, before the app exits: with
         the terminal gone, Textual's own shutdown can block writing to it (seen under tmux),
@@ -346,7 +369,7 @@ class ConsoleApp(App[int]):
         self.call_after_refresh(self.run_action, action.action, panel)
 
 
-def create_app(bridge: DaemonBridge, *, handle_signals: bool = True) -> ConsoleApp:
+def create_app(bridge: ConsoleBridge, *, handle_signals: bool = True) -> ConsoleApp:
     """The console over a started bridge (shared by the CLI, the tests and the screenshots)."""
     return ConsoleApp(bridge, handle_signals=handle_signals)
 
@@ -380,6 +403,40 @@ def run_console(config: Config, *, demo: bool, record: str | None, verbose: bool
             status = 1
         bridge.stop(reason)
         _print_log_tail(bridge, verbose)
+    return status
+
+
+def run_attached(config: Config, socket_path: str, *, read_only: bool, verbose: bool) -> int:
+    """``rx90tui attach``: the console over a running daemon's control socket, until quit or
+    hang-up; the daemon keeps running either way. Returns 0 after a quit, 1 if it could not
+    attach, or the terminal or the daemon went away."""
+    from rx90tui.console.remote import RemoteBridge  # only this command needs it
+
+    bridge = RemoteBridge(config, socket_path, read_only=read_only)
+    if verbose:
+        logging.getLogger("rx90tui").setLevel(logging.DEBUG)
+    try:
+        bridge.start()
+    except BridgeError as exc:
+        print(f"rx90tui attach: {exc}", file=sys.stderr)
+        return 1
+    app = create_app(bridge)
+    app.exit_watchdog_s = HANGUP_EXIT_S
+    status = 1
+    try:
+        status = app.run() or 0
+        if app._watchdog is not None:
+            app._watchdog.cancel()
+    finally:
+        bridge.stop(app.exit_reason or "the console ended")
+    if app.exit_reason is None:
+        status = 1
+    with contextlib.suppress(OSError):  # the terminal is gone (hang-up)
+        print(
+            f"rx90tui attach: detached ({app.exit_reason or 'the console ended'}); "
+            "the daemon keeps running",
+            file=sys.stderr,
+        )
     return status
 
 

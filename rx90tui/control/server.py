@@ -346,7 +346,7 @@ class ControlServer:
             log.exception("console %s: %s failed", console.name, op)
             return {"t": "done", "id": rid, "ok": False, "error": f"{op} failed: {exc}"}
         if op != "note":
-            log.info("console %s: %s %s: done", console.name, op, _show_args(args))
+            log.info("console %s: %s: done", console.name, _show_action(op, args))
         return {"t": "done", "id": rid, "ok": True, "result": result}
 
     def _action(self, console: _Console, op: str, args: dict[str, Any]) -> Any:
@@ -464,5 +464,7 @@ def _int(args: dict[str, Any], key: str) -> int:
     return value
 
 
-def _show_args(args: dict[str, Any]) -> str:
-    return " ".join(f"{k}={v}" for k, v in args.items())[:200]
+def _show_action(op: str, args: dict[str, Any]) -> str:
+    """``op`` and its arguments for a log line, bounded."""
+    shown = " ".join(f"{k}={v}" for k, v in args.items())
+    return f"{op} {shown}"[:200] if shown else op

@@ -22,7 +22,8 @@ from textual.widget import Widget
 from textual.widgets import Static
 
 from rx90tui.arm.model import ArmModel
-from rx90tui.console.bridge import DaemonBridge, Snapshot
+from rx90tui.console.bridge import Snapshot
+from rx90tui.console.link import ConsoleBridge
 
 
 class ActionDone(Message):
@@ -36,7 +37,7 @@ class ActionDone(Message):
 
 def report_outcome(
     node: Widget | App[Any],
-    bridge: DaemonBridge,
+    bridge: ConsoleBridge,
     future: concurrent.futures.Future[Any],
     what: str,
     *,
@@ -77,7 +78,7 @@ class Panel(VerticalScroll):
     Panel .heading { text-style: bold; height: 1; margin-top: 1; }
     """
 
-    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+    def __init__(self, bridge: ConsoleBridge, model: ArmModel, **kwargs: Any) -> None:
         """``bridge``: the daemon this panel shows and acts on; ``model``: the UI thread's own
         kinematic model (Pinocchio's work area is per thread, so never the daemon's)."""
         super().__init__(**kwargs)

@@ -12,8 +12,9 @@ from textual.widgets import Input, Log, Static
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.console.actions import bindings_for
-from rx90tui.console.bridge import LOG_LINES_KEPT, DaemonBridge, LogLine, Snapshot
+from rx90tui.console.bridge import LOG_LINES_KEPT, LogLine, Snapshot
 from rx90tui.console.format import clock_time
+from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
 
 LEVELS = (
@@ -51,7 +52,7 @@ class LogPanel(Panel):
 
     BINDINGS = bindings_for("log")
 
-    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+    def __init__(self, bridge: ConsoleBridge, model: ArmModel, **kwargs: Any) -> None:
         super().__init__(bridge, model, **kwargs)
         self._lines: list[LogLine] = []
         self._seq = 0

@@ -18,8 +18,9 @@ from textual.widgets import Button, Input, Static
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.console.actions import app_action, bindings_for, hint
-from rx90tui.console.bridge import DaemonBridge, MoveReport, Snapshot
+from rx90tui.console.bridge import MoveReport, Snapshot
 from rx90tui.console.format import clock_time, parse_number
+from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
 from rx90tui.protocols.errors import BadLine
 from rx90tui.protocols.p3_ihm import MOVE_CARTESIAN, MOVE_JOINTS, MoveOrder
@@ -83,7 +84,7 @@ class MovePanel(Panel):
 
     BINDINGS = bindings_for("move")
 
-    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+    def __init__(self, bridge: ConsoleBridge, model: ArmModel, **kwargs: Any) -> None:
         super().__init__(bridge, model, **kwargs)
         self._last_form = "joints"
 

@@ -18,8 +18,9 @@ from textual.widgets import Checkbox, Input, Select, Static
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.console.actions import REAL_PARAM_KEYS, TOGGLE_KEYS, bindings_for
-from rx90tui.console.bridge import DaemonBridge, Snapshot
+from rx90tui.console.bridge import Snapshot
 from rx90tui.console.format import clock_time, parse_number
+from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
 from rx90tui.protocols.ihm_param import FIELD_BY_NAME, SITE_NAMES, ParamValueError
 
@@ -50,7 +51,7 @@ class ParametersPanel(Panel):
 
     BINDINGS = bindings_for("parameters")
 
-    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+    def __init__(self, bridge: ConsoleBridge, model: ArmModel, **kwargs: Any) -> None:
         super().__init__(bridge, model, **kwargs)
         self._pending: dict[str, concurrent.futures.Future[Any]] = {}
 

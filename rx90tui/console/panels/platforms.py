@@ -17,7 +17,8 @@ from textual.widgets import Button, Input, Select, Static
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.console.actions import bindings_for
-from rx90tui.console.bridge import DaemonBridge, Snapshot, validate_platform
+from rx90tui.console.bridge import Snapshot, validate_platform
+from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
 from rx90tui.core.platforms import IHM, PLATFORM_NAMES, SITE_STATE
 
@@ -36,7 +37,7 @@ class PlatformsPanel(Panel):
 
     BINDINGS = bindings_for("platforms")
 
-    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+    def __init__(self, bridge: ConsoleBridge, model: ArmModel, **kwargs: Any) -> None:
         super().__init__(bridge, model, **kwargs)
         self._snap: Snapshot | None = None
 

@@ -24,8 +24,9 @@ from textual.strip import Strip
 from textual.widget import Widget
 
 from rx90tui.arm.model import ArmModel
-from rx90tui.console.bridge import DaemonBridge, JointReading, Snapshot
+from rx90tui.console.bridge import JointReading, Snapshot
 from rx90tui.console.format import range_bar, strip_chart
+from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
 
 #: Seconds of history in the strip charts.
@@ -82,7 +83,7 @@ class JointTable(Widget):
 class TelemetryPanel(Panel):
     """Read-only; redrawn only while shown."""
 
-    def __init__(self, bridge: DaemonBridge, model: ArmModel, **kwargs: Any) -> None:
+    def __init__(self, bridge: ConsoleBridge, model: ArmModel, **kwargs: Any) -> None:
         super().__init__(bridge, model, **kwargs)
         self._charts: list[str] = []
         self._ticks = 0

@@ -1,0 +1,344 @@
+"""``rx90tui attach``: the console's link to a running daemon over its control socket.
+
+:class:`RemoteBridge` is the same interface as the in-process
+:class:`~rx90tui.console.bridge.DaemonBridge` (:class:`~rx90tui.console.link.ConsoleBridge`),
+so every panel and key works unchanged. A thread of its own runs the socket's asyncio loop;
+what the daemon streams (:mod:`rx90tui.protocols.control`) lands in the same kind of buffers
+the UI reads on its timer, and each action is a request whose ``done`` answer settles the
+future the panel reports.
+
+What differs from hosting: quitting or losing the terminal only closes this connection — the
+daemon keeps running and the arm is not held (the hosting console's hang-up rule does not
+apply to an observer); ``read_only`` refuses every action here, before anything is sent, and
+the daemon refuses them again for this connection.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import getpass
+import logging
+import os
+import socket
+import threading
+import time
+from collections import deque
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from rx90tui.config import Config
+from rx90tui.console.bridge import BridgeError
+from rx90tui.control.feed import (
+    JOINT_HISTORY_S,
+    STREAM_TYPES,
+    JointReading,
+    LogBuffer,
+    LogLine,
+    Snapshot,
+)
+from rx90tui.protocols.control import MAX_STREAM_BYTES, decode, encode
+from rx90tui.protocols.errors import BadLine
+from rx90tui.protocols.ihm_param import FLAG_NAMES
+from rx90tui.protocols.p3_ihm import MoveOrder
+
+log = logging.getLogger("rx90tui.console")
+
+#: How long a connection waits for the daemon's ``welcome`` (s).
+WELCOME_TIMEOUT_S = 5.0
+
+
+class RemoteError(ValueError):
+    """The daemon refused an action (its reason), or the connection is gone."""
+
+
+class RemoteBridge:
+    """A console's link to a daemon over a UNIX socket (see the module docstring).
+
+    ``config``: the local configuration (the arm's model and limits the panels draw with);
+    ``name``: how the daemon's log names this console (default ``user@host``).
+    """
+
+    hosts_daemon = False
+
+    def __init__(
+        self,
+        config: Config,
+        socket_path: str | Path,
+        *,
+        read_only: bool = False,
+        name: str | None = None,
+    ) -> None:
+        self.config = config
+        self.socket_path = Path(socket_path)
+        self.read_only = read_only
+        self.name = name or f"{getpass.getuser()}@{socket.gethostname()}"
+        #: The name the daemon gave this console (with its pid), once welcomed.
+        self.attached_as: str | None = None
+        self.stop_reason: str | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._writer: asyncio.StreamWriter | None = None
+        self._ready = threading.Event()
+        self._start_error: str | None = None
+        self._connected = False
+        self._closing: asyncio.Event | None = None  # made on the connection's loop
+        self._snapshot: Snapshot | None = None
+        self._log = LogBuffer()
+        self._joints: deque[JointReading] = deque()
+        self._joints_lock = threading.Lock()
+        self._pending: dict[int, concurrent.futures.Future[Any]] = {}
+        self._pending_lock = threading.Lock()
+        self._next_id = 0
+
+    # -- life cycle ----------------------------------------------------------------------
+    def start(self, timeout_s: float = 30.0) -> None:
+        """Connect and wait for the daemon's welcome; raises BridgeError saying why not."""
+        if self._thread is not None:
+            raise BridgeError("the console is already attached")
+        self._thread = threading.Thread(
+            target=self._thread_main, name="rx90tui-attach", daemon=True
+        )
+        self._thread.start()
+        if not self._ready.wait(min(timeout_s, WELCOME_TIMEOUT_S + 1.0)):
+            self._start_error = f"the daemon at {self.socket_path} did not answer"
+        if self._start_error is not None:
+            self.stop("could not attach")
+            raise BridgeError(self._start_error)
+
+    def stop(self, reason: str = "operator quit", timeout_s: float = 15.0) -> None:
+        """Detach: close the connection (the daemon keeps running) and end the thread."""
+        if self._thread is None:
+            return
+        if self.stop_reason is None:
+            self.stop_reason = reason
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # the loop has just closed
+                loop.call_soon_threadsafe(self._close_now)
+        self._thread.join(timeout_s)
+        self._thread = None
+
+    @property
+    def running(self) -> bool:
+        return self._connected
+
+    def _thread_main(self) -> None:
+        try:
+            asyncio.run(self._main())
+        except BaseException as exc:  # reported to start() or to the log: end the thread cleanly
+            if not self._ready.is_set():
+                self._start_error = f"cannot attach to {self.socket_path}: {exc}"
+                self._ready.set()
+            else:
+                log.exception("the connection to the daemon failed")
+        finally:
+            self._lost("the connection to the daemon is closed")
+
+    async def _main(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._closing = asyncio.Event()
+        try:
+            reader, writer = await asyncio.open_unix_connection(
+                str(self.socket_path), limit=MAX_STREAM_BYTES
+            )
+        except FileNotFoundError:
+            self._fail(f"no daemon at {self.socket_path} (is it running? see --socket)")
+            return
+        except ConnectionRefusedError:
+            self._fail(f"no daemon listens at {self.socket_path} (a stale socket?)")
+            return
+        except PermissionError:
+            self._fail(f"{self.socket_path}: permission denied (the daemon's user or group only)")
+            return
+        self._writer = writer
+        writer.write(encode({"t": "hello", "name": self.name, "read_only": self.read_only}))
+        reading = asyncio.ensure_future(self._read(reader))
+        closing = asyncio.ensure_future(self._closing.wait())
+        try:
+            await asyncio.wait({reading, closing}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            reading.cancel()
+            closing.cancel()
+            await asyncio.gather(reading, closing, return_exceptions=True)
+            writer.close()
+            with contextlib.suppress(Exception):
+                await writer.wait_closed()
+        if not self._ready.is_set():
+            self._fail(f"the daemon at {self.socket_path} closed the connection")
+
+    def _fail(self, why: str) -> None:
+        self._start_error = why
+        self._ready.set()
+
+    def _close_now(self) -> None:
+        if self._closing is not None:
+            self._closing.set()
+
+    async def _read(self, reader: asyncio.StreamReader) -> None:
+        welcome = asyncio.get_running_loop().time() + WELCOME_TIMEOUT_S
+        while True:
+            timeout = None if self._ready.is_set() else welcome - asyncio.get_running_loop().time()
+            try:
+                line = await asyncio.wait_for(reader.readline(), timeout)
+            except ValueError:  # longer than MAX_STREAM_BYTES: not our daemon's stream
+                log.warning("attach: an overlong line from the daemon, skipped")
+                continue
+            if not line:
+                return
+            try:
+                message = decode(line, STREAM_TYPES)
+            except BadLine as exc:
+                log.warning("attach: a bad line from the daemon: %s", exc.reason)
+                continue
+            self._handle(message)
+
+    def _handle(self, message: dict[str, Any]) -> None:
+        match message["t"]:
+            case "welcome":
+                self.attached_as = str(message.get("name"))
+                self._connected = True
+                self._ready.set()
+            case "refused":
+                self._fail(f"the daemon refused this console: {message.get('error')}")
+            case "snapshot":
+                snap = message.get("snapshot")
+                if isinstance(snap, Snapshot):
+                    self._snapshot = snap
+            case "joints":
+                self._add_joints(message.get("readings", ()))
+            case "log":
+                for line in message.get("lines", ()):
+                    if isinstance(line, LogLine):
+                        self._log.add(line.wall, line.level, line.logger, line.message)
+            case "done":
+                self._settle(message)
+            case "error":
+                log.warning("attach: the daemon refused a line: %s", message.get("error"))
+            case "closing":
+                self._lost(f"the daemon stopped ({message.get('reason')})")
+
+    def _add_joints(self, rows: Any) -> None:
+        with self._joints_lock:
+            for row in rows:
+                try:
+                    t, measured, commanded = row
+                    reading = JointReading(float(t), tuple(measured), tuple(commanded))
+                except (TypeError, ValueError):
+                    continue
+                self._joints.append(reading)
+            while self._joints and self._joints[-1].t - self._joints[0].t > JOINT_HISTORY_S:
+                self._joints.popleft()
+
+    def _settle(self, message: dict[str, Any]) -> None:
+        with self._pending_lock:
+            future = self._pending.pop(message.get("id"), None)  # type: ignore[arg-type]
+        if future is None or future.done():
+            return
+        if message.get("ok") is True:
+            future.set_result(message.get("result"))
+        else:
+            future.set_exception(RemoteError(str(message.get("error"))))
+
+    def _lost(self, why: str) -> None:
+        """The connection ended: the console says so; pending actions fail with why."""
+        if self._connected and self.stop_reason is None:  # not our own detach
+            log.warning("attach: %s", why)
+            self._log.add(time.time(), logging.WARNING, "rx90tui.console", why)
+        self._connected = False
+        snap = self._snapshot
+        if snap is not None and snap.running:
+            self._snapshot = replace(snap, running=False)
+        with self._pending_lock:
+            pending, self._pending = self._pending, {}
+        for future in pending.values():
+            if not future.done():
+                future.set_exception(RemoteError(why))
+
+    # -- reading -------------------------------------------------------------------------
+    def snapshot(self) -> Snapshot | None:
+        return self._snapshot
+
+    def latest_joints(self) -> JointReading | None:
+        with self._joints_lock:
+            return self._joints[-1] if self._joints else None
+
+    def joint_history(self, seconds: float) -> list[JointReading]:
+        with self._joints_lock:
+            if not self._joints:
+                return []
+            t_end = self._joints[-1].t
+            return [r for r in self._joints if t_end - r.t <= seconds]
+
+    def log_since(self, seq: int) -> list[LogLine]:
+        return self._log.since(seq)
+
+    def note(self, message: str, level: int = logging.INFO) -> None:
+        """A console line: in this console's log at once, and in the daemon's (with this
+        console's name), so refusals are on record where the cell is."""
+        self._log.add(time.time(), level, "rx90tui.console", message)
+        self._request("note", {"message": message, "level": level}, check_read_only=False)
+
+    # -- actions -------------------------------------------------------------------------
+    def _request(
+        self, op: str, args: dict[str, Any], *, check_read_only: bool = True
+    ) -> concurrent.futures.Future[Any]:
+        future: concurrent.futures.Future[Any] = concurrent.futures.Future()
+        if check_read_only and self.read_only:
+            future.set_exception(RemoteError(f"read-only console: {op.replace('_', ' ')} refused"))
+            return future
+        loop, writer = self._loop, self._writer
+        if not self._connected or loop is None or writer is None:
+            future.set_exception(RemoteError("not attached to the daemon"))
+            return future
+        with self._pending_lock:
+            self._next_id += 1
+            rid = self._next_id
+            self._pending[rid] = future
+        line = encode({"t": "do", "id": rid, "op": op, "args": args})
+        try:
+            loop.call_soon_threadsafe(writer.write, line)
+        except RuntimeError:  # the loop closed under us
+            with self._pending_lock:
+                self._pending.pop(rid, None)
+            future.set_exception(RemoteError("not attached to the daemon"))
+        return future
+
+    def set_param(self, name: str, value: int | float) -> concurrent.futures.Future[Any]:
+        return self._request("set_param", {"name": name, "value": value})
+
+    def toggle(self, name: str) -> concurrent.futures.Future[Any]:
+        if name not in FLAG_NAMES:
+            raise ValueError(f"{name} is not a 0/1 parameter")
+        return self._request("toggle", {"name": name})
+
+    def operator_stop(self) -> concurrent.futures.Future[Any]:
+        return self._request("operator_stop", {})
+
+    def clear_holds(self) -> concurrent.futures.Future[Any]:
+        return self._request("clear_holds", {})
+
+    def set_platform(self, number: int, host: str, port: int) -> concurrent.futures.Future[Any]:
+        return self._request("set_platform", {"number": number, "host": host, "port": port})
+
+    def move(self, order: MoveOrder) -> concurrent.futures.Future[Any]:
+        return self._request(
+            "move", {"kind": order.kind, "values": order.values, "duration_s": order.duration_s}
+        )
+
+    def move_stop(self) -> concurrent.futures.Future[Any]:
+        return self.operator_stop()
+
+    def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
+        """A path is made absolute here: the daemon's working directory is not this one."""
+        return self._request("start_recording", {"path": os.path.abspath(path) if path else None})
+
+    def stop_recording(self) -> concurrent.futures.Future[Any]:
+        return self._request("stop_recording", {})
+
+    def terminal_lost(self, why: str) -> None:
+        """An attached console's hang-up is not a safety event: the daemon keeps running and
+        the arm is not held (the console hosting the daemon holds it). Only recorded."""
+        self.note(f"attached console lost its terminal ({why}); the daemon runs on")

@@ -1,0 +1,335 @@
+"""Attached consoles (issue 13): the control socket, ``RemoteBridge``, ``rx90tui attach``.
+
+Everything goes through a real UNIX socket: the daemon is a console hosting it in-process
+(``DaemonBridge``) or the headless ``rx90tui daemon`` in a subprocess; the attached consoles
+are the real Textual app driven by Pilot over a :class:`RemoteBridge`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import socket
+import stat
+from collections.abc import AsyncIterator, Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from textual.widgets import Static
+
+from rx90tui.config import parse_config
+from rx90tui.console.app import ConfirmQuit, ConsoleApp, create_app
+from rx90tui.console.bridge import BridgeError, DaemonBridge
+from rx90tui.console.remote import RemoteBridge
+from rx90tui.control.server import ControlSocketError
+from rx90tui.core.holds import OPERATOR_STOP, TERMINAL_LOST
+from tests.procs import Program, ports_config
+
+NARROW = (80, 24)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def make_config(sock: Path, params: dict[str, Any] | None = None, **control: Any):
+    return parse_config(
+        {
+            "platforms": {
+                name: {"port": free_port()} for name in ("ihm", "dreams", "opto", "fob", "souris")
+            },
+            "igrip": {"port": free_port()},
+            "params": params or {},
+            "control": {"socket": str(sock), **control},
+        }
+    )
+
+
+async def until(predicate: Callable[[], Any], timeout: float = 5.0, what: str = "condition") -> Any:
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if loop.time() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.01)
+
+
+@pytest.fixture(autouse=True)
+def no_idle_wait(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Pilot's idle wait never ends while a daemon thread runs (see test_console.py)."""
+
+    async def yield_briefly(min_sleep: float = 0.0, max_sleep: float = 0.0) -> None:
+        for _ in range(3):
+            await asyncio.sleep(0.002)
+
+    monkeypatch.setattr("textual.pilot.wait_for_idle", yield_briefly)
+    monkeypatch.setattr("textual.app.wait_for_idle", yield_briefly)
+
+
+@pytest.fixture
+def sock(own_control_socket: str) -> Path:
+    return Path(own_control_socket) / "c.sock"
+
+
+@pytest.fixture
+async def started() -> AsyncIterator[Callable[..., Any]]:
+    """Start bridges of either kind; stop them (attached ones first) after the test."""
+    bridges: list[Any] = []
+
+    async def start(bridge: Any) -> Any:
+        await asyncio.to_thread(bridge.start)
+        bridges.append(bridge)
+        return bridge
+
+    yield start
+    for bridge in reversed(bridges):
+        await asyncio.to_thread(bridge.stop, "test over")
+
+
+def text_of(app: ConsoleApp, selector: str) -> str:
+    return str(app.query_one(selector, Static).render())
+
+
+class Raw:
+    """A raw client of the control socket: what a buggy or hostile local program sends."""
+
+    def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self.reader, self.writer = reader, writer
+
+    @classmethod
+    async def connect(cls, path: Path) -> Raw:
+        reader, writer = await asyncio.open_unix_connection(str(path), limit=1 << 24)
+        return cls(reader, writer)
+
+    def send(self, data: bytes | dict[str, Any]) -> None:
+        self.writer.write(data if isinstance(data, bytes) else json.dumps(data).encode() + b"\n")
+
+    async def next(self, kind: str, timeout: float = 5.0) -> dict[str, Any]:
+        """The next message of type ``kind`` (skipping the stream)."""
+        async with asyncio.timeout(timeout):
+            while True:
+                line = await self.reader.readline()
+                assert line, f"the daemon closed the connection before a {kind!r}"
+                message = json.loads(line)
+                if message["t"] == kind:
+                    return message
+
+    async def close(self) -> None:
+        self.writer.close()
+
+
+# -- the socket ------------------------------------------------------------------------------
+async def test_the_socket_is_the_owners_only_and_a_second_daemon_refuses_it(
+    started, sock: Path
+) -> None:
+    host = await started(DaemonBridge(make_config(sock)))
+    mode = sock.stat().st_mode
+    assert stat.S_ISSOCK(mode) and stat.S_IMODE(mode) == 0o600
+    second = DaemonBridge(make_config(sock))
+    with pytest.raises(BridgeError, match=r"control socket .* is in use: another daemon"):
+        await asyncio.to_thread(second.start)
+    assert host.running and sock.exists()  # the first one is untouched
+    await asyncio.to_thread(host.stop, "test over")
+    assert not sock.exists()  # removed by the daemon that made it
+
+
+async def test_a_stale_socket_is_replaced_and_a_file_is_not(started, sock: Path) -> None:
+    stale = socket.socket(socket.AF_UNIX)
+    stale.bind(str(sock))
+    stale.close()  # a daemon that died: the file stays, nobody listens
+    await started(DaemonBridge(make_config(sock)))
+    bridge = await started(RemoteBridge(make_config(sock), sock))
+    assert bridge.running
+    other = sock.with_name("plain")
+    other.write_text("not a socket")
+    with pytest.raises(ControlSocketError, match="not a socket"):
+        from rx90tui.control.server import check_socket_free
+
+        check_socket_free(other)
+    assert other.read_text() == "not a socket"
+
+
+async def test_attaching_where_no_daemon_runs_says_so(sock: Path) -> None:
+    bridge = RemoteBridge(make_config(sock), sock)
+    with pytest.raises(BridgeError, match=r"no daemon at .*c\.sock"):
+        await asyncio.to_thread(bridge.start)
+
+
+async def test_bad_input_is_answered_counted_and_harmless(started, sock: Path) -> None:
+    host = await started(DaemonBridge(make_config(sock)))
+    server = host.session.control
+    raw = await Raw.connect(sock)
+    raw.send({"t": "do", "id": 1, "op": "operator_stop"})  # before hello
+    assert "hello" in (await raw.next("error"))["error"]
+    raw.send({"t": "hello", "name": "raw\x1b[31m", "read_only": False})
+    welcome = await raw.next("welcome")
+    assert welcome["name"].startswith("raw[31m pid ")  # control characters never reach the log
+    raw.send(b"\xff\xfe garbage\n")
+    assert "UTF-8" in (await raw.next("error"))["error"]
+    raw.send(b"[1, 2]\n")
+    assert "object" in (await raw.next("error"))["error"]
+    raw.send(b"x" * 200_000 + b"\n")
+    assert "longer than" in (await raw.next("error"))["error"]
+    raw.send({"t": "do", "id": 2, "op": "shutdown_everything"})
+    assert "unknown action" in (await raw.next("error"))["error"]
+    raw.send({"t": "do", "id": 3, "op": "set_param", "args": {"name": "SiteM", "value": 7}})
+    done = await raw.next("done")
+    assert done == {"t": "done", "id": 3, "ok": False, "error": done["error"]}
+    assert "SiteM must be one of" in done["error"]
+    raw.send({"t": "do", "id": 4, "op": "move", "args": {"kind": 0, "values": [1, 2]}})
+    assert not (await raw.next("done"))["ok"]
+    assert host.daemon.state["SiteM"] == 3 and server.rejected == 5
+    # the connection is still up and acts normally
+    raw.send({"t": "do", "id": 5, "op": "set_param", "args": {"name": "Susp", "value": 1}})
+    assert (await raw.next("done"))["result"] == {"Susp": 1}
+    assert host.daemon.state["Susp"] == 1
+    assert any("bad line" in line.message and "raw" in line.message for line in host.log_since(0))
+    # a client that disconnects mid-action: the action is done, nobody is hurt
+    raw.send({"t": "do", "id": 6, "op": "set_param", "args": {"name": "Susp", "value": 0}})
+    await raw.close()
+    await until(lambda: host.daemon.state["Susp"] == 0, what="the last action applied")
+    await until(lambda: not server.consoles, what="the connection forgotten")
+    assert host.running
+
+
+async def test_a_console_that_never_reads_is_dropped_and_the_others_carry_on(
+    started, sock: Path
+) -> None:
+    host = await started(DaemonBridge(make_config(sock, client_buffer_bytes=16 * 1024)))
+    reader = await started(RemoteBridge(host.config, sock))
+    stuck = socket.socket(socket.AF_UNIX)  # a plain socket: nothing reads it in the background
+    stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    stuck.connect(str(sock))
+    stuck.sendall(b'{"t": "hello", "name": "stuck"}\n')
+    server = host.session.control
+    await until(lambda: len(server.consoles) == 2, what="both attached")
+    # The stuck one never reads: its unsent data grows past the limit, and it is dropped.
+    await until(lambda: server.outbox.dropped_clients == 1, timeout=30, what="stuck dropped")
+    version = host.snapshot().version
+    await asyncio.to_thread(lambda: reader.set_param("Susp", 1).result(5))
+    await until(
+        lambda: reader.snapshot().version > version and reader.snapshot().fields["Susp"] == 1,
+        what="the reading console still follows",
+    )
+    stuck.close()
+
+
+# -- the consoles ----------------------------------------------------------------------------
+async def test_two_attached_consoles_and_a_read_only_one_see_each_change(
+    started, sock: Path
+) -> None:
+    """One hosting console's daemon; two attached consoles (one read-only) and the legacy IHM
+    port change things at once; every console shows every change within 0.2 s."""
+    host = await started(DaemonBridge(make_config(sock, {"Susp": 0})))
+    state = host.daemon.state
+    left = await started(RemoteBridge(host.config, sock, name="left"))
+    right = await started(RemoteBridge(host.config, sock, name="right"))
+    watcher = await started(RemoteBridge(host.config, sock, read_only=True, name="watch"))
+    reader, writer = await asyncio.open_connection("127.0.0.1", host.daemon.ihm_listener.port)
+    a = create_app(left, handle_signals=False)
+    b = create_app(watcher, handle_signals=False)
+    loop = asyncio.get_running_loop()
+    async with a.run_test(size=NARROW) as pa, b.run_test(size=NARROW) as pb:
+        await until(lambda: "closed" in text_of(a, "#status-line"), what="a drawn")
+        await until(lambda: "closed" in text_of(b, "#status-line"), what="b drawn")
+        # the clutch from the left console: both consoles show it, fast
+        t0 = loop.time()
+        await pa.press("f8")
+        await until(lambda: state["Susp"] == 1, what="clutch applied")
+        await until(lambda: "OPEN" in text_of(a, "#status-line"), timeout=0.3, what="a shows")
+        await until(lambda: "OPEN" in text_of(b, "#status-line"), timeout=0.3, what="b shows")
+        assert loop.time() - t0 < 0.5
+        # the legacy side at the same time: SiteM 0 (and Susp 0 again)
+        writer.write(b"10 0 1 0 1 0 0 0 0 0 1 0\n")
+        await until(lambda: state["SiteM"] == 0, what="the IHM's line applied")
+        t0 = loop.time()
+        await until(lambda: "site Opto" in text_of(a, "#status-line"), what="a follows the IHM")
+        await until(lambda: "site Opto" in text_of(b, "#status-line"), what="b follows the IHM")
+        assert loop.time() - t0 < 0.2 + 0.1  # within 0.2 s (and the UI's 0.1 s refresh)
+        # the right console (no UI) acts too; the left one's STOP, then its clear
+        await asyncio.to_thread(lambda: right.set_param("CoefDem", 2).result(5))
+        await pa.press("f9")
+        await until(lambda: state.holds.get(OPERATOR_STOP), what="stop from an attached console")
+        assert state.holds.get(OPERATOR_STOP).source.startswith("console left pid ")
+        await until(lambda: "HOLD operator_stop" in text_of(b, "#status-line"), what="b sees")
+        # the read-only console refuses every action, STOP included, and says why
+        await pb.press("f10")
+        await pb.press("f8")
+        await pb.press("f9")
+        await until(lambda: len(b._notifications) >= 3, what="three refusals shown")
+        assert all("read-only" in n.message for n in b._notifications)
+        assert state.holds.get(OPERATOR_STOP) and state["Susp"] == 0
+        await pa.press("f10")
+        await until(lambda: not state.holds.get(OPERATOR_STOP), what="cleared from the left")
+    # the daemon's log says which console did what
+    messages = [line.message for line in host.log_since(0)]
+    assert any("console left pid" in m and "operator_stop" in m for m in messages)
+    assert any("console right pid" in m and "CoefDem" in m for m in messages)
+    assert any("watch pid" in m and "attached (read-only)" in m for m in messages)
+    writer.close()
+
+
+async def test_an_attached_consoles_quit_and_hangup_leave_the_daemon_running(
+    started, sock: Path
+) -> None:
+    host = await started(DaemonBridge(make_config(sock)))
+    bridge = await started(RemoteBridge(host.config, sock))
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("q")
+        await until(lambda: isinstance(app.screen, ConfirmQuit), what="the quit dialog")
+        dialog = str(app.screen.query_one(Static).render())
+        assert "the daemon keeps running" in dialog and "stops with it" not in dialog
+        await pilot.press("y")
+        await until(lambda: not app.is_running, what="quit")
+    await asyncio.to_thread(bridge.stop, app.exit_reason)
+    assert host.running and host.snapshot().running and not host.daemon.state.holds.active
+    # a hang-up of an attached console: no hold (the hosting console's rule does not apply)
+    again = await started(RemoteBridge(host.config, sock))
+    app = create_app(again, handle_signals=False)
+    async with app.run_test(size=NARROW):
+        app.terminal_lost("SIGHUP")
+    await until(lambda: not host.session.control.consoles, what="detached")
+    assert host.daemon.state.holds.get(TERMINAL_LOST) is None
+    assert not host.daemon.state.holds.active and host.running
+
+
+async def test_rx90tui_attach_quits_and_the_headless_daemon_runs_on(tmp_path: Path) -> None:
+    """The real program: ``rx90tui daemon`` serves the socket; an attached console (here
+    its bridge with the app via Pilot) quits; the daemon still answers the legacy port."""
+    ihm = free_port()
+    sock = Path(os.environ["XDG_RUNTIME_DIR"]) / "rx90tui" / "control.sock"
+    config = ports_config(tmp_path / "c.toml", {"ihm": ihm, "dreams": free_port()})
+    daemon = Program("daemon", "--config", str(config))
+    try:
+        daemon.wait_line(r"control socket: .*control\.sock \(mode 600\)")
+        assert stat.S_IMODE(sock.stat().st_mode) == 0o600
+        bridge = RemoteBridge(parse_config({}), sock)
+        await asyncio.to_thread(bridge.start)
+        app = create_app(bridge, handle_signals=False)
+        async with app.run_test(size=NARROW) as pilot:
+            await until(lambda: "IDLE" in text_of(app, "#status-line"), what="drawn")
+            await pilot.press("f9")
+            await until(lambda: "HOLD operator_stop" in text_of(app, "#status-line"), what="stop")
+            await pilot.press("f10", "q", "y")
+            await until(lambda: not app.is_running, what="quit")
+        await asyncio.to_thread(bridge.stop, "operator quit")
+        daemon.wait_line(r"console .* detached")
+        assert daemon.proc.poll() is None
+        reader, writer = await asyncio.open_connection("127.0.0.1", ihm)
+        writer.write(b"1000\n")
+        async with asyncio.timeout(5):
+            assert len((await reader.readline()).split()) == 8
+        writer.close()
+    finally:
+        daemon.signal(signal.SIGTERM)
+        assert daemon.wait() == 0
+    assert not sock.exists()
