@@ -9,7 +9,10 @@ the bridge's thread throughout. Phases, each ``--seconds`` long:
    an operator script switching panels every second, mostly on the Telemetry panel (the most
    expensive redraw: six rows with strip charts, forward kinematics, at 10 Hz);
 3. ``console, default GIL switch interval``: the same with CPython's default 5 ms switch
-   interval instead of the console's 0.5 ms — why the console shortens it.
+   interval instead of the console's 0.5 ms — why the console shortens it;
+4. ``two attached consoles``: no UI in the daemon's process, two ``rx90tui attach`` consoles
+   (each its own process, headless driver, 120×40, the same operator script) redrawing over
+   the control socket (issue 13: the daemon's timing must not depend on them).
 
 With ``--terminal`` the console phase draws on the real terminal instead (run it inside tmux
 or an SSH session: the cost of writing to the terminal is then included).
@@ -32,7 +35,9 @@ import asyncio
 import math
 import os
 import socket
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 
@@ -172,7 +177,45 @@ async def idle(bridge: DaemonBridge, seconds: float, phase: str) -> Figures:
     return w.figures
 
 
+async def attached_console(socket_path: str, seconds: float) -> None:
+    """One attached console (run in its own process by :func:`attached_phase`)."""
+    from rx90tui.console.remote import RemoteBridge
+
+    bridge = RemoteBridge(parse_config({}), socket_path, name="bench")
+    await asyncio.to_thread(bridge.start)
+    try:
+        app = create_app(bridge, handle_signals=False)
+        async with app.run_test(size=(120, 40)):
+            await operator_script(app, seconds)
+    finally:
+        bridge.stop("benchmark over")
+
+
+def attached_phase(bridge: DaemonBridge, seconds: float, phase: str) -> Figures:
+    """Two attached consoles in their own processes, redrawing, while the window is open."""
+    path = str(bridge.config.control.socket_path())
+    consoles = [
+        subprocess.Popen([sys.executable, __file__, "--attached", path, f"{seconds + 3:g}"])
+        for _ in range(2)
+    ]
+    try:
+        deadline = time.monotonic() + 30
+        control = bridge.session.control
+        while len(control.consoles) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)  # their first layout
+        with Window(bridge, phase) as w:
+            time.sleep(seconds)
+    finally:
+        for console in consoles:
+            console.wait(30)
+    return w.figures
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None and len(sys.argv) == 4 and sys.argv[1] == "--attached":
+        asyncio.run(attached_console(sys.argv[2], float(sys.argv[3])))
+        return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument(
         "--seconds", type=float, default=20.0, help="length of each phase (default 20)"
@@ -186,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
                 name: {"port": free_port()} for name in ("opto", "fob", "souris", "ihm", "dreams")
             },
             "igrip": {"port": free_port()},
+            "control": {"socket": f"{tempfile.mkdtemp(prefix='rx90-bench-')}/control.sock"},
         }
     )
     bridge = DaemonBridge(config, demo=True)
@@ -224,6 +268,9 @@ def main(argv: list[str] | None = None) -> int:
                 )
         finally:
             sys.setswitchinterval(SWITCH_INTERVAL_S)
+        results.append(
+            attached_phase(bridge, args.seconds, "two attached consoles (own processes)")
+        )
     finally:
         bridge.stop("benchmark over")
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
