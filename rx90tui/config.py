@@ -18,6 +18,7 @@ Sections:
 - ``[demo]`` — the in-process simulated master site of ``--demo``.
 - ``[optotrak]`` — the Optotrak driver's rigid body (markers, fit rules; drivers/optotrak.py).
 - ``[foxglove]`` — the live Foxglove view of ``--foxglove`` (see ``rx90tui.record.live``).
+- ``[control]`` — the local control socket attached consoles use (control/settings.py).
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ KNOWN_SECTIONS = {
     "optotrak",
     "robot",
     "foxglove",
+    "control",
 }
 
 
@@ -114,6 +116,7 @@ class Config:
     optotrak: Any = None  # BodyLayout
     robot: Any = None  # RobotSettings (the [robot] table: which backend drives the arm)
     foxglove: Any = None  # LiveSettings
+    control: Any = None  # ControlSettings (the [control] table: the local control socket)
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -295,6 +298,7 @@ def _parse_demo(table: dict[str, Any], source: str | None) -> DemoSettings:
 def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     """Validate a parsed TOML document into a :class:`Config`, or raise ConfigError."""
     from rx90tui.arm.settings import ArmSettings
+    from rx90tui.control.settings import ControlSettings
     from rx90tui.drivers.optotrak import BodyLayout
     from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
     from rx90tui.record.settings import LiveSettings, RecordSettings
@@ -324,6 +328,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         optotrak=BodyLayout.from_mapping(sections["optotrak"], source),
         robot=RobotSettings.from_mapping(sections["robot"], source),
         foxglove=LiveSettings.from_mapping(sections["foxglove"], source),
+        control=ControlSettings.from_mapping(sections["control"], source),
         source=source,
         raw=data,
     )

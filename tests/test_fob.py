@@ -134,7 +134,8 @@ async def test_the_driver_sets_the_bird_up_and_streams_what_it_measures(tmp_path
         await driver.stop()
         client.close()
         await stream.stop()
-    assert emu.commands[-1] == "B"  # stream mode left on exit
+    # stream mode left on exit (the emulator's thread parses the byte in its own time)
+    await wait_for(lambda: emu.commands[-1] == "B", timeout=5, what="POINT sent on exit")
     emu.close()
 
 
