@@ -50,7 +50,11 @@ def test_fob_streams_p1_saves_it_and_says_when_the_bird_is_gone(tmp_path: Path) 
         fob.stop()
         sim.stop()
     saved = save.read_text().splitlines()
-    assert len(saved) >= 30 and saved[:30] == lines
+    # the file holds every line streamed, from before this client connected too: the client's
+    # lines are one stretch of it, in order
+    assert lines[0] in saved, "the first line the client got is not in the save file"
+    first = saved.index(lines[0])
+    assert saved[first : first + len(lines)] == lines
 
 
 def test_a_missing_device_is_said_and_the_driver_keeps_running(tmp_path: Path) -> None:
