@@ -381,29 +381,15 @@ def run_console(config: Config, *, demo: bool, record: str | None, verbose: bool
     terminal was lost.
     """
     bridge = DaemonBridge(config, demo=demo, record=record)
-    if verbose:
-        logging.getLogger("rx90tui").setLevel(logging.DEBUG)
-    try:
-        bridge.start()
-    except BridgeError as exc:
-        print(f"rx90tui: {exc}", file=sys.stderr)
-        return 1
-    app = create_app(bridge)
-    app.exit_watchdog_s = HANGUP_EXIT_S
-    status = 1
-    try:
-        status = app.run() or 0
-        if app._watchdog is not None:
-            app._watchdog.cancel()
-    finally:
-        reason = app.exit_reason
+
+    def ended(reason: str | None) -> None:
         if reason is None:  # the app ended without a quit: the terminal went away under it
-            reason = "terminal lost (the console ended without a quit)"
             bridge.terminal_lost("console ended")
-            status = 1
+            reason = "terminal lost (the console ended without a quit)"
         bridge.stop(reason)
         _print_log_tail(bridge, verbose)
-    return status
+
+    return _run_app(bridge, verbose, "rx90tui", ended)
 
 
 def run_attached(config: Config, socket_path: str, *, read_only: bool, verbose: bool) -> int:
@@ -413,12 +399,31 @@ def run_attached(config: Config, socket_path: str, *, read_only: bool, verbose: 
     from rx90tui.console.remote import RemoteBridge  # only this command needs it
 
     bridge = RemoteBridge(config, socket_path, read_only=read_only)
+
+    def ended(reason: str | None) -> None:
+        bridge.stop(reason or "the console ended")
+        with contextlib.suppress(OSError):  # the terminal is gone (hang-up)
+            print(
+                f"rx90tui attach: detached ({reason or 'the console ended'}); "
+                "the daemon keeps running",
+                file=sys.stderr,
+            )
+
+    return _run_app(bridge, verbose, "rx90tui attach", ended)
+
+
+def _run_app(
+    bridge: ConsoleBridge, verbose: bool, prog: str, ended: Callable[[str | None], None]
+) -> int:
+    """Start ``bridge`` and run the console on it; ``ended(reason)`` runs however the console
+    ends (``reason`` None: without a quit — the terminal went away), even on an error. The
+    exit status: 0 after a quit, 1 if the bridge could not start or there was no quit."""
     if verbose:
         logging.getLogger("rx90tui").setLevel(logging.DEBUG)
     try:
         bridge.start()
     except BridgeError as exc:
-        print(f"rx90tui attach: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return 1
     app = create_app(bridge)
     app.exit_watchdog_s = HANGUP_EXIT_S
@@ -428,16 +433,8 @@ def run_attached(config: Config, socket_path: str, *, read_only: bool, verbose: 
         if app._watchdog is not None:
             app._watchdog.cancel()
     finally:
-        bridge.stop(app.exit_reason or "the console ended")
-    if app.exit_reason is None:
-        status = 1
-    with contextlib.suppress(OSError):  # the terminal is gone (hang-up)
-        print(
-            f"rx90tui attach: detached ({app.exit_reason or 'the console ended'}); "
-            "the daemon keeps running",
-            file=sys.stderr,
-        )
-    return status
+        ended(app.exit_reason)
+    return status if app.exit_reason is not None else 1
 
 
 def _print_log_tail(bridge: DaemonBridge, verbose: bool) -> None:
