@@ -19,11 +19,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from rx90tui.arm.motion import Mode
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import braking_distance
 from rx90tui.clock import SimulatedClock
+from rx90tui.config import parse_config
 from rx90tui.core.events import HoldChanged, JointsSampled
 from rx90tui.core.holds import SHUTDOWN
 from rx90tui.daemon import Daemon
@@ -258,3 +260,43 @@ def test_a_daemon_that_cannot_start_says_so_and_exits_1(tmp_path: Path) -> None:
         done = rx90tui("daemon", "--config", str(cfg), timeout=30)
     assert done.returncode == 1 and "cannot start" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+# -- the console's quit and hang-up: the bridge hosting the daemon on its own thread ------------
+@pytest.mark.parametrize("hang_up", [False, True], ids=["quit", "hang-up"])
+def test_the_console_closing_while_following_brakes_to_rest(tmp_path: Path, hang_up) -> None:
+    """The console's quit (``bridge.stop``) and its hang-up (``terminal_lost`` then
+    ``bridge.stop``) with the arm following the demo's simulated Optotrak."""
+    from rx90tui.console.bridge import DaemonBridge
+
+    ports = {name: free_port() for name in ("ihm", "dreams", "opto", "fob", "souris")}
+    config = parse_config(
+        {"platforms": {n: {"port": p} for n, p in ports.items()}, "igrip": {"port": free_port()}}
+    )
+    record = tmp_path / "console.jsonl"
+    bridge = DaemonBridge(config, demo=True, record=str(record), switch_interval_s=None)
+    bridge.start()
+    try:
+        deadline = time.monotonic() + 30
+        while not _moving(record):
+            assert time.monotonic() < deadline, "the arm never followed the simulated site"
+            time.sleep(0.05)
+        if hang_up:
+            bridge.terminal_lost("SIGHUP")
+        bridge.stop("operator quit")
+    finally:
+        bridge.stop("test over")
+    events = read_session(record).events
+    first_hold = next(
+        e.t
+        for e in events
+        if isinstance(e.payload, HoldChanged)
+        and e.payload.active
+        and e.payload.name in (SHUTDOWN, "terminal_lost")
+    )
+    joints = [
+        e.payload for e in events if isinstance(e.payload, JointsSampled) and e.t >= first_hold
+    ]
+    assert_braked_to_rest(
+        [j.tick_t_s for j in joints], [np.array(j.commanded_rad) for j in joints], first_hold
+    )
