@@ -21,6 +21,7 @@ checks after every wait, and cancels again until the task is done. On Python 3.1
 
 from __future__ import annotations
 
+import abc
 import asyncio
 import errno
 import logging
@@ -61,7 +62,7 @@ def describe_connect_error(exc: BaseException, timeout_s: float) -> str:
     return str(exc)
 
 
-class ReconnectingClient:
+class ReconnectingClient(abc.ABC):
     """Connect to ``address()``, run :meth:`session`, reconnect with backoff until stopped.
 
     Subclasses give :meth:`address`, :meth:`session` and :attr:`peer`, and may hook
@@ -102,9 +103,9 @@ class ReconnectingClient:
         self._failures_since_log = 0
 
     # -- what a subclass gives --------------------------------------------------------------
+    @abc.abstractmethod
     def address(self) -> tuple[str, int]:
         """Where to connect, read at every attempt (the platform table may have changed)."""
-        raise NotImplementedError
 
     def peer(self, host: str, port: int) -> str:
         """The ``peer`` of this client's ``connection`` events."""
@@ -114,11 +115,11 @@ class ReconnectingClient:
         """Who this client is, in the log and on the bus (``"igrip 127.0.0.1:7040"``)."""
         return f"{self.role} {host}:{port}"
 
+    @abc.abstractmethod
     async def session(
         self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, source: str
     ) -> str:
         """Talk to the peer until it closes; return why it ended (``"closed by the site"``)."""
-        raise NotImplementedError
 
     def on_started(self) -> None:
         """The task started (before the first attempt)."""
