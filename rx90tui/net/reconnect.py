@@ -121,19 +121,19 @@ class ReconnectingClient(abc.ABC):
     ) -> str:
         """Talk to the peer until it closes; return why it ended (``"closed by the site"``)."""
 
-    def on_started(self) -> None:
+    def on_started(self) -> None:  # noqa: B027 (an optional hook: nothing by default)
         """The task started (before the first attempt)."""
 
-    def on_connect_failed(self, source: str, reason: str) -> None:
+    def on_connect_failed(self, source: str, reason: str) -> None:  # noqa: B027 (an optional hook: nothing by default)
         """An attempt failed for ``reason``."""
 
-    def on_up(self, source: str, writer: asyncio.StreamWriter) -> None:
+    def on_up(self, source: str, writer: asyncio.StreamWriter) -> None:  # noqa: B027 (an optional hook: nothing by default)
         """Connected (``*_Stat`` is already 1)."""
 
-    def on_down(self, source: str, why: str) -> None:
+    def on_down(self, source: str, why: str) -> None:  # noqa: B027 (an optional hook: nothing by default)
         """The connection ended for ``why`` (``*_Stat`` already says by whom)."""
 
-    def on_ended(self) -> None:
+    def on_ended(self) -> None:  # noqa: B027 (an optional hook: nothing by default)
         """The task ended (stopped): ``*_Stat`` is 0."""
 
     # -- life cycle ---------------------------------------------------------------------------
