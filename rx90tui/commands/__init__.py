@@ -7,6 +7,7 @@
 - :mod:`~rx90tui.commands.session`: ``replay`` and ``session info|export|plot``;
 - :mod:`~rx90tui.commands.optotrak`: ``optotrak``, the Optotrak master-site driver;
 - :mod:`~rx90tui.commands.calibrate`: ``calibrate``, a tracker registered to the robot;
+- :mod:`~rx90tui.commands.robot`: ``vplus-sim`` and ``stream-sim``, the arm controllers' stand-ins;
 - :mod:`~rx90tui.commands.common`: ``--config``/``-v``/``--log`` and logging set-up.
 
 Every command takes ``--config FILE`` (TOML; see ``config/rx90tui.toml``) and ``--help``.
@@ -19,7 +20,7 @@ import argparse
 import sys
 
 from rx90tui import __version__
-from rx90tui.commands import calibrate, cell, clients, kin, optotrak, session, stand_ins
+from rx90tui.commands import calibrate, cell, clients, kin, optotrak, robot, session, stand_ins
 from rx90tui.commands.common import add_common_args
 from rx90tui.errors import ConfigError
 
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     session.add_parsers(sub)
     optotrak.add_parsers(sub)
     calibrate.add_parsers(sub)
+    robot.add_parsers(sub)
     return parser
 
 

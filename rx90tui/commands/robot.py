@@ -1,0 +1,107 @@
+"""Stand-ins for the real arm's controllers: ``rx90tui vplus-sim`` (a Stäubli V+ controller on
+a pseudo-terminal, for ``--robot vplus``)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+
+from rx90tui.commands.common import add_common_args, setup_logging
+
+log = logging.getLogger("rx90tui")
+
+#: Baud rates the emulator times its bytes at (as ``[robot] baud``).
+BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "vplus-sim",
+        help="an emulated V+ controller on a pseudo-terminal (stand-in for --robot vplus)",
+        description="Create a pseudo-terminal, print its path, and answer on it as a Stäubli "
+        "V+ controller's monitor terminal does (echo, '.' prompt, '*' errors, en po / dis po, "
+        "calibrate, speed, where, do move / do moves, abort, ex rx90stream) until Ctrl-C or "
+        "SIGTERM. Point the cell at it: rx90tui daemon --robot vplus --device PATH.",
+    )
+    add_common_args(p)
+    p.add_argument(
+        "--baud",
+        type=int,
+        default=9600,
+        choices=BAUDS,
+        metavar="N",
+        help="every byte takes 10 bit times at this rate, as on the 8N1 line (default 9600)",
+    )
+    p.add_argument("--powered", action="store_true", help="start with arm power on")
+    p.add_argument("--calibrated", action="store_true", help="start calibrated")
+    p.add_argument("--lf", action="store_true", help="end output lines with LF only (default CRLF)")
+    p.add_argument(
+        "--power-press",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="seconds until the emulated HIGH POWER button is pressed after 'en po' (default 1)",
+    )
+    p.set_defaults(func=cmd_vplus_sim)
+
+
+class _Signals:
+    """SIGINT/SIGTERM caught from construction on (before the path is printed, so that a
+    signal sent as soon as it is read is not lost); :meth:`wait` blocks until one comes."""
+
+    def __init__(self) -> None:
+        self.got: list[str] = []
+        self._done = threading.Event()
+        self._previous = {
+            sig: signal.signal(sig, self._handler) for sig in (signal.SIGINT, signal.SIGTERM)
+        }
+
+    def _handler(self, signum: int, _frame: object) -> None:
+        self.got.append(signal.Signals(signum).name)
+        self._done.set()
+
+    def wait(self) -> str:
+        """The first signal's name; the previous handlers are back."""
+        try:
+            while not self._done.wait(0.5):  # a timed wait: the handler runs between waits
+                pass
+        finally:
+            for sig, old in self._previous.items():
+                signal.signal(sig, old)
+        return self.got[0]
+
+
+def cmd_vplus_sim(args: argparse.Namespace) -> int:
+    from rx90tui.sim.vplus_sim import VPlusEmulator
+
+    setup_logging(getattr(args, "verbose", False))
+    if not 0.0 <= args.power_press <= 60.0:
+        print("rx90tui vplus-sim: --power-press must be within [0, 60] s", file=sys.stderr)
+        return 2
+    signals = _Signals()
+    emu = VPlusEmulator(
+        baud=args.baud,
+        powered=args.powered,
+        calibrated=args.calibrated,
+        power_press_s=args.power_press,
+        line_ending="\n" if args.lf else "\r\n",
+    ).start()
+    try:
+        print(emu.path, flush=True)
+        log.info(
+            "vplus-sim: emulated V+ controller on %s (%d baud, power %s, %s); "
+            "use: rx90tui daemon --robot vplus --device %s",
+            emu.path,
+            args.baud,
+            "on" if args.powered else "off",
+            "calibrated" if args.calibrated else "not calibrated",
+            emu.path,
+        )
+        why = signals.wait()
+        log.info("vplus-sim: %s: stopping (%d commands received)", why, len(emu.commands))
+    finally:
+        emu.stop()
+    return 0

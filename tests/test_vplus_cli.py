@@ -1,0 +1,110 @@
+"""The real-arm backends as an operator runs them: ``rx90tui vplus-sim`` and ``rx90tui daemon
+--robot vplus --device PTY``, driven from the legacy port with ``rx90tui ihm``; the console's
+``--robot`` arguments."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from rx90tui.commands import build_parser
+from rx90tui.commands.cell import load_with_robot
+from tests.conftest import free_port
+from tests.procs import Program, ports_config, rx90tui
+
+
+def states(cfg: Path) -> list[str]:
+    out = rx90tui("ihm", "--config", str(cfg), "1000")
+    assert out.returncode == 0, out
+    return out.stdout.split()
+
+
+def wait_states(cfg: Path, check, timeout: float, what: str) -> list[str]:
+    """Poll the legacy states (each poll is a round trip, not a sleep) until ``check``."""
+    deadline = time.monotonic() + timeout
+    values = states(cfg)
+    while not check(values):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what}: never within {timeout:g} s; states {values}")
+        values = states(cfg)
+    return values
+
+
+def telemetry_joints(cfg: Path) -> list[float]:
+    out = rx90tui("dreams", "--config", str(cfg), "--count", "1")
+    assert out.returncode == 0, out
+    body = out.stdout.strip().split(" ", 4)[4].rstrip(";")
+    return [float(v) for v in body.split(",")]
+
+
+@pytest.fixture
+def vplus_cell(tmp_path: Path):
+    sim = Program("vplus-sim", "--baud", "115200", "--power-press", "0.1")
+    daemon = None
+    try:
+        line = sim.wait_line(r"emulated V\+ controller on ")
+        device = line.split(" on ", 1)[1].split(" ", 1)[0]
+        ports = {name: free_port() for name in ("ihm", "dreams")}
+        extra = "[robot]\npoll_period_s = 0.05\n[arm]\nmax_move_duration_s = 60.0\n"
+        cfg = ports_config(tmp_path / "cell.toml", ports, extra)
+        daemon = Program("daemon", "--robot", "vplus", "--device", device, "--config", str(cfg))
+        daemon.wait_line("daemon running")
+        yield sim, daemon, cfg
+    finally:
+        if daemon is not None:
+            daemon.stop()
+        sim.stop()
+
+
+def test_a_move_order_from_the_legacy_port_moves_the_emulated_controller(vplus_cell) -> None:
+    sim, daemon, cfg = vplus_cell
+    # SPEC §6: a real backend starts with RobotRX90 = 0 and the arm unpowered
+    assert states(cfg)[0] == "0"
+    # DREAMS_Telem = 1, SiteM = 3 (the IHM), RobotRX90 = 1: the daemon powers and calibrates the controller
+    assert rx90tui("ihm", "--config", str(cfg), "10 0 1 3 1 0 0 0 0 0 1 0").returncode == 0
+    wait_states(cfg, lambda v: v[0] == "1", 30.0, "RX90_Stat 1")
+    daemon.wait_line("V\\+ controller ready", 10.0)
+    target = [0.2, -0.9, 2.2, 0.1, 0.9, 0.1]
+    order = "10000 0 " + " ".join(f"{v:.6f}" for v in target) + " 1.0"
+    assert rx90tui("ihm", "--config", str(cfg), order).returncode == 0
+    # telemetry carries the measured joints, read back from the emulator with `where`
+    deadline = time.monotonic() + 30.0
+    joints = telemetry_joints(cfg)
+    while max(abs(a - b) for a, b in zip(joints, target, strict=True)) > 1e-3:
+        assert time.monotonic() < deadline, f"the arm never reached {target}: at {joints}"
+        joints = telemetry_joints(cfg)
+    # released: power off on the controller, RX90_Stat 0
+    assert rx90tui("ihm", "--config", str(cfg), "10 0 1 3 0 0 0 0 0 0 1 0").returncode == 0
+    wait_states(cfg, lambda v: v[0] == "0", 30.0, "RX90_Stat 0 after the release")
+    daemon.wait_line("power off", 10.0)
+    assert "Traceback" not in daemon.text + sim.text
+
+
+def test_vplus_sim_stops_cleanly_on_sigterm() -> None:
+    sim = Program("vplus-sim")
+    try:
+        sim.wait_line(r"emulated V\+ controller on /dev/")
+        sim.signal()
+        assert sim.wait(20) == 0
+        assert "stopping" in sim.text and "Traceback" not in sim.text
+    finally:
+        sim.stop()
+
+
+def test_the_console_takes_the_robot_arguments(tmp_path: Path) -> None:
+    parser = build_parser()
+    args = parser.parse_args(["--robot", "vplus", "--device", "/dev/ttyS0", "--baud", "38400"])
+    assert args.command is None and args.robot == "vplus"
+    config = load_with_robot(args)
+    assert (config.robot.backend, config.robot.device, config.robot.baud) == (
+        "vplus",
+        "/dev/ttyS0",
+        38400,
+    )
+    # a bad baud rate is a configuration error naming the key, exit status 2, no traceback
+    out = rx90tui("--robot", "vplus", "--device", "/dev/ttyS0", "--baud", "1234")
+    assert out.returncode == 2 and "robot.baud" in out.stderr and "Traceback" not in out.stderr
+    out = rx90tui("--robot", "vplus")
+    assert out.returncode == 2 and "robot.device" in out.stderr
