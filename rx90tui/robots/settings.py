@@ -10,6 +10,7 @@ from rx90tui.errors import ConfigError
 from rx90tui.settings_util import check_unknown, integer, real
 
 BACKENDS = ("sim", "vplus")
+TELEOP_MODES = ("moves", "stream")
 BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 
 
@@ -26,7 +27,10 @@ class RobotSettings:
     wake_tries: int = 3  # bare CRs sent to get a prompt before the link is declared dead
     poll_period_s: float = 0.25  # `where` polls: the measured joints' refresh period
     speed_percent: float = 10.0  # `speed N` set at connect (the monitor speed)
-    stream_period_s: float = 0.5  # teleoperation: at most one controller move this often
+    stream_period_s: float = 0.5  # teleop = "moves": at most one controller move this often
+    teleop: str = "moves"  # teleoperation: "moves" (one `do move` at a time, the arm stops at
+    # each) or "stream" (the rx90stream V+ program blends through setpoints; it must be loaded)
+    stream_program: str = "rx90stream"  # the V+ program started by `ex NAME` for teleop = "stream"
     calibrate_answer: str = "Y"  # the answer to calibrate's Y/N question
     not_calibrated_text: str = "not calibrated"  # in the `*` reply to a move before calibrate
 
@@ -44,6 +48,14 @@ class RobotSettings:
             if key == "backend":
                 if value not in BACKENDS:
                     raise ConfigError(k, f"must be one of {', '.join(BACKENDS)}", source)
+                kw[key] = value
+            elif key == "teleop":
+                if value not in TELEOP_MODES:
+                    raise ConfigError(k, f"must be one of {', '.join(TELEOP_MODES)}", source)
+                kw[key] = value
+            elif key == "stream_program":
+                if not isinstance(value, str) or not value.isidentifier():
+                    raise ConfigError(k, "must be a V+ program name (letters, digits, _)", source)
                 kw[key] = value
             elif key in ("device", "calibrate_answer", "not_calibrated_text"):
                 if not isinstance(value, str):

@@ -9,17 +9,27 @@ about 960 characters a second, shared with echoes and ``where`` polls), so this 
   ``do set #rx90j = #PPOINT(…)`` + ``do move #rx90j`` (joints), or, for a straight line,
   ``do set rx90p = trans(…)`` + ``do moves rx90p``. The per-cycle setpoints of that move are
   not sent: the controller runs its own profile at the monitor speed (``speed N``).
-- **Teleoperation** (setpoints outside a move order): the latest setpoint becomes a joint move
-  at most every ``stream_period_s`` and only while the link is idle. Separate ``DO MOVE``s
-  do not blend: the arm stops at each — usable for slow positioning, not for smooth
-  servoing.
-- **Measured joints** come from a ``where`` poll every ``poll_period_s``.
+- **Teleoperation** (setpoints outside a move order), ``[robot] teleop``:
+
+  - ``"moves"``: the latest setpoint becomes a joint move at most every ``stream_period_s``
+    and only while the link is idle. Separate ``DO MOVE``s do not blend: the arm stops at
+    each — usable for slow positioning, not for smooth servoing.
+  - ``"stream"``: the shipped V+ program (``rx90tui/data/rx90stream.v2``, started with
+    ``ex rx90stream`` on the first setpoint) takes ``S j1 … j6`` lines and ``MOVE``s through
+    them with ``CP ON`` (blended), replying ``J j1 … j6``. One setpoint in flight at a time,
+    at most one per :func:`~rx90tui.robots.vplus_protocol.stream_period_s` (what the baud
+    rate carries: 5.6/s at 9600, 22.6/s at 38400), each clamped by
+    :class:`~rx90tui.robots.limits.SetpointLimiter` (ranges, VMAX). A move order leaves the
+    program (``Q``) and runs as a monitor move; the next setpoint re-enters it.
+- **Measured joints** come from a ``where`` poll every ``poll_period_s`` (in the streaming
+  program: from its ``J`` replies; the last setpoint is re-sent as the poll).
 - **Faults**: a reply not finished within ``command_timeout_s`` or a failed port → ``status``
   −1 (the daemon latches a hold; the arm holds; reconnection when the operator asks). A ``*``
   reply to a move → the move is abandoned and reported (the link stays up). An unsolicited
   ``*`` line (an E-stop, power lost on the controller) → −1, with its text.
-- **Stop**: :meth:`halt` sends ``abort`` ahead of everything queued and drops queued motion;
-  setpoints are then ignored until :meth:`resume` (the holds cleared).
+- **Stop**: :meth:`halt` sends ``abort`` (in the streaming program: its hold, ``H``) ahead
+  of everything queued and drops queued motion; setpoints are then ignored until
+  :meth:`resume` (the holds cleared).
 
 Power: ``connect`` (only when ``RobotRX90`` = 1) wakes the terminal, reads ``where``, sends
 ``en po`` (the controller asks for HIGH POWER), probes calibration with a zero-length move to
@@ -44,16 +54,24 @@ from rx90tui.arm.model import ArmModel
 from rx90tui.arm.robot import RX90_STAT_FAULT, RX90_STAT_OFF, RX90_STAT_ON, JointState
 from rx90tui.arm.rotations import matrix_to_zyz
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.arm.trajectory import RANGE_TOLERANCE_RAD
+from rx90tui.arm.trajectory import RANGE_TOLERANCE_RAD, JointLimits
 from rx90tui.clock import Clock
+from rx90tui.robots.limits import SetpointLimiter
 from rx90tui.robots.settings import RobotSettings
 from rx90tui.robots.vplus_link import CommandDropped, LinkError, VPlusLink
 from rx90tui.robots.vplus_protocol import (
+    STREAM_HOLD,
+    STREAM_JOINTS,
+    STREAM_QUIT,
+    STREAM_READY,
     Reply,
     VPlusReplyError,
     cartesian_move_commands,
     joint_move_commands,
+    parse_stream_joints,
     parse_where,
+    stream_period_s,
+    stream_setpoint_line,
 )
 
 log = logging.getLogger(__name__)
@@ -109,6 +127,23 @@ class VPlusRobot:
         self.moves_sent = 0
         self.moves_failed = 0
         self.polls = 0
+        self._limiter = SetpointLimiter(JointLimits.from_settings(arm))
+        self._in_program = False  # the streaming program owns the terminal
+        self.setpoints_streamed = 0
+        #: the last 1000 setpoints streamed: (clock s, six joints in degrees as sent)
+        self.sent_setpoints: list[tuple[float, tuple[float, ...]]] = []
+
+    @property
+    def streams(self) -> bool:
+        """Teleoperation goes through the streaming program (``[robot] teleop = "stream"``)."""
+        return self.settings.teleop == "stream"
+
+    @property
+    def stream_period(self) -> float:
+        """Seconds between teleoperation setpoints sent: what the line carries in stream mode."""
+        if self.streams:
+            return stream_period_s(self.settings.baud)
+        return self.settings.stream_period_s
 
     # --- the Robot interface -----------------------------------------------------------
     @property
@@ -146,6 +181,8 @@ class VPlusRobot:
         self._in_order = False
         self._order = None
         self._sent_q = None
+        self._in_program = False
+        self._limiter.reset(self._measured.q, self._clock.now())
         self._status = RX90_STAT_ON
         self._say("info", "V+ controller ready: power on, calibrated, speed set")
         self._task = asyncio.ensure_future(self._drive())
@@ -156,6 +193,8 @@ class VPlusRobot:
         link = self._link
         if link is not None and link.is_open:
             try:
+                if self._in_program:
+                    await self._leave_program()
                 await link.run("abort", timeout_s=self.settings.command_timeout_s, urgent=True)
                 await link.run("dis po", timeout_s=self.settings.command_timeout_s)
                 self._say("info", "V+ controller: power off (dis po)")
@@ -183,18 +222,92 @@ class VPlusRobot:
         if self._status == RX90_STAT_ON and link is not None and link.is_open:
             asyncio.ensure_future(self._abort(link))
 
+    def _program_reply(self, line: str) -> bool:
+        return line.startswith(STREAM_JOINTS + " ") or line.startswith("*")
+
     def resume(self) -> None:
         """The holds are cleared: setpoints are followed again, from where the arm is."""
         self._halted = False
+        self._latest = None  # taken before the stop: stale, the next cycle's setpoint counts
         self._sent_q = self._measured.q.copy()
+        self._limiter.reset(self._measured.q, self._clock.now())
 
     # --- internals ---------------------------------------------------------------------
     async def _abort(self, link: VPlusLink) -> None:
+        timeout = self.settings.command_timeout_s
         try:
-            await link.run("abort", timeout_s=self.settings.command_timeout_s, urgent=True)
-            self._say("warning", "V+ controller: motion aborted (stop)")
+            if self._in_program:  # the program owns the terminal: its own stop
+                reply = await link.exchange(
+                    STREAM_HOLD, self._program_reply, timeout_s=timeout, urgent=True
+                )
+                self._take_program_reply(reply)
+                self._say("warning", "V+ controller: streaming program holds (stop)")
+            else:
+                await link.run("abort", timeout_s=timeout, urgent=True)
+                self._say("warning", "V+ controller: motion aborted (stop)")
         except LinkError as exc:
             self._link_failed(exc)
+        except VPlusReplyError as exc:
+            self._link_failed(exc)
+
+    # --- the streaming program ---------------------------------------------------------
+    async def _enter_program(self) -> None:
+        assert self._link is not None
+        name = self.settings.stream_program
+        reply = await self._link.exchange(
+            f"ex {name}",
+            lambda line: line == STREAM_READY or line.startswith("*"),
+            timeout_s=self.settings.command_timeout_s,
+            droppable=True,
+        )
+        if reply.error is not None:
+            raise VPlusReplyError(f"'ex {name}' refused: {reply.error} (is the program loaded?)")
+        self._in_program = True
+        self._limiter.reset(self._measured.q, self._clock.now())
+        self._say("info", f"V+ controller: streaming program {name} running")
+
+    async def _leave_program(self) -> None:
+        assert self._link is not None
+        await self._link.exchange(
+            STREAM_QUIT, lambda line: line == ".", timeout_s=self.settings.command_timeout_s
+        )
+        self._in_program = False
+        self._say("info", f"V+ controller: streaming program {self.settings.stream_program} ended")
+
+    async def _stream_setpoint(self, q_rad: np.ndarray) -> None:
+        """One setpoint to the program, after the limiter; its ``J`` reply is the measure."""
+        assert self._link is not None
+        if not self._in_program:
+            await self._enter_program()
+        t = self._clock.now()
+        q = self._limiter.limit(q_rad, t)
+        line = stream_setpoint_line(np.degrees(q).tolist())
+        reply = await self._link.exchange(
+            line, self._program_reply, timeout_s=self.settings.command_timeout_s, droppable=True
+        )
+        self._take_program_reply(reply)
+        self._sent_q = q.copy()
+        self.setpoints_streamed += 1
+        self.sent_setpoints.append((t, tuple(float(v) for v in line.split()[1:])))
+        del self.sent_setpoints[:-1000]
+
+    async def _program_poll(self) -> None:
+        """The measure while the program runs: the last setpoint again (the arm goes on where
+        it was going), or its hold again when held (the arm stays at rest)."""
+        assert self._link is not None
+        if self._halted or self._sent_q is None:
+            reply = await self._link.exchange(
+                STREAM_HOLD, self._program_reply, timeout_s=self.settings.command_timeout_s
+            )
+            self._take_program_reply(reply)
+        else:
+            await self._stream_setpoint(self._sent_q)
+
+    def _take_program_reply(self, reply: Reply) -> None:
+        if reply.error is not None:
+            # the program refused the setpoint or the controller stopped (power lost, E-stop)
+            raise VPlusReplyError(f"streaming program: {reply.error}")
+        self._set_measured(np.radians(parse_stream_joints(reply.lines[-1])))
 
     async def _boot(self) -> None:
         s = self.settings
@@ -260,13 +373,15 @@ class VPlusRobot:
         if reply.error is not None:
             raise VPlusReplyError(f"'where' refused: {reply.error}")
         where = parse_where(reply.lines)
-        q = np.radians(np.asarray(where.joints_deg, dtype=float))
+        self._set_measured(np.radians(np.asarray(where.joints_deg, dtype=float)))
+        self.polls += 1
+
+    def _set_measured(self, q: np.ndarray) -> None:
         now = self._clock.now()
         previous = self._measured
         dt = now - previous.t
         v = (q - previous.q) / dt if dt > 0 else np.zeros(6)
         self._measured = JointState(now, q, v, np.zeros(6))
-        self.polls += 1
 
     async def _drive(self) -> None:
         """Send move orders and streamed setpoints, and poll ``where``, until cancelled."""
@@ -281,13 +396,22 @@ class VPlusRobot:
                 if self._order is not None:
                     target, cartesian = self._order
                     self._order = None
+                    if self._in_program:
+                        await self._leave_program()  # a move order runs as a monitor move
                     await self._send_move(target, cartesian)
                 elif self._should_stream():
                     assert self._latest is not None
                     self._last_stream_t = self._clock.now()
-                    await self._send_move(self._latest.q, False)
+                    if self.streams:
+                        await self._stream_setpoint(self._latest.q)
+                        next_poll = self._clock.now() + s.poll_period_s  # the reply measured
+                    else:
+                        await self._send_move(self._latest.q, False)
                 if self._clock.now() >= next_poll:
-                    await self._poll()
+                    if self._in_program:
+                        await self._program_poll()
+                    else:
+                        await self._poll()
                     next_poll = self._clock.now() + s.poll_period_s
                     if self._in_order and self._order is None and self._arrived():
                         self._in_order = False
@@ -303,7 +427,7 @@ class VPlusRobot:
     def _should_stream(self) -> bool:
         if self._in_order or self._halted or self._latest is None:
             return False
-        if self._clock.now() - self._last_stream_t < self.settings.stream_period_s:
+        if self._clock.now() - self._last_stream_t < self.stream_period:
             return False
         q = self._latest.q
         return self._sent_q is None or bool(

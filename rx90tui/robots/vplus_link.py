@@ -62,6 +62,8 @@ class _Job:
     answer: str | None = field(compare=False)
     droppable: bool = field(compare=False)
     done: Callable[[Reply | None, BaseException | None], None] = field(compare=False)
+    #: a raw exchange (the streaming program): the reply is the first line this accepts
+    until: Callable[[str], bool] | None = field(default=None, compare=False)
 
 
 _URGENT, _NORMAL = 0, 1
@@ -142,6 +144,17 @@ class VPlusLink:
         """Send ``command``, wait for its reply (its prompt, or its question when there is no
         ``answer``). ``urgent``: ahead of everything queued, and the queued ``droppable``
         commands are dropped. Raises :class:`LinkError`."""
+        return await self._submit(command, timeout_s, answer, urgent, droppable, None)
+
+    async def _submit(
+        self,
+        command: str,
+        timeout_s: float,
+        answer: str | None,
+        urgent: bool,
+        droppable: bool,
+        until: Callable[[str], bool] | None,
+    ) -> Reply:
         if not self.is_open:
             raise LinkLost(command, f"the link to {self.device} is not open")
         loop = asyncio.get_running_loop()
@@ -171,9 +184,27 @@ class VPlusLink:
                 answer,
                 droppable,
                 done,
+                until,
             )
         )
         return await future
+
+    async def exchange(
+        self,
+        line: str,
+        until: Callable[[str], bool],
+        *,
+        timeout_s: float,
+        urgent: bool = False,
+        droppable: bool = False,
+    ) -> Reply:
+        """A raw exchange with a program that owns the terminal (no monitor echo or prompt):
+        send ``line`` and CR, read lines until one that ``until`` accepts (a whole line, or a
+        pending partial one: the prompt ``.`` has no line end). The reply's ``lines`` are the
+        lines read, the accepted one last; ``error`` the first ``*`` line among them (so
+        ``until`` should accept ``*`` lines: an error ends the exchange).
+        Otherwise as :meth:`run`."""
+        return await self._submit(line, timeout_s, None, urgent, droppable, until)
 
     def _drop_droppable(self) -> None:
         kept: list[_Job] = []
@@ -206,7 +237,10 @@ class VPlusLink:
                 return
             self.in_flight = job.command
             try:
-                reply = self._transact(job.command, job.timeout_s, job.answer)
+                if job.until is not None:
+                    reply = self._exchange(job.command, job.timeout_s, job.until)
+                else:
+                    reply = self._transact(job.command, job.timeout_s, job.answer)
             except LinkError as exc:
                 job.done(None, exc)
                 if isinstance(exc, LinkLost):
@@ -256,6 +290,34 @@ class VPlusLink:
                 got = normalise(text).strip().replace("\n", " | ")
                 raise LinkTimeout(command, f"no reply within {timeout_s:g} s (got {got[-120:]!r})")
             text += self._read(port, command)
+
+    def _exchange(self, line: str, timeout_s: float, until: Callable[[str], bool]) -> Reply:
+        port = self._serial
+        assert port is not None
+        self._write(port, line)
+        deadline = time.monotonic() + timeout_s
+        text = self._pending
+        self._pending = ""
+        while True:
+            parts = normalise(text).split("\n")
+            seen: list[str] = []
+            for i, raw in enumerate(parts):
+                got = raw.strip()
+                if not got:
+                    continue
+                partial = i == len(parts) - 1
+                if partial and got != ".":
+                    break  # a line still arriving (only the prompt comes without an end)
+                seen.append(got)
+                if until(got):
+                    rest = "\n".join(parts[i + 1 :]) if i + 1 < len(parts) else ""
+                    self._pending = rest
+                    errors = [x for x in seen if x.startswith("*")]
+                    return Reply(line, tuple(seen), errors[0] if errors else None)
+            if time.monotonic() > deadline:
+                got = normalise(text).strip().replace("\n", " | ")
+                raise LinkTimeout(line, f"no reply within {timeout_s:g} s (got {got[-120:]!r})")
+            text += self._read(port, line)
 
     def _write(self, port: serial.Serial, command: str) -> None:
         data = command.encode("ascii") + b"\r"

@@ -254,3 +254,24 @@ def parse_stream_joints(line: str) -> tuple[float, ...]:
             raise VPlusReplyError(f"streaming program: {cell!r} is not finite")
         values.append(value)
     return tuple(values)
+
+
+#: The program's hold (brake to rest, stay in the program).
+STREAM_HOLD = "H"
+#: What the program prints once it runs (``TYPE "rx90stream ready"``).
+STREAM_READY = "rx90stream ready"
+#: The longest setpoint line: ``S`` and six `` -270.000`` (9 characters each), then CR.
+STREAM_SETPOINT_CHARS = 1 + 6 * 9 + 1
+#: The longest reply: ``J`` and six values, then CR LF.
+STREAM_REPLY_CHARS = 1 + 6 * 9 + 2
+#: One setpoint's budget on the line: the setpoint, its echo (V+'s ``PROMPT`` may echo what
+#: it reads: CR LF after it) and the reply, as if the line carried one direction at a time
+#: (the worst case; RS-232 is full duplex, the emulator is not).
+STREAM_BUDGET_CHARS = STREAM_SETPOINT_CHARS + (STREAM_SETPOINT_CHARS + 1) + STREAM_REPLY_CHARS
+
+
+def stream_period_s(baud: int) -> float:
+    """The shortest period between streamed setpoints the line carries at ``baud`` (8N1: ten
+    bit times a character): 170 characters, 0.177 s (5.6/s) at 9600, 0.0443 s (22.6/s) at
+    38400."""
+    return STREAM_BUDGET_CHARS * 10.0 / float(baud)

@@ -308,7 +308,7 @@ class VPlusEmulator:
             self._halt()
             self._streaming = True
             self._stream_t = time.monotonic()
-            return ["rx90stream ready"], False
+            return ["rx90stream ready", ""], False  # the program TYPEs it: a whole line
         m = _SET_PPOINT.match(command)
         if m:
             self._vars[m.group(1)] = ("joints", tuple(float(v) for v in m.groups()[1:]))
