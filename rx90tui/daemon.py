@@ -129,7 +129,8 @@ class Daemon:
         return bool(getattr(self.robot, "powers_on_request", False))
 
     def _build_robot(self, config: Config) -> Robot:
-        """The ``[robot]`` backend: the simulated arm, or the V+ serial terminal."""
+        """The ``[robot]`` backend: the simulated arm, the V+ serial terminal, or a real-time
+        controller's setpoint stream over TCP."""
         robot_settings = config.robot
         if robot_settings is not None and robot_settings.backend == "vplus":
             from rx90tui.robots.vplus import VPlusRobot
@@ -138,6 +139,13 @@ class Daemon:
                 self.bus.publish(LogNoted(level, message), "robot")
 
             return VPlusRobot(robot_settings, config.arm, self.model, self.clock, report=report)
+        if robot_settings is not None and robot_settings.backend == "stream":
+            from rx90tui.robots.stream import StreamRobot
+
+            def report_stream(level: str, message: str) -> None:
+                self.bus.publish(LogNoted(level, message), "robot")
+
+            return StreamRobot(robot_settings, config.arm, self.clock, report=report_stream)
         return SimulatedArm(config.arm, self.clock)
 
     def _build_servers(self, config: Config) -> None:

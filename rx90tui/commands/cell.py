@@ -19,20 +19,30 @@ def add_session_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--record", metavar="FILE", help="record the session to FILE (JSON Lines)")
     p.add_argument(
-        "--robot", choices=("sim", "vplus"), help="robot backend (overrides [robot] backend)"
+        "--robot",
+        choices=("sim", "vplus", "stream"),
+        help="robot backend (overrides [robot] backend)",
     )
     p.add_argument("--device", metavar="PATH", help="V+ terminal serial port ([robot] device)")
     p.add_argument("--baud", type=int, metavar="N", help="V+ terminal baud rate ([robot] baud)")
+    p.add_argument(
+        "--host", dest="robot_host", metavar="H", help="--robot stream: controller ([robot] host)"
+    )
+    p.add_argument(
+        "--port", dest="robot_port", type=int, metavar="P", help="--robot stream: [robot] port"
+    )
 
 
 def load_with_robot(args: argparse.Namespace) -> Config:
-    """The configuration, with ``--robot/--device/--baud`` applied over ``[robot]``."""
+    """The configuration, with ``--robot/--device/--baud/--host/--port`` over ``[robot]``."""
     config = load(args)
     table = dict(config.raw.get("robot", {}))
-    for key in ("robot", "device", "baud"):
-        value = getattr(args, key, None)
+    keys = {"robot": "backend", "device": "device", "baud": "baud"}
+    keys.update(robot_host="host", robot_port="port")
+    for arg, key in keys.items():
+        value = getattr(args, arg, None)
         if value is not None:
-            table["backend" if key == "robot" else key] = value
+            table[key] = value
     if table == config.raw.get("robot", {}):
         return config
     return parse_config({**config.raw, "robot": table}, config.source)

@@ -1,9 +1,11 @@
 """Stand-ins for the real arm's controllers: ``rx90tui vplus-sim`` (a Stäubli V+ controller on
-a pseudo-terminal, for ``--robot vplus``)."""
+a pseudo-terminal, for ``--robot vplus``) and ``rx90tui stream-sim`` (a real-time controller's
+setpoint server, for ``--robot stream``)."""
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import logging
 import signal
 import sys
@@ -46,6 +48,25 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="seconds until the emulated HIGH POWER button is pressed after 'en po' (default 1)",
     )
     p.set_defaults(func=cmd_vplus_sim)
+
+    p = sub.add_parser(
+        "stream-sim",
+        help="a real-time controller's setpoint server (stand-in for --robot stream)",
+        description="Listen for the cell's setpoint lines (time and six joints), move an "
+        "emulated arm toward them within VMAX, and send its measured joints back the same "
+        "way at --rate Hz, until Ctrl-C or SIGTERM. Point the cell at it: "
+        "rx90tui daemon --robot stream --host H --port P.",
+    )
+    add_common_args(p)
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, required=True, help="port to listen on (0: any free)")
+    p.add_argument(
+        "--rate", type=float, default=250.0, metavar="HZ", help="measured lines a second (250)"
+    )
+    p.add_argument(
+        "--units", choices=("rad", "deg"), default="rad", help="joints on the wire (rad)"
+    )
+    p.set_defaults(func=cmd_stream_sim)
 
 
 class _Signals:
@@ -104,4 +125,39 @@ def cmd_vplus_sim(args: argparse.Namespace) -> int:
         log.info("vplus-sim: %s: stopping (%d commands received)", why, len(emu.commands))
     finally:
         emu.stop()
+    return 0
+
+
+async def _serve_stream(args: argparse.Namespace) -> str:
+    from rx90tui.sim.stream_sim import StreamControllerSim
+
+    sim = await StreamControllerSim(
+        args.host, args.port, rate_hz=args.rate, units=args.units
+    ).start()
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    got: list[str] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, lambda s=sig: (got.append(s.name), stop.set()))
+    try:
+        print(f"{args.host}:{sim.bound_port}", flush=True)
+        await stop.wait()
+    finally:
+        await sim.stop()
+    log.info("stream-sim: %s: stopping (%d setpoints received)", got[0], len(sim.setpoints))
+    return got[0]
+
+
+def cmd_stream_sim(args: argparse.Namespace) -> int:
+    setup_logging(getattr(args, "verbose", False))
+    if not 0 < args.rate <= 5000:
+        print("rx90tui stream-sim: --rate must be within (0, 5000] Hz", file=sys.stderr)
+        return 2
+    try:
+        asyncio.run(_serve_stream(args))
+    except OSError as exc:
+        print(
+            f"rx90tui stream-sim: cannot listen on {args.host}:{args.port}: {exc}", file=sys.stderr
+        )
+        return 1
     return 0

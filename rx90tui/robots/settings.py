@@ -9,7 +9,10 @@ from typing import Any
 from rx90tui.errors import ConfigError
 from rx90tui.settings_util import check_unknown, integer, real
 
-BACKENDS = ("sim", "vplus")
+BACKENDS = ("sim", "vplus", "stream")
+STREAM_UNITS = ("rad", "deg")
+#: The default setpoint line of ``--robot stream``: the time, then six joints.
+STREAM_FORMAT = "{t:.4f} {q1:.6f} {q2:.6f} {q3:.6f} {q4:.6f} {q5:.6f} {q6:.6f}"
 TELEOP_MODES = ("moves", "stream")
 BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 
@@ -18,7 +21,8 @@ BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 class RobotSettings:
     """The ``[robot]`` table. Times s, speed % of the controller's maximum."""
 
-    backend: str = "sim"  # "sim": the simulated arm; "vplus": a Stäubli controller, V+ terminal
+    backend: str = "sim"  # "sim": the simulated arm; "vplus": a Stäubli controller, V+ terminal;
+    # "stream": a real-time controller over TCP (one setpoint line per control cycle)
     device: str = ""  # the serial port of the V+ terminal (e.g. /dev/ttyS0)
     baud: int = 9600  # 8N1 (the controller's default: 9600)
     command_timeout_s: float = 2.0  # a reply not finished by then: the controller is silent
@@ -33,6 +37,15 @@ class RobotSettings:
     stream_program: str = "rx90stream"  # the V+ program started by `ex NAME` for teleop = "stream"
     calibrate_answer: str = "Y"  # the answer to calibrate's Y/N question
     not_calibrated_text: str = "not calibrated"  # in the `*` reply to a move before calibrate
+    # --- backend = "stream" (a real-time controller over TCP) ---
+    host: str = "127.0.0.1"  # the controller's address
+    port: int = 0  # its port (required for the stream backend)
+    stream_format: str = STREAM_FORMAT  # one setpoint line: {t} (s) and {q1}..{q6}
+    stream_units: str = "rad"  # the joints' unit on the wire, both ways
+    silence_timeout_s: float = 0.5  # no measured line for this long: the link is in fault
+    connect_timeout_s: float = 2.0  # one connection attempt
+    reconnect_initial_s: float = 0.2  # backoff after a fault: first wait, doubled to the max
+    reconnect_max_s: float = 5.0
 
     @property
     def real(self) -> bool:
@@ -57,7 +70,15 @@ class RobotSettings:
                 if not isinstance(value, str) or not value.isidentifier():
                     raise ConfigError(k, "must be a V+ program name (letters, digits, _)", source)
                 kw[key] = value
-            elif key in ("device", "calibrate_answer", "not_calibrated_text"):
+            elif key == "stream_units":
+                if value not in STREAM_UNITS:
+                    raise ConfigError(k, f"must be one of {', '.join(STREAM_UNITS)}", source)
+                kw[key] = value
+            elif key == "stream_format":
+                kw[key] = _check_stream_format(k, value, source)
+            elif key == "port":
+                kw[key] = integer(k, value, source, 0, 65535)
+            elif key in ("device", "host", "calibrate_answer", "not_calibrated_text"):
                 if not isinstance(value, str):
                     raise ConfigError(k, "must be a string", source)
                 kw[key] = value
@@ -76,4 +97,23 @@ class RobotSettings:
         settings = cls(**kw)
         if settings.backend == "vplus" and not settings.device:
             raise ConfigError("robot.device", "the vplus backend needs a serial device", source)
+        if settings.backend == "stream" and not settings.port:
+            raise ConfigError(
+                "robot.port", "the stream backend needs the controller's port", source
+            )
         return settings
+
+
+def _check_stream_format(key: str, value: Any, source: str | None) -> str:
+    """A Python format string with ``{t}`` and ``{q1}``..``{q6}``, printable ASCII, one line."""
+    if not isinstance(value, str):
+        raise ConfigError(key, "must be a string", source)
+    try:
+        text = value.format(t=1.0, q1=1.0, q2=2.0, q3=3.0, q4=4.0, q5=5.0, q6=6.0)
+    except (KeyError, IndexError, ValueError) as exc:
+        raise ConfigError(key, f"not a format of t, q1..q6: {exc!r}", source) from None
+    if not all(f"{{q{i}" in value for i in range(1, 7)):
+        raise ConfigError(key, "must contain {q1} .. {q6}", source)
+    if not text.isascii() or not text.isprintable():
+        raise ConfigError(key, "must give one line of printable ASCII", source)
+    return value
