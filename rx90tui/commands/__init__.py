@@ -9,6 +9,7 @@
 - :mod:`~rx90tui.commands.calibrate`: ``calibrate``, a tracker registered to the robot;
 - :mod:`~rx90tui.commands.trackers`: ``fob``, ``spacemouse`` (master-site drivers), ``fob-sim``, ``spnav-sim``;
 - :mod:`~rx90tui.commands.attach`: ``attach``, the console on a running daemon's socket;
+- :mod:`~rx90tui.commands.robot`: ``vplus-sim`` and ``stream-sim``, the arm controllers' stand-ins;
 - :mod:`~rx90tui.commands.common`: ``--config``/``-v``/``--log`` and logging set-up.
 
 Every command takes ``--config FILE`` (TOML; see ``config/rx90tui.toml``) and ``--help``.
@@ -28,6 +29,7 @@ from rx90tui.commands import (
     clients,
     kin,
     optotrak,
+    robot,
     session,
     stand_ins,
     trackers,
@@ -54,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_parsers(sub)
     trackers.add_parsers(sub)
     attach.add_parsers(sub)
+    robot.add_parsers(sub)
     return parser
 
 
