@@ -15,22 +15,13 @@ degenerate set, a residual over ``--max-rms-mm``, a file that cannot be read or 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 
-import numpy as np
-
-from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.commands.common import SITE_NUMBERS, add_common_args, load
-from rx90tui.record.format import SessionFormatError, SessionReader
 from rx90tui.teleop.calibration import (
     CalibrationWriteError,
-    DegenerateSet,
-    Registration,
-    register_hand_eye,
-    register_points,
-    stationary_pairs,
+    calibrate_session,
     write_calibration,
 )
 
@@ -85,65 +76,33 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         return _fail("--write needs --config FILE (the file to write the result into)", 2)
     if not 0.05 <= args.still <= 600:
         return _fail("--still must be within [0.05, 600] s", 2)
-    try:
-        reader = SessionReader(args.session)
-        pairs, skipped = stationary_pairs(reader, SITE_NUMBERS[args.site], args.still)
-    except SessionFormatError as exc:
-        return _fail(str(exc))
-    for reason in skipped:
+    result = calibrate_session(
+        args.session,
+        args.site,
+        config.arm,
+        offset_m=args.offset,
+        still_s=args.still,
+        max_rms_m=args.max_rms_mm / 1000,
+    )
+    for reason in result.skipped:
         print(f"skipped: {reason}")
-    if len(pairs) < 4:
-        return _fail(
-            f"{len(pairs)} still instants with {args.site} samples in {args.session} "
-            "(at least 4 needed): stand the arm still at more positions while recording"
-        )
-    model = ArmModel(config.arm)
-    flanges = [model.flange_pose(np.asarray(p.joints_rad)) for p in pairs]
-    sensors = [p.sensor_in_tracker for p in pairs]
-    try:
-        if args.offset is not None:
-            reg = register_points(flanges, sensors, Pose(np.asarray(args.offset), np.eye(3)))
-        else:
-            reg = register_hand_eye(flanges, sensors)
-    except DegenerateSet as exc:
-        return _fail(f"degenerate set of {len(pairs)} positions: {exc}")
-    _report(reg, [p.t_s for p in pairs])
-    if not 1000 * reg.rms_position_m <= args.max_rms_mm:
+    if result.registration is None:
+        return _fail(result.refusal or "no solution")
+    print("\n".join(result.report_lines()))
+    if result.refusal_kind == "residual":
+        reg = result.registration
         return _fail(
             f"residual {1000 * reg.rms_position_m:.2f} mm RMS over --max-rms-mm "
             f"{args.max_rms_mm:g}: not written (a pair taken while something moved, or a "
             "wrong --offset)"
         )
-    xyz, rpy = reg.xyz_rpy()
-    comment = (
-        f"rx90tui calibrate {time.strftime('%Y-%m-%d %H:%M')}: {reg.method}, {len(pairs)} "
-        f"positions, residual {1000 * reg.rms_position_m:.2f} mm RMS"
-    )
-    print(f"[teleop.calibration.{args.site}]")
-    print(f"xyz_m = [{', '.join(f'{v:.6f}' for v in xyz)}]")
-    print(f"rpy_rad = [{', '.join(f'{v:.6f}' for v in rpy)}]")
+    print("\n".join(result.table_lines()))
     if args.write:
+        xyz, rpy = result.registration.xyz_rpy()
+        comment = result.comment(time.strftime("%Y-%m-%d %H:%M"))
         try:
             backup = write_calibration(config_path, args.site, xyz, rpy, comment)
         except CalibrationWriteError as exc:
             return _fail(str(exc))
         print(f"written into {config_path} (previous file: {backup})")
     return 0
-
-
-def _report(reg: Registration, times: list[float]) -> None:
-    rotation = reg.rms_rotation_rad is not None
-    print(f"method: {reg.method}; residual per still instant:")
-    for t, r in zip(times, reg.residuals, strict=True):
-        extra = f"  {math.degrees(r.rotation_rad or 0.0):6.3f} deg" if rotation else ""
-        print(f"  t={t:10.2f} s  {1000 * r.position_m:7.3f} mm{extra}")
-    overall = f"overall: {1000 * reg.rms_position_m:.3f} mm RMS"
-    if reg.rms_rotation_rad is not None:
-        overall += f", {math.degrees(reg.rms_rotation_rad):.3f} deg RMS"
-    print(overall)
-    if reg.method == "hand-eye":
-        print(
-            "sensor in flange: xyz_m = ["
-            + ", ".join(f"{v:.6f}" for v in reg.sensor_in_flange.position_m)
-            + "]"
-        )

@@ -35,11 +35,14 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from rx90tui.arm.model import Pose
+from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.rotations import matrix_to_rpy, rotation_angle_between, rpy_to_matrix
+from rx90tui.arm.settings import ArmSettings
 from rx90tui.core.events import Event, JointsSampled, SampleReceived
+from rx90tui.core.platforms import FOB, OPTO, SOURIS
 from rx90tui.drivers.optotrak import rigid_fit
 from rx90tui.errors import ConfigError
+from rx90tui.record.format import SessionFormatError, SessionReader
 
 #: The set's positions must spread at least this far (RMS from their centre, m) …
 MIN_SPREAD_M = 0.05
@@ -50,6 +53,11 @@ MIN_TURN_RAD = math.radians(10.0)
 #: In the refinement, 1 rad of rotation error weighs like this many metres of position error.
 ROTATION_WEIGHT_M = 0.1
 MIN_PAIRS = 4
+#: A solution whose position residual RMS is larger is not written (m; ``--max-rms-mm``).
+DEFAULT_MAX_RMS_M = 0.005
+#: The trackers that can be registered, by configuration name (``[teleop.calibration.<name>]``)
+#: and their master-site number (SPEC §2.2).
+TRACKER_SITES: dict[str, int] = {"opto": OPTO, "fob": FOB, "souris": SOURIS}
 
 
 class DegenerateSet(ValueError):
@@ -300,6 +308,141 @@ def stationary_pairs(
     return pairs, skipped
 
 
+# -- from a session file to a result: the command and the console share this -------------------
+@dataclass(frozen=True)
+class SessionCalibration:
+    """What registering ``site`` from the session file ``session`` gave.
+
+    ``registration`` is None when it was refused before a solution (``refusal`` says why:
+    the file, too few still instants, a degenerate set); with a solution, ``refusal`` is set
+    when its residual is over ``max_rms_m`` (the solution is shown, not written).
+    ``refusal_kind`` is ``file``, ``too-few``, ``degenerate`` or ``residual`` (None: fine).
+    """
+
+    site: str
+    session: str
+    pairs: tuple[StillPair, ...]
+    skipped: tuple[str, ...]
+    registration: Registration | None
+    refusal: str | None
+    refusal_kind: str | None
+    max_rms_m: float
+
+    @property
+    def writable(self) -> bool:
+        """A solution within the residual limit: it may go into the configuration file."""
+        return self.registration is not None and self.refusal is None
+
+    def comment(self, when: str) -> str:
+        """The comment written above the table (``when``: the local date and time)."""
+        reg = self._solved()
+        return (
+            f"rx90tui calibrate {when}: {reg.method}, {len(self.pairs)} positions, "
+            f"residual {1000 * reg.rms_position_m:.2f} mm RMS"
+        )
+
+    def table_lines(self) -> list[str]:
+        """The ``[teleop.calibration.<site>]`` table as it would be written (6 decimals)."""
+        xyz, rpy = self._solved().xyz_rpy()
+        return [
+            f"[teleop.calibration.{self.site}]",
+            f"xyz_m = [{', '.join(f'{v:.6f}' for v in xyz)}]",
+            f"rpy_rad = [{', '.join(f'{v:.6f}' for v in rpy)}]",
+        ]
+
+    def report_lines(self) -> list[str]:
+        """The method, the residual per still instant (mm, and deg for the hand-eye method),
+        overall, and the solved sensor offset: what the command prints and the console shows."""
+        reg = self._solved()
+        rotation = reg.rms_rotation_rad is not None
+        lines = [f"method: {reg.method}; residual per still instant:"]
+        for pair, r in zip(self.pairs, reg.residuals, strict=True):
+            extra = f"  {math.degrees(r.rotation_rad or 0.0):6.3f} deg" if rotation else ""
+            lines.append(f"  t={pair.t_s:10.2f} s  {1000 * r.position_m:7.3f} mm{extra}")
+        overall = f"overall: {1000 * reg.rms_position_m:.3f} mm RMS"
+        if reg.rms_rotation_rad is not None:
+            overall += f", {math.degrees(reg.rms_rotation_rad):.3f} deg RMS"
+        lines.append(overall)
+        if reg.method == "hand-eye":
+            lines.append(
+                "sensor in flange: xyz_m = ["
+                + ", ".join(f"{v:.6f}" for v in reg.sensor_in_flange.position_m)
+                + "]"
+            )
+        return lines
+
+    def _solved(self) -> Registration:
+        if self.registration is None:
+            raise ValueError(f"no solution: {self.refusal}")
+        return self.registration
+
+
+def calibrate_session(
+    session: str | Path,
+    site: str,
+    arm: ArmSettings,
+    *,
+    offset_m: Sequence[float] | None = None,
+    still_s: float = 1.0,
+    max_rms_m: float = DEFAULT_MAX_RMS_M,
+) -> SessionCalibration:
+    """Register the tracker ``site`` (``opto``, ``fob``, ``souris``) from a recorded session:
+    its still instants, the flange poses of the measured joints (``arm``'s model), then point
+    registration when ``offset_m`` (the sensor in the flange frame, m) is given, else the
+    hand-eye problem. Never raises for a bad file or set: the result says why it was refused.
+
+    Reads the file and builds its own :class:`ArmModel`, so it may run on any thread (a
+    console worker): Pinocchio's work area is per model, never shared with the daemon's.
+    """
+    name = str(session)
+
+    def refused(
+        kind: str, why: str, pairs: Sequence[StillPair] = (), skipped: Sequence[str] = ()
+    ) -> SessionCalibration:
+        return SessionCalibration(
+            site, name, tuple(pairs), tuple(skipped), None, why, kind, max_rms_m
+        )
+
+    if site not in TRACKER_SITES:
+        raise ValueError(f"{site!r} is not a tracker ({', '.join(TRACKER_SITES)})")
+    try:
+        pairs, skipped = stationary_pairs(SessionReader(session), TRACKER_SITES[site], still_s)
+    except SessionFormatError as exc:
+        return refused("file", str(exc))
+    if len(pairs) < MIN_PAIRS:
+        return refused(
+            "too-few",
+            f"{len(pairs)} still instants with {site} samples in {name} "
+            f"(at least {MIN_PAIRS} needed): stand the arm still at more positions while "
+            "recording",
+            pairs,
+            skipped,
+        )
+    model = ArmModel(arm)
+    flanges = [model.flange_pose(np.asarray(p.joints_rad)) for p in pairs]
+    sensors = [p.sensor_in_tracker for p in pairs]
+    try:
+        if offset_m is not None:
+            reg = register_points(flanges, sensors, Pose(np.asarray(offset_m, float), np.eye(3)))
+        else:
+            reg = register_hand_eye(flanges, sensors)
+    except DegenerateSet as exc:
+        return refused(
+            "degenerate", f"degenerate set of {len(pairs)} positions: {exc}", pairs, skipped
+        )
+    refusal = kind = None
+    if not reg.rms_position_m <= max_rms_m:  # a NaN residual is refused too
+        kind = "residual"
+        refusal = (
+            f"residual {1000 * reg.rms_position_m:.2f} mm RMS over the limit "
+            f"{1000 * max_rms_m:g} mm: not written (a pair taken while something moved, or a "
+            "wrong offset)"
+        )
+    return SessionCalibration(
+        site, name, tuple(pairs), tuple(skipped), reg, refusal, kind, max_rms_m
+    )
+
+
 # -- writing the result into the configuration file ----------------------------------------------
 class CalibrationWriteError(Exception):
     """The configuration file was not changed (the reason says why)."""
@@ -381,12 +524,16 @@ def write_calibration(
 
 
 __all__ = [
+    "DEFAULT_MAX_RMS_M",
     "MIN_PAIRS",
+    "TRACKER_SITES",
     "CalibrationWriteError",
     "DegenerateSet",
     "PairResidual",
     "Registration",
+    "SessionCalibration",
     "StillPair",
+    "calibrate_session",
     "check_orientations",
     "check_positions",
     "register_hand_eye",
