@@ -279,6 +279,15 @@ ACTIONS: tuple[Action, ...] = (
         "Fill both forms with where the arm is now",
     ),
     Action(
+        "calibrate",
+        "recording",
+        "calibrate",
+        ("k",),
+        "Calibrate",
+        "Calibrate a tracker from this recording",
+        "Register the tracker to the robot from the active (stopped first) or last recording",
+    ),
+    Action(
         "log-filter",
         "log",
         "edit_filter",

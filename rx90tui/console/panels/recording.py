@@ -1,17 +1,22 @@
-"""Recording panel: whether the session is being recorded, to which file, how much, and the
-start/stop action (``r``, from every panel)."""
+"""Recording panel: whether the session is being recorded, to which file, how much, the
+start/stop action (``r``, from every panel), and calibrating a tracker from the recording
+(``k``, :mod:`rx90tui.console.calibrate`)."""
 
 from __future__ import annotations
+
+import logging
 
 from rich.text import Text
 from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Static
 
-from rx90tui.console.actions import hint
+from rx90tui.console.actions import bindings_for, hint
 from rx90tui.console.bridge import RecordingStatus, Snapshot
+from rx90tui.console.calibrate import CalibrateModal
 from rx90tui.console.format import human_bytes
 from rx90tui.console.panels.base import Panel
+from rx90tui.teleop.calibration import TRACKER_SITES
 
 
 def recording_text(status: RecordingStatus | None) -> Text:
@@ -40,6 +45,7 @@ class RecordingPanel(Panel):
     RecordingPanel Button { margin-left: 1; }
     RecordingPanel .label { width: auto; padding: 0 1 0 0; }
     """
+    BINDINGS = bindings_for("recording")
 
     def compose(self) -> ComposeResult:
         yield Static("", id="record-status", classes="message")
@@ -54,7 +60,8 @@ class RecordingPanel(Panel):
             yield Button(f"Start/stop ({hint('record')})", compact=True, id="record-toggle")
         yield Static(
             "Records what came in, what was decided and what the arm did (JSON Lines); "
-            "a session file is never overwritten. Replay with `rx90tui replay FILE`.",
+            "a session file is never overwritten. Replay with `rx90tui replay FILE`. "
+            f"{hint('calibrate')}: register a tracker to the robot from this recording.",
             classes="message",
         )
 
@@ -76,6 +83,36 @@ class RecordingPanel(Panel):
             self.report(future, "stop recording", on_result=lambda _: self.new_name())
             return
         self.report(self.bridge.start_recording(self.path), "start recording")
+
+    def action_calibrate(self) -> None:
+        """Open the calibration modal on the recording's file: the active recording is
+        stopped first (its file is complete and closed once the recorder has stopped), else
+        the last one; with none this session, the file named in the file field. The tracker
+        is the selected master site (``SiteM``) if it is one, else ``opto`` (``n`` in the
+        modal goes to the next)."""
+        snap = self.bridge.snapshot()
+        names = {number: name for name, number in TRACKER_SITES.items()}
+        site = names.get(int(snap.fields["SiteM"]), "opto") if snap is not None else "opto"
+        recording = snap.recording if snap is not None else None
+        if recording is not None and recording.active:
+
+            def stopped(path: str) -> None:
+                self.new_name()
+                self.notify(f"recording stopped: calibrating from the closed file {path}")
+                self.app.push_screen(CalibrateModal(self.bridge, path, site))
+
+            self.report(self.bridge.stop_recording(), "stop recording", on_result=stopped)
+            return
+        path = recording.path if recording is not None else self.path
+        if not path:
+            why = (
+                "calibrate: no recording to calibrate from: record the calibration session "
+                f"({hint('record')}) first, or type an earlier session's file name"
+            )
+            self.bridge.note(f"console: {why}", logging.WARNING)
+            self.notify(why, title="refused", severity="error")
+            return
+        self.app.push_screen(CalibrateModal(self.bridge, path, site))
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         if event.button.id == "record-toggle":
