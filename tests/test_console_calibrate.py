@@ -15,16 +15,14 @@ from rx90tui.config import load_config
 from rx90tui.console.app import create_app
 from rx90tui.console.calibrate import CalibrateModal
 from rx90tui.teleop.mapping import calibration_pose
+from tests import test_console
 from tests.test_calibration import SPREAD_DEG, write_session
-from tests.test_console import (  # noqa: F401 (fixtures: started, and the autouse no_idle_wait)
-    NARROW,
-    free_port,
-    make_config,
-    no_idle_wait,
-    started,
-    text_of,
-    until,
-)
+from tests.test_console import NARROW, free_port, make_config, text_of, until
+
+# The console tests' fixtures, here under the same names (pytest finds them by name):
+# daemons on their bridge threads, stopped after each test, and Pilot's idle wait shortened.
+started = test_console.started
+no_idle_wait = test_console.no_idle_wait
 
 
 def config_file(path: Path) -> Path:
