@@ -43,8 +43,8 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.record": "services",
     "rx90tui.sim": "services",
     "rx90tui.drivers": "services",  # master-site drivers: tracker in, P1 lines out
-    "rx90tui.robots": "services",
-    "rx90tui.control": "services",  # the local control socket attached consoles use  # robot backends beside the simulated arm (V+ serial)
+    "rx90tui.robots": "services",  # robot backends beside the simulated arm (V+ serial, stream)
+    "rx90tui.control": "services",  # the local control socket attached consoles use
     "rx90tui.daemon": "services",
     "rx90tui.config": "services",  # it assembles the services' own settings
     "rx90tui.gcpolicy": "services",
