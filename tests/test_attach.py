@@ -333,3 +333,59 @@ async def test_rx90tui_attach_quits_and_the_headless_daemon_runs_on(tmp_path: Pa
         daemon.signal(signal.SIGTERM)
         assert daemon.wait() == 0
     assert not sock.exists()
+
+
+# -- the hand, live and delayed (issue 13, "The arm, drawn") ---------------------------------
+def test_a_snapshot_with_the_hand_poses_round_trips_through_the_codec() -> None:
+    """The live and delayed hand and teleoperation's target survive the control socket's JSON
+    exactly (what an attached console draws is what the daemon had)."""
+    from rx90tui.control.feed import STREAM_TYPES, Snapshot
+    from rx90tui.core.state import TeleopStatus
+    from rx90tui.protocols.control import decode, encode
+
+    snap = Snapshot(
+        version=3,
+        taken_wall=1.5,
+        fields={"Retard": 0.5, "SiteM": 0},
+        platforms=(),
+        holds=(),
+        teleop=TeleopStatus("engaged", "position relative"),
+        clients=(),
+        rejected={},
+        last_change={},
+        move=None,
+        move_refusal=None,
+        ihm_port=None,
+        dreams_port=None,
+        site_lines=0,
+        telemetry_lines=0,
+        recording=None,
+        live_hand=(0.5, -0.125, 0.3, 0.1, -0.2, 3.0),
+        delayed_hand=(0.45, -0.1, 0.31, 0.0, 0.0, -3.1),
+        teleop_target=(0.6, 0.0, 0.2, 0.0, 1.5, 0.0),
+    )
+    back = decode(encode({"t": "snapshot", "snapshot": snap}), STREAM_TYPES)["snapshot"]
+    assert back == snap
+    assert back.live_hand == snap.live_hand and back.delayed_hand == snap.delayed_hand
+
+
+async def test_an_attached_console_gets_the_live_and_the_delayed_hand(started, sock: Path) -> None:
+    """Demo site streaming, ``Retard`` 0.5 s: the daemon's snapshot carries the live hand and
+    the delayed one (apart: the hand moves), and an attached console receives the same."""
+    host = await started(DaemonBridge(make_config(sock, {"Retard": 0.5}), demo=True))
+    remote = await started(RemoteBridge(host.config, sock, name="hand"))
+
+    def both(snap: Any) -> bool:
+        return snap is not None and snap.live_hand is not None and snap.delayed_hand is not None
+
+    snap = await until(lambda: both(remote.snapshot()) and remote.snapshot(), timeout=10)
+    assert len(snap.live_hand) == 6 and len(snap.delayed_hand) == 6
+    teleop = host.daemon.teleop
+    # The simulated hand moves: half a second apart, the live and delayed poses differ.
+    await until(
+        lambda: (s := remote.snapshot()) and s.live_hand[:3] != s.delayed_hand[:3],
+        what="live and delayed apart",
+    )
+    assert teleop.live_pose is not None and teleop.delayed_pose is not None
+    host_snap = host.snapshot()
+    assert host_snap is not None and both(host_snap)

@@ -19,6 +19,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+from rx90tui.arm.model import Pose
 from rx90tui.arm.robot import JointState
 from rx90tui.core.events import (
     ConnectionChanged,
@@ -123,6 +124,13 @@ class Snapshot:
     demo_site: str | None = None
     arm_mode: str = "hold"  # the motion controller's mode: hold, move, stream, stopping
     running: bool = True
+    #: The selected master site's hand in World, as (x, y, z m, roll, pitch, yaw rad):
+    #: ``live_hand`` its newest sample, ``delayed_hand`` the sample last applied (the live one
+    #: ``Retard`` seconds ago), ``teleop_target`` the tool target last streamed; None until
+    #: there is one (teleoperation's ``live_pose``, ``delayed_pose``, ``target_pose``).
+    live_hand: tuple[float, ...] | None = None
+    delayed_hand: tuple[float, ...] | None = None
+    teleop_target: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -168,6 +176,11 @@ STREAM_TYPES: dict[str, type] = {
         OrderedMove,
     )
 }
+
+
+def _xyz_rpy(pose: Pose | None) -> tuple[float, ...] | None:
+    """``pose`` as (x, y, z m, roll, pitch, yaw rad), or None (plain floats: JSON-able)."""
+    return None if pose is None else pose.to_xyz_rpy()
 
 
 @dataclass
@@ -389,6 +402,9 @@ class Feed:
             recording=self.recording_status(),
             demo_site=self._demo_site,
             arm_mode=d.motion.mode.value,
+            live_hand=_xyz_rpy(d.teleop.live_pose),
+            delayed_hand=_xyz_rpy(d.teleop.delayed_pose),
+            teleop_target=_xyz_rpy(d.teleop.target_pose),
         )
         for callback in self.on_snapshot:
             callback(snap)
