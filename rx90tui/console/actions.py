@@ -40,6 +40,7 @@ TABS: tuple[Tab, ...] = (
     Tab("telemetry", "Telemetry", "5"),
     Tab("log", "Log", "6"),
     Tab("recording", "Recording", "7"),
+    Tab("arm", "Arm", "8"),
 )
 TAB_TITLES: dict[str, str] = {t.id: t.title for t in TABS}
 
@@ -149,13 +150,23 @@ def _edit(name: str) -> Action:
     )
 
 
+#: The F-keys of the safety actions (clutch, STOP, clear holds): never a panel's.
+SAFETY_FKEYS = frozenset({"f8", "f9", "f10"})
+
+
+def _panel_keys(tab: Tab) -> tuple[str, ...]:
+    """A panel's digit, and its F-key unless that is a safety key (F8 is the clutch)."""
+    fkey = f"f{tab.key}"
+    return (tab.key,) if fkey in SAFETY_FKEYS else (tab.key, fkey)
+
+
 ACTIONS: tuple[Action, ...] = (
     *(
         Action(
             f"panel-{t.id}",
             GLOBAL,
             f"show_panel('{t.id}')",
-            (t.key, f"f{t.key}"),
+            _panel_keys(t),
             t.title,
             f"Panel: {t.title}",
             f"Show the {t.title} panel",

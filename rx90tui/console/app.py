@@ -39,6 +39,7 @@ from rx90tui.console.bridge import BridgeError, DaemonBridge, Snapshot
 from rx90tui.console.format import human_bytes
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.link import ConsoleBridge
+from rx90tui.console.panels.arm import ArmPanel
 from rx90tui.console.panels.base import ActionDone, Panel, report_outcome
 from rx90tui.console.panels.log import LogPanel
 from rx90tui.console.panels.move import MovePanel
@@ -80,6 +81,7 @@ _PANEL_WIDGETS: dict[str, type[Panel]] = {
     "telemetry": TelemetryPanel,
     "log": LogPanel,
     "recording": RecordingPanel,
+    "arm": ArmPanel,
 }
 PANELS: tuple[PanelSpec, ...] = tuple(
     PanelSpec(t.id, t.title, t.key, _PANEL_WIDGETS[t.id]) for t in TABS

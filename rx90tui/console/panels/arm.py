@@ -1,0 +1,263 @@
+"""Arm panel: the RX90 drawn from its kinematics (side and top view), where teleoperation takes
+it, the hand live and delayed, the workspace, holds and singularity status.
+
+The picture is :class:`ArmPicture`, a line-API widget over :mod:`rx90tui.console.armview`;
+:class:`ArmView` builds its scene from the bridge (the latest joint reading and the snapshot)
+at most at the UI's refresh rate, and only when something it shows changed. The overview
+(``console/app.py``) shows another :class:`ArmView` beside the panels on a big terminal.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from rich.segment import Segment
+from rich.style import Style
+from textual.app import ComposeResult
+from textual.strip import Strip
+from textual.widget import Widget
+
+from rx90tui.arm.model import ArmModel
+from rx90tui.console.armview import (
+    LAYER_STYLES,
+    Layer,
+    Scene,
+    arm_points,
+    draw_views,
+    link_layers,
+)
+from rx90tui.console.bridge import JointReading, Snapshot
+from rx90tui.console.link import ConsoleBridge
+from rx90tui.console.panels.base import Panel
+
+_TITLE = Style(bold=True)
+_PLAIN = Style()
+_DIM = Style(dim=True)
+_HELD = Style(color="red", bold=True)
+_WARN = Style(color="yellow", bold=True)
+_OK = Style(color="green")
+#: Teleoperation statuses that colour the measured arm: held (red) or limited (yellow).
+_HELD_STATUS = frozenset({"holding", "halted"})
+_LIMITED_STATUS = frozenset({"slowed", "joint_bound"})
+#: The lines under the two views (key, hand, status).
+LEGEND_LINES = 3
+
+
+def _xyz(pose: tuple[float, ...] | None) -> tuple[float, float, float] | None:
+    return None if pose is None else (pose[0], pose[1], pose[2])
+
+
+class ArmPicture(Widget):
+    """The two views side by side over a few legend lines, drawn for the widget's size."""
+
+    DEFAULT_CSS = """
+    ArmPicture { height: 1fr; min-height: 10; width: 100%; }
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._scene: Scene | None = None
+        self._arm_style = LAYER_STYLES[Layer.ARM]
+        self._legend: list[list[Segment]] = []
+        self._cache_key: object = None
+        self._lines: list[list[Segment]] = []
+
+    def set_scene(self, scene: Scene, arm_style: Style, legend: list[list[Segment]]) -> None:
+        """Show ``scene`` (the measured arm in ``arm_style``) over ``legend``; repaints."""
+        self._scene, self._arm_style, self._legend = scene, arm_style, legend
+        self._cache_key = None
+        self.refresh()
+
+    @property
+    def text(self) -> str:
+        """What the picture shows now, as plain text (one line each)."""
+        width, height = self.size.width, self.size.height
+        return "\n".join("".join(s.text for s in line) for line in self._draw(width, height))
+
+    def _draw(self, width: int, height: int) -> list[list[Segment]]:
+        key = (width, height, id(self._scene), id(self._legend))
+        if key == self._cache_key:
+            return self._lines
+        lines: list[list[Segment]] = []
+        if self._scene is None:
+            lines = [[Segment("no joint reading yet", _DIM)]]
+        else:
+            cols = max(0, (width - 1) // 2)
+            rows = max(0, height - 1 - len(self._legend))
+            side, top = draw_views(self._scene, cols, rows)
+            styles = dict(LAYER_STYLES)
+            styles[Layer.ARM] = self._arm_style
+            lines.append(
+                [
+                    Segment(f"{'side · the arm’s vertical plane':<{cols}} ", _TITLE),
+                    Segment(f"{'top · X → Y ↑':<{cols}}", _TITLE),
+                ]
+            )
+            for row in range(rows):
+                lines.append(
+                    [*side.row_segments(row, styles), Segment(" "), *top.row_segments(row, styles)]
+                )
+            lines.extend(self._legend)
+        self._cache_key, self._lines = key, lines
+        return lines
+
+    def render_line(self, y: int) -> Strip:
+        width, base = self.size.width, self.rich_style
+        lines = self._draw(width, self.size.height)
+        if y >= len(lines):
+            return Strip.blank(width, base)
+        return Strip(lines[y]).crop_extend(0, width, None).apply_style(base)
+
+
+class ArmView:
+    """Builds the picture's scene from a bridge, for one :class:`ArmPicture`."""
+
+    def __init__(self, bridge: ConsoleBridge, model: ArmModel, picture: ArmPicture) -> None:
+        self.bridge, self.model, self.picture = bridge, model, picture
+        self._key: object = None
+        teleop = bridge.config.teleop
+        self._box_min = tuple(float(v) for v in teleop.workspace_min_m)
+        self._box_max = tuple(float(v) for v in teleop.workspace_max_m)
+        self._floor_z = float(teleop.floor_z_m)
+
+    def update(self, snap: Snapshot) -> None:
+        """Redraw if the joints, the hand or the state changed since the last call."""
+        reading = self.bridge.latest_joints()
+        if reading is None:
+            return
+        key = (
+            tuple(round(v, 4) for v in reading.measured_rad),
+            tuple(round(v, 4) for v in reading.commanded_rad),
+            snap.version,
+            snap.live_hand,
+            snap.delayed_hand,
+            snap.teleop_target,
+            snap.running,
+        )
+        if key == self._key:
+            return
+        self._key = key
+        scene, arm_style, legend = self.scene(reading, snap)
+        self.picture.set_scene(scene, arm_style, legend)
+
+    def scene(
+        self, reading: JointReading, snap: Snapshot
+    ) -> tuple[Scene, Style, list[list[Segment]]]:
+        """The scene, the measured arm's colour and the legend for ``reading`` and ``snap``."""
+        arm = self.bridge.config.arm
+        measured = arm_points(self.model, reading.measured_rad, self._floor_z)
+        commanded = arm_points(self.model, reading.commanded_rad, self._floor_z)
+        links, near = link_layers(reading.measured_rad, arm.joint_min_deg, arm.joint_max_deg)
+        engaged_site = snap.teleop.status != "idle" and int(snap.fields.get("SiteM", 3)) != 3
+        live = _xyz(snap.live_hand) if engaged_site else None
+        delayed = _xyz(snap.delayed_hand) if engaged_site else None
+        target = _xyz(snap.teleop_target) if snap.teleop.status == "engaged" else None
+        scene = Scene(
+            measured=measured,
+            commanded=commanded,
+            links=tuple(links),
+            box_min=self._box_min,  # type: ignore[arg-type]
+            box_max=self._box_max,  # type: ignore[arg-type]
+            floor_z=self._floor_z,
+            target=target,
+            live=live,
+            delayed=delayed,
+        )
+        latched = [h.name for h in snap.holds if h.kind == "latched"]
+        transient = [h.name for h in snap.holds if h.kind != "latched"]
+        status = snap.teleop.status
+        if latched or status in _HELD_STATUS or not snap.running:
+            arm_style = _HELD
+        elif transient or status in _LIMITED_STATUS:
+            arm_style = _WARN
+        else:
+            arm_style = LAYER_STYLES[Layer.ARM]
+        legend = [
+            self._key_line(arm_style),
+            self._hand_line(snap, live, delayed),
+            self._status_line(reading, snap, latched, transient, near),
+        ]
+        return scene, arm_style, legend
+
+    def _key_line(self, arm_style: Style) -> list[Segment]:
+        return [
+            Segment("━ measured  ", arm_style),
+            Segment("┄ commanded  ", LAYER_STYLES[Layer.GHOST]),
+            Segment("× target  ", LAYER_STYLES[Layer.TARGET]),
+            Segment("┅ workspace  ", LAYER_STYLES[Layer.BOX]),
+            Segment(f"─ floor {self._floor_z * 1000:+.0f} mm", LAYER_STYLES[Layer.FLOOR]),
+        ]
+
+    @staticmethod
+    def _hand_line(
+        snap: Snapshot,
+        live: tuple[float, float, float] | None,
+        delayed: tuple[float, float, float] | None,
+    ) -> list[Segment]:
+        if live is None:
+            return [Segment("hand: no master site sending", _DIM)]
+        retard = float(snap.fields.get("Retard", 0.0))
+        out = [Segment("✚ live hand", LAYER_STYLES[Layer.LIVE])]
+        if delayed is None:
+            return [*out, Segment("  (no sample applied yet)", _DIM)]
+        if retard == 0.0:
+            return [*out, Segment("  Retard 0 s: the arm follows the live hand", _PLAIN)]
+        gap_mm = 1000 * math.dist(live, delayed)
+        return [
+            *out,
+            Segment("  ▫ delayed hand (followed)", LAYER_STYLES[Layer.DELAYED]),
+            Segment(f"  Retard {retard:.2f} s, {gap_mm:.0f} mm behind", _WARN),
+        ]
+
+    def _status_line(
+        self,
+        reading: JointReading,
+        snap: Snapshot,
+        latched: list[str],
+        transient: list[str],
+        near: list[tuple[int, float]],
+    ) -> list[Segment]:
+        out: list[Segment] = []
+        if latched:
+            out.append(Segment(f"HOLD {', '.join(latched)}  ", _HELD))
+        elif transient:
+            out.append(Segment(f"hold {', '.join(transient)}  ", _WARN))
+        else:
+            out.append(Segment("no hold  ", _OK))
+        cond = self.model.condition_number(reading.measured_rad)
+        status = snap.teleop.status
+        sing_style = _HELD if status == "halted" else _WARN if status == "slowed" else _PLAIN
+        word = {"halted": "halted", "slowed": "slowed"}.get(status, "ok")
+        cond_text = "∞" if math.isinf(cond) else f"{cond:.0f}"
+        out.append(Segment(f"singularity {word} (cond {cond_text})  ", sing_style))
+        if near:
+            worst = min(m for _, m in near)
+            out.append(
+                Segment(
+                    "margin " + " ".join(f"J{j} {m:.0f}°" for j, m in near),
+                    _HELD if worst < 5.0 else _WARN,
+                )
+            )
+        else:
+            out.append(Segment("joint margins ok", _OK))
+        return out
+
+
+class ArmPanel(Panel):
+    """Read-only: the arm, drawn; redrawn only while shown."""
+
+    DEFAULT_CSS = """
+    ArmPanel { overflow-y: hidden; }
+    """
+
+    def __init__(self, bridge: ConsoleBridge, model: ArmModel, **kwargs: Any) -> None:
+        super().__init__(bridge, model, **kwargs)
+        self.picture = ArmPicture(id="arm-picture")
+        self.view = ArmView(bridge, model, self.picture)
+
+    def compose(self) -> ComposeResult:
+        yield self.picture
+
+    def update_view(self, snap: Snapshot) -> None:
+        self.view.update(snap)

@@ -1,0 +1,171 @@
+"""The arm, drawn (issue 13): the Arm panel and its picture, against a real daemon.
+
+The daemon runs on its bridge thread as in production (``tests/test_console.py`` shows how);
+in demo mode the simulated Optotrak streams on loopback and the arm follows it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import AsyncIterator, Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from rx90tui.arm.model import ArmModel
+from rx90tui.config import parse_config
+from rx90tui.console.app import create_app
+from rx90tui.console.armview import (
+    DotCanvas,
+    Layer,
+    Scene,
+    arm_points,
+    draw_views,
+    link_layers,
+)
+from rx90tui.console.bridge import DaemonBridge
+from rx90tui.console.panels.arm import ArmPicture
+from rx90tui.core.holds import OPERATOR_STOP
+from rx90tui.protocols.p3_ihm import MoveOrder
+from tests.test_console import NARROW, WIDE, make_config, until
+
+
+@pytest.fixture(autouse=True)
+def no_idle_wait(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Pilot's idle wait never ends while a daemon thread runs (see test_console.py)."""
+
+    async def yield_briefly(min_sleep: float = 0.0, max_sleep: float = 0.0) -> None:
+        for _ in range(3):
+            await asyncio.sleep(0.002)
+
+    monkeypatch.setattr("textual.pilot.wait_for_idle", yield_briefly)
+    monkeypatch.setattr("textual.app.wait_for_idle", yield_briefly)
+
+
+@pytest.fixture
+async def started() -> AsyncIterator[Callable[..., Any]]:
+    bridges: list[DaemonBridge] = []
+
+    async def start(config, **kwargs: Any) -> DaemonBridge:
+        bridge = DaemonBridge(config, **kwargs)
+        await asyncio.to_thread(bridge.start)
+        bridges.append(bridge)
+        return bridge
+
+    yield start
+    for bridge in bridges:
+        await asyncio.to_thread(bridge.stop, "test over")
+
+
+def braille_cells(text: str) -> int:
+    return sum(1 for ch in text if 0x2801 <= ord(ch) <= 0x28FF)
+
+
+# -- the geometry ------------------------------------------------------------------------------
+def test_the_figure_is_the_models_forward_kinematics() -> None:
+    """The stick figure's tool point is the model's FK, the shoulder at World's origin, the
+    links as long as the model's (0.45 m upper arm and forearm), at any joints."""
+    config = parse_config({})
+    model = ArmModel(config.arm)
+    for q in ([0, 0, 0, 0, 0, 0], [0.3, -0.7, 1.9, 0.4, -0.5, 1.0], [-2.0, 0.2, 0.1, 0, 1.5, 0]):
+        fig = arm_points(model, q, -0.35)
+        base, shoulder, elbow, wrist, _flange, tool = (np.array(p) for p in fig.points)
+        assert np.allclose(tool, model.fk(q).position_m)
+        assert np.allclose(shoulder, 0.0) and base[2] == -0.35
+        assert math.isclose(np.linalg.norm(elbow - shoulder), model.upper_arm_m, abs_tol=1e-9)
+        assert math.isclose(np.linalg.norm(wrist - elbow), model.forearm_m, abs_tol=1e-9)
+        # the side view's plane turns with J1
+        assert math.isclose(math.atan2(fig.forward[1], fig.forward[0]), q[0], abs_tol=1e-9)
+
+
+def test_links_are_coloured_as_their_joint_nears_an_end_of_its_range() -> None:
+    lo = (-160.0, -227.5, -52.5, -270.0, -105.0, -270.0)
+    hi = (160.0, 47.5, 232.5, 270.0, 120.0, 270.0)
+    q = [0.0, 0.0, math.radians(229.0), 0.0, math.radians(110.0), 0.0]
+    layers, near = link_layers(q, lo, hi)
+    assert layers == [Layer.ARM, Layer.ARM, Layer.ARM_ALERT, Layer.ARM_WARN, Layer.ARM]
+    assert [j for j, _ in near] == [3, 5]
+    assert math.isclose(dict(near)[3], 3.5)
+
+
+def test_the_views_put_each_point_where_it_is() -> None:
+    """The live hand's marker lands on the cells of its position, in both views; a point
+    behind the arm is drawn left of the base in the side view."""
+    model = ArmModel(parse_config({}).arm)
+    fig = arm_points(model, [0.0] * 6, -0.35)
+    scene = Scene(
+        measured=fig,
+        commanded=None,
+        links=(Layer.ARM,) * 5,
+        box_min=(-0.95, -0.95, -0.3),
+        box_max=(0.95, 0.95, 0.95),
+        floor_z=-0.35,
+        live=(-0.5, 0.5, 0.5),
+    )
+    side, top = draw_views(scene, 40, 16)
+    styles = {int(layer): layer.name for layer in Layer}
+
+    def cells_of(canvas: DotCanvas, name: str) -> list[tuple[int, int]]:
+        out = []
+        for row in range(canvas.rows):
+            col = 0
+            for seg in canvas.row_segments(row, styles):  # type: ignore[arg-type]
+                if seg.style == name:
+                    out += [(col + i, row) for i in range(len(seg.text))]
+                col += len(seg.text)
+        return out
+
+    side_live, top_live = cells_of(side, "LIVE"), cells_of(top, "LIVE")
+    assert side_live and top_live
+    # side: behind the arm (h = -0.5 m, left of the centre column), above the shoulder
+    assert max(c for c, _ in side_live) < side.cols // 2
+    shoulder_row = min(r for _, r in cells_of(side, "ARM"))
+    assert max(r for _, r in side_live) <= shoulder_row + 2
+    # top: x -0.5 (left), y +0.5 (up)
+    assert max(c for c, _ in top_live) < top.cols // 2
+    assert max(r for _, r in top_live) < top.rows // 2
+
+
+# -- the panel, through the real console ---------------------------------------------------------
+@pytest.mark.parametrize("size", [NARROW, WIDE], ids=["80x24", "120x40"])
+async def test_the_arm_panel_draws_the_arm_the_hand_and_the_holds(started, size) -> None:
+    """Demo site streaming with ``Retard`` 0.5 s: the panel draws the arm in braille, marks
+    the live and the delayed hand with the delay in numbers; a STOP turns it into a hold."""
+    bridge = await started(make_config({"Retard": 0.5}), demo=True)
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=size) as pilot:
+        await pilot.press("8")
+        picture = app.query_one("#arm-picture", ArmPicture)
+        await until(lambda: braille_cells(picture.text) > 40, what="the arm drawn")
+        await until(lambda: "Retard 0.50 s" in picture.text, timeout=10, what="the delay shown")
+        assert "live hand" in picture.text and "delayed hand" in picture.text
+        assert picture.region.right <= size[0] and picture.region.bottom <= size[1]
+        assert len(picture.text.splitlines()) <= picture.size.height
+        await pilot.press("f9")
+        await until(lambda: bridge.daemon.state.holds.get(OPERATOR_STOP), what="stop latched")
+        await until(lambda: "HOLD operator_stop" in picture.text, what="the hold drawn")
+
+
+async def test_the_picture_follows_a_move_order(started) -> None:
+    """A joint move (J1 to 90°): the top view turns; the picture is redrawn from the joints."""
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("8")
+        picture = app.query_one("#arm-picture", ArmPicture)
+        await until(lambda: braille_cells(picture.text) > 20, what="the arm drawn")
+        before = picture.text
+        q = list(bridge.latest_joints().measured_rad)
+        q[0] = math.radians(90.0)
+        await asyncio.to_thread(lambda: bridge.move(MoveOrder(0, tuple(q), 0.5)).result(5))
+        await until(
+            lambda: abs(math.degrees(bridge.latest_joints().measured_rad[0]) - 90.0) < 0.01,
+            what="J1 at 90°",
+        )
+        await until(lambda: picture.text != before, what="redrawn")
+        # redrawn from the last reading: drawing it again now gives the same picture
+        settled = picture.text
+        await pilot.pause()
+        assert picture.text == settled
