@@ -1,4 +1,5 @@
-"""Screenshots of the real console for the README: every panel at 80×24 and at 120×40.
+"""Screenshots of the real console for the README: every panel at 80×24 and at 120×40, and the
+overview (the first screen of a big terminal: panels, arm, joints, log) at 120×40 and 160×50.
 
 Drives the real app headless (Textual's ``run_test``) over a real daemon in demo mode (the
 simulated Optotrak streaming, the arm following it) and writes SVGs beside this script.
@@ -21,6 +22,7 @@ from rx90tui.console.bridge import DaemonBridge
 
 HERE = Path(__file__).resolve().parent
 SIZES = ((80, 24), (120, 40))
+OVERVIEW_SIZES = ((120, 40), (160, 50))
 
 
 def free_port() -> int:
@@ -46,6 +48,16 @@ async def shoot(bridge: DaemonBridge, size: tuple[int, int]) -> list[Path]:
     return written
 
 
+async def shoot_overview(bridge: DaemonBridge, size: tuple[int, int]) -> Path:
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=size) as pilot:
+        await asyncio.sleep(1.5)  # the log and the arm picture fill
+        await pilot.pause()
+        path = HERE / f"console-overview-{size[0]}x{size[1]}.svg"
+        path.write_text(app.export_screenshot(title=f"rx90tui — overview ({size[0]}×{size[1]})"))
+    return path
+
+
 def main() -> int:
     config = parse_config(
         {
@@ -53,6 +65,8 @@ def main() -> int:
                 name: {"port": free_port()} for name in ("opto", "fob", "souris", "ihm", "dreams")
             },
             "igrip": {"port": free_port()},
+            # the delayed and the live hand apart in the pictures (README "The console")
+            "params": {"Retard": 0.5},
         }
     )
     bridge = DaemonBridge(config, demo=True)
@@ -62,6 +76,7 @@ def main() -> int:
         while bridge.daemon.teleop.counters.applied < 300 and time.monotonic() < deadline:
             time.sleep(0.05)  # let the arm follow the simulated hand for a few seconds
         written = [p for size in SIZES for p in asyncio.run(shoot(bridge, size))]
+        written += [asyncio.run(shoot_overview(bridge, size)) for size in OVERVIEW_SIZES]
     finally:
         bridge.stop("screenshots taken")
     for path in written:

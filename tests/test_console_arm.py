@@ -169,3 +169,52 @@ async def test_the_picture_follows_a_move_order(started) -> None:
         settled = picture.text
         await pilot.pause()
         assert picture.text == settled
+
+
+# -- the overview ----------------------------------------------------------------------------------
+async def test_a_big_terminal_shows_the_overview_beside_the_panels(started) -> None:
+    """120×40: the status line, the Parameters panel (toggling in place), the arm, the joint
+    bars and the last log lines (wrapped, whole) are on the first screen at once."""
+    bridge = await started(make_config({"Retard": 0.5, "IHM_Telem": 0}), demo=True)
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=WIDE) as pilot:
+        overview = app.query_one("#overview")
+        await until(lambda: overview.display and overview.region.width >= 38, what="overview")
+        params = app.panel("parameters")
+        assert app.active_panel_id == "parameters" and params.region.width >= 80
+        assert overview.region.x >= params.region.right  # side by side
+        assert overview.region.right <= WIDE[0] and overview.region.bottom <= WIDE[1]
+        picture = app.query_one("#overview-arm", ArmPicture)
+        await until(lambda: braille_cells(picture.text) > 20, what="the arm in the overview")
+        await until(lambda: "Retard 0.50 s" in picture.text, timeout=10, what="the delay")
+        joints = app.query_one("#overview-joints")
+        await until(lambda: "J6" in str(joints.render()), what="joint bars")
+        # a parameter toggles in place; the overview's log shows the change, whole
+        await pilot.press("t")
+        await until(lambda: bridge.daemon.state["IHM_Telem"] == 1, what="IHM_Telem on")
+        log = app.query_one("#overview-log")
+        await until(lambda: "IHM_Telem" in str(log.render()), what="the change in the log")
+        # a rejected line's reason reads whole (wrapped, not cut)
+        reader, writer = await asyncio.open_connection("127.0.0.1", bridge.daemon.ihm_listener.port)
+        writer.write(b"10 1 2 3 this-is-not-a-parameter-line-and-says-why\n")
+        await until(lambda: "rejected" in str(log.render()).lower(), what="the rejection shown")
+        rendered = str(log.render())
+        line = next(m for m in (x.message for x in bridge.log_since(0)) if "rejected" in m.lower())
+        assert line.split()[-1] in rendered.replace("\n", "")
+        writer.close()
+        reader.feed_eof()
+
+
+async def test_an_80x24_terminal_keeps_the_tabbed_panels(started) -> None:
+    """80×24: no overview, every tab label (the eighth, Arm, included) fits on the tab bar."""
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.pause()
+        assert not app.query_one("#overview").display
+        assert app.panel("parameters").region.width == NARROW[0]
+        from textual.widgets import Tab
+
+        tabs = list(app.query(Tab))
+        assert len(tabs) == 8 and all(t.region.right <= NARROW[0] for t in tabs)
+        assert all(t.region.width > len(str(t.label)) for t in tabs)

@@ -28,7 +28,7 @@ from typing import Any
 from rich.text import Text
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
-from textual.containers import Vertical
+from textual.containers import Horizontal, Vertical
 from textual.screen import ModalScreen, Screen
 from textual.widgets import Static, TabbedContent, TabPane
 
@@ -39,6 +39,7 @@ from rx90tui.console.bridge import BridgeError, DaemonBridge, Snapshot
 from rx90tui.console.format import human_bytes
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.link import ConsoleBridge
+from rx90tui.console.overview import Overview, wants_overview
 from rx90tui.console.panels.arm import ArmPanel
 from rx90tui.console.panels.base import ActionDone, Panel, report_outcome
 from rx90tui.console.panels.log import LogPanel
@@ -197,12 +198,16 @@ class ConsoleApp(App[int]):
         self._status_widget = Static(status_line(None), id="status-line")
         yield self._status_widget
         self._tabs = TabbedContent(initial=PANELS[0].id, id="panels")
-        with self._tabs:
-            for p in PANELS:
-                with TabPane(f"{p.key} {p.title}", id=p.id):
-                    panel = p.widget(self.bridge, self.model, id=f"panel-{p.id}")
-                    self._panels[p.id] = panel
-                    yield panel
+        with Horizontal(id="body"):
+            with self._tabs:
+                for p in PANELS:
+                    with TabPane(f"{p.key} {p.title}", id=p.id):
+                        panel = p.widget(self.bridge, self.model, id=f"panel-{p.id}")
+                        self._panels[p.id] = panel
+                        yield panel
+            # Beside the panels on a big terminal only (hidden below OVERVIEW_SIZE).
+            self.overview = Overview(self.bridge, self.model, id="overview")
+            yield self.overview
         # Not Textual's Footer: it rebuilds a widget per key on every focus change (keybar.py).
         yield KeyBar()
 
@@ -228,6 +233,12 @@ class ConsoleApp(App[int]):
 
     def on_resize(self) -> None:
         self.screen.set_class(self.size.width >= WIDE_COLUMNS, "-wide")
+        self.screen.set_class(wants_overview(self.size.width, self.size.height), "-overview")
+
+    @property
+    def overview_shown(self) -> bool:
+        """Whether the overview is beside the panels (a terminal of OVERVIEW_SIZE or more)."""
+        return wants_overview(self.size.width, self.size.height)
 
     # -- refresh ---------------------------------------------------------------------------
     def panel(self, panel_id: str) -> Panel:
@@ -250,6 +261,8 @@ class ConsoleApp(App[int]):
             self._panels["log"].poll()  # log lines accumulate even while another panel is shown
             if snap is not None:
                 self.panel(self.active_panel_id).update_view(snap)
+                if self.overview_shown and self.screen is self.overview.screen:
+                    self.overview.update_view(snap)
         except Exception:  # a drawing bug must never stop the refresh (nor the daemon)
             log.exception("console: redraw of %s failed", self.active_panel_id)
 

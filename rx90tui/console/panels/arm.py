@@ -48,6 +48,21 @@ def _xyz(pose: tuple[float, ...] | None) -> tuple[float, float, float] | None:
     return None if pose is None else (pose[0], pose[1], pose[2])
 
 
+def wrap_segments(line: list[Segment], width: int) -> list[list[Segment]]:
+    """``line`` as rows of at most ``width`` cells, broken between segments (each segment of a
+    legend is one item: a narrow overview shows every item, on more rows)."""
+    rows: list[list[Segment]] = [[]]
+    used = 0
+    for seg in line:
+        n = seg.cell_length
+        if used and used + n > width:
+            rows.append([])
+            used = 0
+        rows[-1].append(seg)
+        used += n
+    return rows
+
+
 class ArmPicture(Widget):
     """The two views side by side over a few legend lines, drawn for the widget's size."""
 
@@ -83,22 +98,23 @@ class ArmPicture(Widget):
         if self._scene is None:
             lines = [[Segment("no joint reading yet", _DIM)]]
         else:
+            legend = [row for line in self._legend for row in wrap_segments(line, width)]
             cols = max(0, (width - 1) // 2)
-            rows = max(0, height - 1 - len(self._legend))
+            rows = max(0, height - 1 - len(legend))
             side, top = draw_views(self._scene, cols, rows)
             styles = dict(LAYER_STYLES)
             styles[Layer.ARM] = self._arm_style
             lines.append(
                 [
-                    Segment(f"{'side · the arm’s vertical plane':<{cols}} ", _TITLE),
-                    Segment(f"{'top · X → Y ↑':<{cols}}", _TITLE),
+                    Segment(f"{'side · arm plane':<{cols}} ", _TITLE),
+                    Segment(f"{'top · X→ Y↑':<{cols}}", _TITLE),
                 ]
             )
             for row in range(rows):
                 lines.append(
                     [*side.row_segments(row, styles), Segment(" "), *top.row_segments(row, styles)]
                 )
-            lines.extend(self._legend)
+            lines.extend(legend)
         self._cache_key, self._lines = key, lines
         return lines
 
