@@ -389,3 +389,70 @@ async def test_an_attached_console_gets_the_live_and_the_delayed_hand(started, s
     assert teleop.live_pose is not None and teleop.delayed_pose is not None
     host_snap = host.snapshot()
     assert host_snap is not None and both(host_snap)
+
+
+# -- rx90tui serve: the read-only console in a browser ---------------------------------------------
+def test_serve_without_the_web_extra_names_it(tmp_path: Path) -> None:
+    """Without textual-serve, ``rx90tui serve`` says which extra to install, and fails."""
+    blocked = tmp_path / "blocked"
+    blocked.mkdir()
+    (blocked / "textual_serve.py").write_text("raise ImportError('textual-serve is absent')\n")
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(blocked), *sys.path])}
+    done = subprocess.run(
+        [sys.executable, "-m", "rx90tui", "serve", "--port", str(free_port())],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
+    assert done.returncode == 2
+    assert "pip install 'rx90tui[web]'" in done.stderr and "textual-serve" in done.stderr
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """The local addresses (kernel hex) of the TCP sockets listening on ``port``."""
+    out = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as f:
+            for row in f.readlines()[1:]:
+                fields = row.split()
+                address, hex_port = fields[1].split(":")
+                if int(hex_port, 16) == port and fields[3] == "0A":  # 0A: LISTEN
+                    out.add(address)
+    return out
+
+
+async def test_serve_answers_http_on_loopback(tmp_path: Path) -> None:
+    """``rx90tui serve``: the page of the read-only console is served on 127.0.0.1 (only)."""
+    import textual_serve  # noqa: F401  (the test extra installs it)
+
+    port = free_port()
+    server = Program("serve", "--port", str(port), "--socket", str(tmp_path / "c.sock"))
+    try:
+        server.wait_line(rf"http://127\.0\.0\.1:{port}/ shows a read-only console")
+
+        async def get() -> bytes:
+            reader, writer = await asyncio.open_connection("127.0.0.1", port)
+            writer.write(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+            body = await reader.read()
+            writer.close()
+            return body
+
+        async def answered() -> bytes:
+            while True:
+                try:
+                    return await get()
+                except ConnectionRefusedError:
+                    await asyncio.sleep(0.05)  # the server is still binding
+
+        async with asyncio.timeout(20):
+            page = await answered()
+        assert page.startswith(b"HTTP/1.1 200") and b"rx90tui (read-only)" in page
+        # loopback only: every listening socket on that port is bound to 127.0.0.1
+        assert _listening_addresses(port) == {"0100007F"}
+    finally:
+        server.signal(signal.SIGINT)
+        server.wait()
