@@ -10,9 +10,15 @@ the bridge's thread throughout. Phases, each ``--seconds`` long:
    expensive redraw: six rows with strip charts, forward kinematics, at 10 Hz);
 3. ``console, default GIL switch interval``: the same with CPython's default 5 ms switch
    interval instead of the console's 0.5 ms — why the console shortens it;
-4. ``two attached consoles``: no UI in the daemon's process, two ``rx90tui attach`` consoles
+4. ``console without the arm picture``: phase 2 without the overview and the Arm panel — what
+   drawing the arm costs (issue 13: at most 0.3 ms on the lateness p99);
+5. ``two attached consoles``: no UI in the daemon's process, two ``rx90tui attach`` consoles
    (each its own process, headless driver, 120×40, the same operator script) redrawing over
-   the control socket (issue 13: the daemon's timing must not depend on them).
+   the control socket (issue 13: the daemon's timing must not depend on them);
+6. ``two attached consoles at nice 10``: the same at the priority ``rx90tui attach`` takes
+   by default (``--nice``): what remains of the difference to headless is the daemon's own
+   work for them (encoding and writing the stream) and what the consoles still take of the
+   CPUs; the rest was their competing for them at the daemon's priority.
 
 With ``--terminal`` the console phase draws on the real terminal instead (run it inside tmux
 or an SSH session: the cost of writing to the terminal is then included).
@@ -41,6 +47,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 
+from rx90tui.commands.attach import ATTACH_NICE
 from rx90tui.config import parse_config
 from rx90tui.console.app import create_app
 from rx90tui.console.bridge import SWITCH_INTERVAL_S, DaemonBridge
@@ -123,18 +130,21 @@ class Window:
         )
 
 
-async def operator_script(app, seconds: float) -> None:
-    """Switch panels like an operator would, mostly watching the Telemetry panel."""
+async def operator_script(app, seconds: float, arm: bool = True) -> None:
+    """Switch panels like an operator would, mostly watching the Telemetry panel (and the Arm
+    panel, unless ``arm`` is False)."""
     order = [
         "telemetry",
         "status",
         "telemetry",
         "log",
-        "telemetry",
+        "arm",
         "parameters",
         "telemetry",
         "move",
     ]
+    if not arm:
+        order[4] = "telemetry"
     end = time.monotonic() + seconds
     i = 0
     while time.monotonic() < end:
@@ -143,12 +153,18 @@ async def operator_script(app, seconds: float) -> None:
         await asyncio.sleep(SWITCH_EVERY_S)
 
 
-async def console_phase_headless(bridge: DaemonBridge, seconds: float, phase: str) -> Figures:
+async def console_phase_headless(
+    bridge: DaemonBridge, seconds: float, phase: str, arm: bool = True
+) -> Figures:
+    """The console at 120x40; ``arm`` False: without the arm picture (no overview, no Arm
+    panel), to measure what drawing the arm costs the daemon."""
     app = create_app(bridge, handle_signals=False)
+    if not arm:
+        app.overview_enabled = False
     async with app.run_test(size=(120, 40)):
         await asyncio.sleep(1.0)  # let it settle: first layout, first snapshot
         with Window(bridge, phase) as w:
-            await operator_script(app, seconds)
+            await operator_script(app, seconds, arm)
     return w.figures
 
 
@@ -191,11 +207,16 @@ async def attached_console(socket_path: str, seconds: float) -> None:
         bridge.stop("benchmark over")
 
 
-def attached_phase(bridge: DaemonBridge, seconds: float, phase: str) -> Figures:
-    """Two attached consoles in their own processes, redrawing, while the window is open."""
+def attached_phase(bridge: DaemonBridge, seconds: float, phase: str, nice: int = 0) -> Figures:
+    """Two attached consoles in their own processes, redrawing, while the window is open;
+    ``nice``: how much lower their CPU priority is than the daemon's (as ``rx90tui attach
+    --nice``)."""
     path = str(bridge.config.control.socket_path())
     consoles = [
-        subprocess.Popen([sys.executable, __file__, "--attached", path, f"{seconds + 3:g}"])
+        subprocess.Popen(
+            [sys.executable, __file__, "--attached", path, f"{seconds + 3:g}"],
+            preexec_fn=(lambda: os.nice(nice)) if nice else None,
+        )
         for _ in range(2)
     ]
     try:
@@ -268,8 +289,24 @@ def main(argv: list[str] | None = None) -> int:
                 )
         finally:
             sys.setswitchinterval(SWITCH_INTERVAL_S)
+        if not args.terminal:
+            results.append(
+                asyncio.run(
+                    console_phase_headless(
+                        bridge, args.seconds, "console without the arm picture", arm=False
+                    )
+                )
+            )
         results.append(
             attached_phase(bridge, args.seconds, "two attached consoles (own processes)")
+        )
+        results.append(
+            attached_phase(
+                bridge,
+                args.seconds,
+                f"two attached consoles at nice {ATTACH_NICE} (attach)",
+                nice=ATTACH_NICE,
+            )
         )
     finally:
         bridge.stop("benchmark over")

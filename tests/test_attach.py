@@ -456,3 +456,50 @@ async def test_serve_answers_http_on_loopback(tmp_path: Path) -> None:
     finally:
         server.signal(signal.SIGINT)
         server.wait()
+
+
+async def test_rx90tui_attach_runs_below_the_daemons_cpu_priority(started, sock: Path) -> None:
+    """The real ``rx90tui attach`` on a pseudo-terminal lowers its own priority (nice 10 by
+    default): two consoles competing with the daemon at its priority made its control cycle
+    late (bench/console_latency.py); the daemon's process keeps its own."""
+    import pty
+    import subprocess
+    import sys
+
+    host = await started(DaemonBridge(make_config(sock)))
+    control = host.session.control
+    master, slave = pty.openpty()
+    env = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "80", "LINES": "24"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rx90tui", "attach", "--socket", str(sock)],
+        stdin=slave,
+        stdout=slave,
+        stderr=slave,
+        env=env,
+        start_new_session=True,
+    )
+    os.close(slave)
+
+    def drain() -> None:  # read what the console draws, so that it never blocks writing it
+        with contextlib.suppress(OSError):
+            while os.read(master, 65536):
+                pass
+
+    import contextlib
+    import threading
+
+    drainer = threading.Thread(target=drain, daemon=True)
+    drainer.start()
+    try:
+        console = await until(
+            lambda: next(iter(control.consoles.values()), None), timeout=30, what="attached"
+        )
+        pid = int(console.name.rsplit("pid ", 1)[1].split()[0])
+        assert pid == proc.pid
+        assert os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, 0) + 10
+    finally:
+        proc.send_signal(signal.SIGHUP)  # losing its terminal only detaches it
+        await asyncio.to_thread(proc.wait, 30)
+        await asyncio.to_thread(drainer.join, 5)  # the pty reads EIO once the console ended
+        os.close(master)
+    assert host.running

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import logging
+import os
 import shlex
 import sys
 
@@ -39,6 +41,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="an observer: shows everything, refuses every action (STOP included)",
     )
+    p.add_argument(
+        "--nice",
+        type=int,
+        default=ATTACH_NICE,
+        metavar="N",
+        help=f"lower this console's CPU priority by N (default {ATTACH_NICE}; 0 keeps it): "
+        "the daemon's control cycle keeps the CPUs first",
+    )
     p.set_defaults(func=cmd_attach)
 
     s = sub.add_parser(
@@ -63,9 +73,29 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=cmd_serve)
 
 
+#: How much an attached console lowers its CPU priority (``nice``). On the lab's two-core
+#: machine two attached consoles redrawing at normal priority took the daemon's control-cycle
+#: lateness p99 from 1.4 to 5.9 ms, at nice 19 to 2.0 ms; the daemon's own work for them (its
+#: CPU use) was the same (README "Benchmarks", ``bench/console_latency.py``): what slowed it was
+#: their competing for the CPUs. A console's 10 Hz redraw needs no more than what is left.
+ATTACH_NICE = 10
+
+
+def lower_priority(nice: int) -> None:
+    """Lower this process's CPU priority by ``nice`` (0: unchanged). Best effort: where the
+    system refuses, the console still runs (it says so in the log)."""
+    if nice <= 0:
+        return
+    try:
+        os.nice(nice)
+    except OSError as exc:
+        logging.getLogger("rx90tui.console").warning("could not lower the priority: %s", exc)
+
+
 def cmd_attach(args: argparse.Namespace) -> int:
     from rx90tui.console.app import run_attached
 
+    lower_priority(args.nice)
     config = load(args)
     path = args.socket or str(config.control.socket_path())
     return run_attached(
@@ -92,6 +122,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         return 2
     config = load(args)
     path = args.socket or str(config.control.socket_path())
+    # each browser tab's console: read-only, at the attached consoles' lower priority
     command = [sys.executable, "-m", "rx90tui", "attach", "--read-only", "--socket", path]
     if getattr(args, "config", None):
         command[3:3] = ["--config", args.config]

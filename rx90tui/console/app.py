@@ -192,6 +192,8 @@ class ConsoleApp(App[int]):
         self._watchdog: threading.Timer | None = None
         self._status_widget: Static | None = None
         self._tabs: TabbedContent | None = None
+        #: False: never show the overview (the console benchmark's phase without the arm).
+        self.overview_enabled = True
 
     # -- layout ----------------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -233,12 +235,12 @@ class ConsoleApp(App[int]):
 
     def on_resize(self) -> None:
         self.screen.set_class(self.size.width >= WIDE_COLUMNS, "-wide")
-        self.screen.set_class(wants_overview(self.size.width, self.size.height), "-overview")
+        self.screen.set_class(self.overview_shown, "-overview")
 
     @property
     def overview_shown(self) -> bool:
         """Whether the overview is beside the panels (a terminal of OVERVIEW_SIZE or more)."""
-        return wants_overview(self.size.width, self.size.height)
+        return self.overview_enabled and wants_overview(self.size.width, self.size.height)
 
     # -- refresh ---------------------------------------------------------------------------
     def panel(self, panel_id: str) -> Panel:
