@@ -13,6 +13,8 @@ import math
 from collections import deque
 from typing import Any
 
+from rich.segment import Segment
+from rich.style import Style
 from rich.text import Text
 from textual.app import ComposeResult
 from textual.containers import Vertical
@@ -24,12 +26,19 @@ from rx90tui.console.format import range_bar
 from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.arm import ArmPicture, ArmView
 from rx90tui.console.panels.log import format_line
-from rx90tui.console.panels.telemetry import NEAR_END_DEG
+from rx90tui.console.panels.telemetry import NEAR_END_DEG, JointTable
 
 #: The smallest terminal (columns, rows) that shows the overview beside the panels.
 OVERVIEW_SIZE = (120, 40)
+#: The overview's arm picture and joint bars are redrawn every this many UI refreshes (10 Hz / 2:
+#: 5 Hz): drawn beside a panel all the time, each repaint of the picture costs the UI thread
+#: ~10 ms of Textual's compositing at 120×40, which the daemon's control thread waits behind
+#: (``bench/console_latency.py``); the Arm panel redraws at the full 10 Hz.
+OVERVIEW_EVERY = 2
 #: Log lines the overview keeps (it shows as many of the newest as fit, wrapped).
 LOG_TAIL = 12
+_BAR = Style(color="cyan")
+_BAR_NEAR_END = Style(color="red", bold=True)  # as the Telemetry panel's bars
 _LEVEL_STYLES = {"WARNING": "yellow", "ERROR": "bold red", "CRITICAL": "bold red"}
 
 
@@ -44,7 +53,7 @@ class Overview(Vertical):
     DEFAULT_CSS = """
     Overview { width: 1fr; height: 100%; border-left: vkey $panel; padding: 0 0 0 1; }
     Overview #overview-arm { height: 1fr; min-height: 14; }
-    Overview #overview-joints { height: 6; }
+    Overview #overview-joints { height: 3; }
     Overview #overview-log { height: 10; }
     """
 
@@ -53,13 +62,15 @@ class Overview(Vertical):
         self.bridge = bridge
         self.picture = ArmPicture(id="overview-arm")
         self.arm = ArmView(bridge, model, self.picture)
-        self._joints = Static("", id="overview-joints")
+        # a line-API widget, as the Telemetry panel's: Static.update costs twice the time
+        self._joints = JointTable(id="overview-joints")
         self._log = Static("", id="overview-log")
         self._tail: deque[str] = deque(maxlen=LOG_TAIL)
         self._tail_styles: deque[str] = deque(maxlen=LOG_TAIL)
         self._seq = 0
         self._log_shown = -1
-        self._joints_shown: str | None = None
+        self._ticks = 0
+        self._version = -1
 
     def compose(self) -> ComposeResult:
         yield self.picture
@@ -68,8 +79,11 @@ class Overview(Vertical):
 
     def update_view(self, snap: Snapshot) -> None:
         """Redraw what changed (the app calls this at its refresh rate while shown)."""
-        self.arm.update(snap)
-        self._update_joints()
+        self._ticks += 1
+        if self._ticks % OVERVIEW_EVERY == 1 or snap.version != self._version:
+            self._version = snap.version  # a change of state shows at once
+            self.arm.update(snap)
+            self._update_joints()
         self._update_log()
 
     def _update_joints(self) -> None:
@@ -78,19 +92,20 @@ class Overview(Vertical):
             return
         arm = self.bridge.config.arm
         bar_width = max(6, min(24, self.size.width // 2 - 14))
-        text = Text()
+        lines: list[list[Segment]] = []
         for j in range(6):
             q_deg = math.degrees(reading.measured_rad[j])
             lo, hi = arm.joint_min_deg[j], arm.joint_max_deg[j]
             near = min(q_deg - lo, hi - q_deg) < NEAR_END_DEG
-            cell = Text(f"J{j + 1} {q_deg:+7.1f}° ")
-            cell.append(range_bar(q_deg, lo, hi, bar_width), style="bold red" if near else "cyan")
-            text.append_text(cell)
-            text.append("\n" if j % 2 else "  ")
-        text.rstrip()
-        if text.plain != self._joints_shown:
-            self._joints_shown = text.plain
-            self._joints.update(text, layout=False)
+            if j % 2 == 0:
+                lines.append([])
+            else:
+                lines[-1].append(Segment("  "))
+            lines[-1] += [
+                Segment(f"J{j + 1} {q_deg:+7.1f}° "),
+                Segment(range_bar(q_deg, lo, hi, bar_width), _BAR_NEAR_END if near else _BAR),
+            ]
+        self._joints.set_lines(lines)  # repaints only if changed, without a layout pass
 
     def _update_log(self) -> None:
         for line in self.bridge.log_since(self._seq):

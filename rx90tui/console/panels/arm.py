@@ -64,7 +64,13 @@ def wrap_segments(line: list[Segment], width: int) -> list[list[Segment]]:
 
 
 class ArmPicture(Widget):
-    """The two views side by side over a few legend lines, drawn for the widget's size."""
+    """The two views side by side over a few legend lines, drawn for the widget's size.
+
+    A new scene is drawn at once into lines of segments; the widget is repainted only if they
+    differ from those shown (at a few centimetres a dot, most frames of a slow motion draw
+    the same picture), and its strips are made once per picture (Textual asks line by line,
+    and the widget's style is costly to look up).
+    """
 
     DEFAULT_CSS = """
     ArmPicture { height: 1fr; min-height: 10; width: 100%; }
@@ -75,55 +81,74 @@ class ArmPicture(Widget):
         self._scene: Scene | None = None
         self._arm_style = LAYER_STYLES[Layer.ARM]
         self._legend: list[list[Segment]] = []
-        self._cache_key: object = None
         self._lines: list[list[Segment]] = []
+        self._lines_size: tuple[int, int] = (-1, -1)
+        self._strips: list[Strip] | None = None
+        self._blank = Strip.blank(0)
 
     def set_scene(self, scene: Scene, arm_style: Style, legend: list[list[Segment]]) -> None:
-        """Show ``scene`` (the measured arm in ``arm_style``) over ``legend``; repaints."""
+        """Show ``scene`` (the measured arm in ``arm_style``) over ``legend``; repaints if the
+        picture changed."""
         self._scene, self._arm_style, self._legend = scene, arm_style, legend
-        self._cache_key = None
-        self.refresh()
+        self._redraw(repaint=True)
 
     @property
     def text(self) -> str:
         """What the picture shows now, as plain text (one line each)."""
+        self._redraw_if_resized()
+        return "\n".join("".join(s.text for s in line) for line in self._lines)
+
+    def _redraw_if_resized(self) -> None:
+        if (self.size.width, self.size.height) != self._lines_size:
+            self._redraw(repaint=False)
+
+    def _redraw(self, *, repaint: bool) -> None:
         width, height = self.size.width, self.size.height
-        return "\n".join("".join(s.text for s in line) for line in self._draw(width, height))
+        lines = self._draw(width, height)
+        self._lines_size = (width, height)
+        if lines == self._lines:
+            return
+        self._lines, self._strips = lines, None
+        if repaint:
+            self.refresh()
 
     def _draw(self, width: int, height: int) -> list[list[Segment]]:
-        key = (width, height, id(self._scene), id(self._legend))
-        if key == self._cache_key:
-            return self._lines
-        lines: list[list[Segment]] = []
         if self._scene is None:
-            lines = [[Segment("no joint reading yet", _DIM)]]
-        else:
-            legend = [row for line in self._legend for row in wrap_segments(line, width)]
-            cols = max(0, (width - 1) // 2)
-            rows = max(0, height - 1 - len(legend))
-            side, top = draw_views(self._scene, cols, rows)
-            styles = dict(LAYER_STYLES)
-            styles[Layer.ARM] = self._arm_style
+            return [[Segment("no joint reading yet", _DIM)]]
+        lines: list[list[Segment]] = []
+        legend = [row for line in self._legend for row in wrap_segments(line, width)]
+        cols = max(0, (width - 1) // 2)
+        rows = max(0, height - 1 - len(legend))
+        side, top = draw_views(self._scene, cols, rows)
+        styles = dict(LAYER_STYLES)
+        styles[Layer.ARM] = self._arm_style
+        lines.append(
+            [
+                Segment(f"{'side · arm plane':<{cols}} ", _TITLE),
+                Segment(f"{'top · X→ Y↑':<{cols}}", _TITLE),
+            ]
+        )
+        for row in range(rows):
             lines.append(
-                [
-                    Segment(f"{'side · arm plane':<{cols}} ", _TITLE),
-                    Segment(f"{'top · X→ Y↑':<{cols}}", _TITLE),
-                ]
+                [*side.row_segments(row, styles), Segment(" "), *top.row_segments(row, styles)]
             )
-            for row in range(rows):
-                lines.append(
-                    [*side.row_segments(row, styles), Segment(" "), *top.row_segments(row, styles)]
-                )
-            lines.extend(legend)
-        self._cache_key, self._lines = key, lines
+        lines.extend(legend)
         return lines
 
     def render_line(self, y: int) -> Strip:
-        width, base = self.size.width, self.rich_style
-        lines = self._draw(width, self.size.height)
-        if y >= len(lines):
-            return Strip.blank(width, base)
-        return Strip(lines[y]).crop_extend(0, width, None).apply_style(base)
+        self._redraw_if_resized()
+        if self._strips is None:
+            width, base = self.size.width, self.rich_style
+            self._strips = [
+                Strip(line).crop_extend(0, width, None).apply_style(base) for line in self._lines
+            ]
+            self._blank = Strip.blank(width, base)
+        if y >= len(self._strips):
+            return self._blank
+        return self._strips[y]
+
+    def on_resize(self) -> None:
+        self._strips = None  # made again for the new width at the next paint
 
 
 class ArmView:
