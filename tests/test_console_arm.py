@@ -27,6 +27,7 @@ from rx90tui.console.armview import (
 )
 from rx90tui.console.bridge import DaemonBridge
 from rx90tui.console.panels.arm import ArmPicture
+from rx90tui.console.panels.telemetry import JointTable
 from rx90tui.core.holds import OPERATOR_STOP
 from rx90tui.protocols.p3_ihm import MoveOrder
 from tests.test_console import NARROW, WIDE, make_config, until
@@ -187,8 +188,8 @@ async def test_a_big_terminal_shows_the_overview_beside_the_panels(started) -> N
         picture = app.query_one("#overview-arm", ArmPicture)
         await until(lambda: braille_cells(picture.text) > 20, what="the arm in the overview")
         await until(lambda: "Retard 0.50 s" in picture.text, timeout=10, what="the delay")
-        joints = app.query_one("#overview-joints")
-        await until(lambda: "J6" in str(joints.render()), what="joint bars")
+        joints = app.query_one("#overview-joints", JointTable)
+        await until(lambda: "J6" in joints.text, what="joint bars")
         # a parameter toggles in place; the overview's log shows the change, whole
         await pilot.press("t")
         await until(lambda: bridge.daemon.state["IHM_Telem"] == 1, what="IHM_Telem on")
