@@ -713,7 +713,7 @@ async def test_the_telemetry_table_shows_the_joints_the_flange_and_the_plot(star
     app = create_app(bridge, handle_signals=False)
     async with app.run_test(size=WIDE) as pilot:
         await pilot.press("5")
-        table = app.query_one(JointTable)
+        table = app.query_one("#telemetry-table", JointTable)  # (the overview has one too)
         await until(lambda: "flange xyz" in table.text, what="the table drawn")
         await until(lambda: len(bridge.joint_history(1.0)) > 5, what="a few readings")
         await until(lambda: any(c in table.text for c in "▁▂▃▄▅▆▇█"), what="the plot")

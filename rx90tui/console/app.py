@@ -39,11 +39,11 @@ from rx90tui.console.bridge import BridgeError, DaemonBridge, Snapshot
 from rx90tui.console.format import human_bytes
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.link import ConsoleBridge
-from rx90tui.console.overview import Overview, wants_overview
 from rx90tui.console.panels.arm import ArmPanel
 from rx90tui.console.panels.base import ActionDone, Panel, report_outcome
 from rx90tui.console.panels.log import LogPanel
 from rx90tui.console.panels.move import MovePanel
+from rx90tui.console.panels.overview import Overview, wants_overview
 from rx90tui.console.panels.parameters import ParametersPanel
 from rx90tui.console.panels.platforms import PlatformsPanel
 from rx90tui.console.panels.recording import RecordingPanel
