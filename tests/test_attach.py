@@ -333,3 +333,173 @@ async def test_rx90tui_attach_quits_and_the_headless_daemon_runs_on(tmp_path: Pa
         daemon.signal(signal.SIGTERM)
         assert daemon.wait() == 0
     assert not sock.exists()
+
+
+# -- the hand, live and delayed (issue 13, "The arm, drawn") ---------------------------------
+def test_a_snapshot_with_the_hand_poses_round_trips_through_the_codec() -> None:
+    """The live and delayed hand and teleoperation's target survive the control socket's JSON
+    exactly (what an attached console draws is what the daemon had)."""
+    from rx90tui.control.feed import STREAM_TYPES, Snapshot
+    from rx90tui.core.state import TeleopStatus
+    from rx90tui.protocols.control import decode, encode
+
+    snap = Snapshot(
+        version=3,
+        taken_wall=1.5,
+        fields={"Retard": 0.5, "SiteM": 0},
+        platforms=(),
+        holds=(),
+        teleop=TeleopStatus("engaged", "position relative"),
+        clients=(),
+        rejected={},
+        last_change={},
+        move=None,
+        move_refusal=None,
+        ihm_port=None,
+        dreams_port=None,
+        site_lines=0,
+        telemetry_lines=0,
+        recording=None,
+        live_hand=(0.5, -0.125, 0.3, 0.1, -0.2, 3.0),
+        delayed_hand=(0.45, -0.1, 0.31, 0.0, 0.0, -3.1),
+        teleop_target=(0.6, 0.0, 0.2, 0.0, 1.5, 0.0),
+    )
+    back = decode(encode({"t": "snapshot", "snapshot": snap}), STREAM_TYPES)["snapshot"]
+    assert back == snap
+    assert back.live_hand == snap.live_hand and back.delayed_hand == snap.delayed_hand
+
+
+async def test_an_attached_console_gets_the_live_and_the_delayed_hand(started, sock: Path) -> None:
+    """Demo site streaming, ``Retard`` 0.5 s: the daemon's snapshot carries the live hand and
+    the delayed one (apart: the hand moves), and an attached console receives the same."""
+    host = await started(DaemonBridge(make_config(sock, {"Retard": 0.5}), demo=True))
+    remote = await started(RemoteBridge(host.config, sock, name="hand"))
+
+    def both(snap: Any) -> bool:
+        return snap is not None and snap.live_hand is not None and snap.delayed_hand is not None
+
+    snap = await until(lambda: both(remote.snapshot()) and remote.snapshot(), timeout=10)
+    assert len(snap.live_hand) == 6 and len(snap.delayed_hand) == 6
+    teleop = host.daemon.teleop
+    # The simulated hand moves: half a second apart, the live and delayed poses differ.
+    await until(
+        lambda: (s := remote.snapshot()) and s.live_hand[:3] != s.delayed_hand[:3],
+        what="live and delayed apart",
+    )
+    assert teleop.live_pose is not None and teleop.delayed_pose is not None
+    host_snap = host.snapshot()
+    assert host_snap is not None and both(host_snap)
+
+
+# -- rx90tui serve: the read-only console in a browser ---------------------------------------------
+def test_serve_without_the_web_extra_names_it(tmp_path: Path) -> None:
+    """Without textual-serve, ``rx90tui serve`` says which extra to install, and fails."""
+    blocked = tmp_path / "blocked"
+    blocked.mkdir()
+    (blocked / "textual_serve.py").write_text("raise ImportError('textual-serve is absent')\n")
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(blocked), *sys.path])}
+    done = subprocess.run(
+        [sys.executable, "-m", "rx90tui", "serve", "--port", str(free_port())],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
+    assert done.returncode == 2
+    assert "pip install 'rx90tui[web]'" in done.stderr and "textual-serve" in done.stderr
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """The local addresses (kernel hex) of the TCP sockets listening on ``port``."""
+    out = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as f:
+            for row in f.readlines()[1:]:
+                fields = row.split()
+                address, hex_port = fields[1].split(":")
+                if int(hex_port, 16) == port and fields[3] == "0A":  # 0A: LISTEN
+                    out.add(address)
+    return out
+
+
+async def test_serve_answers_http_on_loopback(tmp_path: Path) -> None:
+    """``rx90tui serve``: the page of the read-only console is served on 127.0.0.1 (only)."""
+    import textual_serve  # noqa: F401  (the test extra installs it)
+
+    port = free_port()
+    server = Program("serve", "--port", str(port), "--socket", str(tmp_path / "c.sock"))
+    try:
+        server.wait_line(rf"http://127\.0\.0\.1:{port}/ shows a read-only console")
+
+        async def get() -> bytes:
+            reader, writer = await asyncio.open_connection("127.0.0.1", port)
+            writer.write(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+            body = await reader.read()
+            writer.close()
+            return body
+
+        async def answered() -> bytes:
+            while True:
+                try:
+                    return await get()
+                except ConnectionRefusedError:
+                    await asyncio.sleep(0.05)  # the server is still binding
+
+        async with asyncio.timeout(20):
+            page = await answered()
+        assert page.startswith(b"HTTP/1.1 200") and b"rx90tui (read-only)" in page
+        # loopback only: every listening socket on that port is bound to 127.0.0.1
+        assert _listening_addresses(port) == {"0100007F"}
+    finally:
+        server.signal(signal.SIGINT)
+        server.wait()
+
+
+async def test_rx90tui_attach_runs_below_the_daemons_cpu_priority(started, sock: Path) -> None:
+    """The real ``rx90tui attach`` on a pseudo-terminal lowers its own priority (nice 10 by
+    default): two consoles competing with the daemon at its priority made its control cycle
+    late (bench/console_latency.py); the daemon's process keeps its own."""
+    import pty
+    import subprocess
+    import sys
+
+    host = await started(DaemonBridge(make_config(sock)))
+    control = host.session.control
+    master, slave = pty.openpty()
+    env = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "80", "LINES": "24"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rx90tui", "attach", "--socket", str(sock)],
+        stdin=slave,
+        stdout=slave,
+        stderr=slave,
+        env=env,
+        start_new_session=True,
+    )
+    os.close(slave)
+
+    def drain() -> None:  # read what the console draws, so that it never blocks writing it
+        with contextlib.suppress(OSError):
+            while os.read(master, 65536):
+                pass
+
+    import contextlib
+    import threading
+
+    drainer = threading.Thread(target=drain, daemon=True)
+    drainer.start()
+    try:
+        console = await until(
+            lambda: next(iter(control.consoles.values()), None), timeout=30, what="attached"
+        )
+        pid = int(console.name.rsplit("pid ", 1)[1].split()[0])
+        assert pid == proc.pid
+        assert os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, 0) + 10
+    finally:
+        proc.send_signal(signal.SIGHUP)  # losing its terminal only detaches it
+        await asyncio.to_thread(proc.wait, 30)
+        await asyncio.to_thread(drainer.join, 5)  # the pty reads EIO once the console ended
+        os.close(master)
+    assert host.running
