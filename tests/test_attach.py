@@ -496,7 +496,9 @@ async def test_rx90tui_attach_runs_below_the_daemons_cpu_priority(started, sock:
         )
         pid = int(console.name.rsplit("pid ", 1)[1].split()[0])
         assert pid == proc.pid
-        assert os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, 0) + 10
+        # nice values stop at 19: a test run that is itself niced still sees the console lower
+        expected = min(19, os.getpriority(os.PRIO_PROCESS, 0) + 10)
+        assert os.getpriority(os.PRIO_PROCESS, pid) == expected
     finally:
         proc.send_signal(signal.SIGHUP)  # losing its terminal only detaches it
         await asyncio.to_thread(proc.wait, 30)

@@ -91,7 +91,12 @@ async def test_a_cartesian_move_order_is_the_controllers_straight_line(
     here = d.model.fk(d.motion.measured.q)
     goal = here.position_m + np.array([0.05, -0.03, 0.02])
     rpy = matrix_to_rpy(here.rotation)
-    before = len(emulator.commands)
+    # the connection's last command is "speed N" (after the calibration probe's joint move);
+    # the emulator's thread may record it a moment after the link has the reply
+    await wait_for(
+        lambda: any(c.startswith("speed ") for c in emulator.commands), 5.0, "the speed command"
+    )
+    before = max(i for i, c in enumerate(emulator.commands) if c.startswith("speed ")) + 1
     d.handle_move_order(MoveOrder(MOVE_CARTESIAN, (*goal, *rpy), 2.0), "test")
     await wait_for(
         lambda: "do moves rx90p" in emulator.commands[before:], 10.0, "the straight-line move"
