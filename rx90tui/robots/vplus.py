@@ -180,7 +180,9 @@ class VPlusRobot:
         self._halted = False
         self._in_order = False
         self._order = None
-        self._sent_q = None
+        # the arm is where the controller measured it: a setpoint there needs no move (without
+        # this the first hold setpoint after connect became a zero-length "do move")
+        self._sent_q = self._measured.q.copy()
         self._in_program = False
         self._limiter.reset(self._measured.q, self._clock.now())
         self._status = RX90_STAT_ON
