@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import AsyncIterator, Callable
-from typing import Any
 
 import numpy as np
 import pytest
@@ -25,39 +23,16 @@ from rx90tui.console.armview import (
     draw_views,
     link_layers,
 )
-from rx90tui.console.bridge import DaemonBridge
 from rx90tui.console.panels.arm import ArmPicture
 from rx90tui.console.panels.telemetry import JointTable
 from rx90tui.core.holds import OPERATOR_STOP
 from rx90tui.protocols.p3_ihm import MoveOrder
+from tests import test_console
 from tests.test_console import NARROW, WIDE, make_config, until
 
-
-@pytest.fixture(autouse=True)
-def no_idle_wait(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Pilot's idle wait never ends while a daemon thread runs (see test_console.py)."""
-
-    async def yield_briefly(min_sleep: float = 0.0, max_sleep: float = 0.0) -> None:
-        for _ in range(3):
-            await asyncio.sleep(0.002)
-
-    monkeypatch.setattr("textual.pilot.wait_for_idle", yield_briefly)
-    monkeypatch.setattr("textual.app.wait_for_idle", yield_briefly)
-
-
-@pytest.fixture
-async def started() -> AsyncIterator[Callable[..., Any]]:
-    bridges: list[DaemonBridge] = []
-
-    async def start(config, **kwargs: Any) -> DaemonBridge:
-        bridge = DaemonBridge(config, **kwargs)
-        await asyncio.to_thread(bridge.start)
-        bridges.append(bridge)
-        return bridge
-
-    yield start
-    for bridge in bridges:
-        await asyncio.to_thread(bridge.stop, "test over")
+# The console tests' fixtures, here under the same names (pytest finds them by name).
+started = test_console.started
+no_idle_wait = test_console.no_idle_wait
 
 
 def braille_cells(text: str) -> int:
