@@ -24,6 +24,7 @@ from textual.binding import Binding
 from textual.containers import ScrollableContainer
 from textual.screen import Screen
 from textual.widgets import Checkbox, Input, Static, TabbedContent
+from textual.widgets._toast import Toast
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.config import parse_config
@@ -697,12 +698,12 @@ async def test_the_key_bar_shows_the_keys_of_the_panel_and_a_click_presses_one(s
     async with app.run_test(size=WIDE) as pilot:
         bar = app.query_one(KeyBar)
         await until(lambda: "Toggle" in str(bar.render()), what="the Parameters keys")
-        assert "f9 STOP" in str(bar.render()) and "^p palette" in str(bar.render())
+        assert "f9/s STOP" in str(bar.render()) and "▏^p" in str(bar.render())
         await pilot.press("4")
         await until(lambda: "Go joints" in str(bar.render()), what="the Move keys")
         assert "Toggle" not in str(bar.render())
         # mouse works too: a click on the STOP key latches the operator's stop
-        column = str(bar.render()).index("f9 STOP")
+        column = str(bar.render()).index("f9/s STOP")
         assert bar.key_at(column) == "f9"
         await pilot.click(KeyBar, offset=(column, 0))
         await until(lambda: state.holds.get(OPERATOR_STOP), what="the click's latched hold")
@@ -756,3 +757,35 @@ def test_human_bytes() -> None:
     assert human_bytes(812) == "812 B"
     assert human_bytes(12_345) == "12.3 kB"
     assert human_bytes(4_560_000) == "4.56 MB"
+
+
+async def test_safety_is_always_visible_at_80x24(started, tmp_path: Path) -> None:
+    """At 80×24 every panel's key bar shows the clutch, STOP and clear-holds keys with their
+    letter alternatives; the status line keeps HOLD with its clearing key and REC whole; a
+    toast covers neither the status line nor the key bar."""
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW, notifications=True) as pilot:
+        bar = app.query_one(KeyBar)
+        for p in PANELS:
+            await pilot.press(p.key)
+            await until(lambda p=p: app.active_panel_id == p.id, what=f"panel {p.id}")
+            await pilot.pause()
+            shown = str(bar.render())
+            assert len(shown) <= NARROW[0], shown
+            for needed in ("f8/c", "f9/s STOP", "f10/x"):
+                assert needed in shown, (p.id, shown)
+            assert bar.key_at(shown.index("f9/s STOP")) == "f9"
+        app.query_one("#record-path", Input).value = str(tmp_path / "session.jsonl")
+        await pilot.press("f9")
+        await pilot.press("r")
+        await until(lambda: "● REC" in text_of(app, "#status-line"), what="recording shown")
+        line = text_of(app, "#status-line")
+        assert "HOLD operator_stop (F10 clears)" in line and "● REC" in line, line
+        assert len(line) <= NARROW[0]
+        app.notify("a toast")
+        await until(lambda: app.screen.query(Toast), what="toast")
+        await pilot.pause()
+        for toast in app.screen.query(Toast):
+            assert toast.region.y >= 1 and toast.region.bottom <= NARROW[1] - 1, toast.region
+        await pilot.press("r")

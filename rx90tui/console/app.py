@@ -89,42 +89,67 @@ PANELS: tuple[PanelSpec, ...] = tuple(
 )
 
 
-def status_line(snap: Snapshot | None) -> Text:
-    """The one line shown above every panel: teleoperation, clutch, site, holds, recording."""
+#: Status line parts dropped first when the line is too narrow (higher first); 0 is never
+#: dropped: the arm's state (MOVING / teleoperation), a hold and how to clear it, REC.
+_KEEP, _CLUTCH, _SITE, _ROBOT = 0, 1, 2, 3
+
+
+def status_line(snap: Snapshot | None, width: int | None = None) -> Text:
+    """The one line shown above every panel: teleoperation, clutch, site, holds, recording.
+
+    ``width`` (columns): when the whole line does not fit, the robot, site and clutch parts are
+    dropped (in that order) so the arm's state, a hold with its clearing key and REC are never
+    cut. While a move order executes the first part says MOVING, not the idle teleoperation.
+    """
     if snap is None:
         return Text("starting…")
-    text = Text()
     if not snap.running:
-        text.append(" DAEMON STOPPED ", style="bold white on red")
-        return text
+        return Text(" DAEMON STOPPED ", style="bold white on red")
+    parts: list[tuple[int, Text]] = []
     t = snap.teleop
-    text.append(f" {t.status.upper()} ", style=f"reverse {TELEOP_STYLES.get(t.status, '')}".strip())
+    if snap.arm_mode == "move" and t.status != "engaged":
+        parts.append((_KEEP, Text(" MOVING ", style="reverse bold cyan")))
+    else:
+        style = f"reverse {TELEOP_STYLES.get(t.status, '')}".strip()
+        parts.append((_KEEP, Text(f" {t.status.upper()} ", style=style)))
     susp = snap.fields["Susp"] == 1
-    text.append("  clutch ")
-    text.append("OPEN (Susp 1)" if susp else "closed", style="bold yellow" if susp else "green")
+    clutch = Text("  clutch ")
+    clutch.append("OPEN (Susp 1)" if susp else "closed", style="bold yellow" if susp else "green")
+    # an open clutch is why the arm does not follow: kept like a hold
+    parts.append((_KEEP if susp else _CLUTCH, clutch))
     site = int(snap.fields["SiteM"])
-    text.append(f"  site {SITE_NAMES.get(site, '?')}")
-    text.append("  robot ")
-    text.append(
-        "on" if snap.fields["RobotRX90"] == 1 else "off",
-        style="green" if snap.fields["RobotRX90"] == 1 else "dim",
-    )
+    parts.append((_SITE, Text(f"  site {SITE_NAMES.get(site, '?')}")))
+    robot_on = snap.fields["RobotRX90"] == 1
+    robot = Text("  robot ")
+    robot.append("on" if robot_on else "off", style="green" if robot_on else "dim")
+    parts.append((_ROBOT, robot))
     latched = [h for h in snap.holds if h.kind == "latched"]
     transient = [h for h in snap.holds if h.kind != "latched"]
     if any(h.name in PERMANENT for h in latched):
-        text.append("  ")
-        text.append(" STOPPING: the arm brakes to rest ", style="bold white on red")
+        hold = Text("  ")
+        hold.append(" STOPPING: the arm brakes to rest ", style="bold white on red")
+        parts.append((_KEEP, hold))
     elif latched:
-        text.append("  ")
-        text.append(
+        hold = Text("  ")
+        hold.append(
             f" HOLD {', '.join(h.name for h in latched)} ({hint('clear-holds')} clears) ",
             style="bold white on red",
         )
+        parts.append((_KEEP, hold))
     elif transient:
-        text.append(f"  hold {', '.join(h.name for h in transient)}", style="bold yellow")
+        names = ", ".join(h.name for h in transient)
+        parts.append((_KEEP, Text(f"  hold {names}", style="bold yellow")))
     rec = snap.recording
     if rec is not None and rec.active:
-        text.append(f"  ● REC {human_bytes(rec.bytes_written)}", style="bold red")
+        parts.append((_KEEP, Text(f"  ● REC {human_bytes(rec.bytes_written)}", style="bold red")))
+    if width is not None:
+        for rank in (_ROBOT, _SITE, _CLUTCH):
+            if sum(p.cell_len for _, p in parts) <= width:
+                break
+            parts = [(r, p) for r, p in parts if r != rank]
+    text = Text()
+    for _, part in parts:
+        text.append_text(part)
     return text
 
 
@@ -253,7 +278,7 @@ class ConsoleApp(App[int]):
     def refresh_view(self) -> None:
         """Read the bridge's buffers and redraw what changed: the status line, the shown panel."""
         snap = self.bridge.snapshot()
-        line = status_line(snap)
+        line = status_line(snap, self.size.width)
         if not self._drawable or self._status_widget is None or not self._status_widget.is_attached:
             return  # not composed yet, or shutting down
         if line.markup != self._status_shown:

@@ -22,6 +22,15 @@ from textual import events
 from textual.binding import Binding
 from textual.widget import Widget
 
+from rx90tui.console.actions import SAFETY_FKEYS
+
+#: The safety keys (clutch, STOP, clear holds; ``actions.SAFETY_FKEYS``) kept in view at
+#: the right end of the bar whatever else is cut.
+PINNED_KEYS = SAFETY_FKEYS
+#: Abbreviation levels of the bar: full; without the palette's word and the panels' digits
+#: (the tabs show them); descriptions cut to 5 letters; only keys (and group names).
+LEVELS = 4
+
 
 class KeyBar(Widget):
     """One line: ``key description`` for each binding the focused widget can use."""
@@ -40,6 +49,18 @@ class KeyBar(Widget):
         self._entries: list[tuple[str, str, str, bool, bool]] | None = None
         #: (first column, end column, key) of each key shown, for clicks
         self._hits: list[tuple[int, int, str]] = []
+        #: pinned key -> its hidden alternatives as displayed (``f9`` -> ``s``)
+        self._alternatives: dict[str, str] = {}
+
+    def _alternatives_of(self, screen: Any) -> dict[str, str]:
+        """The hidden keys bound to the same action as each pinned key (``s`` for STOP)."""
+        active = screen.active_bindings
+        actions = {b.action: k for k, (_n, b, _e, _t) in active.items() if k in PINNED_KEYS}
+        out: dict[str, list[str]] = {}
+        for key, (_node, binding, _enabled, _tooltip) in active.items():
+            if not binding.show and binding.action in actions:
+                out.setdefault(actions[binding.action], []).append(key)
+        return {k: "/".join(v) for k, v in out.items()}
 
     def on_mount(self) -> None:
         self.screen.bindings_updated_signal.subscribe(self, self.bindings_changed)
@@ -87,14 +108,27 @@ class KeyBar(Widget):
         if entries == self._entries:
             return  # the usual case on a focus change inside a panel: nothing to redraw
         self._entries = entries
+        self._alternatives = self._alternatives_of(screen)
         self.refresh()  # one line of fixed height: a repaint, no layout
 
     def render(self) -> Text:
-        """Like the compact ``Footer``: ``tdogpai Toggle m Site … f9 STOP …   ▏^p palette``.
+        """Like the compact ``Footer``: ``tdogpai Toggle m Site …  ▏f8/c Clutch f9/s STOP …▏^p``.
 
-        Keys of a group sit together before the group's name; the command palette key is
-        kept at the right end, and what does not fit before it is cut.
+        The safety keys (clutch, STOP, clear holds, with their letter alternatives) and the
+        command palette key are pinned at the right end, so they are visible on every panel
+        at 80 columns. The other keys come first; when they do not fit, their descriptions
+        are abbreviated, then left out, and only then is the rest cut.
         """
+        width = self.size.width
+        for level in range(LEVELS):
+            line, hits = self._line(level, width)
+            if line.cell_len <= width:
+                break
+        self._hits = hits
+        return line
+
+    def _line(self, level: int, width: int) -> tuple[Text, list[tuple[int, int, str]]]:
+        """The bar at abbreviation ``level`` (0 full … ``LEVELS`` - 1 shortest), its click spots."""
         key_style = self.get_component_rich_style("keybar--key")
         description_style = self.get_component_rich_style("keybar--description")
         disabled_style = self.get_component_rich_style("keybar--disabled")
@@ -104,31 +138,47 @@ class KeyBar(Widget):
         hits: list[tuple[int, int, str]] = []
         right_hits: list[tuple[int, int, str]] = []
         previous_grouped = False
-        for key, display, description, enabled, grouped in self._entries:
-            line, spots = (right, right_hits) if key == palette_key else (left, hits)
-            if line is right:
+        for key, display, description, enabled, grouped in self._entries or []:
+            pinned = key in PINNED_KEYS
+            line, spots = (right, right_hits) if pinned or key == palette_key else (left, hits)
+            if key == palette_key:
                 line.append("▏")
-            elif not (grouped and previous_grouped):
+                description = description if level < 1 else ""
+            elif pinned:
                 line.append(" ")
-            previous_grouped = grouped and not description
+                alternatives = self._alternatives.get(key, "")
+                display = f"{display}/{alternatives}" if alternatives else display
+                if level >= 2 and description != "STOP":
+                    description = description.split()[0]
+            else:
+                if grouped and level >= 1 and key.isdigit():
+                    continue  # the panels' digits: the tabs show them already
+                if not (grouped and previous_grouped):
+                    line.append(" ")
+                if level == 2 or (level == 3 and grouped):
+                    description = description[:5]
+                elif level >= 3:
+                    description = ""
+            previous_grouped = grouped and not description and key not in PINNED_KEYS
             start = line.cell_len
             extra = disabled_style if not enabled else Style()
             line.append(display, key_style + extra)
             spots.append((start, line.cell_len, key))
             if description:
                 line.append(f" {description}", description_style + extra)
-        width = self.size.width
         room = max(0, width - right.cell_len)
         if left.cell_len > room:
+            if level < LEVELS - 1:
+                return Text(" " * (width + 1)), []  # too long: the caller tries shorter
             left.truncate(room)
         else:
             left.append(" " * (room - left.cell_len))
         offset = left.cell_len
-        self._hits = [h for h in hits if h[1] <= room] + [
+        spots = [h for h in hits if h[1] <= room] + [
             (a + offset, b + offset, k) for a, b, k in right_hits
         ]
         left.append_text(right)
-        return left
+        return left, spots
 
     def key_at(self, x: int) -> str | None:
         """The key shown at column ``x``, or None."""
