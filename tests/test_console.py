@@ -789,3 +789,41 @@ async def test_safety_is_always_visible_at_80x24(started, tmp_path: Path) -> Non
         for toast in app.screen.query(Toast):
             assert toast.region.y >= 1 and toast.region.bottom <= NARROW[1] - 1, toast.region
         await pilot.press("r")
+
+
+async def test_a_move_shows_moving_and_one_truthful_outcome_line(started) -> None:
+    """While a move order executes the status line says MOVING; a Cartesian order with
+    ArtCart = 0 is reported as one; a rejection replaces the "sent" line (one outcome line);
+    every Parameters action writes its outcome."""
+    bridge = await started(make_config({"ArtCart": 0}))
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("4")
+        await until(lambda: app.query_one("#move-z", Input).value != "", what="current pose")
+        z_input = app.query_one("#move-z", Input)
+        z_input.value = f"{float(z_input.value) - 40:.2f}"
+        app.query_one("#move-duration", Input).value = "3"
+        await pilot.press("l")
+        await until(lambda: "MOVING" in text_of(app, "#status-line"), what="MOVING shown")
+        assert "IDLE" not in text_of(app, "#status-line")
+        await until(
+            lambda: (
+                "Cartesian order, joint interpolation (ArtCart 0)" in text_of(app, "#move-outcome")
+            ),
+            what="the Cartesian order reported as one",
+        )
+        await pilot.press("f9")
+        await until(lambda: bridge.daemon.state.holds.get(OPERATOR_STOP), what="stop latched")
+        await pilot.press("j")
+        await until(lambda: "rejected" in text_of(app, "#move-outcome"), what="rejection")
+        assert not app.query(".message").filter("#move-message")  # no second, stale line
+        assert "sent" not in text_of(app, "#move-outcome")
+        await pilot.press("f10")
+        await pilot.press("1")
+        await pilot.press("e")
+        await pilot.press(*"0.5", "enter")
+        await until(lambda: "CoefDem = 0.5 applied" in text_of(app, "#param-message"), what="e")
+        app.panel("parameters").focus()
+        await pilot.press("t")
+        await until(lambda: "IHM_Telem = " in text_of(app, "#param-message"), what="toggle outcome")
+        await until(lambda: "applied" in text_of(app, "#param-message"), what="toggle applied")

@@ -51,8 +51,16 @@ def cartesian_order(values_mm_deg: list[float], duration_s: float) -> MoveOrder:
     return MoveOrder(MOVE_CARTESIAN, values, duration_s)
 
 
-def describe_move(report: MoveReport) -> Text:
-    """The last move event for the operator."""
+def describe_move(report: MoveReport, cartesian_order: bool | None = None) -> Text:
+    """The last move event for the operator.
+
+    ``cartesian_order``: whether the order was a Cartesian one (type 1), when the event does
+    not carry the order (finished, preempted); with ``ArtCart`` = 0 such an order is planned
+    as a joint move to its inverse kinematics solution, and the line says so rather than
+    calling it a joint move.
+    """
+    if report.detail.order is not None:
+        cartesian_order = report.detail.order.move_type == MOVE_CARTESIAN
     style = {"rejected": "bold red", "slowed": "bold yellow", "preempted": "yellow"}.get(
         report.outcome, "green"
     )
@@ -61,6 +69,8 @@ def describe_move(report: MoveReport) -> Text:
     if report.reason:
         text.append(f" — {report.reason}")
     move = report.detail
+    if cartesian_order and move.cartesian is False:
+        text.append(" — Cartesian order, joint interpolation (ArtCart 0)")
     if move.description:
         text.append(f" — {move.description}")
     elif move.duration_s is not None and report.outcome in ("executed", "slowed"):
@@ -87,6 +97,10 @@ class MovePanel(Panel):
     def __init__(self, bridge: ConsoleBridge, model: ArmModel, **kwargs: Any) -> None:
         super().__init__(bridge, model, **kwargs)
         self._last_form = "joints"
+        #: the move report last shown in the outcome line: a newer one replaces what is there
+        self._report_shown: MoveReport | None = None
+        #: move ids whose order was Cartesian (the finished event does not carry the order)
+        self._cartesian_ids: set[int] = set()
 
     def compose(self) -> ComposeResult:
         yield Static("Joint move (degrees, V+ convention)", classes="heading")
@@ -115,8 +129,8 @@ class MovePanel(Panel):
                 action=app_action("stop"),  # the app's stop, exactly as its key
             )
         yield Static("", classes="message", id="move-refusal")
+        # One current outcome line: the newest of "sent", a refusal, the daemon's report.
         yield Static("", classes="message", id="move-outcome")
-        yield Static("", classes="message", id="move-message")
 
     def on_mount(self) -> None:
         self.call_after_refresh(self.action_preset_current)
@@ -157,7 +171,10 @@ class MovePanel(Panel):
         except (ValueError, BadLine) as exc:
             self.refuse(getattr(exc, "reason", None) or str(exc))
             return
-        self.show("move-message", Text(f"{form} move sent ({duration:g} s)", style="green"))
+        # neutral until the daemon reports: it may still reject the order
+        self.show(
+            "move-outcome", Text(f"{form} move sent ({duration:g} s), waiting for the daemon")
+        )
         self.report(self.bridge.move(order), "move", on_error=self.refuse)
 
     def action_go_joints(self) -> None:
@@ -167,7 +184,7 @@ class MovePanel(Panel):
         self._go("cartesian")
 
     def refuse(self, why: str) -> None:
-        self.show("move-message", Text(f"refused: {why}", style="bold red"))
+        self.show("move-outcome", Text(f"refused: {why}", style="bold red"))
         self.bridge.note(f"console: move refused: {why}", logging.WARNING)
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
@@ -209,5 +226,12 @@ class MovePanel(Panel):
                 "move-refusal",
                 Text(f"moves accepted (Cartesian orders: {mode}, ArtCart)", style="green"),
             )
-        if snap.move is not None:
-            self.show("move-outcome", describe_move(snap.move))
+        report = snap.move
+        if report is not None and report != self._report_shown:  # equal: no newer report
+            self._report_shown = report
+            move = report.detail
+            order = move.order
+            if order is not None and move.move_id is not None and order.move_type == MOVE_CARTESIAN:
+                self._cartesian_ids.add(move.move_id)
+            cartesian = move.move_id in self._cartesian_ids if move.move_id is not None else None
+            self.show("move-outcome", describe_move(report, cartesian))

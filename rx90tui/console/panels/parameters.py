@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import logging
+from collections.abc import Callable
 from typing import Any
 
 from rich.text import Text
@@ -115,7 +116,8 @@ class ParametersPanel(Panel):
 
     def action_toggle_param(self, name: str) -> None:
         """Flip a 0/1 parameter in the daemon (the checkbox follows the daemon's value)."""
-        self.report(self.bridge.toggle(name), f"toggle {name}")
+        self.tell(f"toggle {name} sent", style="")
+        self.report(self.bridge.toggle(name), f"toggle {name}", on_result=self._applied(name))
 
     def action_next_site(self) -> None:
         """Select the next master site: ``SiteM`` 0 → 1 → 2 → 3 → 0."""
@@ -133,13 +135,27 @@ class ParametersPanel(Panel):
         except (ParamValueError, ValueError) as exc:
             self.refuse(str(exc))
             return
+        self.tell(f"{name} = {value:g} sent", style="")  # neutral: the daemon may refuse it
         self.track_param(name, future)
-        self.tell(f"{name} = {value:g} sent")
 
     def track_param(self, name: str, future: concurrent.futures.Future[Any]) -> None:
         """Keep the widget as the operator set it until the daemon has applied the change."""
         self._pending[name] = future
-        self.report(future, f"{name}", on_error=self.refuse)
+        self.report(future, f"{name}", on_result=self._applied(name), on_error=self.refuse)
+
+    def _applied(self, name: str) -> Callable[[Any], None]:
+        """The outcome line once the daemon ran a change of ``name``: its changes (a dict of
+        the fields it changed), or that nothing changed (the value was already so)."""
+
+        def applied(changes: Any) -> None:
+            if isinstance(changes, dict) and name in changes:
+                value = changes[name]
+                site = f" ({SITE_NAMES.get(int(value), '?')})" if name == "SiteM" else ""
+                self.tell(f"{name} = {value:g}{site} applied")
+            else:
+                self.tell(f"{name} unchanged (already that value)", style="")
+
+        return applied
 
     def refuse(self, why: str) -> None:
         """A refused value: shown, logged, never applied."""
@@ -147,8 +163,9 @@ class ParametersPanel(Panel):
         self.bridge.note(f"console: refused {why}", logging.WARNING)
         self.notify(why, title="refused", severity="error")
 
-    def tell(self, what: str) -> None:
-        self.show("param-message", Text(what, style="green"))
+    def tell(self, what: str, style: str = "green") -> None:
+        """The one current outcome line: what the last action did (green: applied)."""
+        self.show("param-message", Text(what, style=style))
 
     # -- redraw ----------------------------------------------------------------------------
     def update_view(self, snap: Snapshot) -> None:
