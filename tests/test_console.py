@@ -212,8 +212,17 @@ async def test_selecting_a_site_connects_it_and_1000_shows_it(started) -> None:
         ihm = await Legacy.connect(bridge.daemon.ihm_listener.port)
         app = create_app(bridge, handle_signals=False)
         async with app.run_test(size=NARROW) as pilot:
-            await pilot.press("m")  # SiteM 3 -> 0 (Optotrak)
+            await pilot.press("m")  # the site picker ...
+            await until(
+                lambda: "press its digit" in str(app.screen.query_one(Static).render()),
+                what="the site picker",
+            )
+            await pilot.press("0")  # ... Optotrak, directly: FoB and the mouse never connected
             await until(lambda: bridge.daemon.state["SiteM"] == 0, what="SiteM 0")
+            await until(
+                lambda: "SiteM = 0 (Optotrak) applied" in text_of(app, "#param-message"),
+                what="the outcome line",
+            )
             await until(lambda: bridge.daemon.state["Opto_Stat"] == 1, what="Optotrak connected")
             states = await ihm.states()
             assert states[4] == 1 and states[7] == 1  # Opto_Stat, SockListen_Stat
@@ -575,7 +584,7 @@ async def test_a_panel_works_in_any_app_given_its_bridge(started) -> None:
         await until(lambda: bridge.snapshot().fields["IHM_Telem"] == 1, what="snapshot")
         panel.update_view(bridge.snapshot())
         assert checkbox(app, "IHM_Telem")
-        await pilot.press("m")  # next site: SiteM 3 -> 0
+        await pilot.press("m", "0")  # the site picker, in any app: SiteM 3 -> 0
         await until(lambda: state["SiteM"] == 0, what="SiteM 0")
 
 
@@ -827,3 +836,24 @@ async def test_a_move_shows_moving_and_one_truthful_outcome_line(started) -> Non
         await pilot.press("t")
         await until(lambda: "IHM_Telem = " in text_of(app, "#param-message"), what="toggle outcome")
         await until(lambda: "applied" in text_of(app, "#param-message"), what="toggle applied")
+
+
+async def test_the_site_picker_chooses_the_site_directly(started) -> None:
+    """``m`` then ``3`` goes from Optotrak straight to the IHM: FoB and the 3D mouse are never
+    selected on the way (they would be connected); Escape closes the picker, nothing changes."""
+    bridge = await started(make_config({"SiteM": 0}))
+    state = bridge.daemon.state
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("m")
+        await until(lambda: app.screen is not app.screen_stack[0], what="the site picker")
+        await pilot.press("escape")
+        await until(lambda: "picker closed" in text_of(app, "#param-message"), what="kept")
+        assert state["SiteM"] == 0
+        await pilot.press("m")
+        await until(lambda: app.screen is not app.screen_stack[0], what="the site picker")
+        await pilot.press("3")
+        await until(lambda: state["SiteM"] == 3, what="SiteM 3")
+        assert app.active_panel_id == "parameters"  # the digit picked, it showed no panel
+        site_lines = [x.message for x in bridge.log_since(0) if "SiteM" in x.message]
+        assert site_lines and not any(("-> 1" in x or "-> 2" in x) for x in site_lines), site_lines

@@ -225,13 +225,13 @@ ACTIONS: tuple[Action, ...] = (
     ),
     *(_toggle(name) for name in TOGGLE_KEYS if name != "Susp"),
     Action(
-        "next-site",
+        "choose-site",
         "parameters",
-        "next_site",
+        "choose_site",
         ("m",),
         "Site",
-        "Next master site SiteM",
-        FIELD_BY_NAME["SiteM"].doc,
+        "Choose the master site SiteM",
+        f"{FIELD_BY_NAME['SiteM'].doc} (a picker: 0-3 selects, Esc keeps it)",
     ),
     *(_edit(name) for name in REAL_PARAM_KEYS),
     Action(

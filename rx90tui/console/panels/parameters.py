@@ -14,7 +14,9 @@ from typing import Any
 
 from rich.text import Text
 from textual.app import ComposeResult
+from textual.binding import Binding
 from textual.containers import Horizontal
+from textual.screen import ModalScreen
 from textual.widgets import Checkbox, Input, Select, Static
 
 from rx90tui.arm.model import ArmModel
@@ -36,6 +38,35 @@ class Flag(Checkbox):
     def watch_value(self) -> None:
         self.BUTTON_INNER = "X" if self.value else " "
         super().watch_value()
+
+
+class SitePicker(ModalScreen[int | None]):
+    """Choose ``SiteM`` by its digit (0 Optotrak … 3 IHM); Escape keeps the current site."""
+
+    DEFAULT_CSS = """
+    SitePicker { align: center middle; }
+    SitePicker > Static { width: 44; height: auto; border: thick $accent; background: $surface; padding: 0 1; }
+    """
+    BINDINGS = [
+        *(Binding(str(n), f"pick({n})", label, show=False) for n, label in SITE_NAMES.items()),
+        Binding("escape", "pick(None)", "Keep the site"),
+    ]
+
+    def __init__(self, current: int | None) -> None:
+        super().__init__()
+        self.current = current
+
+    def compose(self) -> ComposeResult:
+        rows = [
+            f"[b]{n}[/b] {label}{'  (current)' if n == self.current else ''}"
+            for n, label in SITE_NAMES.items()
+        ]
+        yield Static(
+            "Master site (SiteM): press its digit\n\n" + "\n".join(rows) + "\n\n[b]Esc[/b] keep it"
+        )
+
+    def action_pick(self, site: int | None) -> None:
+        self.dismiss(site)
 
 
 class ParametersPanel(Panel):
@@ -119,12 +150,19 @@ class ParametersPanel(Panel):
         self.tell(f"toggle {name} sent", style="")
         self.report(self.bridge.toggle(name), f"toggle {name}", on_result=self._applied(name))
 
-    def action_next_site(self) -> None:
-        """Select the next master site: ``SiteM`` 0 → 1 → 2 → 3 → 0."""
+    def action_choose_site(self) -> None:
+        """Choose the master site directly (a picker: its digit), not by stepping through the
+        others: stepping would connect FoB and the 3D mouse on the way to the IHM."""
         snap = self.bridge.snapshot()
-        if snap is None:
-            return
-        self._send("SiteM", (int(snap.fields["SiteM"]) + 1) % len(SITE_NAMES))
+        current = int(snap.fields["SiteM"]) if snap is not None else None
+
+        def chosen(site: int | None) -> None:
+            if site is None:
+                self.tell("SiteM unchanged (picker closed)", style="")
+            else:
+                self._send("SiteM", site)
+
+        self.app.push_screen(SitePicker(current), chosen)
 
     def action_edit(self, name: str) -> None:
         self.query_one(f"#param-{name}", Input).focus()
