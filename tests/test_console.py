@@ -857,3 +857,30 @@ async def test_the_site_picker_chooses_the_site_directly(started) -> None:
         assert app.active_panel_id == "parameters"  # the digit picked, it showed no panel
         site_lines = [x.message for x in bridge.log_since(0) if "SiteM" in x.message]
         assert site_lines and not any(("-> 1" in x or "-> 2" in x) for x in site_lines), site_lines
+
+
+async def test_escape_leaves_an_input_and_the_platform_fields_have_keys(started) -> None:
+    """After typing in an input, Escape gives the keyboard back to the panel: a digit then
+    switches panels instead of typing. On Platforms, ``h`` and ``p`` reach host and port."""
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("e", *"2")
+        coef = app.query_one("#param-CoefDem", Input)
+        assert app.focused is coef
+        await pilot.press("escape")
+        await until(lambda: app.focused is app.panel("parameters"), what="panel focused")
+        typed = coef.value
+        await pilot.press("2")
+        await until(lambda: app.active_panel_id == "platforms", what="the digit switched panels")
+        assert coef.value == typed
+        for key, field in (("h", "#platform-host"), ("p", "#platform-port")):
+            await until(lambda: app.focused is app.panel("platforms"), what="platforms focused")
+            await pilot.press(key)
+            await until(lambda f=field: app.focused is app.query_one(f, Input), what=field)
+            await pilot.press("escape")
+        await until(lambda: app.focused is app.panel("platforms"), what="back to the panel")
+        await pilot.press("4")  # on Move too (every panel): into J1 and out again
+        app.query_one("#move-J1", Input).focus()
+        await pilot.press("escape", "5")
+        await until(lambda: app.active_panel_id == "telemetry", what="escape on Move")

@@ -16,6 +16,7 @@ from typing import Any
 
 from rich.text import Text
 from textual.app import App
+from textual.binding import Binding
 from textual.containers import VerticalScroll
 from textual.message import Message
 from textual.widget import Widget
@@ -71,6 +72,12 @@ def report_outcome(
 class Panel(VerticalScroll):
     """A tab's content. :meth:`update_view` is called at the refresh rate while it is shown."""
 
+    #: Escape from any input (or other widget) of the panel gives the keyboard back to the
+    #: panel, so its letters and the panel digits act again instead of typing. Inherited by
+    #: every panel (Textual merges base-class bindings); an open Select's own Escape, which
+    #: closes its menu, comes first since the focused widget is asked first.
+    BINDINGS = [Binding("escape", "leave_input", "Back to the panel", show=False)]
+
     DEFAULT_CSS = """
     Panel { padding: 0 1; }
     Panel .row { height: 1; width: 100%; }
@@ -105,6 +112,10 @@ class Panel(VerticalScroll):
 
     def update_view(self, snap: Snapshot) -> None:
         """Redraw from ``snap``; panels skip the work when ``snap.version`` did not change."""
+
+    def action_leave_input(self) -> None:
+        """Focus the panel itself (what a typed Input keeps: its text, not yet applied)."""
+        self.focus()
 
     def report(
         self,

@@ -76,6 +76,10 @@ class PlatformsPanel(Panel):
         if event.select.id == "platform-number":
             self._prefill()
 
+    def action_edit_field(self, field: str) -> None:
+        """Put the cursor in the editor's ``host`` or ``port`` field."""
+        self.query_one(f"#platform-{field}", Input).focus()
+
     def action_next_platform(self) -> None:
         select = self.query_one("#platform-number", Select)
         numbers = sorted(PLATFORM_NAMES)
