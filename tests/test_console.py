@@ -23,7 +23,7 @@ from textual.app import App, ComposeResult
 from textual.binding import Binding
 from textual.containers import ScrollableContainer
 from textual.screen import Screen
-from textual.widgets import Checkbox, Input, Static, TabbedContent
+from textual.widgets import Checkbox, Input, Log, Static, TabbedContent
 from textual.widgets._toast import Toast
 
 from rx90tui.arm.model import ArmModel
@@ -884,3 +884,31 @@ async def test_escape_leaves_an_input_and_the_platform_fields_have_keys(started)
         app.query_one("#move-J1", Input).focus()
         await pilot.press("escape", "5")
         await until(lambda: app.active_panel_id == "telemetry", what="escape on Move")
+
+
+async def test_log_lines_wrap_so_a_rejection_reads_whole(started) -> None:
+    """At 80 columns a rejected line's whole reason is on screen: the Log panel wraps long
+    lines (continuations indented), and wraps them again when the terminal is resized."""
+    bridge = await started(make_config())
+    ihm = await Legacy.connect(bridge.daemon.ihm_listener.port)
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        ihm.send("10 0 1 7 1 0 0 0 0 0 1 0")  # SiteM 7: out of range
+        await until(lambda: bridge.daemon.state.rejected["ihm"] == 1, what="rejected")
+        await pilot.press("6")
+        await until(lambda: app.active_panel_id == "log", what="log panel shown")
+        panel = app.query_one(LogPanel)
+        view = app.query_one("#log-view", Log)
+        whole = next(x for x in panel.visible_lines() if "SiteM" in x and "rejected" in x.lower())
+        assert len(whole) > NARROW[0]  # the case that was cut
+
+        def on_screen() -> str:
+            return " ".join(line.strip() for line in view.lines)
+
+        await until(lambda: " ".join(whole.split()) in " ".join(on_screen().split()), what="wrap")
+        assert max(len(line) for line in view.lines) <= view.size.width
+        await pilot.resize_terminal(100, 30)
+        await until(lambda: view.size.width > NARROW[0], what="resized")
+        await until(lambda: max(len(x) for x in view.lines) > NARROW[0] - 2, what="rewrapped")
+        assert " ".join(whole.split()) in " ".join(on_screen().split())
+    await ihm.close()

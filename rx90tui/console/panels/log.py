@@ -4,8 +4,10 @@ lines with their reason, holds, moves), filterable by text and by level."""
 from __future__ import annotations
 
 import logging
+import textwrap
 from typing import Any
 
+from textual import events
 from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Input, Log, Static
@@ -30,6 +32,27 @@ def format_line(line: LogLine) -> str:
     name = line.logger.removeprefix("rx90tui.")
     where = "" if name == "events" else f"{name}: "  # event lines start with their source
     return f"{clock_time(line.wall)} {line.level_name:<7} {where}{line.message}"
+
+
+#: Columns kept free at the right of the log for its vertical scrollbar (Textual's default
+#: ``scrollbar-size-vertical``), so a wrapped line is never cut under it.
+SCROLLBAR_COLUMNS = 2
+#: A wrapped line's continuation starts under the level (after ``HH:MM:SS ``).
+CONTINUATION = " " * 9
+
+
+def wrap_line(text: str, width: int) -> list[str]:
+    """``text`` as lines of at most ``width`` columns, continuations indented; ``width`` 0 or
+    less (not laid out yet) leaves it whole."""
+    if width <= len(CONTINUATION) + 10 or len(text) <= width:
+        return [text]
+    return textwrap.wrap(
+        text,
+        width=width,
+        subsequent_indent=CONTINUATION,
+        break_on_hyphens=False,
+        drop_whitespace=True,
+    ) or [text]
 
 
 def matches(line: LogLine, text: str, min_level: int) -> bool:
@@ -58,6 +81,8 @@ class LogPanel(Panel):
         self._seq = 0
         self._level_index = 0
         self._filter = ""
+        #: the width (columns) the shown lines are wrapped to; 0 until laid out
+        self._wrap_width = 0
 
     def compose(self) -> ComposeResult:
         with Horizontal(classes="row"):
@@ -92,12 +117,27 @@ class LogPanel(Panel):
             event.stop()
             self.query_one("#log-view", Log).focus()
 
+    def _wrapped(self, lines: list[LogLine]) -> list[str]:
+        """The lines that pass the filter, wrapped to the view's width: a rejection's reason
+        is read whole, not cut at the right edge."""
+        return [
+            part
+            for x in lines
+            if matches(x, self._filter, self.min_level)
+            for part in wrap_line(format_line(x), self._wrap_width)
+        ]
+
     def _rewrite(self) -> None:
         view = self.query_one("#log-view", Log)
         view.clear()
-        view.write_lines(
-            [format_line(x) for x in self._lines if matches(x, self._filter, self.min_level)]
-        )
+        view.write_lines(self._wrapped(self._lines))
+
+    def on_resize(self, _event: events.Resize) -> None:
+        # Shown, or the terminal resized: wrap every line again to the new width.
+        width = self.query_one("#log-view", Log).size.width - SCROLLBAR_COLUMNS
+        if width != self._wrap_width:
+            self._wrap_width = width
+            self._rewrite()
 
     def visible_lines(self) -> list[str]:
         """The lines the filter lets through (what the Log widget shows)."""
@@ -112,7 +152,7 @@ class LogPanel(Panel):
         self._lines.extend(new)
         if len(self._lines) > LOG_LINES_KEPT:
             del self._lines[: len(self._lines) - LOG_LINES_KEPT]
-        shown = [format_line(x) for x in new if matches(x, self._filter, self.min_level)]
+        shown = self._wrapped(new)
         if shown:
             self.query_one("#log-view", Log).write_lines(shown)
 
