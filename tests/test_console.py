@@ -31,7 +31,14 @@ from rx90tui.config import parse_config
 from rx90tui.console.actions import ACTIONS, GLOBAL, Action
 from rx90tui.console.app import PANELS, ConfirmQuit, ConsoleApp, create_app, status_line
 from rx90tui.console.bridge import DaemonBridge
-from rx90tui.console.format import human_bytes, parse_number, range_bar, strip_chart
+from rx90tui.console.format import (
+    clock_time,
+    display_deg,
+    human_bytes,
+    parse_number,
+    range_bar,
+    strip_chart,
+)
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.panels.log import LogPanel
 from rx90tui.console.panels.parameters import ParametersPanel
@@ -911,4 +918,32 @@ async def test_log_lines_wrap_so_a_rejection_reads_whole(started) -> None:
         await until(lambda: view.size.width > NARROW[0], what="resized")
         await until(lambda: max(len(x) for x in view.lines) > NARROW[0] - 2, what="rewrapped")
         assert " ".join(whole.split()) in " ".join(on_screen().split())
+    await ihm.close()
+
+
+def test_a_half_turn_displays_as_180_not_minus_180() -> None:
+    assert display_deg(-math.pi) == 180.0
+    assert display_deg(math.pi) == 180.0
+    assert display_deg(math.radians(-179.999)) == 180.0  # rounds onto the wrap
+    assert display_deg(math.radians(-90.0)) == -90.0
+    assert f"{display_deg(-1e-9):.2f}" == "0.00"
+
+
+async def test_who_changed_a_parameter_and_when_fit_at_80x24(started) -> None:
+    """At 80×24 each Parameters row shows who changed it and when, whole, in its column."""
+    bridge = await started(make_config({"IHM_Telem": 1, "SiteM": 0}))
+    ihm = await Legacy.connect(bridge.daemon.ihm_listener.port)
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        ihm.send("10 0 1 3 1 0 0 0 0 0 2.5 0")  # the IHM's first line: every field, CoefDem 2.5
+        await until(lambda: bridge.daemon.state["CoefDem"] == 2.5, what="applied")
+        for name in ("IHM_Telem", "SiteM", "CoefDem"):
+            widget = app.query_one(f"#src-{name}", Static)
+            await until(lambda w=widget: "ihm 127.0.0.1:" in str(w.render()), what=name)
+            await pilot.pause()
+            change = bridge.snapshot().last_change[name]
+            who_when = f"{change.source} {clock_time(change.wall)}"
+            shown = str(widget.render())
+            assert shown.startswith(who_when), shown
+            assert widget.region.right <= NARROW[0] and widget.size.width >= len(who_when)
     await ihm.close()

@@ -86,3 +86,12 @@ def strip_chart(values: Sequence[float], width: int, min_span: float) -> str:
     top = len(BLOCKS) - 1
     chars = [BLOCKS[min(top, max(0, int((v - lo) / (hi - lo) * top + 0.5)))] for v in buckets]
     return " " * (width - len(chars)) + "".join(chars)
+
+
+def display_deg(angle_rad: float, decimals: int = 2) -> float:
+    """An angle (rad) in degrees for display, in (-180, 180] once rounded to ``decimals``:
+    the half-turn prints 180.0, not -180.0 (roll and yaw of an arm pointing back sit exactly
+    on the wrap, where the rotation's conversion may return either sign)."""
+    deg = round(math.degrees(angle_rad), decimals)
+    deg = (deg + 180.0) % 360.0 - 180.0  # [-180, 180)
+    return 180.0 if deg <= -180.0 else round(deg, decimals) + 0.0  # + 0.0: no "-0.00"

@@ -19,7 +19,7 @@ from textual.widgets import Button, Input, Static
 from rx90tui.arm.model import ArmModel
 from rx90tui.console.actions import app_action, bindings_for, hint
 from rx90tui.console.bridge import MoveReport, Snapshot
-from rx90tui.console.format import clock_time, parse_number
+from rx90tui.console.format import clock_time, display_deg, parse_number
 from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
 from rx90tui.protocols.errors import BadLine
@@ -153,7 +153,7 @@ class MovePanel(Panel):
         x, y, z, roll, pitch, yaw = self.model.fk(reading.measured_rad).to_xyz_rpy()
         self._fill(
             CART_FIELDS,
-            (x * 1000, y * 1000, z * 1000, *(math.degrees(a) for a in (roll, pitch, yaw))),
+            (x * 1000, y * 1000, z * 1000, *(display_deg(a) for a in (roll, pitch, yaw))),
         )
 
     # -- go / stop --------------------------------------------------------------------------

@@ -213,7 +213,8 @@ class ParametersPanel(Panel):
         for name in (*TOGGLE_KEYS, "SiteM", *REAL_PARAM_KEYS):
             change = snap.last_change.get(name)
             doc = FIELD_BY_NAME[name].doc
-            src = f"{doc} · {change.source} {clock_time(change.wall)}" if change else doc
+            # who and when first: the description is what a narrow column cuts
+            src = f"{change.source} {clock_time(change.wall)} · {doc}" if change else doc
             self.show(f"src-{name}", src)
             pending = self._pending.get(name)
             if pending is not None and not pending.done():

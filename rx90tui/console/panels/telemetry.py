@@ -25,7 +25,7 @@ from textual.widget import Widget
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.console.bridge import JointReading, Snapshot
-from rx90tui.console.format import range_bar, strip_chart
+from rx90tui.console.format import display_deg, range_bar, strip_chart
 from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
 
@@ -149,5 +149,5 @@ class TelemetryPanel(Panel):
         # one line at 80 columns: x y z in mm, then roll pitch yaw in degrees
         return (
             f"xyz {x * 1000:+7.1f} {y * 1000:+7.1f} {z * 1000:+7.1f} mm  "
-            f"rpy {math.degrees(roll):+7.2f} {math.degrees(pitch):+7.2f} {math.degrees(yaw):+7.2f}°"
+            f"rpy {display_deg(roll):+7.2f} {display_deg(pitch):+7.2f} {display_deg(yaw):+7.2f}°"
         )
