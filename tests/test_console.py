@@ -13,6 +13,7 @@ import signal
 import socket
 import time
 from collections.abc import AsyncIterator, Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,15 @@ from textual.widgets._toast import Toast
 from rx90tui.arm.model import ArmModel
 from rx90tui.config import parse_config
 from rx90tui.console.actions import ACTIONS, GLOBAL, Action
-from rx90tui.console.app import PANELS, ConfirmQuit, ConsoleApp, create_app, status_line
+from rx90tui.console.app import (
+    PANELS,
+    REPEAT_WINDOW_S,
+    ConfirmQuit,
+    ConsoleApp,
+    RepeatedHolds,
+    create_app,
+    status_line,
+)
 from rx90tui.console.bridge import DaemonBridge
 from rx90tui.console.format import (
     clock_time,
@@ -42,8 +51,10 @@ from rx90tui.console.format import (
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.panels.log import LogPanel
 from rx90tui.console.panels.parameters import ParametersPanel
+from rx90tui.console.panels.status import teleop_text
 from rx90tui.console.panels.telemetry import JointTable
 from rx90tui.core.holds import OPERATOR_STOP, TERMINAL_LOST
+from rx90tui.core.state import TeleopStatus
 from rx90tui.sim.site_sim import SiteSimulator
 
 NARROW = (80, 24)
@@ -947,3 +958,26 @@ async def test_who_changed_a_parameter_and_when_fit_at_80x24(started) -> None:
             assert shown.startswith(who_when), shown
             assert widget.region.right <= NARROW[0] and widget.size.width >= len(who_when)
     await ihm.close()
+
+
+async def test_repeated_holds_show_once_with_a_count_and_refusals_say_what_to_do(started) -> None:
+    """Holds flickering with engaged (the jump rule at CoefDem 100) show as one steady
+    ``HELD ×N`` with the reason; a refused engagement says what to do."""
+    bridge = await started(make_config())
+    base = bridge.snapshot()
+    holding = replace(base, teleop=TeleopStatus("holding", "jump of 0.4 m between samples"))
+    engaged = replace(base, teleop=TeleopStatus("engaged", "following"))
+    counter = RepeatedHolds()
+    shown = []
+    for i in range(10):  # 0.1 s apart: one flicker every refresh
+        snap = replace(holding if i % 2 == 0 else engaged, taken_wall=base.taken_wall + i * 0.1)
+        shown.append(str(status_line(snap, NARROW[0], counter.see(snap))))
+    assert all("HELD ×" in x for x in shown[2:]), shown
+    assert "HELD ×5" in shown[-1] and "jump of 0.4 m" in shown[-1]
+    assert "ENGAGED" not in shown[-1]  # no flicker back
+    later = replace(engaged, taken_wall=base.taken_wall + 1 + REPEAT_WINDOW_S)
+    assert counter.see(later) is None  # once they stop, the status is the daemon's again
+    assert "ENGAGED" in str(status_line(later, NARROW[0], None))
+    refused = TeleopStatus("holding", "engagement refused: wrist singular (J5 near 0)")
+    text = str(teleop_text(replace(base, teleop=refused)))
+    assert "what to do: select the IHM (m then 3), move away from the singularity" in text

@@ -36,12 +36,29 @@ def states_text(snap: Snapshot, columns: int) -> Text:
     return text
 
 
+def engagement_advice(status: str, detail: str) -> str | None:
+    """What the operator can do about a refused engagement (None: nothing to advise).
+
+    Teleoperation refuses to engage from a singular pose (SPEC: the arm must be able to
+    follow in every direction); the way out is to select the IHM as the master site, move
+    the arm away with a move order, then select the tracker again.
+    """
+    if status != "holding" or "engagement refused" not in detail:
+        return None
+    away = "move away from the singularity (Move panel, 4: e.g. bend J5 by 10°)"
+    what = away if "singular" in detail else "move the arm to a pose it can follow from"
+    return f"select the IHM (m then 3), {what}, then select the tracker again"
+
+
 def teleop_text(snap: Snapshot) -> Text:
     t = snap.teleop
     text = Text("teleoperation ")
     text.append(t.status, style=TELEOP_STYLES.get(t.status, ""))
     if t.detail:
         text.append(f" — {t.detail}")
+    advice = engagement_advice(t.status, t.detail)
+    if advice:
+        text.append(f"\nwhat to do: {advice}", style="bold")
     site = int(snap.fields["SiteM"])
     text.append(f"\nmaster site {site} {SITE_NAMES.get(site, '?')}; site lines {snap.site_lines}")
     text.append(f"; moves: {'refused — ' + snap.move_refusal if snap.move_refusal else 'accepted'}")
