@@ -107,7 +107,9 @@ def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
         # a key changes the master site; the legacy side sees it at once
         tmux.keys("1")
         tmux.wait_screen("d DREAMS_Telem")
-        tmux.keys("m")  # SiteM 0 -> 1 (Flock of Birds: nothing listens there)
+        tmux.keys("m")  # the site picker, then SiteM 1 (Flock of Birds: nothing listens there)
+        tmux.wait_screen("press its digit")
+        tmux.keys("1")
         tmux.wait_screen("site Flock of Birds")
         wait_for(
             lambda: ask_states(ports["ihm"])[4:6] in ([0, -1], [0, 0]), 10, "Opto_Stat 0 in 1000"
