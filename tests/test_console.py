@@ -13,6 +13,7 @@ import signal
 import socket
 import time
 from collections.abc import AsyncIterator, Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -23,19 +24,37 @@ from textual.app import App, ComposeResult
 from textual.binding import Binding
 from textual.containers import ScrollableContainer
 from textual.screen import Screen
-from textual.widgets import Checkbox, Input, Static, TabbedContent
+from textual.widgets import Checkbox, Input, Log, Static, TabbedContent
+from textual.widgets._toast import Toast
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.config import parse_config
 from rx90tui.console.actions import ACTIONS, GLOBAL, Action
-from rx90tui.console.app import PANELS, ConfirmQuit, ConsoleApp, create_app, status_line
+from rx90tui.console.app import (
+    PANELS,
+    REPEAT_WINDOW_S,
+    ConfirmQuit,
+    ConsoleApp,
+    RepeatedHolds,
+    create_app,
+    status_line,
+)
 from rx90tui.console.bridge import DaemonBridge
-from rx90tui.console.format import human_bytes, parse_number, range_bar, strip_chart
+from rx90tui.console.format import (
+    clock_time,
+    display_deg,
+    human_bytes,
+    parse_number,
+    range_bar,
+    strip_chart,
+)
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.panels.log import LogPanel
 from rx90tui.console.panels.parameters import ParametersPanel
+from rx90tui.console.panels.status import teleop_text
 from rx90tui.console.panels.telemetry import JointTable
 from rx90tui.core.holds import OPERATOR_STOP, TERMINAL_LOST
+from rx90tui.core.state import TeleopStatus
 from rx90tui.sim.site_sim import SiteSimulator
 
 NARROW = (80, 24)
@@ -211,8 +230,17 @@ async def test_selecting_a_site_connects_it_and_1000_shows_it(started) -> None:
         ihm = await Legacy.connect(bridge.daemon.ihm_listener.port)
         app = create_app(bridge, handle_signals=False)
         async with app.run_test(size=NARROW) as pilot:
-            await pilot.press("m")  # SiteM 3 -> 0 (Optotrak)
+            await pilot.press("m")  # the site picker ...
+            await until(
+                lambda: "press its digit" in str(app.screen.query_one(Static).render()),
+                what="the site picker",
+            )
+            await pilot.press("0")  # ... Optotrak, directly: FoB and the mouse never connected
             await until(lambda: bridge.daemon.state["SiteM"] == 0, what="SiteM 0")
+            await until(
+                lambda: "SiteM = 0 (Optotrak) applied" in text_of(app, "#param-message"),
+                what="the outcome line",
+            )
             await until(lambda: bridge.daemon.state["Opto_Stat"] == 1, what="Optotrak connected")
             states = await ihm.states()
             assert states[4] == 1 and states[7] == 1  # Opto_Stat, SockListen_Stat
@@ -574,7 +602,7 @@ async def test_a_panel_works_in_any_app_given_its_bridge(started) -> None:
         await until(lambda: bridge.snapshot().fields["IHM_Telem"] == 1, what="snapshot")
         panel.update_view(bridge.snapshot())
         assert checkbox(app, "IHM_Telem")
-        await pilot.press("m")  # next site: SiteM 3 -> 0
+        await pilot.press("m", "0")  # the site picker, in any app: SiteM 3 -> 0
         await until(lambda: state["SiteM"] == 0, what="SiteM 0")
 
 
@@ -697,12 +725,12 @@ async def test_the_key_bar_shows_the_keys_of_the_panel_and_a_click_presses_one(s
     async with app.run_test(size=WIDE) as pilot:
         bar = app.query_one(KeyBar)
         await until(lambda: "Toggle" in str(bar.render()), what="the Parameters keys")
-        assert "f9 STOP" in str(bar.render()) and "^p palette" in str(bar.render())
+        assert "f9/s STOP" in str(bar.render()) and "▏^p" in str(bar.render())
         await pilot.press("4")
         await until(lambda: "Go joints" in str(bar.render()), what="the Move keys")
         assert "Toggle" not in str(bar.render())
         # mouse works too: a click on the STOP key latches the operator's stop
-        column = str(bar.render()).index("f9 STOP")
+        column = str(bar.render()).index("f9/s STOP")
         assert bar.key_at(column) == "f9"
         await pilot.click(KeyBar, offset=(column, 0))
         await until(lambda: state.holds.get(OPERATOR_STOP), what="the click's latched hold")
@@ -756,3 +784,200 @@ def test_human_bytes() -> None:
     assert human_bytes(812) == "812 B"
     assert human_bytes(12_345) == "12.3 kB"
     assert human_bytes(4_560_000) == "4.56 MB"
+
+
+async def test_safety_is_always_visible_at_80x24(started, tmp_path: Path) -> None:
+    """At 80×24 every panel's key bar shows the clutch, STOP and clear-holds keys with their
+    letter alternatives; the status line keeps HOLD with its clearing key and REC whole; a
+    toast covers neither the status line nor the key bar."""
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW, notifications=True) as pilot:
+        bar = app.query_one(KeyBar)
+        for p in PANELS:
+            await pilot.press(p.key)
+            await until(lambda p=p: app.active_panel_id == p.id, what=f"panel {p.id}")
+            await pilot.pause()
+            shown = str(bar.render())
+            assert len(shown) <= NARROW[0], shown
+            for needed in ("f8/c", "f9/s STOP", "f10/x"):
+                assert needed in shown, (p.id, shown)
+            assert bar.key_at(shown.index("f9/s STOP")) == "f9"
+        app.query_one("#record-path", Input).value = str(tmp_path / "session.jsonl")
+        await pilot.press("f9")
+        await pilot.press("r")
+        await until(lambda: "● REC" in text_of(app, "#status-line"), what="recording shown")
+        line = text_of(app, "#status-line")
+        assert "HOLD operator_stop (F10 clears)" in line and "● REC" in line, line
+        assert len(line) <= NARROW[0]
+        app.notify("a toast")
+        await until(lambda: app.screen.query(Toast), what="toast")
+        await pilot.pause()
+        for toast in app.screen.query(Toast):
+            assert toast.region.y >= 1 and toast.region.bottom <= NARROW[1] - 1, toast.region
+        await pilot.press("r")
+
+
+async def test_a_move_shows_moving_and_one_truthful_outcome_line(started) -> None:
+    """While a move order executes the status line says MOVING; a Cartesian order with
+    ArtCart = 0 is reported as one; a rejection replaces the "sent" line (one outcome line);
+    every Parameters action writes its outcome."""
+    bridge = await started(make_config({"ArtCart": 0}))
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("4")
+        await until(lambda: app.query_one("#move-z", Input).value != "", what="current pose")
+        z_input = app.query_one("#move-z", Input)
+        z_input.value = f"{float(z_input.value) - 40:.2f}"
+        app.query_one("#move-duration", Input).value = "3"
+        await pilot.press("l")
+        await until(lambda: "MOVING" in text_of(app, "#status-line"), what="MOVING shown")
+        assert "IDLE" not in text_of(app, "#status-line")
+        await until(
+            lambda: (
+                "Cartesian order, joint interpolation (ArtCart 0)" in text_of(app, "#move-outcome")
+            ),
+            what="the Cartesian order reported as one",
+        )
+        await pilot.press("f9")
+        await until(lambda: bridge.daemon.state.holds.get(OPERATOR_STOP), what="stop latched")
+        await pilot.press("j")
+        await until(lambda: "rejected" in text_of(app, "#move-outcome"), what="rejection")
+        assert not app.query(".message").filter("#move-message")  # no second, stale line
+        assert "sent" not in text_of(app, "#move-outcome")
+        await pilot.press("f10")
+        await pilot.press("1")
+        await pilot.press("e")
+        await pilot.press(*"0.5", "enter")
+        await until(lambda: "CoefDem = 0.5 applied" in text_of(app, "#param-message"), what="e")
+        app.panel("parameters").focus()
+        await pilot.press("t")
+        await until(lambda: "IHM_Telem = " in text_of(app, "#param-message"), what="toggle outcome")
+        await until(lambda: "applied" in text_of(app, "#param-message"), what="toggle applied")
+
+
+async def test_the_site_picker_chooses_the_site_directly(started) -> None:
+    """``m`` then ``3`` goes from Optotrak straight to the IHM: FoB and the 3D mouse are never
+    selected on the way (they would be connected); Escape closes the picker, nothing changes."""
+    bridge = await started(make_config({"SiteM": 0}))
+    state = bridge.daemon.state
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("m")
+        await until(lambda: app.screen is not app.screen_stack[0], what="the site picker")
+        await pilot.press("escape")
+        await until(lambda: "picker closed" in text_of(app, "#param-message"), what="kept")
+        assert state["SiteM"] == 0
+        await pilot.press("m")
+        await until(lambda: app.screen is not app.screen_stack[0], what="the site picker")
+        await pilot.press("3")
+        await until(lambda: state["SiteM"] == 3, what="SiteM 3")
+        assert app.active_panel_id == "parameters"  # the digit picked, it showed no panel
+        site_lines = [x.message for x in bridge.log_since(0) if "SiteM" in x.message]
+        assert site_lines and not any(("-> 1" in x or "-> 2" in x) for x in site_lines), site_lines
+
+
+async def test_escape_leaves_an_input_and_the_platform_fields_have_keys(started) -> None:
+    """After typing in an input, Escape gives the keyboard back to the panel: a digit then
+    switches panels instead of typing. On Platforms, ``h`` and ``p`` reach host and port."""
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("e", *"2")
+        coef = app.query_one("#param-CoefDem", Input)
+        assert app.focused is coef
+        await pilot.press("escape")
+        await until(lambda: app.focused is app.panel("parameters"), what="panel focused")
+        typed = coef.value
+        await pilot.press("2")
+        await until(lambda: app.active_panel_id == "platforms", what="the digit switched panels")
+        assert coef.value == typed
+        for key, field in (("h", "#platform-host"), ("p", "#platform-port")):
+            await until(lambda: app.focused is app.panel("platforms"), what="platforms focused")
+            await pilot.press(key)
+            await until(lambda f=field: app.focused is app.query_one(f, Input), what=field)
+            await pilot.press("escape")
+        await until(lambda: app.focused is app.panel("platforms"), what="back to the panel")
+        await pilot.press("4")  # on Move too (every panel): into J1 and out again
+        app.query_one("#move-J1", Input).focus()
+        await pilot.press("escape", "5")
+        await until(lambda: app.active_panel_id == "telemetry", what="escape on Move")
+
+
+async def test_log_lines_wrap_so_a_rejection_reads_whole(started) -> None:
+    """At 80 columns a rejected line's whole reason is on screen: the Log panel wraps long
+    lines (continuations indented), and wraps them again when the terminal is resized."""
+    bridge = await started(make_config())
+    ihm = await Legacy.connect(bridge.daemon.ihm_listener.port)
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        ihm.send("10 0 1 7 1 0 0 0 0 0 1 0")  # SiteM 7: out of range
+        await until(lambda: bridge.daemon.state.rejected["ihm"] == 1, what="rejected")
+        await pilot.press("6")
+        await until(lambda: app.active_panel_id == "log", what="log panel shown")
+        panel = app.query_one(LogPanel)
+        view = app.query_one("#log-view", Log)
+        whole = next(x for x in panel.visible_lines() if "SiteM" in x and "rejected" in x.lower())
+        assert len(whole) > NARROW[0]  # the case that was cut
+
+        def on_screen() -> str:
+            return " ".join(line.strip() for line in view.lines)
+
+        await until(lambda: " ".join(whole.split()) in " ".join(on_screen().split()), what="wrap")
+        assert max(len(line) for line in view.lines) <= view.size.width
+        await pilot.resize_terminal(100, 30)
+        await until(lambda: view.size.width > NARROW[0], what="resized")
+        await until(lambda: max(len(x) for x in view.lines) > NARROW[0] - 2, what="rewrapped")
+        assert " ".join(whole.split()) in " ".join(on_screen().split())
+    await ihm.close()
+
+
+def test_a_half_turn_displays_as_180_not_minus_180() -> None:
+    assert display_deg(-math.pi) == 180.0
+    assert display_deg(math.pi) == 180.0
+    assert display_deg(math.radians(-179.999)) == 180.0  # rounds onto the wrap
+    assert display_deg(math.radians(-90.0)) == -90.0
+    assert f"{display_deg(-1e-9):.2f}" == "0.00"
+
+
+async def test_who_changed_a_parameter_and_when_fit_at_80x24(started) -> None:
+    """At 80×24 each Parameters row shows who changed it and when, whole, in its column."""
+    bridge = await started(make_config({"IHM_Telem": 1, "SiteM": 0}))
+    ihm = await Legacy.connect(bridge.daemon.ihm_listener.port)
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        ihm.send("10 0 1 3 1 0 0 0 0 0 2.5 0")  # the IHM's first line: every field, CoefDem 2.5
+        await until(lambda: bridge.daemon.state["CoefDem"] == 2.5, what="applied")
+        for name in ("IHM_Telem", "SiteM", "CoefDem"):
+            widget = app.query_one(f"#src-{name}", Static)
+            await until(lambda w=widget: "ihm 127.0.0.1:" in str(w.render()), what=name)
+            await pilot.pause()
+            change = bridge.snapshot().last_change[name]
+            who_when = f"{change.source} {clock_time(change.wall)}"
+            shown = str(widget.render())
+            assert shown.startswith(who_when), shown
+            assert widget.region.right <= NARROW[0] and widget.size.width >= len(who_when)
+    await ihm.close()
+
+
+async def test_repeated_holds_show_once_with_a_count_and_refusals_say_what_to_do(started) -> None:
+    """Holds flickering with engaged (the jump rule at CoefDem 100) show as one steady
+    ``HELD ×N`` with the reason; a refused engagement says what to do."""
+    bridge = await started(make_config())
+    base = bridge.snapshot()
+    holding = replace(base, teleop=TeleopStatus("holding", "jump of 0.4 m between samples"))
+    engaged = replace(base, teleop=TeleopStatus("engaged", "following"))
+    counter = RepeatedHolds()
+    shown = []
+    for i in range(10):  # 0.1 s apart: one flicker every refresh
+        snap = replace(holding if i % 2 == 0 else engaged, taken_wall=base.taken_wall + i * 0.1)
+        shown.append(str(status_line(snap, NARROW[0], counter.see(snap))))
+    assert all("HELD ×" in x for x in shown[2:]), shown
+    assert "HELD ×5" in shown[-1] and "jump of 0.4 m" in shown[-1]
+    assert "ENGAGED" not in shown[-1]  # no flicker back
+    later = replace(engaged, taken_wall=base.taken_wall + 1 + REPEAT_WINDOW_S)
+    assert counter.see(later) is None  # once they stop, the status is the daemon's again
+    assert "ENGAGED" in str(status_line(later, NARROW[0], None))
+    refused = TeleopStatus("holding", "engagement refused: wrist singular (J5 near 0)")
+    text = str(teleop_text(replace(base, teleop=refused)))
+    assert "what to do: select the IHM (m then 3), move away from the singularity" in text

@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import concurrent.futures
 import logging
+from collections.abc import Callable
 from typing import Any
 
 from rich.text import Text
 from textual.app import ComposeResult
+from textual.binding import Binding
 from textual.containers import Horizontal
+from textual.screen import ModalScreen
 from textual.widgets import Checkbox, Input, Select, Static
 
 from rx90tui.arm.model import ArmModel
@@ -35,6 +38,35 @@ class Flag(Checkbox):
     def watch_value(self) -> None:
         self.BUTTON_INNER = "X" if self.value else " "
         super().watch_value()
+
+
+class SitePicker(ModalScreen[int | None]):
+    """Choose ``SiteM`` by its digit (0 Optotrak … 3 IHM); Escape keeps the current site."""
+
+    DEFAULT_CSS = """
+    SitePicker { align: center middle; }
+    SitePicker > Static { width: 44; height: auto; border: thick $accent; background: $surface; padding: 0 1; }
+    """
+    BINDINGS = [
+        *(Binding(str(n), f"pick({n})", label, show=False) for n, label in SITE_NAMES.items()),
+        Binding("escape", "pick(None)", "Keep the site"),
+    ]
+
+    def __init__(self, current: int | None) -> None:
+        super().__init__()
+        self.current = current
+
+    def compose(self) -> ComposeResult:
+        rows = [
+            f"[b]{n}[/b] {label}{'  (current)' if n == self.current else ''}"
+            for n, label in SITE_NAMES.items()
+        ]
+        yield Static(
+            "Master site (SiteM): press its digit\n\n" + "\n".join(rows) + "\n\n[b]Esc[/b] keep it"
+        )
+
+    def action_pick(self, site: int | None) -> None:
+        self.dismiss(site)
 
 
 class ParametersPanel(Panel):
@@ -115,14 +147,22 @@ class ParametersPanel(Panel):
 
     def action_toggle_param(self, name: str) -> None:
         """Flip a 0/1 parameter in the daemon (the checkbox follows the daemon's value)."""
-        self.report(self.bridge.toggle(name), f"toggle {name}")
+        self.tell(f"toggle {name} sent", style="")
+        self.report(self.bridge.toggle(name), f"toggle {name}", on_result=self._applied(name))
 
-    def action_next_site(self) -> None:
-        """Select the next master site: ``SiteM`` 0 → 1 → 2 → 3 → 0."""
+    def action_choose_site(self) -> None:
+        """Choose the master site directly (a picker: its digit), not by stepping through the
+        others: stepping would connect FoB and the 3D mouse on the way to the IHM."""
         snap = self.bridge.snapshot()
-        if snap is None:
-            return
-        self._send("SiteM", (int(snap.fields["SiteM"]) + 1) % len(SITE_NAMES))
+        current = int(snap.fields["SiteM"]) if snap is not None else None
+
+        def chosen(site: int | None) -> None:
+            if site is None:
+                self.tell("SiteM unchanged (picker closed)", style="")
+            else:
+                self._send("SiteM", site)
+
+        self.app.push_screen(SitePicker(current), chosen)
 
     def action_edit(self, name: str) -> None:
         self.query_one(f"#param-{name}", Input).focus()
@@ -133,13 +173,27 @@ class ParametersPanel(Panel):
         except (ParamValueError, ValueError) as exc:
             self.refuse(str(exc))
             return
+        self.tell(f"{name} = {value:g} sent", style="")  # neutral: the daemon may refuse it
         self.track_param(name, future)
-        self.tell(f"{name} = {value:g} sent")
 
     def track_param(self, name: str, future: concurrent.futures.Future[Any]) -> None:
         """Keep the widget as the operator set it until the daemon has applied the change."""
         self._pending[name] = future
-        self.report(future, f"{name}", on_error=self.refuse)
+        self.report(future, f"{name}", on_result=self._applied(name), on_error=self.refuse)
+
+    def _applied(self, name: str) -> Callable[[Any], None]:
+        """The outcome line once the daemon ran a change of ``name``: its changes (a dict of
+        the fields it changed), or that nothing changed (the value was already so)."""
+
+        def applied(changes: Any) -> None:
+            if isinstance(changes, dict) and name in changes:
+                value = changes[name]
+                site = f" ({SITE_NAMES.get(int(value), '?')})" if name == "SiteM" else ""
+                self.tell(f"{name} = {value:g}{site} applied")
+            else:
+                self.tell(f"{name} unchanged (already that value)", style="")
+
+        return applied
 
     def refuse(self, why: str) -> None:
         """A refused value: shown, logged, never applied."""
@@ -147,8 +201,9 @@ class ParametersPanel(Panel):
         self.bridge.note(f"console: refused {why}", logging.WARNING)
         self.notify(why, title="refused", severity="error")
 
-    def tell(self, what: str) -> None:
-        self.show("param-message", Text(what, style="green"))
+    def tell(self, what: str, style: str = "green") -> None:
+        """The one current outcome line: what the last action did (green: applied)."""
+        self.show("param-message", Text(what, style=style))
 
     # -- redraw ----------------------------------------------------------------------------
     def update_view(self, snap: Snapshot) -> None:
@@ -158,7 +213,8 @@ class ParametersPanel(Panel):
         for name in (*TOGGLE_KEYS, "SiteM", *REAL_PARAM_KEYS):
             change = snap.last_change.get(name)
             doc = FIELD_BY_NAME[name].doc
-            src = f"{doc} · {change.source} {clock_time(change.wall)}" if change else doc
+            # who and when first: the description is what a narrow column cuts
+            src = f"{change.source} {clock_time(change.wall)} · {doc}" if change else doc
             self.show(f"src-{name}", src)
             pending = self._pending.get(name)
             if pending is not None and not pending.done():
