@@ -159,3 +159,37 @@ def test_a_site_down_at_start_says_why_at_warning(tmp_path: Path) -> None:
         assert f"127.0.0.1:{ports['opto']}" in line
     finally:
         daemon.stop()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["site-sim", "opto", "--port", "99999"],
+        ["fob", "--device", "/dev/null", "--port", "99999"],
+        ["spacemouse", "--port", "70000"],
+        ["optotrak", "--simulate", "--port", "99999"],
+        ["stream-sim", "--port", "-1"],
+        ["ihm", "--port", "99999", "1000"],
+        ["dreams", "--port", "abc"],
+        ["daemon", "--robot", "stream", "--port", "99999"],
+    ],
+    ids=lambda a: a[0],
+)
+def test_a_bad_port_is_one_clear_line_never_a_traceback(args: list[str]) -> None:
+    """A port out of 0..65535 reached ``bind()`` and died with an ``OverflowError``."""
+    done = rx90tui(*args, timeout=30)
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr
+    assert "port" in done.stderr.strip().splitlines()[-1]
+
+
+def test_a_driver_names_itself_once_in_its_log(tmp_path: Path) -> None:
+    """``rx90tui.drivers.fob: fob: …`` said the driver twice (issue 9's doubled prefixes)."""
+    fob = Program("fob", "--device", str(tmp_path / "no-such-tty"), "--port", "0")
+    try:
+        fob.wait_line(r"WARNING .*cannot open", timeout=20)
+    finally:
+        fob.stop()
+        fob.wait()
+    doubled = [line for line in fob.lines if re.search(r"rx90tui\.drivers\.(\w+): \1:", line)]
+    assert not doubled and "stopped after" in fob.text, fob.text

@@ -18,7 +18,7 @@ import os
 import shlex
 import sys
 
-from rx90tui.commands.common import add_common_args, load
+from rx90tui.commands.common import add_common_args, load, port_arg
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -60,7 +60,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "reach it from elsewhere through an SSH tunnel (ssh -L 8000:127.0.0.1:8000 HOST).",
     )
     add_common_args(s)
-    s.add_argument("--port", type=int, default=8000, help="HTTP port (default 8000)")
+    s.add_argument("--port", type=port_arg, default=8000, help="HTTP port (default 8000)")
     s.add_argument(
         "--host",
         default="127.0.0.1",

@@ -8,7 +8,13 @@ import dataclasses
 import logging
 import signal
 
-from rx90tui.commands.common import add_common_args, load, log_to_file_only, setup_logging_for
+from rx90tui.commands.common import (
+    add_common_args,
+    load,
+    log_to_file_only,
+    port_arg,
+    setup_logging_for,
+)
 from rx90tui.config import Config, parse_config
 from rx90tui.core.platforms import validate_port
 from rx90tui.errors import ConfigError
@@ -41,7 +47,7 @@ def add_session_args(p: argparse.ArgumentParser) -> None:
         "--host", dest="robot_host", metavar="H", help="--robot stream: controller ([robot] host)"
     )
     p.add_argument(
-        "--port", dest="robot_port", type=int, metavar="P", help="--robot stream: [robot] port"
+        "--port", dest="robot_port", type=port_arg, metavar="P", help="--robot stream: [robot] port"
     )
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 
-from rx90tui.commands.common import add_common_args, load
+from rx90tui.commands.common import add_common_args, load, port_arg
 
 
 def _positive(text: str) -> float:
@@ -30,7 +30,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     add_common_args(p)
     p.add_argument("--host", help="daemon host (default: the ihm platform's address)")
     p.add_argument(
-        "--port", type=int, help="daemon IHM port (default: the ihm platform's port, 7031)"
+        "--port", type=port_arg, help="daemon IHM port (default: the ihm platform's port, 7031)"
     )
     p.add_argument(
         "--wait",
@@ -58,7 +58,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     add_common_args(p)
     p.add_argument("--host", help="daemon host (default: the dreams platform's address)")
-    p.add_argument("--port", type=int, help="daemon DREAMS port (default 7032)")
+    p.add_argument("--port", type=port_arg, help="daemon DREAMS port (default 7032)")
     p.add_argument("--count", type=int, help="stop after this many lines")
     p.add_argument(
         "--wait",

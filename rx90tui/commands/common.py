@@ -49,6 +49,18 @@ def add_common_args(
         )
 
 
+def port_arg(text: str) -> int:
+    """An argparse type for every ``--port``: 0..65535 (0: any free port, for a listener),
+    refused with argparse's one-line message otherwise (never a traceback from ``bind``)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is 0..65535, got {port}")
+    return port
+
+
 def load(args: argparse.Namespace) -> Config:
     """The configuration named by ``--config`` (built-in defaults without one)."""
     return load_config(getattr(args, "config", None))

@@ -12,7 +12,7 @@ import asyncio
 import signal
 import sys
 
-from rx90tui.commands.common import add_common_args, load, setup_logging
+from rx90tui.commands.common import add_common_args, load, port_arg, setup_logging
 from rx90tui.drivers.optotrak import (
     BodyLayout,
     MarkerSource,
@@ -48,7 +48,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--layout", metavar="FILE", help="body layout file (config/optotrak_*.toml)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=5001, help="port to listen on (default 5001)")
+    p.add_argument("--port", type=port_arg, default=5001, help="port to listen on (default 5001)")
     p.add_argument("--save", metavar="FILE", help="also write every streamed line to FILE (new)")
     p.add_argument("--seed", type=int, help=argparse.SUPPRESS)  # repeatable simulations (tests)
     p.set_defaults(func=cmd_optotrak)
@@ -88,7 +88,7 @@ async def _run(stream: P1Stream, driver: OptotrakDriver) -> None:
     """A replay waits for its first client (a daemon gets the whole file, as ``rx90tui
     replay`` does); a live source streams at once."""
     if isinstance(driver.source, ReplaySource):
-        stream.log.info("optotrak: the replay starts when the first client connects")
+        stream.log.info("the replay starts when the first client connects")
         await stream.server.first_client.wait()
     await driver.run()
 
@@ -100,7 +100,7 @@ async def _serve(stream: P1Stream, driver: OptotrakDriver) -> int:
         print(f"rx90tui optotrak: cannot start: {exc.strerror or exc}", file=sys.stderr)
         return 1
     stream.log.info(
-        "optotrak: body of %d markers (fit: at most %g mm RMS)",
+        "body of %d markers (fit: at most %g mm RMS)",
         driver.layout.count,
         driver.layout.max_rms_mm,
     )
@@ -111,7 +111,7 @@ async def _serve(stream: P1Stream, driver: OptotrakDriver) -> int:
     try:
         await task
     except asyncio.CancelledError:
-        stream.log.info("optotrak: stopping (signal)")
+        stream.log.info("stopping (signal)")
     finally:
         await stream.stop()
     return 0
@@ -121,6 +121,6 @@ async def _run(stream: P1Stream, driver: OptotrakDriver) -> None:
     """A replay waits for its first client (a daemon gets the whole file, as ``rx90tui
     replay`` does); a live source streams at once."""
     if isinstance(driver.source, ReplaySource):
-        stream.log.info("optotrak: the replay starts when the first client connects")
+        stream.log.info("the replay starts when the first client connects")
         await stream.server.first_client.wait()
     await driver.run()

@@ -11,7 +11,7 @@ import signal
 import sys
 import threading
 
-from rx90tui.commands.common import add_common_args, setup_logging
+from rx90tui.commands.common import add_common_args, port_arg, setup_logging
 
 log = logging.getLogger("rx90tui")
 
@@ -59,7 +59,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     add_common_args(p)
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=int, required=True, help="port to listen on (0: any free)")
+    p.add_argument("--port", type=port_arg, required=True, help="port to listen on (0: any free)")
     p.add_argument(
         "--rate", type=float, default=250.0, metavar="HZ", help="measured lines a second (250)"
     )

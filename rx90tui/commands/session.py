@@ -12,7 +12,7 @@ import logging
 import sys
 from pathlib import Path
 
-from rx90tui.commands.common import SITE_NUMBERS, add_common_args, load, setup_logging
+from rx90tui.commands.common import SITE_NUMBERS, add_common_args, load, port_arg, setup_logging
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.record.extras import FOXGLOVE_EXTRA, PLOT_EXTRA
 from rx90tui.record.format import SessionFormatError
@@ -40,7 +40,7 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--port",
-        type=int,
+        type=port_arg,
         metavar="P",
         help="port to listen on (default: the recorded site's port in --config, else in the session's header)",
     )

@@ -6,7 +6,7 @@ import argparse
 import asyncio
 import sys
 
-from rx90tui.commands.common import SITE_NUMBERS, add_common_args, setup_logging
+from rx90tui.commands.common import SITE_NUMBERS, add_common_args, port_arg, setup_logging
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -14,7 +14,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     add_common_args(p)
     p.add_argument("site", choices=sorted(SITE_NUMBERS), help="which tracker it stands for")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=int, required=True, help="port to listen on")
+    p.add_argument("--port", type=port_arg, required=True, help="port to listen on")
     p.add_argument(
         "--rate",
         type=float,

@@ -15,7 +15,7 @@ import os
 import signal
 import sys
 
-from rx90tui.commands.common import add_common_args, load, setup_logging_for
+from rx90tui.commands.common import add_common_args, load, port_arg, setup_logging_for
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -80,7 +80,7 @@ def _common(p: argparse.ArgumentParser, platform: str) -> None:
     add_common_args(p, log_file=True)
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
     p.add_argument(
-        "--port", type=int, help=f"port to listen on (default: [platforms.{platform}] port)"
+        "--port", type=port_arg, help=f"port to listen on (default: [platforms.{platform}] port)"
     )
     p.add_argument("--save", metavar="FILE", help="also write every line streamed to FILE")
     p.set_defaults(platform=platform)
@@ -107,7 +107,7 @@ async def _serve(name: str, args: argparse.Namespace, make_driver) -> int:
     finally:
         await driver.stop()
         await stream.stop()
-        stream.log.info("%s: stopped after %d lines", name, stream.sent)
+        stream.log.info("stopped after %d lines", stream.sent)
     return 0
 
 

@@ -295,7 +295,7 @@ class FobDriver:
         self.opened += 1
         self.framer = RecordFramer()
         self.log.info(
-            "fob: %s open at %d baud 8N1, range %d in; POSITION/ANGLES stream requested",
+            "%s open at %d baud 8N1, range %d in; POSITION/ANGLES stream requested",
             self.device,
             self.baud,
             self.range_in,
@@ -339,7 +339,7 @@ class FobDriver:
             reading = decode_record(record, self.range_in)
         except ValueError as exc:  # the framer only passes well-phased records; belt and braces
             self.bad_records += 1
-            self.log.debug("fob: record dropped: %s", exc)
+            self.log.debug("record dropped: %s", exc)
             return
         assert self._loop is not None
         self._loop.call_soon_threadsafe(self._send, reading.pose(t), t)

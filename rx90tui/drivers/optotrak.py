@@ -289,7 +289,7 @@ class OptotrakDriver:
         c = self.counters
         if isinstance(frame, MarkerLineError):
             c.bad_lines += 1
-            self.log.warning("optotrak: frame skipped: %s (%d so far)", frame, c.bad_lines)
+            self.log.warning("frame skipped: %s (%d so far)", frame, c.bad_lines)
             return False
         c.frames += 1
         fit = fit_body(self.layout, frame.markers_mm)
@@ -311,7 +311,7 @@ class OptotrakDriver:
             self.handle(frame)
         c = self.counters
         self.log.info(
-            "optotrak: source ended: %d frames, %d streamed, %d body lost, %d bad lines",
+            "source ended: %d frames, %d streamed, %d body lost, %d bad lines",
             c.frames,
             c.streamed,
             c.lost,

@@ -256,13 +256,11 @@ class SpaceMouseDriver:
         self.puck.release()
         if reason != self.stale:
             self.stale = reason
-            self.log.warning(
-                "spacemouse: %s; streaming the last pose (stale) until it is back", reason
-            )
+            self.log.warning("%s; streaming the last pose (stale) until it is back", reason)
 
     def _back(self) -> None:
         if self.stale is not None:
-            self.log.info("spacemouse: %s open (was: %s)", self.source, self.stale)
+            self.log.info("%s open (was: %s)", self.source, self.stale)
             self.stale = None
 
     def _apply(self, event: Motion | Button) -> None:
@@ -273,7 +271,7 @@ class SpaceMouseDriver:
         else:
             did = self.puck.button(event)
             if did:
-                self.log.info("spacemouse: button %d: %s", event.number, did)
+                self.log.info("button %d: %s", event.number, did)
 
     # -- the steady stream -----------------------------------------------------------------
 
@@ -316,7 +314,7 @@ class SpaceMouseDriver:
                         event = decode_spnav_event(data)
                     except ValueError as exc:
                         self.bad_events += 1
-                        self.log.warning("spacemouse: %s: event dropped: %s", self.spnav, exc)
+                        self.log.warning("%s: event dropped: %s", self.spnav, exc)
                         continue
                     self._apply(event)
             except (asyncio.IncompleteReadError, OSError) as exc:
