@@ -21,10 +21,12 @@ from typing import Any
 import numpy as np
 
 from rx90tui import gcpolicy
+from rx90tui.arm.ik import IKError
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController, MoveEnd, MoveOutcome
-from rx90tui.arm.robot import Robot
+from rx90tui.arm.robot import Robot, RobotStatus
 from rx90tui.arm.sim_arm import SimulatedArm
+from rx90tui.arm.trajectory import MoveRejected
 from rx90tui.clock import Clock, MonotonicClock
 from rx90tui.config import Config
 from rx90tui.core.eventlog import EventLog
@@ -52,6 +54,8 @@ from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.protocols.p2_telemetry import format_telemetry
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 from rx90tui.record.recorder import RecordingSource
+from rx90tui.robots.errors import describe
+from rx90tui.tasks import cancel_all, spawn
 from rx90tui.teleop.pipeline import Teleoperation
 
 log = logging.getLogger("rx90tui.daemon")
@@ -97,6 +101,9 @@ class Daemon:
         self._build_servers(config)
 
         self._tasks: list[asyncio.Task] = []
+        self._side_tasks: set[asyncio.Task] = set()  # spawned by the daemon, kept till done
+        self._connect_task: asyncio.Task | None = None  # the one robot connect in flight
+        self._link_fault_latched = False  # robot_link was latched for the robot's fault
         self._reconcile_pending = False
         self._reconciling = 0
         self._braking: asyncio.Task | None = None
@@ -122,11 +129,12 @@ class Daemon:
         self.state.set_params(params, "config")
         self.bus.subscribe(self._on_change, {ParamChanged, HoldChanged})
         self.bus.subscribe(self._on_param, {ParamChanged})
+        self.robot.on_status_change(self._schedule_reconcile)
 
     @property
     def _real_robot(self) -> bool:
         """A backend that switches arm power on request (SPEC §6), not the simulated arm."""
-        return bool(getattr(self.robot, "powers_on_request", False))
+        return self.robot.powers_on_request
 
     def _build_robot(self, config: Config) -> Robot:
         """The ``[robot]`` backend: the simulated arm, the V+ serial terminal, or a real-time
@@ -251,8 +259,9 @@ class Daemon:
             for task in self._tasks:
                 task.cancel()
             await asyncio.gather(*self._tasks, return_exceptions=True)
+            await cancel_all(self._side_tasks)
             await self.robot.disconnect()
-            self.state.set_state("RX90_Stat", self.robot.status)
+            self.state.set_state("RX90_Stat", int(self.robot.status))
             if self.quiet_gc:
                 gcpolicy.uninstall()
             log.info("daemon stopped")
@@ -298,14 +307,6 @@ class Daemon:
             return False
         return True
 
-    async def run_forever(self) -> None:
-        """Start, run until a fatal error (or cancellation), then stop in the stop order."""
-        await self.start()
-        try:
-            await self.failed.wait()
-        finally:
-            await self.stop(self.fatal_reason or "cancelled")
-
     def call_soon(self, fn: Callable[..., Any], *args: Any) -> None:
         """Run ``fn(*args)`` on the daemon's loop (from the loop itself or another thread)."""
         loop = self._loop
@@ -338,12 +339,18 @@ class Daemon:
     def _on_change(self, event: Event) -> None:
         hold = event.payload
         if isinstance(hold, HoldChanged) and hold.active and hold.hold_kind == "latched":
-            self._halt_robot()  # the legacy hold and every latched stop reach the controller
+            self.robot.halt()  # the legacy hold and every latched stop reach the controller
+        self._schedule_reconcile()
+
+    def _schedule_reconcile(self) -> None:
+        """A reconcile pass soon (once, however many changes come before it runs)."""
         if not self._reconcile_pending and not self._stopping:
             self._reconcile_pending = True
-            asyncio.get_running_loop().call_soon(
-                lambda: asyncio.ensure_future(self._reconcile_logged())
-            )
+            asyncio.get_running_loop().call_soon(self._spawn, self._reconcile_logged(), "reconcile")
+
+    def _spawn(self, coro: Any, name: str) -> asyncio.Task:
+        """A side task of the daemon: kept, named, its failure logged (never lost)."""
+        return spawn(coro, name=name, keep=self._side_tasks, logger=log)
 
     async def _supervise(self) -> None:
         while True:
@@ -374,20 +381,24 @@ class Daemon:
 
     async def _reconcile(self) -> None:
         state = self.state
-        # robot task
+        # robot: one connect in flight at most; a cleared robot_link hold boots the link again
         link_held = any(h.name == "robot_link" for h in state.holds.latched)
-        if self.robot.status == -1 and not link_held:
+        status = self.robot.status
+        if status == RobotStatus.FAULT and not link_held and not self._link_fault_latched:
             # the link failed while running: the arm holds until the operator clears it
-            why = self.robot.fault or "robot fault"
+            why = self.robot.fault or "the robot reported a fault without a reason"
             state.add_hold("robot_link", "latched", f"robot link failed: {why}")
+            self._link_fault_latched = True
             link_held = True
-        if state["RobotRX90"] == 1 and self.robot.status != 1 and not link_held:
-            try:
-                await self.robot.connect()
-            except Exception as exc:  # the link failed: latched hold, the daemon keeps running
-                log.error("robot link failed: %s", exc)
-                state.add_hold("robot_link", "latched", f"robot link failed: {exc}")
-        drive = state["RobotRX90"] == 1 and self.robot.status == 1
+        connecting = self._connect_task is not None and not self._connect_task.done()
+        if (
+            state["RobotRX90"] == 1
+            and status != RobotStatus.ON
+            and not link_held
+            and not connecting
+        ):
+            self._connect_task = self._spawn(self._connect_robot(), "robot connect")
+        drive = state["RobotRX90"] == 1 and self.robot.status == RobotStatus.ON
         if (
             not drive
             and self.motion.drive_enabled
@@ -397,12 +408,18 @@ class Daemon:
             # RobotRX90 1 -> 0 while moving: no new target, brake within the limits, let go
             self.motion.lock("the robot is being released (RobotRX90=0): braking to rest")
             if self._braking is None or self._braking.done():
-                self._braking = asyncio.ensure_future(self._release_when_at_rest())
+                self._braking = self._spawn(self._release_when_at_rest(), "release the robot")
         else:
             self.motion.drive_enabled = drive
-            if self._real_robot and state["RobotRX90"] != 1 and self.robot.status != 0:
+            if (
+                self._real_robot
+                and state["RobotRX90"] != 1
+                and self.robot.status != RobotStatus.OFF
+                and not connecting
+            ):
                 await self.robot.disconnect()  # released and at rest: arm power off
-        state.set_state("RX90_Stat", self.robot.status)
+                self._link_fault_latched = False
+        state.set_state("RX90_Stat", int(self.robot.status))
         # master site
         site = int(state["SiteM"])
         if site == SITE_IHM:
@@ -430,6 +447,21 @@ class Daemon:
             self.igrip.start()
         else:
             await self.igrip.stop()
+
+    async def _connect_robot(self) -> None:
+        """Connect the robot (the one connect in flight); a failure latches ``robot_link``
+        with its reason. Then reconcile (``RX90_Stat``, the drive)."""
+        try:
+            await self.robot.connect()
+        except Exception as exc:  # the link failed: latched hold, the daemon keeps running
+            reason = describe(exc)
+            log.error("robot link failed: %s", reason)
+            self.state.add_hold("robot_link", "latched", f"robot link failed: {reason}")
+            self._link_fault_latched = True
+        else:
+            self._link_fault_latched = False
+        finally:
+            self._schedule_reconcile()
 
     async def _collect_when_still(self) -> None:
         """Full garbage collections, only while nothing moves (see :mod:`rx90tui.gcpolicy`)."""
@@ -459,7 +491,7 @@ class Daemon:
         entry = self.state.platforms[number]
         if number in (IHM, DREAMS):
             listener = self.ihm_listener if number == IHM else self.dreams_listener
-            asyncio.ensure_future(self._reopen(listener, entry.host, entry.port))
+            self._spawn(self._reopen(listener, entry.host, entry.port), f"reopen {listener.role}")
         elif self.site_client is not None and self.site_client.site == number:
             client, self.site_client = self.site_client, None
 
@@ -467,7 +499,7 @@ class Daemon:
                 await client.stop(f"closed by the daemon: address changed ({source})")
                 await self.reconcile()
 
-            asyncio.ensure_future(reconnect())
+            self._spawn(reconnect(), "site reconnect")
 
     async def _reopen(self, listener: Listener, host: str, port: int) -> None:
         try:
@@ -532,14 +564,10 @@ class Daemon:
                 outcome = self.motion.start_move(
                     pose_target=pose, duration_s=order.duration_s, cartesian=cartesian
                 )
-        except Exception as exc:  # MoveRejected, IKError: the arm keeps what it was doing
-            reason = getattr(exc, "reason", None) or str(exc)
-            self.bus.publish(MoveReported("rejected", ordered, reason), source)
+        except (MoveRejected, IKError) as exc:  # refused: the arm keeps what it was doing
+            self.bus.publish(MoveReported("rejected", ordered, exc.reason or str(exc)), source)
             return
         self.teleop.on_move_started()
-        move_order = getattr(self.robot, "move_order", None)
-        if move_order is not None:  # a controller that runs the move itself
-            move_order(outcome.target_rad, outcome.cartesian)
         started = "slowed" if outcome.slowed else "executed"
         self.bus.publish(_move_report(started, outcome, ordered), source)
 
@@ -563,7 +591,7 @@ class Daemon:
 
     def operator_stop(self, source: str) -> None:
         """The operator's stop: a latched hold; the arm decelerates and holds."""
-        self._halt_robot()
+        self.robot.halt()
         self.state.add_hold(OPERATOR_STOP, "latched", f"stop requested from {source}", source)
         self.motion.stop()
 
@@ -578,17 +606,10 @@ class Daemon:
 
     def clear_holds(self, source: str) -> list[str]:
         cleared = self.state.clear_latched(source)
-        resume = getattr(self.robot, "resume", None)
-        if cleared and resume is not None:
-            resume()
+        if cleared:
+            self.robot.resume()
             self.motion.resync()  # the controller stopped where it was: continue from there
         return cleared
-
-    def _halt_robot(self) -> None:
-        """A controller that runs moves itself is stopped first (``abort``), ahead of its queue."""
-        halt = getattr(self.robot, "halt", None)
-        if halt is not None:
-            halt()
 
     # -- outputs: telemetry (SPEC §3 P2) -------------------------------------------------
     async def _telemetry_loop(self) -> None:

@@ -99,9 +99,9 @@ async def test_a_cartesian_move_order_is_the_controllers_straight_line(
     before = max(i for i, c in enumerate(emulator.commands) if c.startswith("speed ")) + 1
     d.handle_move_order(MoveOrder(MOVE_CARTESIAN, (*goal, *rpy), 2.0), "test")
     await wait_for(
-        lambda: "do moves rx90p" in emulator.commands[before:], 10.0, "the straight-line move"
+        lambda: "do moves rxp" in emulator.commands[before:], 10.0, "the straight-line move"
     )
-    assert any(c.startswith("do set rx90p = trans(") for c in emulator.commands[before:])
+    assert any(c.startswith("do set rxp = trans(") for c in emulator.commands[before:])
     assert not any(c.startswith("do move ") for c in emulator.commands[before:])
 
     def tool_mm() -> np.ndarray:

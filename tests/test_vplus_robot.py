@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from rx90tui.arm.model import ArmModel
+from rx90tui.arm.robot import MoveRefused, MoveRequest, MoveResultKind
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.clock import MonotonicClock
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
@@ -106,16 +107,21 @@ async def test_the_cable_dropped_mid_command_is_a_fault(emulator_factory) -> Non
     assert robot.status == 0
 
 
-async def test_an_error_reply_to_a_move_abandons_it_and_says_so(emulator_factory) -> None:
+async def test_an_error_reply_to_a_move_is_a_fault_with_the_controllers_text(
+    emulator_factory,
+) -> None:
     narrow = ArmSettings(joint_max_deg=(10.0, 47.5, 232.5, 270.0, 120.0, 270.0))
     emu = emulator_factory(powered=True, calibrated=True, arm=narrow)
     robot, said = robot_for(emu)
     await robot.connect()
     target = np.radians([20.0, -60.0, 135.0, 0.0, 60.0, 0.0])  # within ours, not within its
-    robot.move_order(target, False)
-    await wait_for(lambda: robot.moves_failed == 1, 5.0, "the refused move")
-    assert any(level == "error" and "abandoned" in text for level, text in said)
-    assert robot.status == 1  # the link is fine: only the move is abandoned
+    robot.move_order(MoveRequest(7, target, False, np.radians([20.0, 30.0, 45.0, 0, 60, 0])))
+    await wait_for(lambda: robot.status == -1, 5.0, "the refused move is a fault")
+    assert "*Location out of range*" in (robot.fault or "")
+    (result,) = robot.take_move_results()
+    assert result.move_id == 7 and result.kind is MoveResultKind.REFUSED
+    with pytest.raises(MoveRefused):  # nothing more moves until the link is booted again
+        robot.move_order(MoveRequest(8, target, False, np.zeros(6)))
     await robot.disconnect()
 
 

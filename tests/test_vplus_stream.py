@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rx90tui.arm.model import ArmModel
-from rx90tui.arm.robot import JointState
+from rx90tui.arm.robot import JointState, MoveRequest
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import JointLimits
 from rx90tui.clock import MonotonicClock
@@ -134,10 +134,10 @@ async def test_stop_reaches_the_program_first_and_a_move_order_leaves_it(streami
         robot.resume()
         target = np.radians([5.0, -60.0, 135.0, 0.0, 60.0, 0.0])
         before = len(emu.commands)  # connect's calibration probe was a `do move` too
-        robot.move_order(target, False)
-        await wait_for(lambda: "do move #rx90j" in emu.commands[before:], 10.0, "the monitor move")
+        robot.move_order(MoveRequest(1, target, False, np.abs(target - robot.measured().q)))
+        await wait_for(lambda: "do move #rxj" in emu.commands[before:], 10.0, "the monitor move")
         later = emu.commands[before:]
-        assert "Q" in later and later.index("Q") < later.index("do move #rx90j")
+        assert "Q" in later and later.index("Q") < later.index("do move #rxj")
         await wait_for(
             lambda: abs(emu.joints_deg()[0] - 5.0) < 1e-3, 20.0, "the arm at the move's target"
         )

@@ -23,6 +23,7 @@ Joint values rad (user convention), speeds rad/s, accelerations rad/s², times s
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import enum
 import itertools
 import logging
@@ -36,7 +37,15 @@ import numpy as np
 from rx90tui.arm import ik
 from rx90tui.arm.cartesian import CartesianPlan, IKSolve, plan_cartesian_move
 from rx90tui.arm.model import ArmModel, Pose
-from rx90tui.arm.robot import RX90_STAT_ON, JointState, Robot
+from rx90tui.arm.robot import (
+    RX90_STAT_ON,
+    JointState,
+    MoveRefused,
+    MoveRequest,
+    MoveResult,
+    MoveResultKind,
+    Robot,
+)
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import (
     RANGE_TOLERANCE_RAD,
@@ -103,11 +112,25 @@ class MoveOutcome:
     preempted: MoveOutcome | None = None
     preempted_stream: bool = False
     brake_s: float = 0.0
+    #: the controller runs this move itself (``Robot.executes_moves``): what it was told
+    executor_note: str | None = None
+    #: how it ended, as the controller said (set on the outcome a move-end callback gets)
+    end_note: str | None = None
 
     def describe(self) -> str:
         """One line for the operator and the log."""
         kind = "straight line" if self.cartesian else "joint move"
+        if self.executor_note is not None:
+            if self.end_note is not None:  # ended: the controller's own duration
+                text = f"{kind} #{self.move_id} on the controller: {self.end_note}"
+            else:
+                text = f"{kind} #{self.move_id}: {self.executor_note}"
+            if self.preempted is not None:
+                text += f"; preempts move #{self.preempted.move_id}"
+            return text
         text = f"{kind} #{self.move_id}: {self.duration_s:.3f} s"
+        if self.end_note is not None:
+            text += f" ({self.end_note})"
         if self.slowed:
             text += (
                 f" (slowed: {self.requested_duration_s:.3f} s requested, "
@@ -129,6 +152,8 @@ class _RunningMove:
     elapsed_s: float = 0.0
     index: int = 0
     ended: list[MoveEnd] = field(default_factory=list)
+    external: bool = False  # run by the controller: it ends when the controller says so
+    stop_requested: bool = False
 
 
 MoveCallback = Callable[[MoveOutcome, MoveEnd], None]
@@ -171,6 +196,7 @@ class MotionController:
         self._commanded = JointState.at_rest(clock.now(), measured.q)
         # Starting from the measured joints is the resynchronisation for a robot already on.
         self._was_driving = self._drive_enabled and robot.status == RX90_STAT_ON
+        self._robot_was_on = robot.status == RX90_STAT_ON
         self.lateness_s: deque[float] = deque(maxlen=LATENESS_HISTORY)
         self.cycles = 0
         self.missed_cycles = 0
@@ -233,6 +259,8 @@ class MotionController:
     def braking_time_s(self) -> float:
         """Seconds until the arm is at rest if it brakes now (0 at rest), from the limits."""
         c = self._commanded
+        if self._move is not None and self._move.external:
+            return self.robot.stop_settle_s  # the controller stops it; it says when
         if self._mode == Mode.HOLD or self._at_rest(c):
             return 0.0
         try:
@@ -302,6 +330,7 @@ class MotionController:
                 f"arm.max_move_duration_s = {longest_s:g} s"
             )
         preempted = self._move.outcome if self._move is not None else None
+        external = self.robot.executes_moves
         outcome = MoveOutcome(
             move_id=next(self._move_ids),
             cartesian=cartesian,
@@ -313,10 +342,17 @@ class MotionController:
             preempted_stream=self._mode == Mode.STREAM,
             brake_s=brake_s,
         )
+        if external:
+            request = MoveRequest(outcome.move_id, target.copy(), cartesian, _travel(plans))
+            try:
+                note = self.robot.move_order(request)
+            except MoveRefused as refusal:
+                raise MoveRejected(str(refusal)) from None
+            outcome = dataclasses.replace(outcome, executor_note=note, slowed=False)
         if preempted is not None:
             self._end_move(MoveEnd.PREEMPTED)
         self._leave_stream()
-        self._move = _RunningMove(outcome, plans)
+        self._move = _RunningMove(outcome, plans, external=external)
         self._mode = Mode.MOVE
         log.info("move order accepted: %s", outcome.describe())
         return outcome
@@ -435,6 +471,12 @@ class MotionController:
         """
         if self._mode == Mode.HOLD or (self._mode == Mode.STOPPING):
             return
+        if self._move is not None and self._move.external:
+            # the controller runs it: Ctrl-C now; the move ends when the controller says so
+            if not self._move.stop_requested:
+                self._move.stop_requested = True
+                self.robot.stop_move()
+            return
         if self._mode == Mode.MOVE:
             self._end_move(MoveEnd.STOPPED)
             c = self._commanded
@@ -467,14 +509,23 @@ class MotionController:
         self._stream_target = None
         self._stream_bound = np.zeros(6, dtype=bool)
 
-    def _end_move(self, how: MoveEnd) -> None:
+    def _end_move(
+        self, how: MoveEnd, note: str | None = None, duration_s: float | None = None
+    ) -> None:
         running, self._move = self._move, None
         if running is None:
             return
-        log.info("move #%d %s", running.outcome.move_id, how.value)
+        outcome = running.outcome
+        if note is not None or duration_s is not None:
+            outcome = dataclasses.replace(
+                outcome,
+                end_note=note,
+                duration_s=outcome.duration_s if duration_s is None else duration_s,
+            )
+        log.info("move #%d %s%s", outcome.move_id, how.value, f": {note}" if note else "")
         for callback in list(self._move_callbacks):
             try:
-                callback(running.outcome, how)
+                callback(outcome, how)
             except Exception:  # a subscriber's bug must not stop the arm
                 self._subscriber_failed("move")
 
@@ -526,7 +577,14 @@ class MotionController:
     def cycle(self, t: float, periods: int = 1) -> None:
         """One control cycle at time ``t`` (s), advancing trajectory time by ``periods``."""
         self.cycles += 1
-        driving = self._drive_enabled and self.robot.status == RX90_STAT_ON
+        robot_on = self.robot.status == RX90_STAT_ON
+        driving = self._drive_enabled and robot_on
+        if self._move is not None:
+            if self._move.external:
+                self._take_results()
+            if self._move is not None and self._robot_was_on and not robot_on:
+                self._link_lost_during_move()
+        self._robot_was_on = robot_on
         if driving and not self._was_driving:
             gap = np.max(np.abs(self._commanded.q - self.robot.measured().q))
             if gap > RANGE_TOLERANCE_RAD or not self._at_rest(self._commanded):
@@ -550,7 +608,32 @@ class MotionController:
             except Exception:  # a subscriber's bug must not stop the arm
                 self._subscriber_failed("state")
 
+    def _take_results(self) -> None:
+        """The controller's word on the move it runs: the move ends with it, never before."""
+        assert self._move is not None
+        for result in self.robot.take_move_results():
+            if result.move_id != self._move.outcome.move_id:
+                continue  # an older order's end (already preempted here)
+            self._end_move(_END_OF[result.kind], _result_note(result), result.duration_s)
+            # the controller stopped where it stopped: continue from there, at rest
+            measured = self.robot.measured()
+            self._measured = measured
+            self._commanded = JointState.at_rest(self._commanded.t, measured.q)
+            self._mode = Mode.HOLD
+            return
+
+    def _link_lost_during_move(self) -> None:
+        """The robot link failed while a move ran: the move ends now, aborted by the fault."""
+        why = self.robot.fault or "the robot link is down"
+        self._end_move(MoveEnd.ABORTED, f"aborted by the fault: {why}")
+        self._leave_stream()
+        self._mode = Mode.HOLD
+        self._commanded = JointState.at_rest(self._commanded.t, self._commanded.q)
+
     def _next_setpoint(self, periods: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._mode == Mode.MOVE and self._move is not None and self._move.external:
+            # commanded: the target the controller was given (its profile is its own)
+            return self._move.outcome.target_rad.copy(), np.zeros(6), np.zeros(6)
         if self._mode == Mode.MOVE and self._move is not None:
             move = self._move
             move.elapsed_s += periods * self.period_s
@@ -602,6 +685,36 @@ class MotionController:
         self._end_move(MoveEnd.ABORTED)
         self._leave_stream()
         self._mode = Mode.HOLD
+
+
+_END_OF = {
+    MoveResultKind.FINISHED: MoveEnd.FINISHED,
+    MoveResultKind.STOPPED: MoveEnd.STOPPED,
+    MoveResultKind.PREEMPTED: MoveEnd.PREEMPTED,
+    MoveResultKind.NOT_REACHED: MoveEnd.ABORTED,
+    MoveResultKind.REFUSED: MoveEnd.ABORTED,
+    MoveResultKind.FAULT: MoveEnd.ABORTED,
+}
+
+
+def _result_note(result: MoveResult) -> str:
+    if result.kind is MoveResultKind.FINISHED:
+        return f"{result.duration_s:.3f} s (the controller's time: its prompt minus the send)"
+    return f"{result.kind.value}: {result.detail}" if result.detail else result.kind.value
+
+
+def _travel(plans: list[Plan]) -> np.ndarray:
+    """Each joint's travel along the planned path (rad): what a controller's time depends on."""
+    total = np.zeros(6)
+    for plan in plans:
+        samples = min(200, max(2, int(math.ceil(plan.duration / 0.02)) + 1))
+        previous = None
+        for t in np.linspace(0.0, plan.duration, samples):
+            q = plan.at(float(t))[0]
+            if previous is not None:
+                total += np.abs(q - previous)
+            previous = q
+    return total
 
 
 def _joint_vector(value: np.ndarray | None, error: type[Exception] = MoveRejected) -> np.ndarray:

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from rx90tui.arm.robot import RX90_STAT_FAULT, RX90_STAT_OFF, RX90_STAT_ON, JointState
+from rx90tui.arm.robot import RX90_STAT_FAULT, RX90_STAT_OFF, RX90_STAT_ON, JointState, RobotBase
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import RANGE_TOLERANCE_RAD
 from rx90tui.clock import Clock
@@ -25,7 +25,7 @@ from rx90tui.clock import Clock
 _SPEED_TOLERANCE = 1e-6
 
 
-class SimulatedArm:
+class SimulatedArm(RobotBase):
     """A simulated RX90 on the daemon's clock. Joints rad (user convention), times s."""
 
     def __init__(

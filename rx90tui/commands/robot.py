@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import os
 import signal
 import sys
 import threading
@@ -25,8 +26,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="an emulated V+ controller on a pseudo-terminal (stand-in for --robot vplus)",
         description="Create a pseudo-terminal, print its path, and answer on it as a Stäubli "
         "V+ controller's monitor terminal does (echo, '.' prompt, '*' errors, en po / dis po, "
-        "calibrate, speed, where, do move / do moves, abort, ex rx90stream) until Ctrl-C or "
-        "SIGTERM. Point the cell at it: rx90tui daemon --robot vplus --device PATH.",
+        "calibrate, speed, where, tool / listl, do move / do moves blocking until the motion "
+        "is done, Ctrl-C aborting it, abort, ex rx90stream) until Ctrl-C or SIGTERM. Point "
+        "the cell at it: rx90tui daemon --robot vplus --device PATH.",
     )
     add_common_args(p)
     p.add_argument(
@@ -40,6 +42,21 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--powered", action="store_true", help="start with arm power on")
     p.add_argument("--calibrated", action="store_true", help="start calibrated")
     p.add_argument("--lf", action="store_true", help="end output lines with LF only (default CRLF)")
+    p.add_argument(
+        "--no-echo", action="store_true", help="do not echo commands (a terminal with echo off)"
+    )
+    p.add_argument(
+        "--misread",
+        action="store_true",
+        help="answer 'do set' and moves of unknown variables with text but no '*' (a "
+        "controller that misread a command)",
+    )
+    p.add_argument(
+        "--link",
+        metavar="PATH",
+        help="also make PATH a symbolic link to the pseudo-terminal (a stable name across "
+        "restarts; replaced if it is a link, refused if it is anything else)",
+    )
     p.add_argument(
         "--power-press",
         type=float,
@@ -109,8 +126,15 @@ def cmd_vplus_sim(args: argparse.Namespace) -> int:
         calibrated=args.calibrated,
         power_press_s=args.power_press,
         line_ending="\n" if args.lf else "\r\n",
+        echo=not args.no_echo,
+        misread=args.misread,
     ).start()
     try:
+        if args.link:
+            problem = _make_link(args.link, emu.path)
+            if problem:
+                print(f"rx90tui vplus-sim: --link {args.link}: {problem}", file=sys.stderr)
+                return 2
         print(emu.path, flush=True)
         log.info(
             "vplus-sim: emulated V+ controller on %s (%d baud, power %s, %s); "
@@ -125,7 +149,22 @@ def cmd_vplus_sim(args: argparse.Namespace) -> int:
         log.info("vplus-sim: %s: stopping (%d commands received)", why, len(emu.commands))
     finally:
         emu.stop()
+        if args.link and os.path.islink(args.link) and os.readlink(args.link) == emu.path:
+            os.unlink(args.link)
     return 0
+
+
+def _make_link(link: str, target: str) -> str | None:
+    """``link`` → ``target`` (a symbolic link, replacing an old one); the problem, if any."""
+    if os.path.lexists(link) and not os.path.islink(link):
+        return "exists and is not a symbolic link: not replaced"
+    try:
+        if os.path.islink(link):
+            os.unlink(link)
+        os.symlink(target, link)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
 
 
 async def _serve_stream(args: argparse.Namespace) -> str:

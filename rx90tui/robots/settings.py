@@ -37,6 +37,9 @@ class RobotSettings:
     stream_program: str = "rx90stream"  # the V+ program started by `ex NAME` for teleop = "stream"
     calibrate_answer: str = "Y"  # the answer to calibrate's Y/N question
     not_calibrated_text: str = "not calibrated"  # in the `*` reply to a move before calibrate
+    move_timeout_margin: float = 2.0  # a move's reply deadline: its time at the monitor speed
+    # (largest joint travel) × this + command_timeout_s (`do move` replies when it is done)
+    arrival_tolerance_deg: float = 0.05  # `where` after a move: each joint this near the target
     # --- backend = "stream" (a real-time controller over TCP) ---
     host: str = "127.0.0.1"  # the controller's address
     port: int = 0  # its port (required for the stream backend)
@@ -90,6 +93,10 @@ class RobotSettings:
                 kw[key] = integer(k, value, source, 1, 20)
             elif key == "speed_percent":
                 kw[key] = real(k, value, source, 0.1, 100.0)
+            elif key == "move_timeout_margin":
+                kw[key] = real(k, value, source, 1.0, 10.0)
+            elif key == "arrival_tolerance_deg":
+                kw[key] = real(k, value, source, 0.001, 5.0)
             elif key in ("power_timeout_s", "calibrate_timeout_s"):
                 kw[key] = real(k, value, source, 0.1, 600.0)
             else:

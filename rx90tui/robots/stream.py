@@ -35,14 +35,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from rx90tui.arm.robot import RX90_STAT_FAULT, RX90_STAT_OFF, RX90_STAT_ON, JointState
+from rx90tui.arm.robot import RX90_STAT_FAULT, RX90_STAT_OFF, RX90_STAT_ON, JointState, RobotBase
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import JointLimits
 from rx90tui.clock import Clock
 from rx90tui.net.reconnect import describe_connect_error
+from rx90tui.robots.errors import RobotLinkError
 from rx90tui.robots.limits import SetpointLimiter
 from rx90tui.robots.settings import RobotSettings
-from rx90tui.robots.vplus import RobotLinkError
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +77,7 @@ def format_setpoint(fmt: str, t: float, q_rad: np.ndarray, units: str) -> str:
     return fmt.format(t=t, **{f"q{i + 1}": float(v) for i, v in enumerate(q)})
 
 
-class StreamRobot:
+class StreamRobot(RobotBase):
     """See the module docstring."""
 
     #: A real arm: ``RobotRX90`` starts at 0 and the daemon connects only on request.
@@ -285,6 +285,7 @@ class StreamRobot:
         self._fault = reason
         self._measured = JointState.at_rest(self._clock.now(), self._measured.q)
         self._say("error", reason)
+        self._status_changed()
 
     async def _close(self) -> None:
         task, self._reader_task = self._reader_task, None

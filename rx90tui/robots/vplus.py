@@ -1,39 +1,47 @@
 """The real RX90 through its V+ monitor terminal: a :class:`~rx90tui.arm.robot.Robot`.
 
-A serial terminal cannot take the motion controller's 250 setpoints a second (9600 baud is
-about 960 characters a second, shared with echoes and ``where`` polls), so this backend adapts:
+The terminal, as the real controller behaves (see :mod:`rx90tui.robots.vplus_link`): ``do
+move`` returns its prompt when the motion is done, and until then only Ctrl-C is read. A
+serial line cannot take the motion controller's 250 setpoints a second either (9600 baud is
+about 960 characters a second), so this backend adapts:
 
-- **Move orders** become controller moves. The daemon hands the accepted order's target to
-  :meth:`VPlusRobot.move_order` (already checked and planned by the project: ranges, VMAX
-  stretch); the backend checks the target against the joint ranges once more and sends
-  ``do set #rx90j = #PPOINT(…)`` + ``do move #rx90j`` (joints), or, for a straight line,
-  ``do set rx90p = trans(…)`` + ``do moves rx90p``. The per-cycle setpoints of that move are
-  not sent: the controller runs its own profile at the monitor speed (``speed N``).
+- **Move orders are run by the controller** (``executes_moves``). The motion controller hands
+  the accepted order (already checked and planned by the project: ranges, VMAX, the path) to
+  :meth:`VPlusRobot.move_order`; the backend checks the target against the joint ranges once
+  more and sends **one** ``do set #rxj = #PPOINT(…)`` + ``do move #rxj`` (joints) or ``do set
+  rxp = trans(…)`` + ``do moves rxp`` (a straight line). The reply's deadline comes from the
+  move: the time the controller needs at its monitor speed for the largest joint travel, times
+  ``move_timeout_margin``, plus ``command_timeout_s``; it is logged with the move. While the
+  move runs the terminal is busy: no ``where`` is sent and the measured joints are the last
+  read (:attr:`measure_note` says so). At the prompt, ``where`` is read: at the target within
+  ``arrival_tolerance_deg`` the move is *finished*, with the controller's real duration
+  (prompt time minus send time); otherwise it is *not reached*, a fault. A reply that is
+  neither empty nor the echo, or a ``*`` error, is a refusal: a fault with the controller's
+  text. Nothing more is sent for that order. The requested duration (``tps``) is **not**
+  applied: the controller runs its own profile at ``speed N``; the outcome line says so.
 - **Teleoperation** (setpoints outside a move order), ``[robot] teleop``:
 
   - ``"moves"``: the latest setpoint becomes a joint move at most every ``stream_period_s``
-    and only while the link is idle. Separate ``DO MOVE``s do not blend: the arm stops at
-    each — usable for slow positioning, not for smooth servoing.
-  - ``"stream"``: the shipped V+ program (``rx90tui/data/rx90stream.v2``, started with
-    ``ex rx90stream`` on the first setpoint) takes ``S j1 … j6`` lines and ``MOVE``s through
-    them with ``CP ON`` (blended), replying ``J j1 … j6``. One setpoint in flight at a time,
-    at most one per :func:`~rx90tui.robots.vplus_protocol.stream_period_s` (what the baud
-    rate carries: 5.6/s at 9600, 22.6/s at 38400), each clamped by
-    :class:`~rx90tui.robots.limits.SetpointLimiter` (ranges, VMAX). A move order leaves the
-    program (``Q``) and runs as a monitor move; the next setpoint re-enters it.
-- **Measured joints** come from a ``where`` poll every ``poll_period_s`` (in the streaming
-  program: from its ``J`` replies; the last setpoint is re-sent as the poll).
-- **Faults**: a reply not finished within ``command_timeout_s`` or a failed port → ``status``
-  −1 (the daemon latches a hold; the arm holds; reconnection when the operator asks). A ``*``
-  reply to a move → the move is abandoned and reported (the link stays up). An unsolicited
-  ``*`` line (an E-stop, power lost on the controller) → −1, with its text.
-- **Stop**: :meth:`halt` sends ``abort`` (in the streaming program: its hold, ``H``) ahead
-  of everything queued and drops queued motion; setpoints are then ignored until
-  :meth:`resume` (the holds cleared).
+    and only while the link is idle; the arm stops at each (no blending).
+  - ``"stream"``: the shipped V+ program (``rx90tui/data/rx90stream.v2``) takes ``S j1 … j6``
+    lines, one in flight at a time, at most one per
+    :func:`~rx90tui.robots.vplus_protocol.stream_period_s`, each clamped by
+    :class:`~rx90tui.robots.limits.SetpointLimiter` (ranges, VMAX); its ``J`` replies are
+    the measure. A move order leaves the program (``Q``) and runs as a monitor move.
+- **Stop** (:meth:`halt`, latched; :meth:`stop_move`, the clutch or a newer order): Ctrl-C is
+  written to the port at once, bypassing every queue, while a move is in flight; the queued
+  motion is dropped; then the prompt (within ``command_timeout_s``), ``abort``, and ``where``
+  (where the arm stopped). In the streaming program the stop is its hold, ``H``. After
+  :meth:`halt`, setpoints are ignored until :meth:`resume`.
+- **Faults**: a reply not finished by its deadline, a failed port, a refused or unreached
+  move, an unsolicited ``*`` line (an E-stop) → ``status`` FAULT with the reason (the daemon
+  latches ``robot_link``; clearing it with ``RobotRX90`` = 1 boots the link again). A move in
+  flight ends *aborted by the fault*.
 
-Power: ``connect`` (only when ``RobotRX90`` = 1) wakes the terminal, reads ``where``, sends
-``en po`` (the controller asks for HIGH POWER), probes calibration with a zero-length move to
-where the arm is and runs ``calibrate`` (answering its question) when V+ refuses it for want of
+Power: ``connect`` (only when ``RobotRX90`` = 1; one at a time) wakes the terminal, reads
+``where``, sets the controller's TOOL to the project's ``[arm]`` tool and reads it back,
+sends ``en po`` (the controller asks for HIGH POWER), probes calibration with a zero-length
+move and runs ``calibrate`` (answering its question) when V+ refuses it for want of
 calibration, then sets ``speed``. ``disconnect`` sends ``dis po``.
 
 Joints rad (user convention = the V+ convention by default) at this interface, degrees on the
@@ -51,11 +59,20 @@ from collections.abc import Callable
 import numpy as np
 
 from rx90tui.arm.model import ArmModel
-from rx90tui.arm.robot import RX90_STAT_FAULT, RX90_STAT_OFF, RX90_STAT_ON, JointState
-from rx90tui.arm.rotations import matrix_to_zyz
+from rx90tui.arm.robot import (
+    JointState,
+    MoveRefused,
+    MoveRequest,
+    MoveResult,
+    MoveResultKind,
+    RobotBase,
+    RobotStatus,
+)
+from rx90tui.arm.rotations import matrix_to_zyz, rpy_to_matrix, zyz_to_matrix
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import RANGE_TOLERANCE_RAD, JointLimits
 from rx90tui.clock import Clock
+from rx90tui.robots.errors import RobotLinkError, describe
 from rx90tui.robots.limits import SetpointLimiter
 from rx90tui.robots.settings import RobotSettings
 from rx90tui.robots.vplus_link import CommandDropped, LinkError, VPlusLink
@@ -68,11 +85,14 @@ from rx90tui.robots.vplus_protocol import (
     VPlusReplyError,
     cartesian_move_commands,
     joint_move_commands,
+    parse_listl,
     parse_stream_joints,
     parse_where,
     stream_period_s,
     stream_setpoint_line,
+    tool_commands,
 )
+from rx90tui.tasks import spawn
 
 log = logging.getLogger(__name__)
 
@@ -80,18 +100,24 @@ Report = Callable[[str, str], None]  # (level "info"/"warning"/"error", message)
 
 #: A streamed setpoint this close (rad) to the last one sent is not sent again.
 _RESEND_TOLERANCE_RAD = math.radians(0.01)
+#: A smooth move's peak speed over its mean speed (a cosine profile: π/2; a trapezoid with
+#: short ramps is less): the time estimate at the monitor speed uses it.
+_PROFILE_PEAK_RATIO = math.pi / 2
+#: The tool read back must match what was set within this (mm, degrees).
+_TOOL_TOLERANCE = 0.01
+
+__all__ = ["RobotLinkError", "VPlusRobot"]
 
 
-class RobotLinkError(Exception):
-    """Connecting failed; the message says at which step and why."""
+class _Refused(Exception):
+    """The controller refused a motion command (its text is the message)."""
 
 
-class VPlusRobot:
+class VPlusRobot(RobotBase):
     """See the module docstring."""
 
-    #: Power is switched on by :meth:`connect` and off by :meth:`disconnect`: the daemon
-    #: connects only when the robot is requested and disconnects it when it is released.
     powers_on_request = True
+    executes_moves = True
 
     def __init__(
         self,
@@ -112,18 +138,25 @@ class VPlusRobot:
         self._link = link
         self._q_min = arm.q_min_rad
         self._q_max = arm.q_max_rad
-        self._status = RX90_STAT_OFF
+        self._vmax = arm.vmax_rad_s
+        self._status = RobotStatus.OFF
         self._fault: str | None = None
         self._measured = JointState.at_rest(clock.now(), arm.start_pose_rad)
         self._latest: JointState | None = None  # the latest setpoint taken
         self._sent_q: np.ndarray | None = None  # the last target sent to the controller
         self._last_stream_t = -math.inf
-        self._order: tuple[np.ndarray, bool] | None = None  # a move order waiting to be sent
-        self._in_order = False  # a move order runs on the controller: setpoints not streamed
+        self._order: MoveRequest | None = None  # a move order waiting to be sent
+        self._moving: MoveRequest | None = None  # a move being sent or run
+        self._moving_since = 0.0
+        self._moving_stop: MoveResultKind | None = None  # why the move in flight was stopped
+        self._results: list[MoveResult] = []
         self._halted = False
         self._wake = asyncio.Event()
         self._task: asyncio.Task | None = None
+        self._tasks: set[asyncio.Task] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._boot_lock = asyncio.Lock()
+        self.boots = 0
         self.moves_sent = 0
         self.moves_failed = 0
         self.polls = 0
@@ -132,6 +165,8 @@ class VPlusRobot:
         self.setpoints_streamed = 0
         #: the last 1000 setpoints streamed: (clock s, six joints in degrees as sent)
         self.sent_setpoints: list[tuple[float, tuple[float, ...]]] = []
+        #: the moves run: (label, deadline s, the controller's duration s or None)
+        self.move_log: list[tuple[str, float, float | None]] = []
 
     @property
     def streams(self) -> bool:
@@ -147,7 +182,7 @@ class VPlusRobot:
 
     # --- the Robot interface -----------------------------------------------------------
     @property
-    def status(self) -> int:
+    def status(self) -> RobotStatus:
         return self._status
 
     @property
@@ -157,40 +192,113 @@ class VPlusRobot:
     def measured(self) -> JointState:
         return self._measured
 
+    @property
+    def measure_note(self) -> str | None:
+        moving = self._moving
+        if moving is None:
+            return None
+        age = self._clock.now() - self._measured.t
+        return (
+            f"joints as measured {age:.1f} s ago, before {moving.label}: the V+ terminal "
+            "reads nothing until the move ends"
+        )
+
+    @property
+    def stop_settle_s(self) -> float:
+        # the prompt after Ctrl-C, then abort and where: each within the command timeout
+        return 3.0 * self.settings.command_timeout_s
+
     def command(self, setpoint: JointState) -> None:
         """Keep the latest setpoint (never blocks); the drive task decides what is sent."""
-        if self._status != RX90_STAT_ON:
+        if self._status != RobotStatus.ON:
             return
         self._latest = setpoint
-        if not self._in_order and not self._halted:
+        if self._moving is None and self._order is None and not self._halted:
             self._wake.set()
 
+    def move_order(self, move: MoveRequest) -> str:
+        """Queue ``move`` for the controller as one controller move (a newer order preempts
+        the one in flight); what the operator is told about its timing."""
+        if self._status != RobotStatus.ON:
+            raise MoveRefused(f"the V+ link is not on ({self._fault or 'off'})")
+        if self._halted:
+            raise MoveRefused("the V+ controller is stopped: clear the holds first")
+        problem = self._range_problem(move.target_rad)
+        if problem:
+            raise MoveRefused(problem)
+        if self._order is not None:
+            self._result(self._order, MoveResultKind.PREEMPTED, 0.0, "replaced before it was sent")
+        self._order = move
+        if self._moving is not None:
+            self._stop_flight(MoveResultKind.PREEMPTED)
+        self._wake.set()
+        estimate, deadline, _ = self._timing(move)
+        return (
+            f"run by the V+ controller at monitor speed {self.settings.speed_percent:g}%, "
+            f"about {estimate:.1f} s (reply deadline {deadline:.1f} s); "
+            "its duration is the controller's, not tps"
+        )
+
+    def take_move_results(self) -> list[MoveResult]:
+        results, self._results = self._results, []
+        return results
+
+    def stop_move(self) -> None:
+        """The move in flight stops now (Ctrl-C); setpoints are followed afterwards."""
+        self._stop_flight(MoveResultKind.STOPPED)
+
+    def halt(self) -> None:
+        """The latched stop: Ctrl-C now, queued motion dropped; setpoints ignored until
+        :meth:`resume`."""
+        self._halted = True
+        self._stop_flight(MoveResultKind.STOPPED)
+
+    def resume(self) -> None:
+        """The holds are cleared: setpoints are followed again, from where the arm is."""
+        self._halted = False
+        self._latest = None  # taken before the stop: stale, the next cycle's setpoint counts
+        self._sent_q = self._measured.q.copy()
+        self._limiter.reset(self._measured.q, self._clock.now())
+
     async def connect(self) -> None:
-        """Open the link, wake it, read the state, power on, calibrate if needed, set the
-        speed; ``status`` 1 on success. Raises :class:`RobotLinkError` (``status`` −1)."""
+        """Open the link, wake it, read the state, set the tool, power on, calibrate if
+        needed, set the speed; ``status`` ON on success. One at a time. Raises
+        :class:`RobotLinkError` (``status`` FAULT)."""
+        async with self._boot_lock:
+            if self._status == RobotStatus.ON:
+                return
+            await self._connect()
+
+    async def _connect(self) -> None:
         await self._stop_task()
         self._fault = None
         self._loop = asyncio.get_running_loop()
+        self.boots += 1
         try:
             await self._boot()
         except (LinkError, VPlusReplyError, RobotLinkError) as exc:
-            self._set_fault(f"connect failed: {exc}")
+            self._set_fault(f"connect failed: {describe(exc)}")
             await self._close_link()
-            raise RobotLinkError(str(exc)) from None
+            raise RobotLinkError(describe(exc)) from None
         self._halted = False
-        self._in_order = False
         self._order = None
-        # the arm is where the controller measured it: a setpoint there needs no move (without
-        # this the first hold setpoint after connect became a zero-length "do move")
+        self._moving = None
+        # the arm is where the controller measured it: a setpoint there needs no move
         self._sent_q = self._measured.q.copy()
         self._in_program = False
         self._limiter.reset(self._measured.q, self._clock.now())
-        self._status = RX90_STAT_ON
-        self._say("info", "V+ controller ready: power on, calibrated, speed set")
-        self._task = asyncio.ensure_future(self._drive())
+        self._status = RobotStatus.ON
+        self._say("info", "V+ controller ready: power on, calibrated, tool and speed set")
+        self._task = spawn(
+            self._drive(),
+            name=f"vplus drive {self.settings.device}",
+            keep=self._tasks,
+            logger=log,
+        )
+        self._status_changed()
 
     async def disconnect(self) -> None:
-        """``dis po`` and close the link; ``status`` 0 (best effort on a dead link)."""
+        """``dis po`` and close the link; ``status`` OFF (best effort on a dead link)."""
         await self._stop_task()
         link = self._link
         if link is not None and link.is_open:
@@ -201,40 +309,38 @@ class VPlusRobot:
                 await link.run("dis po", timeout_s=self.settings.command_timeout_s)
                 self._say("info", "V+ controller: power off (dis po)")
             except LinkError as exc:
-                self._say("warning", f"V+ controller: power off not confirmed: {exc}")
+                self._say("warning", f"V+ controller: power off not confirmed: {describe(exc)}")
         await self._close_link()
-        self._status = RX90_STAT_OFF
+        for task in list(self._tasks):
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        changed = self._status != RobotStatus.OFF
+        self._status = RobotStatus.OFF
+        if changed:
+            self._status_changed()
 
-    # --- what the daemon adds for this backend -----------------------------------------
-    def move_order(self, target_rad: np.ndarray, cartesian: bool) -> None:
-        """An accepted move order: run it as one controller move (see the module docstring)."""
-        if self._status != RX90_STAT_ON:
-            return
-        self._order = (np.asarray(target_rad, dtype=float).copy(), bool(cartesian))
-        self._in_order = True
-        self._halted = False
-        self._wake.set()
-
-    def halt(self) -> None:
-        """The stop: ``abort`` ahead of anything queued; setpoints ignored until resume()."""
-        self._halted = True
-        self._order = None
-        self._in_order = False
+    # --- stopping --------------------------------------------------------------------
+    def _stop_flight(self, kind: MoveResultKind) -> None:
+        """Stop what moves now: the queued order is dropped, Ctrl-C goes out at once while a
+        move is in flight, then abort (or the program's hold)."""
+        pending, self._order = self._order, None
+        if pending is not None:
+            self._result(pending, kind, 0.0, "stopped before it was sent")
         link = self._link
-        if self._status == RX90_STAT_ON and link is not None and link.is_open:
-            asyncio.ensure_future(self._abort(link))
+        if self._status != RobotStatus.ON or link is None or not link.is_open:
+            return
+        if self._in_program:  # the program owns the terminal: its hold, never Ctrl-C
+            link.interrupt_queued()
+            spawn(self._abort(link), name="vplus hold", keep=self._tasks, logger=log)
+            return
+        if self._moving is not None:
+            self._moving_stop = kind
+            if link.interrupt():
+                self._say("warning", f"V+ controller: Ctrl-C sent to stop {self._moving.label}")
+            return  # the drive task reads the prompt, then abort and where
+        link.interrupt()  # a teleoperation move in flight, if any
+        spawn(self._abort(link), name="vplus abort", keep=self._tasks, logger=log)
 
-    def _program_reply(self, line: str) -> bool:
-        return line.startswith(STREAM_JOINTS + " ") or line.startswith("*")
-
-    def resume(self) -> None:
-        """The holds are cleared: setpoints are followed again, from where the arm is."""
-        self._halted = False
-        self._latest = None  # taken before the stop: stale, the next cycle's setpoint counts
-        self._sent_q = self._measured.q.copy()
-        self._limiter.reset(self._measured.q, self._clock.now())
-
-    # --- internals ---------------------------------------------------------------------
     async def _abort(self, link: VPlusLink) -> None:
         timeout = self.settings.command_timeout_s
         try:
@@ -247,12 +353,13 @@ class VPlusRobot:
             else:
                 await link.run("abort", timeout_s=timeout, urgent=True)
                 self._say("warning", "V+ controller: motion aborted (stop)")
-        except LinkError as exc:
-            self._link_failed(exc)
-        except VPlusReplyError as exc:
+        except (LinkError, VPlusReplyError) as exc:
             self._link_failed(exc)
 
     # --- the streaming program ---------------------------------------------------------
+    def _program_reply(self, line: str) -> bool:
+        return line.startswith(STREAM_JOINTS + " ") or line.startswith("*")
+
     async def _enter_program(self) -> None:
         assert self._link is not None
         name = self.settings.stream_program
@@ -311,10 +418,16 @@ class VPlusRobot:
             raise VPlusReplyError(f"streaming program: {reply.error}")
         self._set_measured(np.radians(parse_stream_joints(reply.lines[-1])))
 
+    # --- boot ------------------------------------------------------------------------
     async def _boot(self) -> None:
         s = self.settings
         if self._link is None or not self._link.is_open:
-            self._link = VPlusLink(s.device, s.baud, on_stray=self._stray_from_thread)
+            self._link = VPlusLink(
+                s.device,
+                s.baud,
+                on_stray=self._stray_from_thread,
+                interrupt_timeout_s=s.command_timeout_s,
+            )
             self._say("info", f"V+ link: opening {s.device} at {s.baud} baud 8N1")
             await asyncio.get_running_loop().run_in_executor(None, self._link.open)
         link = self._link
@@ -330,6 +443,7 @@ class VPlusRobot:
                 self._say("warning", f"V+ link: no prompt yet (try {attempt}): {exc.reason}")
         self._say("info", "V+ link: prompt received")
         await self._poll()
+        await self._set_tool()
         reply = await self._checked("en po", timeout_s=s.power_timeout_s)
         for line in reply.lines:
             self._say("info", f"V+ controller: {line}")
@@ -345,20 +459,42 @@ class VPlusRobot:
         await self._checked(f"speed {s.speed_percent:.3f}", timeout_s=s.command_timeout_s)
         self._say("info", f"V+ controller: monitor speed {s.speed_percent:g}%")
 
+    async def _set_tool(self) -> None:
+        """The controller's TOOL := the project's ``[arm]`` tool, read back with LISTL, so a
+        ``trans()`` target and ``where``'s pose mean what the model means."""
+        arm = self._arm
+        xyz_mm = [v * 1000.0 for v in arm.tool_xyz_m]
+        ypr_deg = np.degrees(matrix_to_zyz(rpy_to_matrix(*arm.tool_rpy_rad))).tolist()
+        set_var, use, read = tool_commands(xyz_mm, ypr_deg)
+        timeout = self.settings.command_timeout_s
+        for command in (set_var, use):
+            reply = await self._checked(command, timeout_s=timeout)
+            if reply.lines:
+                raise RobotLinkError(f"{command!r} answered {' | '.join(reply.lines)!r}")
+        got = parse_listl((await self._checked(read, timeout_s=timeout)).lines)
+        wanted = [*xyz_mm, *ypr_deg]
+        if _transform_error(got, wanted) > _TOOL_TOLERANCE:
+            raise RobotLinkError(f"the controller's tool reads {got}, not the {wanted} set")
+        self._say(
+            "info", f"V+ controller: tool set to trans({', '.join(f'{v:g}' for v in wanted)})"
+        )
+
     async def _probe_calibrated(self) -> bool:
         """A zero-length joint move to where the arm is: refused before calibration."""
         assert self._link is not None
         here = np.degrees(self._measured.q)
-        replies = [
-            await self._link.run(c, timeout_s=self.settings.command_timeout_s)
-            for c in joint_move_commands(here.tolist())
-        ]
-        error = next((r.error for r in replies if r.error), None)
-        if error is None:
-            return True
-        if self.settings.not_calibrated_text.lower() in error.lower():
-            return False
-        raise RobotLinkError(f"the controller refuses motion: {error}")
+        for command in joint_move_commands(here.tolist()):
+            reply = await self._link.run(command, timeout_s=self.settings.command_timeout_s)
+            if reply.error is not None:
+                if self.settings.not_calibrated_text.lower() in reply.error.lower():
+                    return False
+                raise RobotLinkError(f"the controller refuses motion: {reply.error}")
+            if reply.lines:
+                raise RobotLinkError(
+                    f"{command!r} answered {' | '.join(reply.lines)!r} (no '*'): "
+                    "the controller did not take it"
+                )
+        return True
 
     async def _checked(self, command: str, *, timeout_s: float, answer: str | None = None) -> Reply:
         assert self._link is not None
@@ -382,9 +518,11 @@ class VPlusRobot:
         now = self._clock.now()
         previous = self._measured
         dt = now - previous.t
-        v = (q - previous.q) / dt if dt > 0 else np.zeros(6)
+        # a reading after a move is not a speed sample: the arm is at rest at the prompt
+        v = (q - previous.q) / dt if dt > 0 and self._moving is None else np.zeros(6)
         self._measured = JointState(now, q, v, np.zeros(6))
 
+    # --- the drive task --------------------------------------------------------------
     async def _drive(self) -> None:
         """Send move orders and streamed setpoints, and poll ``where``, until cancelled."""
         s = self.settings
@@ -396,11 +534,11 @@ class VPlusRobot:
             self._wake.clear()
             try:
                 if self._order is not None:
-                    target, cartesian = self._order
-                    self._order = None
+                    move, self._order = self._order, None
                     if self._in_program:
                         await self._leave_program()  # a move order runs as a monitor move
-                    await self._send_move(target, cartesian)
+                    await self._run_move(move)
+                    next_poll = self._clock.now() + s.poll_period_s  # `where` was just read
                 elif self._should_stream():
                     assert self._latest is not None
                     self._last_stream_t = self._clock.now()
@@ -408,26 +546,25 @@ class VPlusRobot:
                         await self._stream_setpoint(self._latest.q)
                         next_poll = self._clock.now() + s.poll_period_s  # the reply measured
                     else:
-                        await self._send_move(self._latest.q, False)
+                        q = self._latest.q
+                        await self._run_move(
+                            MoveRequest(None, q, False, np.abs(q - self._start_q()))
+                        )
+                        next_poll = self._clock.now() + s.poll_period_s
                 if self._clock.now() >= next_poll:
                     if self._in_program:
                         await self._program_poll()
                     else:
                         await self._poll()
                     next_poll = self._clock.now() + s.poll_period_s
-                    if self._in_order and self._order is None and self._arrived():
-                        self._in_order = False
             except CommandDropped:
                 continue  # a stop went ahead of it: nothing to report
-            except LinkError as exc:
-                self._link_failed(exc)
-                return
-            except VPlusReplyError as exc:
+            except (LinkError, VPlusReplyError) as exc:
                 self._link_failed(exc)
                 return
 
     def _should_stream(self) -> bool:
-        if self._in_order or self._halted or self._latest is None:
+        if self._halted or self._latest is None:
             return False
         if self._clock.now() - self._last_stream_t < self.stream_period:
             return False
@@ -436,48 +573,159 @@ class VPlusRobot:
             np.max(np.abs(q - self._sent_q)) > _RESEND_TOLERANCE_RAD
         )
 
-    def _arrived(self) -> bool:
-        return self._sent_q is not None and bool(
-            np.max(np.abs(self._measured.q - self._sent_q)) < math.radians(0.05)
-        )
+    def _start_q(self) -> np.ndarray:
+        return self._sent_q if self._sent_q is not None else self._measured.q
 
-    async def _send_move(self, target_rad: np.ndarray, cartesian: bool) -> None:
-        """One controller move, after the project's own range check; a ``*`` reply abandons it."""
-        assert self._link is not None
-        q = np.asarray(target_rad, dtype=float)
+    def _range_problem(self, q: np.ndarray) -> str | None:
         outside = (q < self._q_min - RANGE_TOLERANCE_RAD) | (q > self._q_max + RANGE_TOLERANCE_RAD)
         if q.shape != (6,) or not np.all(np.isfinite(q)) or np.any(outside):
-            self.moves_failed += 1
-            self._say("error", f"V+ move not sent: target outside the joint ranges {q!r}")
-            return
-        if cartesian:
+            return f"target outside the joint ranges: {np.degrees(q).round(3).tolist()}°"
+        return None
+
+    def _timing(self, move: MoveRequest) -> tuple[float, float, str]:
+        """(the controller's time at its monitor speed, the reply deadline, why) for ``move``."""
+        s = self.settings
+        speed = self._vmax * (s.speed_percent / 100.0)
+        times = np.abs(move.travel_rad) / speed * _PROFILE_PEAK_RATIO
+        j = int(np.argmax(times))
+        estimate = float(times[j])
+        deadline = estimate * s.move_timeout_margin + s.command_timeout_s
+        why = (
+            f"J{j + 1} travels {math.degrees(move.travel_rad[j]):.1f}° at "
+            f"{s.speed_percent:g}% of its VMAX: about {estimate:.2f} s, × "
+            f"{s.move_timeout_margin:g} + {s.command_timeout_s:g} s"
+        )
+        return estimate, deadline, why
+
+    def _commands(self, move: MoveRequest) -> list[str]:
+        q = move.target_rad
+        if move.cartesian:
             pose = self._model.fk(q)
             xyz_mm = (pose.position_m * 1000.0).tolist()
             ypr_deg = np.degrees(matrix_to_zyz(pose.rotation)).tolist()
-            commands = cartesian_move_commands(xyz_mm, ypr_deg)
-        else:
-            commands = joint_move_commands(np.degrees(q).tolist())
-        for text in commands:
-            reply = await self._link.run(
-                text, timeout_s=self.settings.command_timeout_s, droppable=True
-            )
-            if reply.error is not None:
-                self.moves_failed += 1
-                self._in_order = False
-                self._halted = True  # nothing more is sent until the operator clears holds
-                self._say("error", f"V+ move abandoned: {text!r} refused: {reply.error}")
-                return
-        self._sent_q = q.copy()
-        self.moves_sent += 1
+            return cartesian_move_commands(xyz_mm, ypr_deg)
+        return joint_move_commands(np.degrees(q).tolist())
 
+    async def _run_move(self, move: MoveRequest) -> None:
+        """One controller move, start to end (see the module docstring). Raises LinkError /
+        VPlusReplyError when the link fails (the move then ends aborted by the fault)."""
+        assert self._link is not None
+        link = self._link
+        problem = self._range_problem(move.target_rad)
+        if problem:
+            self.moves_failed += 1
+            self._result(move, MoveResultKind.REFUSED, 0.0, f"not sent: {problem}")
+            self._set_fault(f"V+ {move.label} not sent: {problem}")
+            return
+        set_command, move_command = self._commands(move)
+        self._moving, self._moving_stop = move, None
+        self._moving_since = self._clock.now()
+        try:
+            reply = await link.run(
+                set_command, timeout_s=self.settings.command_timeout_s, droppable=True
+            )
+            self._check_motion_reply(reply)
+            estimate, deadline, why = self._timing(move)
+            self._say(
+                "info",
+                f"V+ {move.label}: {move_command!r} sent; reply deadline {deadline:.1f} s ({why})",
+            )
+            sent = self._clock.now()
+            reply = await link.run(move_command, timeout_s=deadline, droppable=True)
+            took = self._clock.now() - sent
+            self.moves_sent += 1
+            if reply.interrupted or self._moving_stop is not None:
+                await self._after_stop(move, reply, took)
+                return
+            self._check_motion_reply(reply)
+            self._moving = None
+            await self._poll()
+            self._arrived(move, took, deadline)
+        except CommandDropped:
+            self._result(
+                move,
+                self._moving_stop or MoveResultKind.STOPPED,
+                0.0,
+                "stopped before the controller moved",
+            )
+        except _Refused as refusal:
+            self.moves_failed += 1
+            text = str(refusal)
+            self._result(move, MoveResultKind.REFUSED, self._clock.now() - self._moving_since, text)
+            self._moving = None  # reported: the fault below ends nothing more
+            self._set_fault(f"V+ controller refused {move.label}: {text}")
+        finally:
+            self._moving = None
+            self._moving_stop = None
+
+    def _check_motion_reply(self, reply: Reply) -> None:
+        """A motion command's reply is empty (or the echo): anything else is a refusal."""
+        if reply.error is not None:
+            raise _Refused(f"{reply.command!r}: {reply.error}")
+        if reply.lines or reply.question is not None:
+            text = " | ".join([*reply.lines, *([reply.question] if reply.question else [])])
+            self._say(
+                "warning",
+                f"V+ controller answered {reply.command!r} with {text!r} and no '*': "
+                "taken as a refusal",
+            )
+            raise _Refused(f"{reply.command!r} answered {text!r}")
+
+    async def _after_stop(self, move: MoveRequest, reply: Reply, took: float) -> None:
+        """Ctrl-C ended the move: the prompt came; abort, then where the arm stopped."""
+        assert self._link is not None
+        kind = self._moving_stop or MoveResultKind.STOPPED
+        if reply.lines or reply.error:
+            self._say("info", f"V+ controller after Ctrl-C: {' | '.join(reply.lines)}")
+        await self._link.run("abort", timeout_s=self.settings.command_timeout_s, urgent=True)
+        self._moving = None
+        await self._poll()
+        here = np.degrees(self._measured.q).round(3).tolist()
+        self._result(move, kind, took, f"stopped after {took:.2f} s at {here}°")
+        self._sent_q = self._measured.q.copy()
+        self._say("warning", f"V+ {move.label} {kind.value} after {took:.2f} s at {here}°")
+
+    def _arrived(self, move: MoveRequest, took: float, deadline: float) -> None:
+        error = np.degrees(np.abs(self._measured.q - move.target_rad))
+        self.move_log.append((move.label, deadline, took))
+        del self.move_log[:-100]
+        worst = int(np.argmax(error))
+        if error[worst] > self.settings.arrival_tolerance_deg:
+            self.moves_failed += 1
+            text = (
+                f"the prompt came after {took:.2f} s but `where` reads J{worst + 1} "
+                f"{error[worst]:.3f}° from the target (tolerance "
+                f"{self.settings.arrival_tolerance_deg:g}°)"
+            )
+            self._result(move, MoveResultKind.NOT_REACHED, took, text)
+            self._set_fault(f"V+ {move.label} not reached: {text}")
+            return
+        self._sent_q = move.target_rad.copy()
+        self._result(move, MoveResultKind.FINISHED, took, f"the controller took {took:.2f} s")
+        self._say("info", f"V+ {move.label} finished: the controller took {took:.2f} s")
+
+    def _result(self, move: MoveRequest, kind: MoveResultKind, took: float, detail: str) -> None:
+        if move.move_id is not None:
+            self._results.append(MoveResult(move.move_id, kind, float(took), detail))
+
+    # --- faults ----------------------------------------------------------------------
     def _link_failed(self, exc: Exception) -> None:
-        self._set_fault(f"V+ link failed: {exc}")
+        self._set_fault(f"V+ link failed: {describe(exc)}")
 
     def _set_fault(self, reason: str) -> None:
-        self._status = RX90_STAT_FAULT
+        for move in (self._moving, self._order):
+            if move is not None:
+                self._result(
+                    move, MoveResultKind.FAULT, self._clock.now() - self._moving_since, reason
+                )
+        self._moving = self._order = None
+        changed = self._status != RobotStatus.FAULT
+        self._status = RobotStatus.FAULT
         self._fault = reason
         self._measured = JointState.at_rest(self._clock.now(), self._measured.q)
         self._say("error", reason)
+        if changed:
+            self._status_changed()
 
     def _stray_from_thread(self, line: str) -> None:
         loop = self._loop
@@ -488,7 +736,7 @@ class VPlusRobot:
     def _stray(self, line: str) -> None:
         """Output nobody asked for: an error line means the controller stopped the arm."""
         if line.startswith("*"):
-            if self._status == RX90_STAT_ON:
+            if self._status == RobotStatus.ON:
                 self._set_fault(f"V+ controller reports: {line}")
                 task, self._task = self._task, None
                 if task is not None:
@@ -516,3 +764,13 @@ class VPlusRobot:
                 self._report_cb(level, message)
             except Exception:  # the operator's display must not break the link
                 log.exception("robot report failed")
+
+
+def _transform_error(got: tuple[float, ...], wanted: list[float]) -> float:
+    """The larger of the position error (mm) and the rotation error (degrees) between two
+    ``trans`` values (Z-Y-Z angles compared as rotations: V+ may print another triple)."""
+    position = max(abs(g - w) for g, w in zip(got[:3], wanted[:3], strict=True))
+    r_got = zyz_to_matrix(*np.radians(got[3:]))
+    r_wanted = zyz_to_matrix(*np.radians(wanted[3:]))
+    cos = (np.trace(r_got.T @ r_wanted) - 1.0) / 2.0
+    return max(position, math.degrees(math.acos(min(1.0, max(-1.0, cos)))))

@@ -1,26 +1,42 @@
 """The V+ terminal link: pyserial on its own thread, one command in flight at a time.
 
-Commands are queued by priority (an ``urgent`` command — the stop — goes ahead of everything
-queued, and the queued motion is dropped) and run one by one on the link's thread: write the
-command and CR, read until :func:`~rx90tui.robots.vplus_protocol.split_reply` finds its prompt
-or its question, answer the question when the caller gave an answer. The event loop awaits a
-future and never blocks. Output that arrives between commands (an E-stop report, …) is handed
-to ``on_stray``.
+How the real terminal behaves (README "Connecting the real RX90"; sources: the published
+driver that moves an RX90 over this terminal, ``sdobz/staubli_robot``
+``staubli/robot/machine.py``, and the Adept V+ Language User's Guide v17, terminal keys
+p. 202): a command ends with CR; the controller may echo it; its output follows, then the
+``.`` prompt. **``do move`` returns its prompt only when the motion is done**, and until then
+the terminal reads nothing but **Ctrl-C**, which aborts the current monitor command.
 
-Timeouts are wall-clock seconds (the serial line is real I/O, not the daemon's clock).
+So:
+
+- Commands wait in one queue that one lock guards (:class:`_Job`; ``urgent`` ones go to its
+  head); the link's thread takes them one by one: write the command and CR, read until
+  :func:`~rx90tui.robots.vplus_protocol.split_reply` finds its prompt or its question
+  (answered when the caller gave an answer). Each job has its own deadline: a move's comes
+  from the move (the caller says how long the controller needs).
+- :meth:`VPlusLink.interrupt` writes ``\\x03`` to the port **at once**, from any thread,
+  bypassing the queue, while a command is in flight, and cancels the queued ``droppable``
+  jobs (motion): none of them is written after it. The command in flight then ends at the
+  prompt that follows, within ``interrupt_timeout_s``.
+- A job whose awaiting task is cancelled before it is written is never written.
+- The echo is tolerated, not required; CR LF and LF both end lines.
+
+The event loop awaits a future and never blocks. Output that arrives between commands (an
+E-stop report, …) is handed to ``on_stray``. Timeouts are wall-clock seconds (the serial line
+is real I/O, not the daemon's clock).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import itertools
+import dataclasses
 import logging
-import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import serial
 
@@ -29,7 +45,10 @@ from rx90tui.robots.vplus_protocol import Reply, normalise, split_reply
 log = logging.getLogger(__name__)
 
 #: How long one serial read waits for a byte (s): the granularity of timeouts and of stop.
-_READ_SLICE_S = 0.02
+_READ_SLICE_S = 0.01
+
+#: Ctrl-C: aborts the monitor command in progress (V+ terminal keys).
+CTRL_C = b"\x03"
 
 
 class LinkError(Exception):
@@ -50,23 +69,26 @@ class LinkLost(LinkError):
 
 
 class CommandDropped(LinkError):
-    """The command was dropped from the queue before it ran (a stop went ahead of it)."""
+    """The command was never written: a stop went ahead of it, or its caller gave up."""
 
 
-@dataclass(order=True)
+_QUEUED, _WRITTEN, _CANCELLED, _DONE = "queued", "written", "cancelled", "done"
+
+
+@dataclass(eq=False)
 class _Job:
-    priority: int
-    seq: int
-    command: str = field(compare=False)
-    timeout_s: float = field(compare=False)
-    answer: str | None = field(compare=False)
-    droppable: bool = field(compare=False)
-    done: Callable[[Reply | None, BaseException | None], None] = field(compare=False)
+    command: str
+    timeout_s: float
+    answer: str | None
+    droppable: bool
+    done: Callable[[Reply | None, BaseException | None], None]
     #: a raw exchange (the streaming program): the reply is the first line this accepts
-    until: Callable[[str], bool] | None = field(default=None, compare=False)
+    until: Callable[[str], bool] | None = None
+    state: str = _QUEUED
+    deadline: float = 0.0  # wall clock, set when written; an interrupt shortens it
+    interrupted: bool = False  # Ctrl-C was written while it was in flight
 
 
-_URGENT, _NORMAL = 0, 1
 _CLOSE = "\x00close"
 
 
@@ -74,7 +96,8 @@ class VPlusLink:
     """One serial port to a V+ controller; see the module docstring.
 
     ``device``: the port path; ``baud``: 8N1 at this rate; ``on_stray(line)``: called on the
-    link's thread for output nobody asked for.
+    link's thread for output nobody asked for; ``interrupt_timeout_s``: how long the command
+    in flight may take to end after a Ctrl-C.
     """
 
     def __init__(
@@ -83,18 +106,25 @@ class VPlusLink:
         baud: int = 9600,
         *,
         on_stray: Callable[[str], None] | None = None,
+        interrupt_timeout_s: float = 2.0,
     ) -> None:
         self.device = device
         self.baud = int(baud)
+        self.interrupt_timeout_s = float(interrupt_timeout_s)
         self._on_stray = on_stray
         self._serial: serial.Serial | None = None
-        self._jobs: queue.PriorityQueue[_Job] = queue.PriorityQueue()
-        self._seq = itertools.count()
+        self._jobs: deque[_Job] = deque()
+        self._lock = threading.Condition()  # guards _jobs, _taken, _current and job states
+        self._write_lock = threading.Lock()  # one writer on the port at a time
+        self._taken: _Job | None = None  # taken by the thread, not yet written
+        self._current: _Job | None = None  # written, its reply not finished
         self._thread: threading.Thread | None = None
         self._pending = ""  # text read but not yet part of a reply
+        self.echo_seen = False  # this controller echoes: a prompt before the echo is stray
         self.bytes_sent = 0
         self.bytes_read = 0
-        self.in_flight: str | None = None
+        #: wall-clock times (``time.monotonic``) at which Ctrl-C was written
+        self.interrupts: list[float] = []
 
     # --- life --------------------------------------------------------------------------
     def open(self) -> None:
@@ -117,12 +147,20 @@ class VPlusLink:
     def is_open(self) -> bool:
         return self._serial is not None and self._thread is not None and self._thread.is_alive()
 
+    @property
+    def in_flight(self) -> str | None:
+        """The command written whose reply is not finished, if any."""
+        job = self._current
+        return None if job is None else job.command
+
     def close(self) -> None:
         """Stop the thread (after the command in flight) and close the port; queued commands
-        fail with :class:`CommandDropped`."""
+        fail with :class:`CommandDropped`. Blocking: call it off the loop."""
         thread = self._thread
         if thread is not None and thread.is_alive():
-            self._jobs.put(_Job(_URGENT, -1, _CLOSE, 0.0, None, False, lambda r, e: None))
+            with self._lock:
+                self._jobs.appendleft(_Job(_CLOSE, 0.0, None, False, lambda r, e: None))
+                self._lock.notify()
             thread.join(10.0)
         self._thread = None
         self._drop_all("the link closed")
@@ -142,52 +180,10 @@ class VPlusLink:
         droppable: bool = False,
     ) -> Reply:
         """Send ``command``, wait for its reply (its prompt, or its question when there is no
-        ``answer``). ``urgent``: ahead of everything queued, and the queued ``droppable``
-        commands are dropped. Raises :class:`LinkError`."""
-        return await self._submit(command, timeout_s, answer, urgent, droppable, None)
-
-    async def _submit(
-        self,
-        command: str,
-        timeout_s: float,
-        answer: str | None,
-        urgent: bool,
-        droppable: bool,
-        until: Callable[[str], bool] | None,
-    ) -> Reply:
-        if not self.is_open:
-            raise LinkLost(command, f"the link to {self.device} is not open")
-        loop = asyncio.get_running_loop()
-        future: asyncio.Future[Reply] = loop.create_future()
-
-        def done(reply: Reply | None, error: BaseException | None) -> None:
-            def settle() -> None:
-                if future.done():
-                    return
-                if error is not None:
-                    future.set_exception(error)
-                else:
-                    future.set_result(reply)  # type: ignore[arg-type]
-
-            # a closed loop (RuntimeError): nobody waits any more
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(settle)
-
-        if urgent:
-            self._drop_droppable()
-        self._jobs.put(
-            _Job(
-                _URGENT if urgent else _NORMAL,
-                next(self._seq),
-                command,
-                timeout_s,
-                answer,
-                droppable,
-                done,
-                until,
-            )
-        )
-        return await future
+        ``answer``) at most ``timeout_s`` after it is written. ``urgent``: ahead of everything
+        queued; ``droppable``: motion, cancelled by :meth:`interrupt`. Raises
+        :class:`LinkError`."""
+        return await self._submit(_Job(command, timeout_s, answer, droppable, _no_done), urgent)
 
     async def exchange(
         self,
@@ -204,43 +200,109 @@ class VPlusLink:
         lines read, the accepted one last; ``error`` the first ``*`` line among them (so
         ``until`` should accept ``*`` lines: an error ends the exchange).
         Otherwise as :meth:`run`."""
-        return await self._submit(line, timeout_s, None, urgent, droppable, until)
+        job = _Job(line, timeout_s, None, droppable, _no_done, until)
+        return await self._submit(job, urgent)
 
-    def _drop_droppable(self) -> None:
-        kept: list[_Job] = []
-        while True:
-            try:
-                job = self._jobs.get_nowait()
-            except queue.Empty:
-                break
-            if job.droppable:
-                job.done(None, CommandDropped(job.command, "dropped: a stop went ahead of it"))
+    async def _submit(self, job: _Job, urgent: bool) -> Reply:
+        if not self.is_open:
+            raise LinkLost(job.command, f"the link to {self.device} is not open")
+        loop = asyncio.get_running_loop()
+        future: asyncio.Future[Reply] = loop.create_future()
+
+        def done(reply: Reply | None, error: BaseException | None) -> None:
+            def settle() -> None:
+                if future.done():
+                    return
+                if error is not None:
+                    future.set_exception(error)
+                else:
+                    future.set_result(reply)  # type: ignore[arg-type]
+
+            # a closed loop (RuntimeError): nobody waits any more
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(settle)
+
+        job.done = done
+        with self._lock:
+            if urgent:
+                self._jobs.appendleft(job)
             else:
-                kept.append(job)
-        for job in kept:
-            self._jobs.put(job)
+                self._jobs.append(job)
+            self._lock.notify()
+        try:
+            return await future
+        except asyncio.CancelledError:
+            with self._lock:  # not written yet: it never will be
+                if job.state == _QUEUED:
+                    job.state = _CANCELLED
+                    with contextlib.suppress(ValueError):
+                        self._jobs.remove(job)
+            raise
+
+    def interrupt(self) -> bool:
+        """The stop, from any thread, never queued: cancel every queued motion command and
+        write Ctrl-C at once if a motion command (``droppable``) is in flight (its reply then ends at the prompt that
+        follows, within ``interrupt_timeout_s``). True if Ctrl-C was written."""
+        with self._write_lock:
+            with self._lock:
+                self._cancel_queued_motion()
+                job = self._current
+                if job is None or job.state != _WRITTEN or job.interrupted or not job.droppable:
+                    return False  # nothing in flight, or not motion (a `where` is not cut)
+                job.interrupted = True
+                job.deadline = min(job.deadline, time.monotonic() + self.interrupt_timeout_s)
+            port = self._serial
+            if port is None:
+                return False
+            try:
+                port.write(CTRL_C)
+                port.flush()
+            except (serial.SerialException, OSError) as exc:
+                log.error("V+ link: Ctrl-C not written to %s: %s", self.device, exc)
+                return False
+            self.bytes_sent += 1
+            self.interrupts.append(time.monotonic())
+            return True
+
+    def interrupt_queued(self) -> None:
+        """Cancel every queued motion command (none is written after this); no Ctrl-C."""
+        with self._lock:
+            self._cancel_queued_motion()
+
+    def _cancel_queued_motion(self) -> None:
+        for job in [*self._jobs, *([self._taken] if self._taken else [])]:
+            if job.droppable and job.state == _QUEUED:
+                job.state = _CANCELLED
+                job.done(None, CommandDropped(job.command, "dropped: a stop went ahead"))
+        self._jobs = deque(j for j in self._jobs if j.state == _QUEUED)
 
     def _drop_all(self, why: str) -> None:
-        while True:
-            try:
-                job = self._jobs.get_nowait()
-            except queue.Empty:
-                return
-            if job.command != _CLOSE:
-                job.done(None, CommandDropped(job.command, why))
+        with self._lock:
+            jobs, self._jobs = list(self._jobs), deque()
+            for job in jobs:
+                if job.command != _CLOSE and job.state == _QUEUED:
+                    job.state = _CANCELLED
+                    job.done(None, CommandDropped(job.command, why))
 
     # --- the thread --------------------------------------------------------------------
+    def _take(self) -> _Job:
+        with self._lock:
+            while True:
+                while not self._jobs:
+                    self._lock.wait()
+                job = self._jobs.popleft()
+                if job.state == _QUEUED:
+                    self._taken = job
+                    return job
+
     def _run(self) -> None:
         while True:
-            job = self._jobs.get()
+            job = self._take()
             if job.command == _CLOSE:
+                self._taken = None
                 return
-            self.in_flight = job.command
             try:
-                if job.until is not None:
-                    reply = self._exchange(job.command, job.timeout_s, job.until)
-                else:
-                    reply = self._transact(job.command, job.timeout_s, job.answer)
+                reply = self._perform(job)
             except LinkError as exc:
                 job.done(None, exc)
                 if isinstance(exc, LinkLost):
@@ -250,28 +312,57 @@ class VPlusLink:
                 log.exception("V+ link: command %r failed", job.command)
                 job.done(None, LinkError(job.command, f"link failure: {exc!r}"))
             else:
-                job.done(reply, None)
+                if reply is not None:
+                    job.done(reply, None)
             finally:
-                self.in_flight = None
+                with self._lock:
+                    self._taken = None
+                    self._current = None
+                    if job.state == _WRITTEN:
+                        job.state = _DONE
 
-    def _transact(self, command: str, timeout_s: float, answer: str | None) -> Reply:
+    def _perform(self, job: _Job) -> Reply | None:
         port = self._serial
         assert port is not None
-        self._flush_stray(port)
-        self._write(port, command)
-        deadline = time.monotonic() + timeout_s
+        if job.until is None:
+            self._flush_stray(port)
+        with self._write_lock:
+            with self._lock:
+                if job.state != _QUEUED:
+                    return None  # cancelled between the queue and the port: never written
+                job.state = _WRITTEN
+                job.deadline = time.monotonic() + job.timeout_s
+                self._taken, self._current = None, job
+            self._write(port, job.command)
+        reply = self._exchange(port, job) if job.until is not None else self._transact(port, job)
+        if job.interrupted:
+            reply = dataclasses.replace(reply, interrupted=True)
+        return reply
+
+    def _expired(self, job: _Job, text: str) -> None:
+        if time.monotonic() > job.deadline:
+            got = normalise(text).strip().replace("\n", " | ")
+            after = " after Ctrl-C" if job.interrupted else ""
+            raise LinkTimeout(
+                job.command, f"no reply within {job.timeout_s:g} s{after} (got {got[-120:]!r})"
+            )
+
+    def _transact(self, port: serial.Serial, job: _Job) -> Reply:
         text = ""
         first: Reply | None = None
-        current = command
+        current = job.command
         while True:
-            split = split_reply(current, text)
+            split = split_reply(current, text, expect_echo=self.echo_seen)
             if split is not None:
                 reply, rest = split
-                if reply.question is not None and answer is not None and first is None:
+                if reply.echoed:
+                    self.echo_seen = True
+                if reply.question is not None and job.answer is not None and first is None:
                     # answer once; the reply goes on after the answer's echo
                     first = reply
-                    current, text = answer, ""
-                    self._write(port, answer)
+                    current, text = job.answer, ""
+                    with self._write_lock:
+                        self._write(port, job.answer)
                     continue
                 self._pending = rest
                 if self._on_stray is not None:
@@ -279,23 +370,18 @@ class VPlusLink:
                         self._on_stray(line)
                 if first is not None:
                     return Reply(
-                        command,
+                        job.command,
                         first.lines + (first.question or "",) + reply.lines,
                         reply.error or first.error,
                         reply.question,
                         first.stray + reply.stray,
                     )
                 return reply
-            if time.monotonic() > deadline:
-                got = normalise(text).strip().replace("\n", " | ")
-                raise LinkTimeout(command, f"no reply within {timeout_s:g} s (got {got[-120:]!r})")
-            text += self._read(port, command)
+            self._expired(job, text)
+            text += self._read(port, job.command)
 
-    def _exchange(self, line: str, timeout_s: float, until: Callable[[str], bool]) -> Reply:
-        port = self._serial
-        assert port is not None
-        self._write(port, line)
-        deadline = time.monotonic() + timeout_s
+    def _exchange(self, port: serial.Serial, job: _Job) -> Reply:
+        assert job.until is not None
         text = self._pending
         self._pending = ""
         while True:
@@ -309,15 +395,13 @@ class VPlusLink:
                 if partial and got != ".":
                     break  # a line still arriving (only the prompt comes without an end)
                 seen.append(got)
-                if until(got):
+                if job.until(got):
                     rest = "\n".join(parts[i + 1 :]) if i + 1 < len(parts) else ""
                     self._pending = rest
                     errors = [x for x in seen if x.startswith("*")]
-                    return Reply(line, tuple(seen), errors[0] if errors else None)
-            if time.monotonic() > deadline:
-                got = normalise(text).strip().replace("\n", " | ")
-                raise LinkTimeout(line, f"no reply within {timeout_s:g} s (got {got[-120:]!r})")
-            text += self._read(port, line)
+                    return Reply(job.command, tuple(seen), errors[0] if errors else None)
+            self._expired(job, text)
+            text += self._read(port, job.command)
 
     def _write(self, port: serial.Serial, command: str) -> None:
         data = command.encode("ascii") + b"\r"
@@ -351,3 +435,7 @@ class VPlusLink:
             line = line.strip()
             if line and line != "." and self._on_stray is not None:
                 self._on_stray(line)
+
+
+def _no_done(reply: Reply | None, error: BaseException | None) -> None:
+    """A job's completion before :meth:`VPlusLink._submit` binds the awaiting future."""

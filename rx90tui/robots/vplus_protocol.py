@@ -43,6 +43,8 @@ class Reply:
     error: str | None = None
     question: str | None = None
     stray: tuple[str, ...] = field(default=())
+    echoed: bool = False  # the controller echoed the command
+    interrupted: bool = False  # Ctrl-C went out while the command was in flight
 
     @property
     def ok(self) -> bool:
@@ -63,13 +65,18 @@ def is_question(line: str) -> bool:
     return bool(_QUESTION.search(line.strip()))
 
 
-def split_reply(command: str, text: str) -> tuple[Reply, str] | None:
+def split_reply(command: str, text: str, *, expect_echo: bool = False) -> tuple[Reply, str] | None:
     """The reply to ``command`` at the head of ``text`` (all the controller printed since the
     command was sent), and what follows it; None while it is incomplete.
 
     A reply ends at a prompt line (complete or as the pending partial line) or at a question
     (a partial line that asks). The echo is the first line equal to the command (compared
     case-insensitively, spaces squeezed); lines before it are stray output.
+
+    The echo is tolerated, not required (the real driver discards one line per command,
+    whatever it is): without ``expect_echo`` a prompt ends the reply even when no echo came.
+    ``expect_echo`` (the link has seen this controller echo) keeps a prompt that arrives
+    before the echo as the end of stray output (an unsolicited message), not of the reply.
     """
     text = normalise(text)
     parts = text.split("\n")
@@ -86,30 +93,36 @@ def split_reply(command: str, text: str) -> tuple[Reply, str] | None:
         echo = line[1:] if line.startswith(".") else line
         if not echoed and not last and _squeeze(echo) == want:
             echoed = True
+            if not expect_echo:
+                lines, stray = [], stray + lines  # what came before the echo was not ours
             continue
         if is_prompt(line):
-            if not echoed:
+            if not echoed and expect_echo:
                 # a prompt before our echo closes stray output (an earlier reply), not ours
                 stray.append(line)
                 continue
-            return _make_reply(command, lines, None, stray), text[consumed:]
+            return _make_reply(command, lines, None, stray, echoed), text[consumed:]
+        answered = echoed or not expect_echo
         if last:
-            if echoed and line and is_question(line):
-                return _make_reply(command, lines, line, stray), ""
-            if echoed and not line and lines and is_question(lines[-1]):
+            if answered and line and is_question(line):
+                return _make_reply(command, lines, line, stray, echoed), ""
+            if answered and not line and lines and is_question(lines[-1]):
                 # the question ended its line: nothing came after it, the controller waits
-                return _make_reply(command, lines[:-1], lines[-1], stray), ""
+                return _make_reply(command, lines[:-1], lines[-1], stray, echoed), ""
             return None
         if not line:
             continue
-        (lines if echoed else stray).append(line)
+        (lines if answered else stray).append(line)
     return None
 
 
-def _make_reply(command: str, lines: list[str], question: str | None, stray: list[str]) -> Reply:
+def _make_reply(
+    command: str, lines: list[str], question: str | None, stray: list[str], echoed: bool
+) -> Reply:
     error_lines = _error_lines(lines)
     error = " ".join(error_lines) if error_lines else None
-    return Reply(command, tuple(lines), error, question, tuple(s for s in stray if s != "."))
+    kept = tuple(s for s in stray if s != ".")
+    return Reply(command, tuple(lines), error, question, kept, echoed and command != "")
 
 
 def _error_lines(lines: Sequence[str]) -> list[str]:
@@ -122,12 +135,6 @@ def _error_lines(lines: Sequence[str]) -> list[str]:
 
 def _squeeze(text: str) -> str:
     return " ".join(text.lower().split())
-
-
-def error_text(reply_lines: Sequence[str]) -> str | None:
-    """The ``*`` error in these lines, or None (recognised by the ``*``, never by its text)."""
-    found = _error_lines(reply_lines)
-    return " ".join(found) if found else None
 
 
 @dataclass(frozen=True)
@@ -197,30 +204,89 @@ def format_where(where: Where) -> list[str]:
     ]
 
 
+#: The V+ terminal takes input lines of at most 80 characters (V+ Language User's Guide v17,
+#: the terminal, p. 202): every command the link sends is formatted to fit.
+MAX_LINE_CHARS = 80
+#: Joints are sent with three decimals at most: a rounding error under 0.0005°.
+SEND_DECIMALS = 3
+
+
+def compact_number(value: float) -> str:
+    """``value`` with at most three decimals and no trailing zeros (``-227.5``, ``0``)."""
+    if not math.isfinite(value):
+        raise ValueError(f"a value to send is not finite: {value!r}")
+    text = f"{value:.{SEND_DECIMALS}f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
+
+
 def _numbers_text(values: Sequence[float]) -> str:
-    for v in values:
-        if not math.isfinite(v):
-            raise ValueError(f"a value to send is not finite: {list(values)}")
-    return ", ".join(f"{v:.3f}" for v in values)
+    return ",".join(compact_number(float(v)) for v in values)
 
 
-def joint_move_commands(joints_deg: Sequence[float], variable: str = "#rx90j") -> list[str]:
-    """A joint move: ``do set #p = #PPOINT(j1, …, j6)`` then ``do move #p`` (degrees, %.3f)."""
+def _fits(command: str) -> str:
+    if len(command) > MAX_LINE_CHARS:
+        raise ValueError(f"{len(command)} characters: longer than the V+ line ({command!r})")
+    return command
+
+
+#: The location variables the link sets (short names keep every line within 80 characters).
+JOINT_VARIABLE = "#rxj"
+POSE_VARIABLE = "rxp"
+TOOL_VARIABLE = "rxtool"
+
+
+def joint_move_commands(joints_deg: Sequence[float], variable: str = JOINT_VARIABLE) -> list[str]:
+    """A joint move: ``do set #rxj = #PPOINT(j1,…,j6)`` then ``do move #rxj`` (degrees)."""
     if len(joints_deg) != 6:
         raise ValueError(f"six joints expected, got {len(joints_deg)}")
-    return [f"do set {variable} = #PPOINT({_numbers_text(joints_deg)})", f"do move {variable}"]
+    return [
+        _fits(f"do set {variable} = #PPOINT({_numbers_text(joints_deg)})"),
+        f"do move {variable}",
+    ]
+
+
+def trans_text(xyz_mm: Sequence[float], ypr_deg: Sequence[float]) -> str:
+    """``trans(x,y,z,y,p,r)``: a transformation, mm and Z-Y-Z degrees."""
+    if len(xyz_mm) != 3 or len(ypr_deg) != 3:
+        raise ValueError("a pose is three positions and three angles")
+    return f"trans({_numbers_text([*xyz_mm, *ypr_deg])})"
 
 
 def cartesian_move_commands(
-    xyz_mm: Sequence[float], ypr_deg: Sequence[float], variable: str = "rx90p"
+    xyz_mm: Sequence[float], ypr_deg: Sequence[float], variable: str = POSE_VARIABLE
 ) -> list[str]:
-    """A straight line: ``do set p = trans(x, y, z, y, p, r)`` then ``do moves p``."""
-    if len(xyz_mm) != 3 or len(ypr_deg) != 3:
-        raise ValueError("a pose is three positions and three angles")
+    """A straight line: ``do set rxp = trans(x,y,z,y,p,r)`` then ``do moves rxp``."""
+    return [_fits(f"do set {variable} = {trans_text(xyz_mm, ypr_deg)}"), f"do moves {variable}"]
+
+
+def tool_commands(
+    xyz_mm: Sequence[float], ypr_deg: Sequence[float], variable: str = TOOL_VARIABLE
+) -> list[str]:
+    """Set the controller's tool (as the real driver does: ``do set`` a transformation, then
+    the ``TOOL`` monitor command), then read it back with ``LISTL``."""
     return [
-        f"do set {variable} = trans({_numbers_text([*xyz_mm, *ypr_deg])})",
-        f"do moves {variable}",
+        _fits(f"do set {variable} = {trans_text(xyz_mm, ypr_deg)}"),
+        f"tool {variable}",
+        f"listl {variable}",
     ]
+
+
+def parse_listl(lines: Sequence[str]) -> tuple[float, ...]:
+    """``LISTL``'s read-out of one transformation: the first row of six numbers (a name or
+    a header may come before it). Raises :class:`VPlusReplyError`."""
+    for line in lines:
+        cells = line.replace(",", " ").split()
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            # a row that starts with the variable's name, then its six values
+            try:
+                values = [float(c) for c in cells[1:]]
+            except ValueError:
+                continue
+        if len(values) == 6 and all(math.isfinite(v) for v in values):
+            return tuple(values)
+    raise VPlusReplyError(f"'listl': no six values in {list(lines)!r}")
 
 
 # --- the streaming program's protocol (rx90tui/data/rx90stream.v2) ----------------------------
@@ -235,7 +301,7 @@ def stream_setpoint_line(joints_deg: Sequence[float]) -> str:
     """One setpoint for the streaming program (degrees, %.3f, space separated)."""
     if len(joints_deg) != 6:
         raise ValueError(f"six joints expected, got {len(joints_deg)}")
-    _numbers_text(joints_deg)
+    _numbers_text(joints_deg)  # every value finite
     return STREAM_SETPOINT + " " + " ".join(f"{v:.3f}" for v in joints_deg)
 
 

@@ -1,14 +1,25 @@
 """A Stäubli V+ controller emulator on a pseudo-terminal: the stand-in for ``--robot vplus``.
 
-It speaks the monitor dialect of :mod:`rx90tui.robots.vplus_protocol`: echo, the ``.``
-prompt, ``*`` errors, ``en po`` (after the HIGH POWER line; the emulated button is pressed
-after ``power_press_s``), ``dis po``, ``calibrate`` with its Y/N question, ``speed N``,
-``where`` in the real format, ``do set`` of ``#PPOINT`` and ``trans`` variables, ``do move``
-/ ``do moves`` / ``do ready`` (moves take time at the monitor speed: each joint at most
-``speed``% of its VMAX; a move issued while one runs waits for it, like V+'s motion queue),
-``abort`` (stop at once, drop the queue), and the streaming program (``ex rx90stream``; see
-``rx90tui/data/rx90stream.v2``). Every byte in and out takes 10 bit times at ``baud``, as on
-the real 8N1 line, so the link's throughput can be measured against it.
+It models the controller as the evidence shows it (the published driver that moves a real
+RX90 over this terminal, ``sdobz/staubli_robot`` ``staubli/robot/machine.py``; the Adept V+
+Language User's Guide v17): it echoes each command (or not: ``echo=False``), prints its
+output, then the ``.`` prompt; lines end CR LF (or LF). ``en po`` (after the HIGH POWER line;
+the emulated button is pressed after ``power_press_s``), ``dis po``, ``calibrate`` with its
+Y/N question, ``speed N``, ``where`` in the real format (the tool's pose through the
+controller's TOOL), ``do set`` of ``#PPOINT`` and ``trans`` variables, ``tool NAME`` and
+``listl NAME``, ``abort``, the streaming program (``ex rx90stream``; see
+``rx90tui/data/rx90stream.v2``), and:
+
+- **``do move`` / ``do moves`` / ``do ready`` block**: the prompt comes when the motion is done
+  (each joint at most ``speed``% of its VMAX, a smooth profile);
+- while a command runs, the terminal reads **only Ctrl-C**: it aborts the command (the arm
+  stops where it is) and the prompt follows; every other byte is type-ahead, read after the
+  prompt;
+- ``misread=True``: a controller that misread a command: ``do set`` and a move of a variable
+  it does not know answer text **without** ``*`` and change nothing.
+
+Every byte in and out takes 10 bit times at ``baud``, as on the real 8N1 line, so the link's
+throughput can be measured against it.
 
 Joints in degrees (V+ convention), positions mm; times wall-clock seconds (it is a stand-in
 for another machine, not part of the daemon).
@@ -17,6 +28,7 @@ for another machine, not part of the daemon).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import os
@@ -51,6 +63,11 @@ _SIX = ",".join([_NUMBER] * 6)
 _SET_PPOINT = re.compile(rf"^do set (#\w+(?:\.\w+)?) = #ppoint\({_SIX}\)$")
 _SET_TRANS = re.compile(rf"^do set (\w+(?:\.\w+)?) = trans\({_SIX}\)$")
 _MOVE = re.compile(r"^do (move|moves) (#?\w+(?:\.\w+)?)$")
+_TOOL = re.compile(r"^tool (\w+(?:\.\w+)?)$")
+_LISTL = re.compile(r"^listl (#?\w+(?:\.\w+)?)$")
+#: The controller's answer, without ``*``, to a command it misread (``misread=True``).
+MISREAD_TEXT = "(command not understood: nothing done)"
+CTRL_C = "\x03"
 
 
 @dataclass
@@ -74,9 +91,22 @@ class VPlusEmulator:
         power_press_s: float = 0.2,
         line_ending: str = "\r\n",
         start_deg: tuple[float, ...] | None = None,
+        echo: bool = True,
+        misread: bool = False,
     ) -> None:
         self.arm = arm or ArmSettings()
-        self.model = ArmModel(self.arm)
+        # the controller's kinematics are of the flange; its TOOL (null until set) is its own
+        self.model = ArmModel(
+            dataclasses.replace(self.arm, tool_xyz_m=(0.0, 0.0, 0.0), tool_rpy_rad=(0.0, 0.0, 0.0))
+        )
+        self.echo = echo
+        self.misread = misread
+        self.tool = Pose(np.zeros(3), np.eye(3))  # tool in flange (m)
+        self.tool_values: tuple[float, ...] = (0.0,) * 6  # as set: mm and Z-Y-Z degrees
+        self._busy: str | None = None  # the command that holds the terminal (a move)
+        self.interrupts = 0  # Ctrl-C received
+        self.interrupt_times: list[float] = []  # time.monotonic() of each Ctrl-C received
+        self.move_log: list[tuple[str, float, float | None]] = []  # (command, start, end)
         self.baud = int(baud)
         self.powered = powered
         self.calibrated = calibrated
@@ -133,6 +163,7 @@ class VPlusEmulator:
         with self._lock:
             self._halt()
             self.powered = False
+            self._busy = None  # a move in flight ends with the message and the prompt
         self.say("*E-STOP asserted: arm power is off*")
 
     # --- the arm -----------------------------------------------------------------------
@@ -199,30 +230,69 @@ class VPlusEmulator:
     def _serve(self) -> None:
         while not self._stop.is_set():
             try:
-                ready, _, _ = select.select([self._master], [], [], 0.05)
+                ready, _, _ = select.select([self._master], [], [], 0.005 if self._busy else 0.05)
             except (OSError, ValueError):
                 return
-            if not ready:
-                continue
             try:
-                data = os.read(self._master, 1024)
+                if ready:
+                    data = os.read(self._master, 1024)
+                    if not data:
+                        return
+                    received = time.monotonic()
+                    self._line_time(len(data))
+                    if not self.silent:
+                        self._take_input(data.decode("ascii", errors="replace"), received)
+                self._finish_busy()
+                self._run_lines()
             except OSError:
                 return
-            if not data:
+
+    def _take_input(self, text: str, received: float) -> None:
+        """Bytes from the terminal: Ctrl-C acts at once; the rest waits its turn."""
+        for char in text:
+            if char == CTRL_C:
+                self.interrupts += 1
+                self.interrupt_times.append(received)
+                self._interrupt()
+            else:
+                self._inbuf += char
+
+    def _interrupt(self) -> None:
+        """Ctrl-C: abort the monitor command in progress (a move stops where it is)."""
+        with self._lock:
+            self._halt()
+            if self._streaming:
+                self._streaming = False
+                self._stream_target = None
+            busy, self._busy = self._busy, None
+        if busy is not None:
+            self._end_move_log()
+        self._write(self.eol + ".")  # the prompt again, a command or not
+
+    def _finish_busy(self) -> None:
+        if self._busy is None:
+            return
+        with self._lock:
+            self._advance(time.monotonic())
+            if self._queue:
                 return
-            self._line_time(len(data))
-            if self.silent:
-                continue
-            self._inbuf += data.decode("ascii", errors="replace")
-            while "\r" in self._inbuf or "\n" in self._inbuf:
-                cut = min(i for i in (self._inbuf.find("\r"), self._inbuf.find("\n")) if i >= 0)
-                line, self._inbuf = self._inbuf[:cut], self._inbuf[cut + 1 :]
-                if line == "" and self._inbuf.startswith("\n"):
-                    continue  # the LF of a CRLF
-                try:
-                    self._on_line(line)
-                except OSError:
-                    return
+            self._busy = None
+        self._end_move_log()
+        self._write(".")  # the move's prompt: the motion is done
+
+    def _end_move_log(self) -> None:
+        if self.move_log and self.move_log[-1][2] is None:
+            command, start, _ = self.move_log[-1]
+            self.move_log[-1] = (command, start, time.monotonic())
+
+    def _run_lines(self) -> None:
+        """Complete lines of type-ahead, one by one, while the terminal is free."""
+        while self._busy is None and ("\r" in self._inbuf or "\n" in self._inbuf):
+            cut = min(i for i in (self._inbuf.find("\r"), self._inbuf.find("\n")) if i >= 0)
+            line, self._inbuf = self._inbuf[:cut], self._inbuf[cut + 1 :]
+            if line == "" and self._inbuf.startswith("\n"):
+                continue  # the LF of a CRLF
+            self._on_line(line)
 
     def _line_time(self, nbytes: int) -> None:
         """Every byte takes 10 bit times on an 8N1 line."""
@@ -241,7 +311,7 @@ class VPlusEmulator:
 
     def _on_line(self, line: str) -> None:
         self.commands.append(line)
-        if not self._streaming:
+        if not self._streaming and self.echo:
             self._write(line + self.eol)  # the echo, before any output
         if self._streaming:
             self._stream_line(line)
@@ -262,10 +332,15 @@ class VPlusEmulator:
             return
         with self._lock:
             lines, prompt = self._execute(command)
-        self._reply(lines, prompt)
+            if prompt == "busy":
+                self._busy = command  # the prompt comes when the motion is done
+                self.move_log.append((command, time.monotonic(), None))
+        if prompt != "busy":
+            self._reply(lines, bool(prompt))
 
-    def _execute(self, command: str) -> tuple[list[str], bool]:
-        """Output lines for a monitor command, and whether the prompt follows."""
+    def _execute(self, command: str) -> tuple[list[str], bool | str]:
+        """Output lines for a monitor command, and whether the prompt follows (``"busy"``:
+        when the motion it started is done)."""
         if command == "":
             return [], True
         if command in ("en po", "enable power"):
@@ -301,7 +376,7 @@ class VPlusEmulator:
             return [], True
         if command == "do ready":
             problem = self._queue_move(np.asarray(READY_DEG))
-            return ([problem] if problem else []), True
+            return ([problem], True) if problem else ([], "busy")
         if command in (f"ex {STREAM_PROGRAM}", f"execute {STREAM_PROGRAM}"):
             if not (self.powered and self.calibrated):
                 return ["*Robot not ready: power and calibration needed*"], True
@@ -309,38 +384,68 @@ class VPlusEmulator:
             self._streaming = True
             self._stream_t = time.monotonic()
             return ["rx90stream ready", ""], False  # the program TYPEs it: a whole line
-        m = _SET_PPOINT.match(command)
+        m = _SET_PPOINT.match(command) or _SET_TRANS.match(command)
         if m:
-            self._vars[m.group(1)] = ("joints", tuple(float(v) for v in m.groups()[1:]))
-            return [], True
-        m = _SET_TRANS.match(command)
-        if m:
-            self._vars[m.group(1)] = ("trans", tuple(float(v) for v in m.groups()[1:]))
+            if self.misread:
+                return [MISREAD_TEXT], True
+            kind = "joints" if m.re is _SET_PPOINT else "trans"
+            self._vars[m.group(1)] = (kind, tuple(float(v) for v in m.groups()[1:]))
             return [], True
         m = _MOVE.match(command)
         if m:
-            return self._move(m.group(1), m.group(2)), True
+            problem = self._move(m.group(1), m.group(2))
+            return ([problem], True) if problem else ([], "busy")
+        m = _TOOL.match(command)
+        if m:
+            return self._set_tool(m.group(1)), True
+        m = _LISTL.match(command)
+        if m:
+            if m.group(1) not in self._vars:
+                return ["*Undefined value*"], True
+            values = self._vars[m.group(1)][1]
+            return [" ".join(f"{v:9.3f}" for v in values)], True
         return ["*Unknown command*"], True
 
-    def _move(self, how: str, name: str) -> list[str]:
-        if name not in self._vars:
+    def _set_tool(self, name: str) -> list[str]:
+        if name not in self._vars or self._vars[name][0] != "trans":
             return ["*Undefined value*"]
+        values = self._vars[name][1]
+        self.tool = Pose(np.asarray(values[:3]) / 1000.0, zyz_to_matrix(*np.radians(values[3:])))
+        self.tool_values = tuple(values)
+        return []
+
+    def flange_for(self, tool_pose: Pose) -> Pose:
+        """The flange pose that puts the controller's tool at ``tool_pose``."""
+        rotation = tool_pose.rotation @ self.tool.rotation.T
+        return Pose(tool_pose.position_m - rotation @ self.tool.position_m, rotation)
+
+    def tool_pose(self) -> Pose:
+        """Where the controller's tool is now (what ``where`` prints)."""
+        flange = self.model.fk(np.radians(self._q))
+        return Pose(
+            flange.position_m + flange.rotation @ self.tool.position_m,
+            flange.rotation @ self.tool.rotation,
+        )
+
+    def _move(self, how: str, name: str) -> str | None:
+        """Start the move to variable ``name``; the problem that refuses it, if any."""
+        if name not in self._vars:
+            return MISREAD_TEXT if self.misread else "*Undefined value*"
         kind, values = self._vars[name]
         if kind == "joints":
             q_to = np.asarray(values)
         else:
             rotation = zyz_to_matrix(*np.radians(values[3:]))
-            pose = Pose(np.asarray(values[:3]) / 1000.0, rotation)
+            pose = self.flange_for(Pose(np.asarray(values[:3]) / 1000.0, rotation))
             near = self._queue[-1].q_to if self._queue else self._q
             try:
                 q_to = np.degrees(ik.solve_nearest(self.model, pose, np.radians(near)))
             except ik.IKError:
-                return ["*Location not reachable*"]
-        problem = self._queue_move(q_to)
-        return [problem] if problem else []
+                return "*Location not reachable*"
+        return self._queue_move(q_to)
 
     def _where(self) -> Where:
-        pose = self.model.fk(np.radians(self._q))
+        pose = self.tool_pose()
         ypr = np.degrees(matrix_to_zyz(pose.rotation))
         xyz = pose.position_m * 1000.0
         return Where(
