@@ -159,3 +159,34 @@ def test_stream_sim_and_the_daemon_as_programs(tmp_path) -> None:
             daemon.stop()
         sim.stop()
     assert parse_config({"robot": {"backend": "stream", "port": port}}).robot.port == port
+
+
+async def test_a_link_failure_during_a_move_ends_it_aborted_at_once(daemon_factory) -> None:
+    """Issue 17 (12): the controller killed during a 3 s move: the move ends *aborted by the
+    fault* at once (not carried on as commanded and reported finished)."""
+    from rx90tui.core.events import MoveReported
+
+    sim = await StreamControllerSim(rate_hz=200.0).start()
+    config = make_config(
+        params={"SiteM": 3, "RobotRX90": 1},
+        robot={"backend": "stream", "port": sim.bound_port, "silence_timeout_s": 0.3},
+        arm={"max_move_duration_s": 60.0},
+    )
+    d = await daemon_factory(config)
+    seen: list = []
+    d.bus.subscribe(lambda e: seen.append(e.payload), {MoveReported})
+    d.state.set_params({"RobotRX90": 1}, "test")
+    await wait_for(lambda: d.state["RX90_Stat"] == 1, 10.0, "RX90_Stat 1")
+    await wait_for(lambda: d.robot.setpoints_sent > 0, 5.0, "the first setpoint")
+    target = d.motion.measured.q + np.radians([60.0, 0, 0, 0, 0, 0])
+    d.handle_move_order(MoveOrder(MOVE_JOINTS, tuple(target), 3.0), "test")
+    await wait_for(lambda: d.motion.mode.value == "move", 5.0, "moving")
+    await sim.stop()  # the controller goes away mid-move
+    await wait_for(lambda: d.motion.mode.value == "hold", 5.0, "the move ended")
+    ends = [e for e in seen if e.outcome not in ("executed", "slowed")]
+    assert [e.outcome for e in ends] == ["aborted"]
+    assert "aborted by the fault" in (ends[0].description or "")
+    commanded = d.motion.commanded.q.copy()
+    await wait_for(lambda: d.state["RX90_Stat"] == -1, 5.0, "RX90_Stat -1")
+    assert np.allclose(d.motion.commanded.q, commanded)  # the plan does not carry on
+    assert abs(commanded[0] - target[0]) > np.radians(5.0)

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -108,3 +109,56 @@ def test_the_console_takes_the_robot_arguments(tmp_path: Path) -> None:
     assert out.returncode == 2 and "robot.baud" in out.stderr and "Traceback" not in out.stderr
     out = rx90tui("--robot", "vplus")
     assert out.returncode == 2 and "robot.device" in out.stderr
+
+
+def test_a_new_operators_first_session_on_vplus_sim_with_a_link_no_echo_and_lf(
+    tmp_path: Path,
+) -> None:
+    """Issue 17 (done when): ``vplus-sim --link`` + ``--robot vplus --device LINK``: power on,
+    a 6 s joint move that ends when the controller says so, a second one (12 s) stopped on
+    the way (the clutch from the legacy port), and no fault in the log; a restarted emulator keeps
+    the link's name."""
+    link = tmp_path / "rx90-tty"
+    args = ("--baud", "38400", "--power-press", "0.1", "--no-echo", "--lf", "--link", str(link))
+    sim = Program("vplus-sim", *args)
+    daemon = None
+    try:
+        sim.wait_line(r"emulated V\+ controller on ")
+        assert link.is_symlink()
+        ports = {name: free_port() for name in ("ihm", "dreams")}
+        extra = "[robot]\npoll_period_s = 0.1\n[arm]\nmax_move_duration_s = 60.0\n"
+        cfg = ports_config(tmp_path / "cell.toml", ports, extra)
+        daemon = Program("daemon", "--robot", "vplus", "--device", str(link), "--config", str(cfg))
+        daemon.wait_line("daemon running")
+        assert rx90tui("ihm", "--config", str(cfg), "10 0 1 3 1 0 0 0 0 0 1 0").returncode == 0
+        wait_states(cfg, lambda v: v[0] == "1", 30.0, "RX90_Stat 1")
+        # J1 +68° at the monitor speed (10 % of its VMAX): about 6 s on the controller
+        start = telemetry_joints(cfg)
+        target = [start[0] + 1.18, *start[1:]]
+        order = "10000 0 " + " ".join(f"{v:.6f}" for v in target) + " 1.0"
+        assert rx90tui("ihm", "--config", str(cfg), order).returncode == 0
+        line = daemon.wait_line(r"move #\d+ finished", 30.0)
+        took = float(line.split("the controller took ", 1)[1].split(" s", 1)[0])
+        assert took > 5.0  # the controller's time, not the 1 s asked for
+        assert max(abs(a - b) for a, b in zip(telemetry_joints(cfg), target, strict=True)) < 1e-3
+        # a second move, stopped half-way by the clutch (Susp = 1): Ctrl-C, then abort
+        back = [start[0] - 1.26, *start[1:]]  # 140° of J1: about 12 s on the controller
+        order = "10000 0 " + " ".join(f"{v:.6f}" for v in back) + " 1.0"
+        assert rx90tui("ihm", "--config", str(cfg), order).returncode == 0
+        daemon.wait_line(r"reply deadline", 10.0)
+        time.sleep(3.0)  # the operator lets it go a while (the stop is checked to be between)
+        assert rx90tui("ihm", "--config", str(cfg), "10 0 1 3 1 0 0 0 1 0 1 0").returncode == 0
+        daemon.wait_line(r"move #\d+ stopped after", 10.0)
+        stopped = telemetry_joints(cfg)
+        assert min(abs(stopped[0] - back[0]), abs(stopped[0] - target[0])) > 0.1
+        text = daemon.text
+        assert "ERROR" not in text and "Traceback" not in text + sim.text
+        # a restarted emulator keeps the name
+        sim.stop()
+        sim = Program("vplus-sim", *args)
+        sim.wait_line(r"emulated V\+ controller on ")
+        assert link.is_symlink() and Path(os.readlink(link)).exists()
+    finally:
+        if daemon is not None:
+            daemon.stop()
+        sim.stop()

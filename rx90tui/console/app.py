@@ -153,6 +153,8 @@ def status_line(
     t = snap.teleop
     if snap.arm_mode == "move" and t.status != "engaged":
         parts.append((_KEEP, Text(" MOVING ", style="reverse bold cyan")))
+        if snap.measure_note:  # the controller runs it: the joints shown are from before it
+            parts.append((_CLUTCH, Text(" joints: before the move", style="cyan")))
     elif repeated is not None:
         count, reason = repeated
         parts.append((_KEEP, Text(f" HELD ×{count} ", style="reverse bold red")))

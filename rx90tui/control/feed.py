@@ -131,6 +131,8 @@ class Snapshot:
     live_hand: tuple[float, ...] | None = None
     delayed_hand: tuple[float, ...] | None = None
     teleop_target: tuple[float, ...] | None = None
+    #: why the measured joints are not live (the V+ terminal is busy with a move), else None
+    measure_note: str | None = None
 
 
 @dataclass(frozen=True)
@@ -402,6 +404,7 @@ class Feed:
             recording=self.recording_status(),
             demo_site=self._demo_site,
             arm_mode=d.motion.mode.value,
+            measure_note=d.robot.measure_note,
             live_hand=_xyz_rpy(d.teleop.live_pose),
             delayed_hand=_xyz_rpy(d.teleop.delayed_pose),
             teleop_target=_xyz_rpy(d.teleop.target_pose),

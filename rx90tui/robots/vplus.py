@@ -150,6 +150,7 @@ class VPlusRobot(RobotBase):
         self._moving_since = 0.0
         self._moving_stop: MoveResultKind | None = None  # why the move in flight was stopped
         self._results: list[MoveResult] = []
+        self._unacked = False  # a result the motion controller has not taken yet
         self._halted = False
         self._wake = asyncio.Event()
         self._task: asyncio.Task | None = None
@@ -212,8 +213,13 @@ class VPlusRobot(RobotBase):
         """Keep the latest setpoint (never blocks); the drive task decides what is sent."""
         if self._status != RobotStatus.ON:
             return
+        if self._moving is not None or self._order is not None or self._unacked:
+            # a move order runs, or its end is not yet taken by the motion controller: the
+            # setpoint is the order's target, not one to follow (it would replay the order)
+            self._latest = None
+            return
         self._latest = setpoint
-        if self._moving is None and self._order is None and not self._halted:
+        if not self._halted:
             self._wake.set()
 
     def move_order(self, move: MoveRequest) -> str:
@@ -228,9 +234,11 @@ class VPlusRobot(RobotBase):
             raise MoveRefused(problem)
         if self._order is not None:
             self._result(self._order, MoveResultKind.PREEMPTED, 0.0, "replaced before it was sent")
+        link = self._link
+        if self._moving is not None and link is not None:
+            self._moving_stop = MoveResultKind.PREEMPTED
+            link.interrupt()  # Ctrl-C: the running move ends at its prompt, then this one
         self._order = move
-        if self._moving is not None:
-            self._stop_flight(MoveResultKind.PREEMPTED)
         self._wake.set()
         estimate, deadline, _ = self._timing(move)
         return (
@@ -241,6 +249,8 @@ class VPlusRobot(RobotBase):
 
     def take_move_results(self) -> list[MoveResult]:
         results, self._results = self._results, []
+        if results:
+            self._unacked = False  # the motion controller now commands from where the arm is
         return results
 
     def stop_move(self) -> None:
@@ -283,6 +293,7 @@ class VPlusRobot(RobotBase):
         self._halted = False
         self._order = None
         self._moving = None
+        self._results, self._unacked = [], False
         # the arm is where the controller measured it: a setpoint there needs no move
         self._sent_q = self._measured.q.copy()
         self._in_program = False
@@ -707,6 +718,8 @@ class VPlusRobot(RobotBase):
     def _result(self, move: MoveRequest, kind: MoveResultKind, took: float, detail: str) -> None:
         if move.move_id is not None:
             self._results.append(MoveResult(move.move_id, kind, float(took), detail))
+            self._unacked = True
+            self._latest = None
 
     # --- faults ----------------------------------------------------------------------
     def _link_failed(self, exc: Exception) -> None:

@@ -47,6 +47,7 @@ from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.rotations import matrix_to_zyz, zyz_to_matrix
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.robots.vplus_protocol import (
+    MAX_LINE_CHARS,
     STREAM_QUIT,
     STREAM_SETPOINT,
     Where,
@@ -107,6 +108,8 @@ class VPlusEmulator:
         self.interrupts = 0  # Ctrl-C received
         self.interrupt_times: list[float] = []  # time.monotonic() of each Ctrl-C received
         self.move_log: list[tuple[str, float, float | None]] = []  # (command, start, end)
+        #: (time.monotonic(), line) as each input line's end arrived (type-ahead included)
+        self.arrivals: list[tuple[float, str]] = []
         self.baud = int(baud)
         self.powered = powered
         self.calibrated = calibrated
@@ -255,6 +258,9 @@ class VPlusEmulator:
                 self.interrupt_times.append(received)
                 self._interrupt()
             else:
+                if char in "\r\n":
+                    tail = self._inbuf.replace("\n", "\r").rsplit("\r", 1)[-1]
+                    self.arrivals.append((received, tail))
                 self._inbuf += char
 
     def _interrupt(self) -> None:
@@ -317,6 +323,9 @@ class VPlusEmulator:
             self._stream_line(line)
             return
         command = " ".join(line.strip().lower().split())
+        if len(line) > MAX_LINE_CHARS:  # the terminal's input limit (V+ User's Guide p. 202)
+            self._reply(["*Line too long*"])
+            return
         if self._waiting_answer is not None:
             self._waiting_answer = None
             if command in ("y", "yes"):
