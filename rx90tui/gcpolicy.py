@@ -39,7 +39,3 @@ def uninstall() -> None:
     if _installed == 0 and _saved_threshold is not None:
         gc.set_threshold(*_saved_threshold)
         gc.unfreeze()
-
-
-def installed() -> bool:
-    return _installed > 0

@@ -450,3 +450,46 @@ async def test_a_cartesian_order_with_a_tool_ends_at_the_ordered_pose(
     got = emu.tool_pose()
     np.testing.assert_allclose(got.position_m, goal.position_m, atol=5e-5)
     np.testing.assert_allclose(got.rotation, goal.rotation, atol=1e-4)
+
+
+# --- the console: F9 while the controller runs a move -----------------------------------
+async def test_f9_in_the_console_stops_a_controller_move_and_the_console_says_so(
+    emulator_factory,
+    monkeypatch,  # noqa: F811
+) -> None:
+    from rx90tui.console.app import create_app
+    from rx90tui.console.bridge import DaemonBridge
+    from tests.test_console import NARROW, text_of, until
+
+    async def yield_briefly(min_sleep: float = 0.0, max_sleep: float = 0.0) -> None:
+        for _ in range(3):
+            await asyncio.sleep(0.002)
+
+    monkeypatch.setattr("textual.pilot.wait_for_idle", yield_briefly)
+    monkeypatch.setattr("textual.app.wait_for_idle", yield_briefly)
+    emu = emulator_factory(powered=True, calibrated=True)
+    bridge = DaemonBridge(vplus_config(emu.path))
+    await asyncio.to_thread(bridge.start)
+    try:
+        d = bridge.daemon
+        d.call_soon(d.state.set_params, {"RobotRX90": 1}, "test")
+        await wait_for(lambda: d.state["RX90_Stat"] == 1, 15.0, "RX90_Stat 1")
+        app = create_app(bridge, handle_signals=False)
+        async with app.run_test(size=NARROW) as pilot:
+            order = MoveOrder(MOVE_JOINTS, tuple(np.radians(away(120.0))), 1.0)
+            d.call_soon(d.handle_move_order, order, "test")
+            await wait_for(lambda: emu.moving, 10.0, "the controller moving")
+            await until(lambda: "MOVING" in text_of(app, "#status-line"), what="MOVING shown")
+            assert "joints: before the move" in text_of(app, "#status-line")
+            await pilot.press("f9")
+            await wait_for(lambda: emu.interrupts == 1, 5.0, "Ctrl-C at the controller")
+            await wait_for(lambda: not emu.moving, 5.0, "the arm stopped")
+            assert abs(emu.joints_deg()[0] - away(120.0)[0]) > 1.0
+            await until(
+                lambda: "HOLD operator_stop" in text_of(app, "#status-line"), what="the stop shown"
+            )
+            await until(lambda: d.motion.mode.value == "hold", what="the move ended")
+            await until(lambda: "MOVING" not in text_of(app, "#status-line"), what="MOVING gone")
+            assert d.robot.status == 1  # a stop is no fault
+    finally:
+        await asyncio.to_thread(bridge.stop, "test over")

@@ -204,11 +204,6 @@ class ArmModel:
         pin.forwardKinematics(self._pin_model, self._data, q_model_rad)
         return pin.updateFramePlacement(self._pin_model, self._data, self._tool_id)
 
-    def tool_placement(self, q_user_rad: ArrayLike) -> pin.SE3:
-        """Tool pose in World as a Pinocchio SE3 (a copy), for joints in rad, user convention."""
-        q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
-        return pin.SE3(self.tool_placement_model(q_model))
-
     def fk(self, q_user_rad: ArrayLike) -> Pose:
         """Tool pose (flange + tool offset) in World for joints in rad, user convention."""
         q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))

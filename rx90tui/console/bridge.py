@@ -294,10 +294,6 @@ class DaemonBridge:
         """Hand a MoveOrder (protocol units: rad, m, s) to the daemon, as a ``10000`` line."""
         return self.submit(self.daemon.handle_move_order, order, "console")
 
-    def move_stop(self) -> concurrent.futures.Future[Any]:
-        """The Move form's stop: the operator's stop (a latched hold)."""
-        return self.operator_stop()
-
     def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
         """Start recording the session to ``path`` (refused if a recording is active); the
         future's result is the file. Without ``path`` the file is named after the time the

@@ -328,9 +328,6 @@ class RemoteBridge:
             "move", {"kind": order.kind, "values": order.values, "duration_s": order.duration_s}
         )
 
-    def move_stop(self) -> concurrent.futures.Future[Any]:
-        return self.operator_stop()
-
     def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
         """A path is made absolute here: the daemon's working directory is not this one."""
         return self._request("start_recording", {"path": os.path.abspath(path) if path else None})

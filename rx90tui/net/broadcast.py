@@ -53,8 +53,8 @@ class LineBroadcaster:
         try:
             while await reader.read(4096):  # a site ignores what its client sends
                 pass
-        except (ConnectionError, asyncio.CancelledError):
-            pass
+        except ConnectionError:
+            pass  # the client went: the finally below forgets it (a cancellation propagates)
         finally:
             self.outbox.remove(client.client_id)
             writer.close()

@@ -339,5 +339,7 @@ STREAM_BUDGET_CHARS = STREAM_SETPOINT_CHARS + (STREAM_SETPOINT_CHARS + 1) + STRE
 def stream_period_s(baud: int) -> float:
     """The shortest period between streamed setpoints the line carries at ``baud`` (8N1: ten
     bit times a character): 170 characters, 0.177 s (5.6/s) at 9600, 0.0443 s (22.6/s) at
-    38400."""
+    38400. The line's budget only: V+ plans one motion ahead, so the program's next ``MOVE``
+    waits for the motion before it, and a setpoint's reply can come later than this (the
+    rate is also at most one setpoint per motion; see ``rx90stream.v2``)."""
     return STREAM_BUDGET_CHARS * 10.0 / float(baud)
