@@ -42,6 +42,7 @@ from rx90tui.core.events import (
     SampleReceived,
 )
 from rx90tui.core.holds import OPERATOR_STOP, SHUTDOWN, TERMINAL_LOST
+from rx90tui.core.permission import why_not
 from rx90tui.core.platforms import DREAMS, IHM, PLATFORM_KEYS
 from rx90tui.core.state import DaemonState
 from rx90tui.net.dreams_server import DreamsServer
@@ -575,19 +576,9 @@ class Daemon:
         self.bus.publish(_move_report(how.value, outcome), "arm")
 
     def move_refusal(self) -> str | None:
-        """Why a move order would be refused now (None: it would run)."""
-        if self._stopping:
-            return "the daemon is stopping: the arm brakes to rest and no move order runs"
-        if self.state["SiteM"] != SITE_IHM:
-            return f"move orders run only while the IHM is the master site (SiteM=3); SiteM is {self.state['SiteM']}"
-        if self.state.latched:
-            holds = ", ".join(f"{h.name}: {h.reason}" for h in self.state.holds.latched)
-            return f"a latched hold is on ({holds}); clear it first"
-        if self.state["RobotRX90"] != 1:
-            return "the robot is not requested (RobotRX90=0): the arm holds"
-        if self.state["Susp"] == 1:
-            return "suspended (Susp=1): the arm holds"
-        return None
+        """Why a move order would be refused now (None: it would run): the one rule."""
+        refused = why_not(self.state, by="order", stopping=self._stopping)
+        return None if refused is None else refused[1]
 
     def operator_stop(self, source: str) -> None:
         """The operator's stop: a latched hold; the arm decelerates and holds."""

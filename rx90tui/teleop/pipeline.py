@@ -53,6 +53,7 @@ from rx90tui.arm.trajectory import check_joint_margin
 from rx90tui.clock import Clock
 from rx90tui.core.events import Event, HoldChanged, LogNoted, ParamChanged, SafetyActed
 from rx90tui.core.holds import JUMP, SINGULARITY, WATCHDOG, WORKSPACE
+from rx90tui.core.permission import why_not
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.ihm_param import SITE_IHM, SITE_NAMES
 from rx90tui.protocols.p1_site import PoseSample
@@ -570,16 +571,9 @@ class Teleoperation:
             self._clear_safety(name)
 
     def _blocker(self) -> tuple[str, str] | None:
-        """Why teleoperation cannot move the arm now, as (status, detail), or None."""
-        state = self.state
-        if state["SiteM"] == SITE_IHM:
-            return "idle", "the IHM is the master site: only move orders move the arm"
-        if state.latched:
-            holds = ", ".join(f"{h.name}: {h.reason}" for h in state.holds.latched)
-            return "holding", f"latched hold ({holds}); clear it to resume"
-        if state["Susp"] == 1:
-            return "suspended", "Susp = 1: the clutch is open, the arm holds"
-        return None
+        """Why teleoperation cannot move the arm now, as (status, detail), or None (the one
+        rule, :func:`rx90tui.core.permission.why_not`)."""
+        return why_not(self.state, by="teleop")
 
     def _refresh_idle_status(self) -> None:
         blocked = self._blocker()
