@@ -74,6 +74,7 @@ class Session:
         self.daemon = Daemon(config, clock, quiet_gc=quiet_gc)
         self.simulator: SiteSimulator | None = make_site_simulator(config) if demo else None
         self.recorder: Recorder | None = None
+        self._recorders: list[Recorder] = []  # every one started: the stop waits for each
         #: the live Foxglove view (``[foxglove] enabled``), started after the daemon
         self.live: LivePublisher | None = None
         self._initial_record = record
@@ -97,7 +98,7 @@ class Session:
         the error is raised (an ``OSError`` for a port in use, for instance)."""
         try:
             if self._initial_record:
-                self.start_recording(self._initial_record)
+                await self.start_recording(self._initial_record)
             if self.simulator is not None:
                 await self.simulator.start()
             await self.daemon.start()
@@ -124,23 +125,26 @@ class Session:
             self.daemon.state.set_params({"SiteM": site}, "demo")
 
     # -- recording -------------------------------------------------------------------------
-    def start_recording(self, path: str | Path) -> Recorder:
-        """Record from now on to ``path``; refused (ValueError) while a recording is active."""
+    async def start_recording(self, path: str | Path) -> Recorder:
+        """Record from now on to ``path``; refused (ValueError) while a recording is active.
+        The file is created on a worker thread: the loop (the arm's control) never waits."""
         current = self.recorder
         if current is not None and current.status().active:
             raise ValueError(f"already recording to {current.path}")
         recorder = Recorder(self.daemon.recording_source(), path)
-        recorder.start()
         self.recorder = recorder
+        self._recorders = [r for r in self._recorders if not r.finished] + [recorder]
+        await recorder.start_async()
         log.info("recording to %s", path)
         return recorder
 
-    def stop_recording(self) -> str:
-        """Stop the active recording; returns its path (ValueError if there is none)."""
+    async def stop_recording(self) -> str:
+        """Stop the active recording; returns its path, once the file is closed (ValueError if
+        there is none). The loop never waits for the disk (issue 21)."""
         recorder = self.recorder
         if recorder is None or not recorder.status().active:
             raise ValueError("no recording is active")
-        recorder.stop()
+        await recorder.stop_async()
         log.info("recording stopped: %s", recorder.path)
         return str(recorder.path)
 
@@ -185,9 +189,9 @@ class Session:
                 await self.control.close(self.stop_reason or "stop requested")
             if self.feed is not None:
                 await self.feed.close()
-            if self.recorder is not None:
+            for recorder in self._recorders:  # the active one, and any still closing
                 try:
-                    self.recorder.stop()
+                    await recorder.stop_async()
                 except Exception:  # the daemon is stopped; report and go on closing
                     log.exception("the recorder did not stop cleanly")
             if self.simulator is not None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import inspect
 import logging
 import sys
 import threading
@@ -120,6 +121,7 @@ class DaemonBridge:
         #: socket serves to attached consoles).
         self.feed = Feed(self._log)
         self.stop_reason: str | None = None
+        self._tasks: set[asyncio.Future[Any]] = set()  # async actions running on the loop
 
     # -- life cycle ----------------------------------------------------------------------
     def start(self, timeout_s: float = 30.0) -> None:
@@ -237,7 +239,8 @@ class DaemonBridge:
 
     # -- UI-thread side: actions -----------------------------------------------------------
     def submit(self, fn: Callable[..., Any], *args: Any) -> concurrent.futures.Future[Any]:
-        """Run ``fn(*args)`` on the daemon's loop; the future holds its result or exception."""
+        """Run ``fn(*args)`` on the daemon's loop; the future holds its result or exception.
+        An ``async`` ``fn`` runs as a task on that loop, the future set when it ends."""
         future: concurrent.futures.Future[Any] = concurrent.futures.Future()
         daemon = self.daemon
         if daemon is None or not self.running:
@@ -248,15 +251,31 @@ class DaemonBridge:
             if not future.set_running_or_notify_cancel():
                 return
             try:
-                future.set_result(fn(*args))
+                result = fn(*args)
             except Exception as exc:  # delivered to the UI, which shows it
                 future.set_exception(exc)
+                return
+            if not inspect.isawaitable(result):
+                future.set_result(result)
+                return
+            task = asyncio.ensure_future(result)
+            self._tasks.add(task)  # kept until it ends (asyncio holds tasks only weakly)
+            task.add_done_callback(lambda done: self._deliver(done, future))
 
         try:
             daemon.call_soon(call)
         except RuntimeError as exc:  # the loop closed under us
             future.set_exception(BridgeError(f"the daemon is not running: {exc}"))
         return future
+
+    def _deliver(self, task: asyncio.Future[Any], future: concurrent.futures.Future[Any]) -> None:
+        self._tasks.discard(task)
+        if task.cancelled():
+            future.set_exception(BridgeError("the daemon stopped before the action ended"))
+        elif (exc := task.exception()) is not None:
+            future.set_exception(exc)
+        else:
+            future.set_result(task.result())
 
     def set_param(self, name: str, value: int | float) -> concurrent.futures.Future[Any]:
         """Set one parameter from the console. The state validates it (once, for every front
@@ -303,9 +322,9 @@ class DaemonBridge:
         future's result is the file. Without ``path`` the file is named after the time the
         recording starts (:func:`~rx90tui.record.recorder.default_session_name`)."""
 
-        def start() -> str:
+        async def start() -> str:
             file = path or default_session_name(self._session().daemon.clock.wall())
-            self._session().start_recording(file)
+            await self._session().start_recording(file)
             self._take_snapshot()
             return file
 
@@ -314,8 +333,8 @@ class DaemonBridge:
     def stop_recording(self) -> concurrent.futures.Future[Any]:
         """Stop the active recording; the future holds its path."""
 
-        def stop() -> str:
-            path = self._session().stop_recording()
+        async def stop() -> str:
+            path = await self._session().stop_recording()
             self._take_snapshot()
             return path
 

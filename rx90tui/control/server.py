@@ -20,11 +20,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import grp
+import inspect
 import logging
 import os
 import socket
 import stat
 import struct
+from collections.abc import Awaitable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -52,9 +54,9 @@ class Session(Protocol):
 
     daemon: Daemon
 
-    def start_recording(self, path: str) -> object: ...
+    async def start_recording(self, path: str) -> object: ...
 
-    def stop_recording(self) -> str: ...
+    async def stop_recording(self) -> str: ...
 
 
 log = logging.getLogger("rx90tui.control")
@@ -305,7 +307,7 @@ class ControlServer:
             except BadLine as exc:
                 self._refuse_line(console, exc.reason)
                 continue
-            self._write(console, self._run(console, rid, op, args))
+            self._write(console, await self._run(console, rid, op, args))
 
     def _decode(self, line: bytes | object) -> dict[str, Any]:
         if line is TOO_LONG:
@@ -326,8 +328,12 @@ class ControlServer:
         console.writer.write(encode(message))
 
     # -- actions -------------------------------------------------------------------------
-    def _run(self, console: _Console, rid: int, op: str, args: dict[str, Any]) -> dict[str, Any]:
-        """Run one action on the daemon's loop; the ``done`` message with its outcome."""
+    async def _run(
+        self, console: _Console, rid: int, op: str, args: dict[str, Any]
+    ) -> dict[str, Any]:
+        """Run one action on the daemon's loop; the ``done`` message with its outcome (an
+        action that waits for the disk, a recording's start or stop, is awaited: the loop goes
+        on meanwhile, and this console's next request waits for it)."""
         console.requests += 1
         if console.read_only and op not in READ_ONLY_OPS:
             why = f"this console is read-only: {op.replace('_', ' ')} refused"
@@ -335,6 +341,8 @@ class ControlServer:
             return {"t": "done", "id": rid, "ok": False, "error": why}
         try:
             result = self._action(console, op, args)
+            if inspect.isawaitable(result):
+                result = await result
         except (ValueError, TypeError, KeyError) as exc:
             console.errors += 1
             why = str(exc) or type(exc).__name__
@@ -378,13 +386,9 @@ class ControlServer:
                 path = args.get("path")
                 file = path if isinstance(path, str) and path else None
                 file = file or default_session_name(daemon.clock.wall())
-                self.session.start_recording(file)
-                self.feed.take_snapshot()
-                return file
+                return self._recording(self.session.start_recording(file), file)
             case "stop_recording":
-                file = self.session.stop_recording()
-                self.feed.take_snapshot()
-                return file
+                return self._recording(self.session.stop_recording())
             case "note":
                 level = args.get("level", logging.INFO)
                 level = min(level, logging.WARNING) if isinstance(level, int) else logging.INFO
@@ -393,6 +397,12 @@ class ControlServer:
                 )
                 return None
         raise ValueError(f"unknown action {op!r}")
+
+    async def _recording(self, change: Awaitable[object], file: str | None = None) -> object:
+        """A recording started or stopped (the file named, or the one the stop returns)."""
+        result = await change
+        self.feed.take_snapshot()
+        return file if file is not None else result
 
     # -- the stream ----------------------------------------------------------------------
     def _snapshot_taken(self, _snap: Snapshot) -> None:

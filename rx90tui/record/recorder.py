@@ -155,8 +155,12 @@ class Recorder:
         self._skip = 0
         self._closed = True  # no events accepted until started, nor after stop or failure
         self._stopping = False
-        self._stopped = False
+        self._finished = False
+        self._finish_lock = threading.Lock()
         self._started = False
+        self._starting: asyncio.Future[None] | None = None
+        self._closing: asyncio.Future[None] | None = None
+        self._start_header: tuple[float, float, dict[str, Any]] = (0.0, 0.0, {})
         self._error: str | None = None
         self._unsubscribe: Callable[[], None] | None = None
         self._thread: threading.Thread | None = None
@@ -172,13 +176,35 @@ class Recorder:
         self._config: dict[str, Any] = {}
 
     # -- life cycle ----------------------------------------------------------------------------
+    # Each of start and stop has a blocking form (for a caller off the daemon's loop: tests,
+    # tools) and an async form for the loop, which hands the disk's part (creating the file,
+    # joining the writer and gzip threads) to a worker thread: the loop never waits for the disk.
     def start(self) -> None:
         """Open the file and start recording; a failure is reported (``status().error``).
 
-        Never raises for an I/O problem: the daemon keeps running without a recording.
+        Never raises for an I/O problem: the daemon keeps running without a recording. Blocks
+        while the file is created: on the daemon's loop use :meth:`start_async`.
         """
-        if self._started:
+        if self._begin_start():
+            self._opened(self._open_first())
+
+    async def start_async(self) -> None:
+        """:meth:`start`, the file created on a worker thread."""
+        if not self._begin_start():
+            if self._starting is not None:
+                await asyncio.shield(self._starting)
             return
+        self._starting = asyncio.ensure_future(self._open_on_a_thread())
+        await asyncio.shield(self._starting)
+
+    async def _open_on_a_thread(self) -> None:
+        self._opened(await asyncio.to_thread(self._open_first))
+
+    def _begin_start(self) -> bool:
+        """The loop's part of the start: subscribe, and note what the header says. Events
+        published from here on are queued, and written after the header once the file is open."""
+        if self._started:
+            return False
         self._started = True
         try:
             self._loop = asyncio.get_running_loop()
@@ -188,38 +214,78 @@ class Recorder:
             self._config = self.source.header_config()
         except Exception as exc:  # the header must not stop the recording; say why it is thin
             self._config = {"error": f"configuration could not be written: {exc}"}
-        existing = session_parts(self.path)
-        if existing:
-            self._fail(
-                f"{existing[0]} already exists; choose another file name (a session is never overwritten)",
-                from_writer=False,
-            )
-            return
-        try:
-            self._open_part(0)
-        except OSError as exc:
-            self._fail(f"cannot create {self.path}: {exc.strerror or exc}", from_writer=False)
-            return
+        clock = self.source.clock
+        # the state now, read with the subscription: the events that follow start from it
+        self._start_header = (clock.now(), clock.wall(), self._initial_state())
         self._closed = False
         self._unsubscribe = self.source.bus.subscribe(self._on_event)
+        return True
+
+    def _open_first(self) -> str | None:
+        """The disk's part of the start (any thread): part 0 created with its header, or why
+        it could not be."""
+        existing = session_parts(self.path)
+        if existing:
+            return f"{existing[0]} already exists; choose another file name (a session is never overwritten)"
+        try:
+            self._open_part(0, *self._start_header)
+        except OSError as exc:
+            return f"cannot create {self.path}: {exc.strerror or exc}"
+        return None
+
+    def _opened(self, error: str | None) -> None:
+        """Back on the starting thread: start the writer, or report why there is no recording."""
+        if error is not None:
+            if self._unsubscribe is not None:
+                self._unsubscribe()
+                self._unsubscribe = None
+            self._queue.clear()
+            self._finished = True  # nothing to close
+            self._fail(error, from_writer=False)
+            return
         self._thread = threading.Thread(target=self._run, name="rx90tui-recorder", daemon=True)
         self._thread.start()
         log.info("recording the session to %s", self.path)
 
     def stop(self) -> None:
-        """Stop recording: write what is queued, close the file, finish compressing. Idempotent."""
-        if self._stopped:
+        """Stop recording: write what is queued, close the file, finish compressing. Idempotent.
+
+        Blocks until the file is closed: on the daemon's loop use :meth:`stop_async`.
+        """
+        self._begin_stop()
+        self._finish_stop()
+
+    async def stop_async(self) -> None:
+        """:meth:`stop`, the wait for the writer and gzip threads on a worker thread. Returns
+        once the file is closed (everything queued before the stop written, the last batch
+        ``fsync``-ed); safe to call again, or while :meth:`start_async` runs."""
+        if self._starting is not None:
+            await asyncio.shield(self._starting)
+        self._begin_stop()
+        if self._closing is None:
+            self._closing = asyncio.ensure_future(asyncio.to_thread(self._finish_stop))
+        await asyncio.shield(self._closing)
+
+    def _begin_stop(self) -> None:
+        """No event accepted from now on; the writer drains the queue, writes ``stopped``, ends."""
+        if self._stopping:
             return
-        self._stopped = True
         if self._unsubscribe is not None:
             self._unsubscribe()
+            self._unsubscribe = None
+        self._closed = True
         self._stopping = True
         self._wake.set()
-        if self._thread is not None:
-            self._thread.join()
-        self._closed = True
-        for thread in self._compressors:
-            thread.join()
+
+    def _finish_stop(self) -> None:
+        with self._finish_lock:
+            if self._finished:
+                return
+            if self._thread is not None:
+                self._thread.join()
+            for thread in self._compressors:
+                thread.join()
+            self._finished = True
         if self._started and self._error is None:
             log.info(
                 "recording stopped: %s, %d events, %d bytes",
@@ -227,6 +293,11 @@ class Recorder:
                 self._events_written,
                 self._bytes_written,
             )
+
+    @property
+    def finished(self) -> bool:
+        """Stopped and its file closed, or it could not start: nothing left to wait for."""
+        return self._finished
 
     def status(self) -> RecorderStatus:
         """A snapshot (safe to call from any thread)."""
@@ -349,20 +420,21 @@ class Recorder:
             return
         os.fsync(descriptor)  # an error here (EIO, ENOSPC) is a real write failure
 
-    def _open_part(self, part: int) -> None:
+    def _open_part(self, part: int, t: float, wall: float, initial: dict[str, Any]) -> None:
+        """Create part ``part`` and write its header: the time (daemon clock, Unix) and the
+        fields and platforms it starts from."""
         path = part_path(self.path, part)
         self._file = self._opener(path)
         self._part = part
         self._part_bytes = 0
-        clock = self.source.clock
         self._write(
             encode_header(
                 part=part,
-                t=clock.now(),
-                wall=clock.wall(),
+                t=t,
+                wall=wall,
                 config=self._config,
                 project_version=__version__,
-                initial=self._initial_state(),
+                initial=initial,
             )
         )
 
@@ -403,7 +475,8 @@ class Recorder:
     def _rotate(self) -> None:
         closed = part_path(self.path, self._part)
         self._close_file()
-        self._open_part(self._part + 1)
+        clock = self.source.clock
+        self._open_part(self._part + 1, clock.now(), clock.wall(), self._initial_state())
         log.info("recording continues in %s", part_path(self.path, self._part))
         if self.settings.compress_rotated:
             thread = threading.Thread(
