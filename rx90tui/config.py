@@ -12,7 +12,7 @@ Sections:
   (for ``ihm`` and ``dreams`` the address the daemon listens on).
 - ``[telemetry]`` — the P2 line's format (packet name, separators, number format, unit).
 - ``[igrip]`` — the IGRIP mirror's ``host``/``port`` and line format.
-- ``[arm]`` — the RX90 model, joint convention, limits, start pose (see README, "The arm").
+- ``[arm]`` — the RX90 model, joint convention, limits, start pose (see docs/motion.md, "The arm").
 - ``[teleop]`` — the teleoperation pipeline and its safety rules.
 - ``[record]`` — session recording.
 - ``[demo]`` — the in-process simulated master site of ``--demo``.

@@ -8,7 +8,7 @@ READY, the arm straight up, is (0°, −90°, 90°, 0°, 0°, 0°). The kinemati
     q_model = joint_sign * q_user + joint_offset
 
 Keys carry their unit in their name (`joint_min_deg`, `vmax_deg_s`, `tool_xyz_m` …). The
-defaults and their sources are listed in README.md, "The arm".
+defaults and their sources are listed in docs/motion.md, "The arm".
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ class ArmSettings:
     joint_offset_deg: tuple[float, ...] = (0.0, 90.0, -90.0, 0.0, 0.0, 0.0)
     joint_sign: tuple[int, ...] = (1, 1, 1, 1, 1, 1)
     # The RX90B ranges J2 ±137.5°, J3 ±142.5° are about the straight-up arm (the catalogue's
-    # model zero), not about V+ zero: a real V+ reading shows J3 = 143.465° (README.md, "The arm").
+    # model zero), not about V+ zero: a real V+ reading shows J3 = 143.465° (docs/motion.md, "The arm").
     joint_min_deg: tuple[float, ...] = (-160.0, -227.5, -52.5, -270.0, -105.0, -270.0)
     joint_max_deg: tuple[float, ...] = (160.0, 47.5, 232.5, 270.0, 120.0, 270.0)
     vmax_deg_s: tuple[float, ...] = _DEFAULT_VMAX_DEG_S

@@ -2,7 +2,7 @@
 ``rx90tui serve [--port 8000]``: that console, read-only, in a browser.
 
 The same console, panels and keys as ``rx90tui``, on the local control socket of a daemon
-that already runs (headless ``rx90tui daemon``, or a console hosting it) — see README "The
+that already runs (headless ``rx90tui daemon``, or a console hosting it) — see docs/operator.md, "The
 console", "Attaching to a running daemon". Quitting, or losing the terminal, leaves the daemon
 running. ``serve`` publishes ``rx90tui attach --read-only`` with textual-serve (the optional
 extra ``web``: ``pip install 'rx90tui[web]'``), on loopback unless ``--host`` says otherwise:
@@ -76,7 +76,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 #: How much an attached console lowers its CPU priority (``nice``). On the lab's two-core
 #: machine two attached consoles redrawing at normal priority took the daemon's control-cycle
 #: lateness p99 from 1.4 to 5.9 ms, at nice 19 to 2.0 ms; the daemon's own work for them (its
-#: CPU use) was the same (README "Benchmarks", ``bench/console_latency.py``): what slowed it was
+#: CPU use) was the same (docs/benchmarks.md, ``bench/console_latency.py``): what slowed it was
 #: their competing for the CPUs. A console's 10 Hz redraw needs no more than what is left.
 ATTACH_NICE = 10
 

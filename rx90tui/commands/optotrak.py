@@ -31,7 +31,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         description="Fit the configured rigid body ([optotrak] markers_mm, or --layout FILE) on the "
         "visible markers of each frame and stream its pose as P1 lines (s, m, rad) to every "
         "client. A frame with fewer than 3 usable markers, or a poor fit, streams nothing and "
-        "is reported. Marker source: --replay FILE (the marker-file format: README, "
+        "is reported. Marker source: --replay FILE (the marker-file format: docs/trackers.md, "
         '"Optotrak") or --simulate.',
     )
     add_common_args(p)

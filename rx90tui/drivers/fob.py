@@ -1,7 +1,7 @@
 """The Flock of Birds driver: an Ascension Bird on RS-232, served as a P1 master site.
 
-Facts from VRPN ``vrpn_Flock.C`` (repository vrpn/vrpn) and cgkit's ``fob.py`` (README,
-"Connecting the trackers"):
+Facts from VRPN ``vrpn_Flock.C`` (repository vrpn/vrpn) and cgkit's ``fob.py`` (docs/trackers.md,
+"Flock of Birds"):
 
 - 8N1; the Bird is **held in reset while RTS is asserted**, so RTS (and DTR) are set low on the
   ``Serial`` object before it is opened;

@@ -1,7 +1,7 @@
 """The 3D mouse driver: a puck's deflection, from spacenavd or the kernel's input device,
 integrated into a bounded hand pose and served as a P1 master site at a steady rate.
 
-Sources (README, "Connecting the trackers"):
+Sources (docs/trackers.md, "3D mouse"):
 
 - **spacenavd** (``FreeSpacenav/spacenavd`` ``src/proto_unix.c``, ``src/event.h``; libspnav
   ``spnav.c``): a UNIX stream socket (``/var/run/spnav.sock``) sending events of 8 native
@@ -381,7 +381,7 @@ def _why(exc: BaseException) -> str:
     if errno_ == 2:
         return f"not there ({text}); is it running / plugged in?"
     if errno_ == 13:
-        return f"permission denied ({text}); see README, Connecting the trackers"
+        return f"permission denied ({text}); see docs/trackers.md, 3D mouse"
     if errno_ == 111:
         return f"nobody listening ({text}); is spacenavd running?"
     if errno_ == 19:

@@ -2,7 +2,7 @@
 replies, recognise its prompt, its questions and its errors, parse ``where``, and format the
 commands the link sends.
 
-Facts (README "Connecting the real RX90"; sources: ``sdobz/staubli_robot``
+Facts (docs/real-arm.md; sources: ``sdobz/staubli_robot``
 ``staubli/robot/machine.py``, Colorado State's Adept V+ lab guide): a command ends with CR; the
 controller echoes it, prints its output, then its prompt, a ``.`` **at the start of a line** (a
 ``.`` inside ``-0.5`` is not one); lines end LF or CRLF; columns may or may not be indented; an
