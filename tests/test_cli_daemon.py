@@ -3,13 +3,16 @@
 
 from __future__ import annotations
 
+import logging
 import re
 import signal
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
+from rx90tui.commands.common import setup_logging
 from tests.conftest import free_port
 from tests.procs import Program, ports_config, rx90tui
 
@@ -193,3 +196,42 @@ def test_a_driver_names_itself_once_in_its_log(tmp_path: Path) -> None:
         fob.wait()
     doubled = [line for line in fob.lines if re.search(r"rx90tui\.drivers\.(\w+): \1:", line)]
     assert not doubled and "stopped after" in fob.text, fob.text
+
+
+class StalledStream:
+    """A stderr whose reader has stopped (a full pipe, a stuck terminal): writes wait."""
+
+    def __init__(self) -> None:
+        self.release = threading.Event()
+        self.lines: list[str] = []
+
+    def write(self, text: str) -> int:
+        self.release.wait(5.0)  # bounded: a blocking logger fails the test, never hangs it
+        self.lines.append(text)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
+def test_a_log_line_never_waits_for_a_stalled_stderr_or_log_file(tmp_path: Path) -> None:
+    """Issue 21: the daemon's loop logs (a connection, a hold, a rejected line); the commands'
+    logging only queues each line, and a thread of its own writes stderr and the log file."""
+    root = logging.getLogger()
+    saved = (root.handlers[:], root.level)
+    stream = StalledStream()
+    log_file = tmp_path / "daemon.log"
+    try:
+        setup_logging(False, stream, log_file=log_file)  # type: ignore[arg-type]
+        logging.getLogger("rx90tui.events").warning("site Opto 127.0.0.1:5001: connected")
+        assert not stream.lines, "the log call waited for stderr"
+        stream.release.set()  # the reader is back: the line comes, on both outputs
+        deadline = time.monotonic() + 10
+        while "rx90tui.events: site Opto" not in log_file.read_text() or not stream.lines:
+            assert time.monotonic() < deadline, "the log line was never written"
+            time.sleep(0.01)
+        assert "site Opto 127.0.0.1:5001: connected" in "".join(stream.lines)
+    finally:
+        stream.release.set()
+        root.handlers[:] = saved[0]
+        root.setLevel(saved[1])

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import atexit
 import logging
 import logging.handlers
+import queue
 import sys
 from pathlib import Path
 from typing import TextIO
@@ -86,7 +88,20 @@ def setup_logging(
     formatter = logging.Formatter(LOG_FORMAT)
     for handler in handlers:
         handler.setFormatter(formatter)
-    logging.basicConfig(level=level, handlers=handlers, force=True)
+    logging.basicConfig(level=level, handlers=[off_the_loop(handlers)], force=True)
+
+
+def off_the_loop(handlers: list[logging.Handler]) -> logging.Handler:
+    """One handler that only queues each record; a thread of its own writes them to
+    ``handlers`` (stderr, the log file and its rotation), so that a log line never makes the
+    daemon's loop wait for a pipe or the disk (issue 21). The thread drains the queue at exit."""
+    records: queue.SimpleQueue[logging.LogRecord] = queue.SimpleQueue()
+    listener = logging.handlers.QueueListener(records, *handlers, respect_handler_level=True)
+    listener.start()
+    atexit.register(listener.stop)
+    handler = logging.handlers.QueueHandler(records)
+    handler.setFormatter(logging.Formatter("%(message)s"))  # the writers add time and name
+    return handler
 
 
 def rotating_file_handler(
@@ -115,7 +130,7 @@ def log_to_file_only(args: argparse.Namespace, config: Config) -> str | None:
             log_file, config.daemon.log_max_bytes, config.daemon.log_backups
         )
         logger = logging.getLogger("rx90tui")
-        logger.addHandler(handler)
+        logger.addHandler(off_the_loop([handler]))
         if logger.getEffectiveLevel() > logging.INFO:
             logger.setLevel(logging.INFO)
     return log_file
