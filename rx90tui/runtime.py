@@ -182,7 +182,7 @@ class Session:
             await self.daemon.stop(self.stop_reason or "stop requested")
             if self.live is not None:
                 try:
-                    self.live.stop()
+                    await asyncio.to_thread(self.live.stop)  # joins its thread: off the loop
                 except Exception:  # the daemon is stopped; report and go on closing
                     log.exception("the foxglove live view did not stop cleanly")
             if self.control is not None:
