@@ -175,3 +175,18 @@ def own_control_socket(monkeypatch: pytest.MonkeyPatch):
     monkeypatch.setenv("XDG_RUNTIME_DIR", directory)
     yield directory
     shutil.rmtree(directory, ignore_errors=True)
+
+
+@pytest.fixture(autouse=True)
+def own_logging():
+    """A command run in-process (``cmd_replay``, a test of the logging itself) configures the
+    process's logging for its own stderr; the next test gets the logging back as it was, not
+    handlers writing to a stream pytest has closed since."""
+    import logging
+
+    loggers = [logging.getLogger(), logging.getLogger("rx90tui")]
+    saved = [(logger.handlers[:], logger.level) for logger in loggers]
+    yield
+    for logger, (handlers, level) in zip(loggers, saved, strict=True):
+        logger.handlers[:] = handlers
+        logger.setLevel(level)

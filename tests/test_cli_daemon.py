@@ -217,8 +217,6 @@ class StalledStream:
 def test_a_log_line_never_waits_for_a_stalled_stderr_or_log_file(tmp_path: Path) -> None:
     """Issue 21: the daemon's loop logs (a connection, a hold, a rejected line); the commands'
     logging only queues each line, and a thread of its own writes stderr and the log file."""
-    root = logging.getLogger()
-    saved = (root.handlers[:], root.level)
     stream = StalledStream()
     log_file = tmp_path / "daemon.log"
     try:
@@ -232,6 +230,4 @@ def test_a_log_line_never_waits_for_a_stalled_stderr_or_log_file(tmp_path: Path)
             time.sleep(0.01)
         assert "site Opto 127.0.0.1:5001: connected" in "".join(stream.lines)
     finally:
-        stream.release.set()
-        root.handlers[:] = saved[0]
-        root.setLevel(saved[1])
+        stream.release.set()  # (the logging as it was comes back with the own_logging fixture)
