@@ -20,11 +20,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import grp
+import inspect
 import logging
 import os
 import socket
 import stat
 import struct
+from collections.abc import Awaitable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -52,9 +54,9 @@ class Session(Protocol):
 
     daemon: Daemon
 
-    def start_recording(self, path: str) -> object: ...
+    async def start_recording(self, path: str) -> object: ...
 
-    def stop_recording(self) -> str: ...
+    async def stop_recording(self) -> str: ...
 
 
 log = logging.getLogger("rx90tui.control")
@@ -158,6 +160,7 @@ class ControlServer:
         self.consoles: dict[int, _Console] = {}
         self._server: asyncio.AbstractServer | None = None
         self._inode: int | None = None
+        self._mode = 0
         self._tasks: set[asyncio.Task[None]] = set()
         self._stream_task: asyncio.Task[None] | None = None
         self._wake = asyncio.Event()
@@ -171,7 +174,20 @@ class ControlServer:
 
     # -- life cycle ----------------------------------------------------------------------
     async def start(self) -> None:
-        """Listen at the socket path with its mode; raises :class:`ControlSocketError`."""
+        """Listen at the socket path with its mode; raises :class:`ControlSocketError`.
+
+        The file system's part (the group's lookup, the probe of a socket already there, the
+        bind) runs on a worker thread: the daemon's loop is already running the arm."""
+        sock = await asyncio.to_thread(self._bind)
+        self._server = await asyncio.start_unix_server(
+            self._accept, sock=sock, limit=MAX_REQUEST_BYTES
+        )
+        self.feed.on_snapshot.append(self._snapshot_taken)
+        self._stream_task = asyncio.ensure_future(self._stream())
+        log.info("control socket: %s (mode %o)", self.path, self._mode)
+
+    def _bind(self) -> socket.socket:
+        """The listening socket at the path, made with its mode (any thread)."""
         path = self.path
         group_id = self._group_id()
         path.parent.mkdir(
@@ -192,13 +208,9 @@ class ControlServer:
         if group_id is not None:
             os.chown(path, -1, group_id)
             os.chmod(path, 0o660)
-        self._inode = path.stat().st_ino
-        self._server = await asyncio.start_unix_server(
-            self._accept, sock=sock, limit=MAX_REQUEST_BYTES
-        )
-        self.feed.on_snapshot.append(self._snapshot_taken)
-        self._stream_task = asyncio.ensure_future(self._stream())
-        log.info("control socket: %s (mode %o)", path, stat.S_IMODE(path.stat().st_mode))
+        made = path.stat()
+        self._inode, self._mode = made.st_ino, stat.S_IMODE(made.st_mode)
+        return sock
 
     def _group_id(self) -> int | None:
         if not self.settings.group:
@@ -305,7 +317,7 @@ class ControlServer:
             except BadLine as exc:
                 self._refuse_line(console, exc.reason)
                 continue
-            self._write(console, self._run(console, rid, op, args))
+            self._write(console, await self._run(console, rid, op, args))
 
     def _decode(self, line: bytes | object) -> dict[str, Any]:
         if line is TOO_LONG:
@@ -326,8 +338,12 @@ class ControlServer:
         console.writer.write(encode(message))
 
     # -- actions -------------------------------------------------------------------------
-    def _run(self, console: _Console, rid: int, op: str, args: dict[str, Any]) -> dict[str, Any]:
-        """Run one action on the daemon's loop; the ``done`` message with its outcome."""
+    async def _run(
+        self, console: _Console, rid: int, op: str, args: dict[str, Any]
+    ) -> dict[str, Any]:
+        """Run one action on the daemon's loop; the ``done`` message with its outcome (an
+        action that waits for the disk, a recording's start or stop, is awaited: the loop goes
+        on meanwhile, and this console's next request waits for it)."""
         console.requests += 1
         if console.read_only and op not in READ_ONLY_OPS:
             why = f"this console is read-only: {op.replace('_', ' ')} refused"
@@ -335,6 +351,8 @@ class ControlServer:
             return {"t": "done", "id": rid, "ok": False, "error": why}
         try:
             result = self._action(console, op, args)
+            if inspect.isawaitable(result):
+                result = await result
         except (ValueError, TypeError, KeyError) as exc:
             console.errors += 1
             why = str(exc) or type(exc).__name__
@@ -378,13 +396,9 @@ class ControlServer:
                 path = args.get("path")
                 file = path if isinstance(path, str) and path else None
                 file = file or default_session_name(daemon.clock.wall())
-                self.session.start_recording(file)
-                self.feed.take_snapshot()
-                return file
+                return self._recording(self.session.start_recording(file), file)
             case "stop_recording":
-                file = self.session.stop_recording()
-                self.feed.take_snapshot()
-                return file
+                return self._recording(self.session.stop_recording())
             case "note":
                 level = args.get("level", logging.INFO)
                 level = min(level, logging.WARNING) if isinstance(level, int) else logging.INFO
@@ -393,6 +407,12 @@ class ControlServer:
                 )
                 return None
         raise ValueError(f"unknown action {op!r}")
+
+    async def _recording(self, change: Awaitable[object], file: str | None = None) -> object:
+        """A recording started or stopped (the file named, or the one the stop returns)."""
+        result = await change
+        self.feed.take_snapshot()
+        return file if file is not None else result
 
     # -- the stream ----------------------------------------------------------------------
     def _snapshot_taken(self, _snap: Snapshot) -> None:
