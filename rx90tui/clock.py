@@ -3,6 +3,11 @@
 Every loop, timeout and time stamp in the daemon reads time through a :class:`Clock`, so that
 tests drive time-dependent logic (``Retard``, the watchdog, trajectories) on a
 :class:`SimulatedClock`, deterministically and fast. Only benchmarks measure wall time.
+
+Every fixed-rate loop runs on :func:`ticks` (``clock.ticks(period)``), with one drift policy:
+deadlines at ``start + k × period`` (no drift from adding periods up); a tick that wakes a
+whole period or more late skips the deadlines it slept through and says how many
+(:attr:`Tick.missed`) — never a burst of catch-up ticks.
 """
 
 from __future__ import annotations
@@ -11,7 +16,41 @@ import asyncio
 import heapq
 import itertools
 import time
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
 from typing import Protocol
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One tick of a fixed-rate loop: ``deadline`` the due time it stands for (the latest
+    ``start + k × period`` not after it ran), ``now`` when it ran, ``late_s`` how late it
+    woke after its first due time, ``missed`` the whole periods skipped before it."""
+
+    deadline: float
+    now: float
+    late_s: float
+    missed: int
+
+
+async def ticks(clock: Clock, period_s: float) -> AsyncIterator[Tick]:
+    """Ticks every ``period_s`` of ``clock``'s time, from now, until the caller stops; the
+    module docstring gives the policy (skip missed ticks, count them)."""
+    if not period_s > 0.0:
+        raise ValueError(f"a tick period must be positive, got {period_s!r}")
+    start = clock.now()
+    k = 1
+    while True:
+        deadline = start + k * period_s
+        await clock.sleep_until(deadline)
+        now = clock.now()
+        late = now - deadline
+        missed = int(late // period_s) if late >= period_s else 0
+        if missed:
+            k += missed
+            deadline = start + k * period_s
+        yield Tick(deadline, now, late, missed)
+        k += 1
 
 
 class Clock(Protocol):
@@ -33,6 +72,10 @@ class Clock(Protocol):
         """Wait until ``now() >= deadline``."""
         ...
 
+    def ticks(self, period_s: float) -> AsyncIterator[Tick]:
+        """Ticks every ``period_s``: the one fixed-rate loop (:func:`ticks`)."""
+        ...
+
 
 class MonotonicClock:
     """The real clock: ``time.monotonic`` and asyncio's sleep."""
@@ -48,6 +91,10 @@ class MonotonicClock:
 
     async def sleep_until(self, deadline: float) -> None:
         await asyncio.sleep(max(0.0, deadline - time.monotonic()))
+
+    def ticks(self, period_s: float) -> AsyncIterator[Tick]:
+        """Ticks every ``period_s`` (:func:`ticks`)."""
+        return ticks(self, period_s)
 
 
 class SimulatedClock:
@@ -85,6 +132,10 @@ class SimulatedClock:
         finally:
             if not fut.done():
                 fut.cancel()
+
+    def ticks(self, period_s: float) -> AsyncIterator[Tick]:
+        """Ticks every ``period_s`` (:func:`ticks`)."""
+        return ticks(self, period_s)
 
     async def _settle(self, rounds: int = 4) -> None:
         for _ in range(rounds):

@@ -111,6 +111,7 @@ class Daemon:
         self._telemetry_t0: float | None = None
         self.telemetry_lines = 0
         self.telemetry_errors = 0
+        self.telemetry_missed = 0  # telemetry periods skipped because the loop woke late
         self.started = asyncio.Event()
         self._stopping = False
         self._stop_running = False
@@ -605,15 +606,10 @@ class Daemon:
     # -- outputs: telemetry (SPEC §3 P2) -------------------------------------------------
     async def _telemetry_loop(self) -> None:
         period = 1.0 / self.config.daemon.telemetry_rate_hz
-        next_t = self.clock.now()
-        while True:
-            next_t += period
-            await self.clock.sleep_until(next_t)
-            now = self.clock.now()
-            if now - next_t > 10 * period:
-                next_t = now  # we were stalled: do not burst to catch up
+        async for tick in self.clock.ticks(period):  # missed ticks skipped: no burst
+            self.telemetry_missed += tick.missed
             try:
-                self.telemetry_tick(now)
+                self.telemetry_tick(tick.now)
             except Exception:  # a bug here must not end telemetry for the session
                 self.telemetry_errors += 1
                 log.exception("telemetry tick failed")

@@ -13,9 +13,9 @@ Every setpoint is checked against the joint ranges, VMAX and AMAX before it is c
 one that fails (never expected: it would be a bug) is not sent, and the arm holds at the last
 good setpoint.
 
-The loop runs on the injectable clock at ``settings.control_period_s``, scheduled by absolute
-deadlines; trajectory time advances by whole periods, so a late wake-up catches up instead of
-drifting. The lateness of each wake-up is kept (``lateness_s``) for the benchmarks.
+The loop runs on the injectable clock's ticks (:func:`rx90tui.clock.ticks`) at
+``settings.control_period_s``; trajectory time advances by whole periods, so a late wake-up
+catches up (the missed ticks' periods at once) instead of drifting. The lateness of each wake-up is kept (``lateness_s``) for the benchmarks.
 
 Joint values rad (user convention), speeds rad/s, accelerations rad/s², times s.
 """
@@ -545,27 +545,17 @@ class MotionController:
     # --- the loop ---------------------------------------------------------------------
     async def run(self) -> None:
         """The control loop, until cancelled; cancellation leaves the arm holding."""
-        start = self.clock.now()
-        k = 1  # deadlines as start + k·period: no drift from adding periods up
         try:
-            while True:
-                deadline = start + k * self.period_s
-                await self.clock.sleep_until(deadline)
-                late = self.clock.now() - deadline
-                self.lateness_s.append(late)
+            async for tick in self.clock.ticks(self.period_s):
+                self.lateness_s.append(tick.late_s)
                 # Whole periods slept through are caught up in trajectory time.
-                missed = int(late // self.period_s) if late > 0.0 else 0
-                if missed:
-                    self.missed_cycles += missed
-                    k += missed
-                    deadline = start + k * self.period_s
+                self.missed_cycles += tick.missed
                 try:
-                    self.cycle(deadline, periods=1 + missed)
+                    self.cycle(tick.deadline, periods=1 + tick.missed)
                 except Exception as error:  # the loop must outlive a bug: hold, log, go on
                     log.exception("control cycle failed")
                     self._safety_stop(f"control cycle failed: {error!r}")
-                    self._commanded = JointState.at_rest(deadline, self._commanded.q)
-                k += 1
+                    self._commanded = JointState.at_rest(tick.deadline, self._commanded.q)
         except asyncio.CancelledError:
             if self._mode != Mode.HOLD:
                 self._end_move(MoveEnd.ABORTED)

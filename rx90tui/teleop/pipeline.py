@@ -171,21 +171,18 @@ class Teleoperation:
         state.bus.subscribe(self._on_event, {ParamChanged, HoldChanged})
 
     # -- inputs from the daemon -----------------------------------------------------------
+    missed_ticks = 0  # control periods skipped because the loop woke late
+
     async def run(self) -> None:
         """The teleoperation loop at the control period: delayed samples, watchdog, status.
 
         Cancellation stops the arm (it decelerates and holds).
         """
-        next_t = self.clock.now()
         try:
-            while True:
-                next_t += self.period_s
-                await self.clock.sleep_until(next_t)
-                now = self.clock.now()
-                if now - next_t > 10 * self.period_s:
-                    next_t = now  # we were stalled: do not run a burst of cycles
+            async for tick in self.clock.ticks(self.period_s):  # missed ticks skipped, counted
+                self.missed_ticks += tick.missed
                 try:
-                    self.tick(now)
+                    self.tick(tick.now)
                 except Exception:  # a bug must not end the watchdog: hold the arm, go on
                     self.fail_safe("teleoperation cycle failed")
         except asyncio.CancelledError:
