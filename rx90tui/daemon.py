@@ -25,7 +25,7 @@ from rx90tui.arm.ik import IKError
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController, MoveEnd, MoveOutcome
 from rx90tui.arm.robot import Robot, RobotStatus
-from rx90tui.arm.sim_arm import SimulatedArm
+from rx90tui.robots.sim import SimulatedArm
 from rx90tui.arm.trajectory import MoveRejected
 from rx90tui.clock import Clock, MonotonicClock
 from rx90tui.config import Config

@@ -44,7 +44,7 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.record": "services",
     "rx90tui.sim": "services",
     "rx90tui.drivers": "services",  # master-site drivers: tracker in, P1 lines out
-    "rx90tui.robots": "services",  # robot backends beside the simulated arm (V+ serial, stream)
+    "rx90tui.robots": "services",  # the robot backends: the simulated arm, V+ serial, stream
     "rx90tui.control": "services",  # the local control socket attached consoles use
     "rx90tui.daemon": "services",
     "rx90tui.config": "services",  # it assembles the services' own settings

@@ -16,7 +16,7 @@ from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController, MoveEnd
 from rx90tui.arm.robot import RX90_STAT_FAULT, RX90_STAT_OFF, RX90_STAT_ON, JointState, Robot
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.arm.sim_arm import SimulatedArm
+from rx90tui.robots.sim import SimulatedArm
 from rx90tui.arm.trajectory import JointLimits, MoveRejected, plan_joint_move
 from rx90tui.clock import SimulatedClock
 

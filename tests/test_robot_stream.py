@@ -16,7 +16,7 @@ from rx90tui.errors import ConfigError
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 from rx90tui.robots.settings import RobotSettings
 from rx90tui.robots.stream import StreamRobot, format_setpoint, parse_measured
-from rx90tui.robots.vplus import RobotLinkError
+from rx90tui.robots.errors import RobotLinkError
 from rx90tui.sim.stream_sim import StreamControllerSim
 from tests.conftest import free_port, make_config, wait_for
 from tests.procs import Program, ports_config, rx90tui

@@ -17,7 +17,7 @@ from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController
 from rx90tui.arm.robot import JointState
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.arm.sim_arm import SimulatedArm
+from rx90tui.robots.sim import SimulatedArm
 from rx90tui.clock import SimulatedClock
 from rx90tui.core.events import Event, EventBus, SafetyActed, TeleopStatusChanged
 from rx90tui.core.holds import JUMP, OPERATOR_STOP, SINGULARITY, WATCHDOG, WORKSPACE

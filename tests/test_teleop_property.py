@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from rx90tui.arm.model import ArmModel
 from rx90tui.arm.motion import MotionController
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.arm.sim_arm import SimulatedArm
+from rx90tui.robots.sim import SimulatedArm
 from rx90tui.clock import SimulatedClock
 from rx90tui.core.events import EventBus
 from rx90tui.core.state import DaemonState
