@@ -25,7 +25,6 @@ from rx90tui.arm.ik import IKError
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController, MoveEnd, MoveOutcome
 from rx90tui.arm.robot import Robot, RobotStatus
-from rx90tui.robots.sim import SimulatedArm
 from rx90tui.arm.trajectory import MoveRejected
 from rx90tui.clock import Clock, MonotonicClock
 from rx90tui.config import Config
@@ -56,6 +55,7 @@ from rx90tui.protocols.p2_telemetry import format_telemetry
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 from rx90tui.record.recorder import RecordingSource
 from rx90tui.robots.errors import describe
+from rx90tui.robots.sim import SimulatedArm
 from rx90tui.tasks import cancel_all, spawn
 from rx90tui.teleop.pipeline import Teleoperation
 

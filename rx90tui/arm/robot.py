@@ -184,6 +184,20 @@ class RobotBase:
     powers_on_request = False
     executes_moves = False
     _status_callbacks: list[Callable[[], None]]
+    _status: RobotStatus = RobotStatus.OFF
+    _fault: str | None = None
+    _measured: JointState  # set by every backend's constructor
+
+    @property
+    def status(self) -> RobotStatus:
+        return RobotStatus(self._status)
+
+    @property
+    def fault(self) -> str | None:
+        return self._fault
+
+    def measured(self) -> JointState:
+        return self._measured
 
     @property
     def measure_note(self) -> str | None:

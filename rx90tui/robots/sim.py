@@ -60,14 +60,6 @@ class SimulatedArm(RobotBase):
         self._measured = JointState.at_rest(self._clock.now(), self._measured.q)
         self._status = RX90_STAT_OFF
 
-    @property
-    def status(self) -> int:
-        return self._status
-
-    @property
-    def fault(self) -> str | None:
-        return self._fault
-
     def measured(self) -> JointState:
         if self._lag_s > 0.0 and self._status == RX90_STAT_ON:
             self._track(self._clock.now())

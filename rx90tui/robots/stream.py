@@ -109,18 +109,7 @@ class StreamRobot(RobotBase):
         self.bad_lines = 0
         self.connections = 0
 
-    # --- the Robot interface -----------------------------------------------------------
-    @property
-    def status(self) -> int:
-        return self._status
-
-    @property
-    def fault(self) -> str | None:
-        return self._fault
-
-    def measured(self) -> JointState:
-        return self._measured
-
+    # --- the Robot interface (status, fault, measured: RobotBase) ----------------------
     def command(self, setpoint: JointState) -> None:
         """Send this control cycle's setpoint (never blocks: the transport buffers it)."""
         writer = self._writer

@@ -181,18 +181,7 @@ class VPlusRobot(RobotBase):
             return stream_period_s(self.settings.baud)
         return self.settings.stream_period_s
 
-    # --- the Robot interface -----------------------------------------------------------
-    @property
-    def status(self) -> RobotStatus:
-        return self._status
-
-    @property
-    def fault(self) -> str | None:
-        return self._fault
-
-    def measured(self) -> JointState:
-        return self._measured
-
+    # --- the Robot interface (status, fault, measured: RobotBase) ----------------------
     @property
     def measure_note(self) -> str | None:
         moving = self._moving
