@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Mapping
-from typing import Any
+import typing
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, TypeVar
 
 from rx90tui.errors import ConfigError
+
+T = TypeVar("T")
 
 
 def check_unknown(
@@ -47,3 +51,87 @@ def vector(key: str, value: Any, source: str | None, n: int) -> tuple[float, ...
     if not isinstance(value, list | tuple) or len(value) != n:
         raise ConfigError(key, f"must be a list of {n} numbers", source)
     return tuple(real(f"{key}[{i}]", v, source) for i, v in enumerate(value))
+
+
+# --- settings by declaration -------------------------------------------------------------
+# Each setting is declared once, as a dataclass field with its type, default, bounds and doc:
+#
+#     speed_percent: float = setting(10.0, lo=0.1, hi=100.0, doc="`speed N` at connect")
+#
+# and one generic function parses a table into the dataclass with the messages every input
+# gets: the key, the value, what is allowed.
+
+Check = Callable[[str, Any, "str | None"], Any]
+
+
+def setting(
+    default: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    choices: Sequence[Any] | None = None,
+    check: Check | None = None,
+    doc: str = "",
+) -> Any:
+    """A declared setting: its default, its bounds (``lo``/``hi`` for numbers), the values it
+    may take (``choices``), a ``check(key, value, source)`` returning the parsed value for
+    anything else, and one line of ``doc`` (with its unit)."""
+    meta = {
+        "lo": lo,
+        "hi": hi,
+        "choices": tuple(choices) if choices else None,
+        "check": check,
+        "doc": doc,
+    }
+    if isinstance(default, list | dict | set):
+        raise TypeError("a setting's default must be immutable (a tuple, not a list)")
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def parse_table(cls: type[T], section: str, table: Mapping[str, Any], source: str | None) -> T:
+    """``table`` (a TOML table) as a ``cls`` (a frozen dataclass of :func:`setting` fields):
+    unknown keys refused, each value checked against its declaration; raises ConfigError
+    naming the key."""
+    check_unknown(section, table, {f.name for f in dataclasses.fields(cls)}, source)  # type: ignore[arg-type]
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if f.name in table:
+            values[f.name] = _parse_value(
+                f"{section}.{f.name}", table[f.name], hints[f.name], f.metadata, source
+            )
+    return cls(**values)
+
+
+def _parse_value(
+    key: str, value: Any, hint: Any, meta: Mapping[str, Any], source: str | None
+) -> Any:
+    check = meta.get("check")
+    if check is not None:
+        return check(key, value, source)
+    choices = meta.get("choices")
+    if choices is not None:
+        if isinstance(value, bool) or value not in choices:
+            allowed = ", ".join(str(c) for c in choices)
+            raise ConfigError(key, f"must be one of {allowed}, got {value!r}", source)
+        return value
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if hint is float:
+        return real(
+            key, value, source, -math.inf if lo is None else lo, math.inf if hi is None else hi
+        )
+    if hint is int:
+        return integer(
+            key,
+            value,
+            source,
+            -(2**63) if lo is None else int(lo),
+            2**63 if hi is None else int(hi),
+        )
+    if hint is bool:
+        return boolean(key, value, source)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(key, f"must be a string, got {value!r}", source)
+        return value
+    raise TypeError(f"{key}: no parser for {hint!r}: declare a check")  # a declaration's bug

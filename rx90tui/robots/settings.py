@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rx90tui.errors import ConfigError
-from rx90tui.settings_util import check_unknown, integer, real
+from rx90tui.settings_util import parse_table, setting
 
 BACKENDS = ("sim", "vplus", "stream")
 STREAM_UNITS = ("rad", "deg")
@@ -17,38 +17,85 @@ TELEOP_MODES = ("moves", "stream")
 BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 
 
+def _program_name(key: str, value: Any, source: str | None) -> str:
+    if not isinstance(value, str) or not value.isidentifier():
+        raise ConfigError(key, "must be a V+ program name (letters, digits, _)", source)
+    return value
+
+
 @dataclass(frozen=True)
 class RobotSettings:
     """The ``[robot]`` table. Times s, speed % of the controller's maximum."""
 
-    backend: str = "sim"  # "sim": the simulated arm; "vplus": a Stäubli controller, V+ terminal;
-    # "stream": a real-time controller over TCP (one setpoint line per control cycle)
-    device: str = ""  # the serial port of the V+ terminal (e.g. /dev/ttyS0)
-    baud: int = 9600  # 8N1 (the controller's default: 9600)
-    command_timeout_s: float = 2.0  # a reply not finished by then: the controller is silent
-    power_timeout_s: float = 30.0  # `en po`: time to press HIGH POWER on the controller
-    calibrate_timeout_s: float = 120.0  # `calibrate` moves every joint: it takes a while
-    wake_tries: int = 3  # bare CRs sent to get a prompt before the link is declared dead
-    poll_period_s: float = 0.25  # `where` polls: the measured joints' refresh period
-    speed_percent: float = 10.0  # `speed N` set at connect (the monitor speed)
-    stream_period_s: float = 0.5  # teleop = "moves": at most one controller move this often
-    teleop: str = "moves"  # teleoperation: "moves" (one `do move` at a time, the arm stops at
-    # each) or "stream" (the rx90stream V+ program blends through setpoints; it must be loaded)
-    stream_program: str = "rx90stream"  # the V+ program started by `ex NAME` for teleop = "stream"
-    calibrate_answer: str = "Y"  # the answer to calibrate's Y/N question
-    not_calibrated_text: str = "not calibrated"  # in the `*` reply to a move before calibrate
-    move_timeout_margin: float = 2.0  # a move's reply deadline: its time at the monitor speed
-    # (largest joint travel) × this + command_timeout_s (`do move` replies when it is done)
-    arrival_tolerance_deg: float = 0.05  # `where` after a move: each joint this near the target
+    backend: str = setting(
+        "sim",
+        choices=BACKENDS,
+        doc='"sim": the simulated arm; "vplus": a Stäubli controller, V+ terminal; "stream": '
+        "a real-time controller over TCP (one setpoint line per control cycle)",
+    )
+    device: str = setting("", doc="the serial port of the V+ terminal (e.g. /dev/ttyS0)")
+    baud: int = setting(9600, choices=BAUDS, doc="8N1 (the controller's default: 9600)")
+    command_timeout_s: float = setting(
+        2.0, lo=0.01, hi=60.0, doc="a reply not finished by then: the controller is silent"
+    )
+    power_timeout_s: float = setting(
+        30.0, lo=0.1, hi=600.0, doc="`en po`: time to press HIGH POWER on the controller"
+    )
+    calibrate_timeout_s: float = setting(
+        120.0, lo=0.1, hi=600.0, doc="`calibrate` moves every joint: it takes a while"
+    )
+    wake_tries: int = setting(
+        3, lo=1, hi=20, doc="bare CRs sent to get a prompt before the link is declared dead"
+    )
+    poll_period_s: float = setting(
+        0.25, lo=0.01, hi=60.0, doc="`where` polls: the measured joints' refresh period"
+    )
+    speed_percent: float = setting(
+        10.0, lo=0.1, hi=100.0, doc="`speed N` set at connect (the monitor speed)"
+    )
+    stream_period_s: float = setting(
+        0.5, lo=0.01, hi=60.0, doc='teleop = "moves": at most one controller move this often'
+    )
+    teleop: str = setting(
+        "moves",
+        choices=TELEOP_MODES,
+        doc='teleoperation: "moves" (one `do move` at a time, the arm stops at each) or '
+        '"stream" (the rx90stream V+ program blends through setpoints; it must be loaded)',
+    )
+    stream_program: str = setting(
+        "rx90stream", check=_program_name, doc='the V+ program `ex NAME` starts (teleop = "stream")'
+    )
+    calibrate_answer: str = setting("Y", doc="the answer to calibrate's Y/N question")
+    not_calibrated_text: str = setting(
+        "not calibrated", doc="in the `*` reply to a move before calibrate"
+    )
+    move_timeout_margin: float = setting(
+        2.0,
+        lo=1.0,
+        hi=10.0,
+        doc="a move's reply deadline: its time at the monitor speed (largest joint travel) × "
+        "this + command_timeout_s (`do move` replies when the motion is done)",
+    )
+    arrival_tolerance_deg: float = setting(
+        0.05, lo=0.001, hi=5.0, doc="`where` after a move: each joint this near the target"
+    )
     # --- backend = "stream" (a real-time controller over TCP) ---
-    host: str = "127.0.0.1"  # the controller's address
-    port: int = 0  # its port (required for the stream backend)
-    stream_format: str = STREAM_FORMAT  # one setpoint line: {t} (s) and {q1}..{q6}
-    stream_units: str = "rad"  # the joints' unit on the wire, both ways
-    silence_timeout_s: float = 0.5  # no measured line for this long: the link is in fault
-    connect_timeout_s: float = 2.0  # one connection attempt
-    reconnect_initial_s: float = 0.2  # backoff after a fault: first wait, doubled to the max
-    reconnect_max_s: float = 5.0
+    host: str = setting("127.0.0.1", doc="the controller's address")
+    port: int = setting(0, lo=0, hi=65535, doc="its port (required for the stream backend)")
+    stream_format: str = setting(
+        STREAM_FORMAT,
+        check=lambda k, v, s: _check_stream_format(k, v, s),
+        doc="one setpoint line: {t} (s) and {q1}..{q6}",
+    )
+    stream_units: str = setting("rad", choices=STREAM_UNITS, doc="the joints' unit on the wire")
+    silence_timeout_s: float = setting(
+        0.5, lo=0.01, hi=60.0, doc="no measured line for this long: the link is in fault"
+    )
+    connect_timeout_s: float = setting(2.0, lo=0.01, hi=60.0, doc="one connection attempt")
+    reconnect_initial_s: float = setting(
+        0.2, lo=0.01, hi=60.0, doc="backoff after a fault: first wait, doubled to the max"
+    )
+    reconnect_max_s: float = setting(5.0, lo=0.01, hi=60.0, doc="the backoff's longest wait")
 
     @property
     def real(self) -> bool:
@@ -57,51 +104,7 @@ class RobotSettings:
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> RobotSettings:
-        check_unknown("robot", table, set(cls.__dataclass_fields__), source)
-        kw: dict[str, Any] = {}
-        for key, value in table.items():
-            k = f"robot.{key}"
-            if key == "backend":
-                if value not in BACKENDS:
-                    raise ConfigError(k, f"must be one of {', '.join(BACKENDS)}", source)
-                kw[key] = value
-            elif key == "teleop":
-                if value not in TELEOP_MODES:
-                    raise ConfigError(k, f"must be one of {', '.join(TELEOP_MODES)}", source)
-                kw[key] = value
-            elif key == "stream_program":
-                if not isinstance(value, str) or not value.isidentifier():
-                    raise ConfigError(k, "must be a V+ program name (letters, digits, _)", source)
-                kw[key] = value
-            elif key == "stream_units":
-                if value not in STREAM_UNITS:
-                    raise ConfigError(k, f"must be one of {', '.join(STREAM_UNITS)}", source)
-                kw[key] = value
-            elif key == "stream_format":
-                kw[key] = _check_stream_format(k, value, source)
-            elif key == "port":
-                kw[key] = integer(k, value, source, 0, 65535)
-            elif key in ("device", "host", "calibrate_answer", "not_calibrated_text"):
-                if not isinstance(value, str):
-                    raise ConfigError(k, "must be a string", source)
-                kw[key] = value
-            elif key == "baud":
-                if value not in BAUDS:
-                    raise ConfigError(k, f"must be one of {BAUDS}", source)
-                kw[key] = int(value)
-            elif key == "wake_tries":
-                kw[key] = integer(k, value, source, 1, 20)
-            elif key == "speed_percent":
-                kw[key] = real(k, value, source, 0.1, 100.0)
-            elif key == "move_timeout_margin":
-                kw[key] = real(k, value, source, 1.0, 10.0)
-            elif key == "arrival_tolerance_deg":
-                kw[key] = real(k, value, source, 0.001, 5.0)
-            elif key in ("power_timeout_s", "calibrate_timeout_s"):
-                kw[key] = real(k, value, source, 0.1, 600.0)
-            else:
-                kw[key] = real(k, value, source, 0.01, 60.0)
-        settings = cls(**kw)
+        settings = parse_table(cls, "robot", table, source)
         if settings.backend == "vplus" and not settings.device:
             raise ConfigError("robot.device", "the vplus backend needs a serial device", source)
         if settings.backend == "stream" and not settings.port:
