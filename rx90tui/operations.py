@@ -1,0 +1,86 @@
+"""The one set of commands the front ends give the cell (issue 21): the hosting console
+(:mod:`rx90tui.console.bridge`), the attached consoles (:mod:`rx90tui.control.server`) and
+the scripts call :class:`Operations`; the legacy IHM port (:mod:`rx90tui.net.ihm_server`)
+ends in the same daemon methods. Each command names its ``source`` (for the log, the
+recording and the console's "who changed it"). Everything here runs on the daemon's loop.
+
+- :meth:`set_params`, :meth:`toggle`: through the state, which validates every value once;
+- :meth:`stop`, :meth:`clear_holds`: the latched operator stop and its explicit clear;
+- :meth:`set_platform`: as a legacy ``100 N Port AddIP`` line;
+- :meth:`move`: as a legacy ``10000`` line (the one refusal rule, then the plan);
+- :meth:`start_recording`, :meth:`stop_recording`: the session's recorder (awaitables: the
+  file is opened and closed on a worker thread; the loop never waits for the disk).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Protocol
+
+from rx90tui.daemon import Daemon
+from rx90tui.protocols.ihm_param import FLAG_NAMES
+from rx90tui.protocols.p3_ihm import MoveOrder
+from rx90tui.record.recorder import default_session_name
+
+
+class Recording(Protocol):
+    """What records a session (:class:`rx90tui.runtime.Session`)."""
+
+    async def start_recording(self, path: str | Path) -> object: ...
+
+    async def stop_recording(self) -> str: ...
+
+
+class Operations:
+    """The commands of one daemon (and its session's recorder, when there is one)."""
+
+    def __init__(self, daemon: Daemon, recording: Recording | None = None) -> None:
+        self.daemon = daemon
+        self.recording = recording
+
+    def set_params(self, changes: Mapping[str, int | float], source: str) -> dict[str, int | float]:
+        """Set parameters (ParamValueError for a bad one: nothing changes); what changed."""
+        return self.daemon.state.set_params(dict(changes), source)
+
+    def toggle(self, name: str, source: str) -> dict[str, int | float]:
+        """Flip a 0/1 parameter, read on the daemon's loop (never a stale value)."""
+        if name not in FLAG_NAMES:
+            raise ValueError(f"{name} is not a 0/1 parameter")
+        state = self.daemon.state
+        return state.set_params({name: 1 - int(state[name])}, source)
+
+    def stop(self, source: str) -> None:
+        """The operator's stop: a latched hold; the arm decelerates and holds."""
+        self.daemon.operator_stop(source)
+
+    def clear_holds(self, source: str) -> list[str]:
+        """Clear every latched hold that may be cleared; their names."""
+        return self.daemon.clear_holds(source)
+
+    def set_platform(self, number: int, host: str, port: int, source: str) -> bool:
+        """A platform's address (ValueError if invalid: nothing changes); whether it changed."""
+        return self.daemon.set_platform(number, host, port, source)
+
+    def move(self, order: MoveOrder, source: str) -> None:
+        """A move order (reported as accepted or refused on the bus)."""
+        if not isinstance(order, MoveOrder):
+            raise TypeError(f"a move order is a MoveOrder, got {type(order).__name__}")
+        self.daemon.handle_move_order(order, source)
+
+    async def start_recording(self, path: str | None, source: str) -> str:
+        """Record from now on (to ``path``, else a name from the recording's start time);
+        the file's absolute path. ValueError while a recording is active or without one."""
+        recording = self._recording()
+        file = path or default_session_name(self.daemon.clock.wall())
+        await recording.start_recording(file)
+        return str(Path(file).absolute())
+
+    async def stop_recording(self, source: str) -> str:
+        """Stop the active recording; its path once the file is closed."""
+        return await self._recording().stop_recording()
+
+    def _recording(self) -> Recording:
+        if self.recording is None:
+            raise ValueError("this daemon records nothing (no session)")
+        return self.recording
