@@ -69,6 +69,23 @@ class Program:
             if re.search(pattern, line):
                 return line
 
+    def wait_lines(self, *patterns: str, timeout: float = 30) -> list[str]:
+        """Lines matching every one of ``patterns``, in whatever order they come (one line
+        each, the first that matches); AssertionError as :meth:`wait_line`."""
+        deadline = time.monotonic() + timeout
+        found: dict[str, str] = {}
+        for line in self.lines:
+            for pattern in patterns:
+                if pattern not in found and re.search(pattern, line):
+                    found[pattern] = line
+        while len(found) < len(patterns):
+            left = max(0.0, deadline - time.monotonic())
+            line = self.wait_line("|".join(f"(?:{p})" for p in patterns if p not in found), left)
+            for pattern in patterns:
+                if pattern not in found and re.search(pattern, line):
+                    found[pattern] = line
+        return [found[p] for p in patterns]
+
     def signal(self, sig: int = signal.SIGTERM) -> float:
         """Send ``sig``; returns the monotonic time it was sent."""
         t = time.monotonic()

@@ -98,8 +98,8 @@ def test_the_daemon_follows_the_driver_and_the_arm_moves(tmp_path: Path, driver:
             mouse.wait_line(r"spacemouse: .*spnav.sock open")
         daemon = Program("daemon", "--config", str(cfg))
         procs.append(daemon)
-        daemon.wait_line("daemon running")
-        daemon.wait_line(r"site (FoB|Souris) .*(connected|up)", timeout=20)
+        # the site may connect before or after the start line: either order
+        daemon.wait_lines("daemon running", r"site (FoB|Souris) .*(connected|up)", timeout=30)
         lines = rx90tui("dreams", "--config", str(cfg), "--count", "150").stdout.splitlines()
         joints = {line.split(" ", 4)[4] for line in lines}
         assert len(joints) > 10, f"the arm did not move: {sorted(joints)[:3]}"
