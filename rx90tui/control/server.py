@@ -160,7 +160,6 @@ class ControlServer:
         self.consoles: dict[int, _Console] = {}
         self._server: asyncio.AbstractServer | None = None
         self._inode: int | None = None
-        self._mode = 0
         self._tasks: set[asyncio.Task[None]] = set()
         self._stream_task: asyncio.Task[None] | None = None
         self._wake = asyncio.Event()
@@ -174,20 +173,7 @@ class ControlServer:
 
     # -- life cycle ----------------------------------------------------------------------
     async def start(self) -> None:
-        """Listen at the socket path with its mode; raises :class:`ControlSocketError`.
-
-        The file system's part (the group's lookup, the probe of a socket already there, the
-        bind) runs on a worker thread: the daemon's loop is already running the arm."""
-        sock = await asyncio.to_thread(self._bind)
-        self._server = await asyncio.start_unix_server(
-            self._accept, sock=sock, limit=MAX_REQUEST_BYTES
-        )
-        self.feed.on_snapshot.append(self._snapshot_taken)
-        self._stream_task = asyncio.ensure_future(self._stream())
-        log.info("control socket: %s (mode %o)", self.path, self._mode)
-
-    def _bind(self) -> socket.socket:
-        """The listening socket at the path, made with its mode (any thread)."""
+        """Listen at the socket path with its mode; raises :class:`ControlSocketError`."""
         path = self.path
         group_id = self._group_id()
         path.parent.mkdir(
@@ -208,9 +194,13 @@ class ControlServer:
         if group_id is not None:
             os.chown(path, -1, group_id)
             os.chmod(path, 0o660)
-        made = path.stat()
-        self._inode, self._mode = made.st_ino, stat.S_IMODE(made.st_mode)
-        return sock
+        self._inode = path.stat().st_ino
+        self._server = await asyncio.start_unix_server(
+            self._accept, sock=sock, limit=MAX_REQUEST_BYTES
+        )
+        self.feed.on_snapshot.append(self._snapshot_taken)
+        self._stream_task = asyncio.ensure_future(self._stream())
+        log.info("control socket: %s (mode %o)", path, stat.S_IMODE(path.stat().st_mode))
 
     def _group_id(self) -> int | None:
         if not self.settings.group:
