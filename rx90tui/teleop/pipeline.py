@@ -53,6 +53,7 @@ from rx90tui.arm.trajectory import check_joint_margin
 from rx90tui.clock import Clock
 from rx90tui.core.events import Event, HoldChanged, LogNoted, ParamChanged, SafetyActed
 from rx90tui.core.holds import JUMP, SINGULARITY, WATCHDOG, WORKSPACE
+from rx90tui.core.permission import why_not
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.ihm_param import SITE_IHM, SITE_NAMES
 from rx90tui.protocols.p1_site import PoseSample
@@ -170,21 +171,18 @@ class Teleoperation:
         state.bus.subscribe(self._on_event, {ParamChanged, HoldChanged})
 
     # -- inputs from the daemon -----------------------------------------------------------
+    missed_ticks = 0  # control periods skipped because the loop woke late
+
     async def run(self) -> None:
         """The teleoperation loop at the control period: delayed samples, watchdog, status.
 
         Cancellation stops the arm (it decelerates and holds).
         """
-        next_t = self.clock.now()
         try:
-            while True:
-                next_t += self.period_s
-                await self.clock.sleep_until(next_t)
-                now = self.clock.now()
-                if now - next_t > 10 * self.period_s:
-                    next_t = now  # we were stalled: do not run a burst of cycles
+            async for tick in self.clock.ticks(self.period_s):  # missed ticks skipped, counted
+                self.missed_ticks += tick.missed
                 try:
-                    self.tick(now)
+                    self.tick(tick.now)
                 except Exception:  # a bug must not end the watchdog: hold the arm, go on
                     self.fail_safe("teleoperation cycle failed")
         except asyncio.CancelledError:
@@ -570,16 +568,9 @@ class Teleoperation:
             self._clear_safety(name)
 
     def _blocker(self) -> tuple[str, str] | None:
-        """Why teleoperation cannot move the arm now, as (status, detail), or None."""
-        state = self.state
-        if state["SiteM"] == SITE_IHM:
-            return "idle", "the IHM is the master site: only move orders move the arm"
-        if state.latched:
-            holds = ", ".join(f"{h.name}: {h.reason}" for h in state.holds.latched)
-            return "holding", f"latched hold ({holds}); clear it to resume"
-        if state["Susp"] == 1:
-            return "suspended", "Susp = 1: the clutch is open, the arm holds"
-        return None
+        """Why teleoperation cannot move the arm now, as (status, detail), or None (the one
+        rule, :func:`rx90tui.core.permission.why_not`)."""
+        return why_not(self.state, by="teleop")
 
     def _refresh_idle_status(self) -> None:
         blocked = self._blocker()
