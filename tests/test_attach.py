@@ -200,6 +200,52 @@ async def test_bad_input_is_answered_counted_and_harmless(started, sock: Path) -
     assert host.running
 
 
+async def test_deep_nesting_and_huge_numbers_are_answered_as_bad_lines(
+    started, sock: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Issue 18 point 2: 20,000 ``[``, 5,000 ``{`` inside a hello and a 5,000-digit ``id``
+    made the decoder raise (RecursionError, ValueError): the connection was dropped without a
+    reply and the daemon logged a traceback. Each is an error line; the connection stays up."""
+    host = await started(DaemonBridge(make_config(sock)))
+    server = host.session.control
+    raw = await Raw.connect(sock)
+    raw.send(b'{"t": "hello", "name": ' + b'{"n": ' * 5000 + b"0" + b"}" * 5000 + b"}\n")
+    assert "nested 5001 deep" in (await raw.next("error"))["error"]
+    raw.send({"t": "hello", "name": "deep", "read_only": False})
+    await raw.next("welcome")
+    raw.send(b"[" * 20_000 + b"]" * 20_000 + b"\n")
+    assert "nested 20000 deep" in (await raw.next("error"))["error"]
+    raw.send(b'{"t": "do", "id": ' + b"7" * 5000 + b', "op": "operator_stop"}\n')
+    assert "number of 5000 characters" in (await raw.next("error"))["error"]
+    raw.send(b'{"t": "do", "id": 1, "op": "set_param", "args": {"name": "Susp", "value": 1e999}}\n')
+    assert "out of range" in (await raw.next("error"))["error"]
+    raw.send(b'{"t": "do", "id": 2, "op": "set_param", "args": {"name": "Susp", "value": NaN}}\n')
+    assert "NaN is not a number" in (await raw.next("error"))["error"]
+    # brackets inside strings are text, not nesting
+    raw.send({"t": "do", "id": 3, "op": "note", "args": {"message": "[" * 100}})
+    assert (await raw.next("done"))["ok"]
+    raw.send({"t": "do", "id": 4, "op": "set_param", "args": {"name": "Susp", "value": 1}})
+    assert (await raw.next("done"))["result"] == {"Susp": 1}
+    assert server.rejected == 5 and host.running
+    assert not [r for r in caplog.records if r.exc_info], "a traceback was logged"
+    await raw.close()
+
+
+async def test_a_request_pipelined_with_the_hello_is_answered(started, sock: Path) -> None:
+    """Issue 21 fault 4: ``hello`` and a request in one write; the request was lost (the hello
+    and the requests each had their own line reader, the first one's buffer dropped)."""
+    host = await started(DaemonBridge(make_config(sock)))
+    raw = await Raw.connect(sock)
+    hello = {"t": "hello", "name": "eager", "read_only": False}
+    stop = {"t": "do", "id": 1, "op": "operator_stop"}
+    raw.send(json.dumps(hello).encode() + b"\n" + json.dumps(stop).encode() + b"\n")
+    await raw.next("welcome")
+    done = await raw.next("done")
+    assert done["id"] == 1 and done["ok"], done
+    assert any(h.name == OPERATOR_STOP for h in host.daemon.state.holds.latched)
+    await raw.close()
+
+
 async def test_a_console_that_never_reads_is_dropped_and_the_others_carry_on(
     started, sock: Path
 ) -> None:

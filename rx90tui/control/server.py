@@ -25,6 +25,7 @@ import os
 import socket
 import stat
 import struct
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -256,10 +257,14 @@ class ControlServer:
         task = asyncio.current_task()
         assert task is not None
         self._tasks.add(task)
+        # One line reader for the whole connection: a request sent in the same write as
+        # the hello is in its buffer, and is served next (issue 21, fault 4).
+        lines = read_lines(reader, MAX_REQUEST_BYTES)
         try:
-            await asyncio.wait_for(self._hello(console, reader), HELLO_TIMEOUT_S)
+            async with asyncio.timeout(HELLO_TIMEOUT_S):
+                await self._hello(console, lines)
             if console.greeted:
-                await self._serve(console, reader)
+                await self._serve(console, lines)
         except TimeoutError:
             log.warning("console %s: no hello within %g s: closed", console.name, HELLO_TIMEOUT_S)
         except (ConnectionError, asyncio.IncompleteReadError):
@@ -272,10 +277,11 @@ class ControlServer:
             self.outbox.remove(console.client_id)
             if console.greeted:
                 log.info("console %s detached", console.name)
+            await lines.aclose()
             writer.close()
 
-    async def _hello(self, console: _Console, reader: asyncio.StreamReader) -> None:
-        async for line in read_lines(reader, MAX_REQUEST_BYTES):
+    async def _hello(self, console: _Console, lines: AsyncIterator[bytes | object]) -> None:
+        async for line in lines:
             try:
                 message = self._decode(line)
                 if message["t"] != "hello":
@@ -295,8 +301,8 @@ class ControlServer:
             self.outbox.add(console.client_id, console.name, console.writer)
             return
 
-    async def _serve(self, console: _Console, reader: asyncio.StreamReader) -> None:
-        async for line in read_lines(reader, MAX_REQUEST_BYTES):
+    async def _serve(self, console: _Console, lines: AsyncIterator[bytes | object]) -> None:
+        async for line in lines:
             try:
                 message = self._decode(line)
                 if message["t"] != "do":
@@ -311,7 +317,7 @@ class ControlServer:
         if line is TOO_LONG:
             raise BadLine(f"line longer than {MAX_REQUEST_BYTES} bytes")
         assert isinstance(line, bytes)
-        return decode(line)
+        return decode(line, bounded=True)
 
     def _refuse_line(self, console: _Console, why: str) -> None:
         self.rejected += 1

@@ -8,7 +8,7 @@ as too long; the connection stays up and the next line is read normally.
 from __future__ import annotations
 
 import asyncio
-from collections.abc import AsyncIterator
+from collections.abc import AsyncGenerator
 
 TOO_LONG = object()  # marker yielded for a line longer than the limit
 YIELD_EVERY = 32  # lines handled before letting the event loop run other tasks
@@ -16,7 +16,7 @@ YIELD_EVERY = 32  # lines handled before letting the event loop run other tasks
 
 async def read_lines(
     reader: asyncio.StreamReader, max_bytes: int = 4096, chunk: int = 65536
-) -> AsyncIterator[bytes | object]:
+) -> AsyncGenerator[bytes | object, None]:
     """Yield each complete line (with its ``\\n``), or :data:`TOO_LONG` for an overlong one.
 
     A last line without ``\\n`` at EOF is dropped: the peer disconnected mid-line, and a

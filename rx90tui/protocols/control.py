@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 from collections.abc import Mapping
 from typing import Any
 
@@ -51,6 +52,17 @@ OPS = frozenset(
 READ_ONLY_OPS = frozenset({"note"})
 
 TAG = "$"
+
+#: The deepest nesting of arrays and objects a console's request may hold: a request nests
+#: three deep (the message, its ``args``, a move's values). Without a bound, 20,000 ``[``
+#: made the JSON decoder raise ``RecursionError`` (issue 18).
+MAX_REQUEST_DEPTH = 16
+#: The most characters a number in a console's request may have: an ``id`` of 5,000 digits
+#: made Python's ``int`` refuse it with a ``ValueError`` (its 4,300-digit limit).
+MAX_NUMBER_CHARS = 32
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+_BRACKET = re.compile(r"[\[\]{}]")
 
 
 def to_plain(value: Any) -> Any:
@@ -99,19 +111,82 @@ def encode(message: Mapping[str, Any]) -> bytes:
     )
 
 
-def decode(line: bytes, types: Mapping[str, type] | None = None) -> dict[str, Any]:
-    """One line as a message (a dict with a string ``"t"``); raises :class:`BadLine`."""
+def nesting_depth(text: str) -> int:
+    """How deep the arrays and objects of the JSON ``text`` nest (brackets inside strings do
+    not count). Counts in C first: text with few brackets cannot nest deeper than their count.
+    """
+    brackets = text.count("[") + text.count("{")
+    if brackets <= MAX_REQUEST_DEPTH:
+        return brackets
+    depth = deepest = 0
+    for bracket in _BRACKET.findall(_JSON_STRING.sub('""', text)):
+        depth += 1 if bracket in "[{" else -1
+        deepest = max(deepest, depth)
+    return deepest
+
+
+def _bounded_int(text: str) -> int:
+    if len(text) > MAX_NUMBER_CHARS:
+        raise BadLine(f"a number of {len(text)} characters (at most {MAX_NUMBER_CHARS})")
+    return int(text)
+
+
+def _bounded_float(text: str) -> float:
+    if len(text) > MAX_NUMBER_CHARS:
+        raise BadLine(f"a number of {len(text)} characters (at most {MAX_NUMBER_CHARS})")
+    value = float(text)
+    if not math.isfinite(value):
+        raise BadLine(f"number {show_token(text)} is out of range")
+    return value
+
+
+def _no_constant(text: str) -> Any:
+    raise BadLine(f"{text} is not a number JSON allows")
+
+
+def decode(
+    line: bytes, types: Mapping[str, type] | None = None, *, bounded: bool = False
+) -> dict[str, Any]:
+    """One line as a message (a dict with a string ``"t"``); raises :class:`BadLine`.
+
+    ``bounded`` (what the daemon uses for a console's requests): nesting deeper than
+    :data:`MAX_REQUEST_DEPTH`, a number longer than :data:`MAX_NUMBER_CHARS` characters, an
+    infinite one, or ``NaN``/``Infinity`` are refused like any other bad line. The console
+    reads the daemon's stream without those checks (it is large and its sender trusted), but
+    an over-deep or over-long value there is still a :class:`BadLine`, never a crash.
+    """
     try:
-        data = json.loads(line.decode("utf-8"))
+        text = line.decode("utf-8")
     except UnicodeDecodeError:
         raise BadLine("not UTF-8") from None
+    if bounded and (depth := nesting_depth(text)) > MAX_REQUEST_DEPTH:
+        raise BadLine(f"nested {depth} deep (at most {MAX_REQUEST_DEPTH})")
+    try:
+        if bounded:
+            data = json.loads(
+                text,
+                parse_int=_bounded_int,
+                parse_float=_bounded_float,
+                parse_constant=_no_constant,
+            )
+        else:
+            data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise BadLine(f"not JSON: {exc.msg} at column {exc.colno}") from None
+    except RecursionError:
+        raise BadLine("nested too deep") from None
+    except BadLine:
+        raise
+    except ValueError as exc:  # e.g. Python's limit on an integer's digits
+        raise BadLine(f"not a usable value: {str(exc)[:80]}") from None
     if not isinstance(data, dict):
         raise BadLine(f"a message is a JSON object, got {type(data).__name__}")
     if not isinstance(data.get("t"), str):
         raise BadLine('a message needs a string "t" (its type)')
-    message = from_plain(data, types or {})
+    try:
+        message = from_plain(data, types or {})
+    except RecursionError:
+        raise BadLine("nested too deep") from None
     assert isinstance(message, dict)
     return message
 
