@@ -246,6 +246,29 @@ async def test_a_request_pipelined_with_the_hello_is_answered(started, sock: Pat
     await raw.close()
 
 
+async def test_observers_never_take_an_operators_slot(started, sock: Path) -> None:
+    """Issue 18 point 1: eight read-only tabs filled the eight console slots and the operator's
+    own ``rx90tui attach`` was refused, with no STOP. Observers have their own limit."""
+    host = await started(DaemonBridge(make_config(sock, max_clients=2, max_observers=2)))
+    server = host.session.control
+    for n in range(2):
+        await started(RemoteBridge(host.config, sock, read_only=True, name=f"viewer {n}"))
+    extra = RemoteBridge(host.config, sock, read_only=True, name="viewer 3")
+    with pytest.raises(BridgeError, match=r"limit of 2 read-only consoles \(observers\)"):
+        await asyncio.to_thread(extra.start)
+    # the observers are full, the operators' slots are not: STOP is reachable
+    operator = await started(RemoteBridge(host.config, sock, name="operator"))
+    await asyncio.to_thread(lambda: operator.operator_stop().result(5))
+    assert any(h.name == OPERATOR_STOP for h in host.daemon.state.holds.latched)
+    await started(RemoteBridge(host.config, sock, name="second"))
+    third = RemoteBridge(host.config, sock, name="third")
+    with pytest.raises(BridgeError, match="limit of 2 read-write consoles"):
+        await asyncio.to_thread(third.start)
+    assert server.count(read_only=True) == 2 and server.count(read_only=False) == 2
+    assert server.refused_connections == 2
+    assert any("refused a console (viewer 3 pid" in line.message for line in host.log_since(0))
+
+
 async def test_a_console_that_never_reads_is_dropped_and_the_others_carry_on(
     started, sock: Path
 ) -> None:

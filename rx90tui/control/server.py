@@ -86,6 +86,7 @@ class _Console:
     writer: asyncio.StreamWriter
     read_only: bool = True
     greeted: bool = False
+    refusal: str = ""  # why its hello was refused (no slot of its kind)
     requests: int = 0
     errors: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
@@ -237,18 +238,26 @@ class ControlServer:
         log.info("control socket closed")
 
     # -- connections ---------------------------------------------------------------------
+    def count(self, *, read_only: bool) -> int:
+        """Consoles attached (greeted) that are read-only, or read-write."""
+        return sum(c.greeted and c.read_only == read_only for c in self.consoles.values())
+
+    async def _refuse(self, writer: asyncio.StreamWriter, who: str, why: str) -> None:
+        self.refused_connections += 1
+        log.warning("refused a console (%s): %s", who, why)
+        writer.write(encode({"t": "refused", "error": why}))
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(writer.drain(), 1.0)
+        writer.close()
+
     async def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         creds = peer_credentials(writer)
         pid = f"pid {creds[0]}" if creds else "pid ?"
-        if len(self.consoles) >= self.settings.max_clients:
-            self.refused_connections += 1
-            log.warning("refused a console (%s): limit of %d", pid, self.settings.max_clients)
-            writer.write(
-                encode({"t": "refused", "error": f"limit of {self.settings.max_clients} consoles"})
-            )
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(writer.drain(), 1.0)
-            writer.close()
+        # Connections that have not said hello yet are bounded on their own: they cannot
+        # know yet whether they are operators or observers.
+        if sum(not c.greeted for c in self.consoles.values()) >= self.settings.max_clients:
+            why = f"limit of {self.settings.max_clients} connections waiting for their hello"
+            await self._refuse(writer, pid, why)
             return
         self._next_id += 1
         console = _Console(self._next_id, pid, writer)
@@ -265,6 +274,8 @@ class ControlServer:
                 await self._hello(console, lines)
             if console.greeted:
                 await self._serve(console, lines)
+            elif console.refusal:
+                await self._refuse(writer, console.name, console.refusal)
         except TimeoutError:
             log.warning("console %s: no hello within %g s: closed", console.name, HELLO_TIMEOUT_S)
         except (ConnectionError, asyncio.IncompleteReadError):
@@ -291,6 +302,9 @@ class ControlServer:
                 continue
             console.read_only = message.get("read_only") is not False
             console.name = f"{clean_name(message.get('name'))} {console.extra['pid']}"
+            console.refusal = self._no_slot(console.read_only)
+            if console.refusal:
+                return
             console.greeted = True
             mode = "read-only" if console.read_only else "read-write"
             log.info("console %s attached (%s)", console.name, mode)
@@ -300,6 +314,15 @@ class ControlServer:
             self._send_initial(console)
             self.outbox.add(console.client_id, console.name, console.writer)
             return
+
+    def _no_slot(self, read_only: bool) -> str:
+        """Why a console of this kind cannot attach now ("" if it can): read-only consoles
+        and read-write ones each have their own limit."""
+        if read_only and self.count(read_only=True) >= self.settings.max_observers:
+            return f"limit of {self.settings.max_observers} read-only consoles (observers)"
+        if not read_only and self.count(read_only=False) >= self.settings.max_clients:
+            return f"limit of {self.settings.max_clients} read-write consoles"
+        return ""
 
     async def _serve(self, console: _Console, lines: AsyncIterator[bytes | object]) -> None:
         async for line in lines:

@@ -32,13 +32,17 @@ def default_socket_path() -> Path:
 class ControlSettings:
     """The control socket: ``enabled``; ``socket`` (``""``: :func:`default_socket_path`);
     ``group`` (``""``: the socket is the owner's only, mode 0600; a group name: mode 0660 and
-    that group); ``max_clients`` consoles at once; ``client_buffer_bytes``: a console with more
-    unsent data than this is dropped (it never slows the daemon)."""
+    that group); ``max_clients`` read-write consoles at once; ``max_observers`` read-only
+    consoles (observers, the browser's viewers among them) at once, counted apart: observers
+    can never take an operator's slot, so STOP stays reachable from an attached console;
+    ``client_buffer_bytes``: a console with more unsent data than this is dropped (it never
+    slows the daemon)."""
 
     enabled: bool = True
     socket: str = ""
     group: str = ""
     max_clients: int = 8
+    max_observers: int = 4
     client_buffer_bytes: int = 1024 * 1024
 
     def socket_path(self) -> Path:
@@ -60,6 +64,8 @@ class ControlSettings:
                 kw[key] = value
             elif key == "max_clients":
                 kw[key] = integer(k, value, source, 1, 256)
+            elif key == "max_observers":
+                kw[key] = integer(k, value, source, 0, 256)
             elif key == "client_buffer_bytes":
                 kw[key] = integer(k, value, source, 16 * 1024, 1 << 30)
         return cls(**kw)
