@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import re
 import signal
 import socket
 import stat
@@ -494,37 +495,143 @@ def _listening_addresses(port: int) -> set[str]:
     return out
 
 
-async def test_serve_answers_http_on_loopback(tmp_path: Path) -> None:
-    """``rx90tui serve``: the page of the read-only console is served on 127.0.0.1 (only)."""
-    import textual_serve  # noqa: F401  (the test extra installs it)
+SERVE_URL = (
+    r"rx90tui serve: (http://127\.0\.0\.1:\d+/([A-Za-z0-9_-]{32})/) shows a read-only console"
+)
+
+
+async def _when_up(http: Any, url: str) -> Any:
+    """``GET url`` once the server has bound its port."""
+    import aiohttp
+
+    async with asyncio.timeout(30):
+        while True:
+            try:
+                response = await http.get(url)
+                await response.read()
+                return response
+            except aiohttp.ClientConnectionError:
+                await asyncio.sleep(0.05)  # still binding
+
+
+async def test_serve_answers_http_on_loopback_only_with_its_token(tmp_path: Path) -> None:
+    """``rx90tui serve``: the page is served on 127.0.0.1 (only), under the token it printed;
+    anything without the token is 403 (issue 18 point 1: any local user saw the cell)."""
+    import aiohttp
 
     port = free_port()
     server = Program("serve", "--port", str(port), "--socket", str(tmp_path / "c.sock"))
     try:
-        server.wait_line(rf"http://127\.0\.0\.1:{port}/ shows a read-only console")
-
-        async def get() -> bytes:
-            reader, writer = await asyncio.open_connection("127.0.0.1", port)
-            writer.write(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
-            body = await reader.read()
-            writer.close()
-            return body
-
-        async def answered() -> bytes:
-            while True:
-                try:
-                    return await get()
-                except ConnectionRefusedError:
-                    await asyncio.sleep(0.05)  # the server is still binding
-
-        async with asyncio.timeout(20):
-            page = await answered()
-        assert page.startswith(b"HTTP/1.1 200") and b"rx90tui (read-only)" in page
+        url, token = re.search(SERVE_URL, server.wait_line(SERVE_URL)).groups()
+        assert url == f"http://127.0.0.1:{port}/{token}/"
+        async with aiohttp.ClientSession() as http:
+            page = await _when_up(http, url)
+            assert page.status == 200 and "rx90tui (read-only)" in await page.text()
+            root = f"http://127.0.0.1:{port}"
+            wrong = token[:-1] + ("a" if token[-1] != "a" else "b")
+            for path in ("/", "/ws", "/static/js/textual.js", f"/{wrong}/", f"/{token}x/"):
+                response = await http.get(root + path)
+                assert response.status == 403, path
+            # the page's own files are served under the token
+            assert (await http.get(f"{url}static/js/textual.js")).status == 200
         # loopback only: every listening socket on that port is bound to 127.0.0.1
         assert _listening_addresses(port) == {"0100007F"}
+        assert not any(token in line for line in server.lines[1:]), "the token was logged"
     finally:
         server.signal(signal.SIGINT)
         server.wait()
+
+
+def _gone(pid: int) -> bool:
+    """The process ended and was reaped (or is a zombie: it runs no more)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+async def test_serve_refuses_another_origin_and_a_viewer_too_many_and_ends_its_consoles(
+    started, sock: Path
+) -> None:
+    """Issue 18 points 1 and 7, through the real program: a WebSocket from another site's page
+    is 403; past ``--max-viewers`` a tab gets 503; each viewer is a read-only console of its
+    own name at the observers' priority; a tab closed early ends its console, and ``serve``'s
+    end ends the others (before, each child stayed attached, at full CPU, after serve)."""
+    import aiohttp
+
+    host = await started(DaemonBridge(make_config(sock)))
+    control = host.session.control
+    port = free_port()
+    serve = Program("serve", "--port", str(port), "--socket", str(sock), "--max-viewers", "2")
+    drains: list[asyncio.Task[None]] = []
+
+    async def drain(ws: Any) -> None:  # read the screen, as a browser does
+        async for _message in ws:
+            pass
+
+    def viewers() -> dict[int, Any]:
+        return {
+            int(c.name.split()[2]): c
+            for c in control.consoles.values()
+            if c.greeted and c.name.startswith("web viewer ")
+        }
+
+    try:
+        url, _token = re.search(SERVE_URL, serve.wait_line(SERVE_URL)).groups()
+        ws_url = "ws" + url[4:] + "ws?width=80&height=24"
+        origin = f"http://127.0.0.1:{port}"
+        async with aiohttp.ClientSession() as http:
+            await _when_up(http, url)
+            for other in ("http://evil.example", f"http://127.0.0.1:{port + 1}", None):
+                with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+                    await http.ws_connect(ws_url, origin=other)
+                assert refused.value.status == 403, other
+            # a tab that closes at once: its console ends (it may have attached meanwhile)
+            early = await http.ws_connect(ws_url, origin=origin)
+            await early.close()
+            line = serve.wait_line(r"viewer 1 from 127\.0\.0\.1: console pid \d+", timeout=60)
+            early_pid = int(line.rsplit("pid ", 1)[1])
+            serve.wait_line(r"viewer 1 from 127\.0\.0\.1 left: its console ended", timeout=60)
+            assert _gone(early_pid)
+            tabs = [await http.ws_connect(ws_url, origin=origin) for _ in range(2)]
+            drains += [asyncio.ensure_future(drain(ws)) for ws in tabs]
+            with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+                await http.ws_connect(ws_url, origin=origin)
+            assert refused.value.status == 503
+            attached = await until(
+                lambda: len(viewers()) == 2 and viewers(), timeout=90, what="two viewers"
+            )
+            assert 1 not in attached and set(attached) == {2, 3}
+            pids = {}
+            for number, console in attached.items():
+                assert console.read_only
+                assert console.name.startswith(f"web viewer {number} (127.0.0.1) pid ")
+                pids[number] = int(console.name.rsplit("pid ", 1)[1])
+                expected = min(19, os.getpriority(os.PRIO_PROCESS, 0) + 19)
+                assert os.getpriority(os.PRIO_PROCESS, pids[number]) == expected
+            await tabs[0].close()
+            await until(lambda: 2 not in viewers(), timeout=30, what="viewer 2 detached")
+            await until(lambda: _gone(pids[2]), timeout=30, what="viewer 2's console ended")
+            assert 3 in viewers()
+        serve.signal(signal.SIGINT)
+        assert serve.wait() == 0
+        await until(lambda: not viewers(), timeout=30, what="viewer 3 detached")
+        assert _gone(pids[3]) and _gone(early_pid)
+    finally:
+        for task in drains:
+            task.cancel()
+        if serve.proc.poll() is None:
+            serve.signal(signal.SIGINT)
+            serve.wait()
+
+
+def test_serve_allows_four_viewers_by_default() -> None:
+    from rx90tui.commands import build_parser
+
+    args = build_parser().parse_args(["serve"])
+    assert args.max_viewers == 4
+    assert build_parser().parse_args(["serve", "--max-viewers", "2"]).max_viewers == 2
 
 
 async def test_rx90tui_attach_runs_below_the_daemons_cpu_priority(started, sock: Path) -> None:

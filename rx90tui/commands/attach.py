@@ -15,10 +15,9 @@ import argparse
 import ipaddress
 import logging
 import os
-import shlex
 import sys
 
-from rx90tui.commands.common import add_common_args, load, port_arg
+from rx90tui.commands.common import add_common_args, load, port_arg, setup_logging
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -44,10 +43,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--nice",
         type=int,
-        default=ATTACH_NICE,
+        default=None,
         metavar="N",
-        help=f"lower this console's CPU priority by N (default {ATTACH_NICE}; 0 keeps it): "
-        "the daemon's control cycle keeps the CPUs first",
+        help=f"lower this console's CPU priority by N (default {ATTACH_NICE}, with --read-only "
+        f"{OBSERVER_NICE}; 0 keeps it): the daemon's control cycle keeps the CPUs first",
+    )
+    p.add_argument(
+        "--name",
+        default=None,
+        help="how the daemon's log names this console (default USER@HOST)",
     )
     p.set_defaults(func=cmd_attach)
 
@@ -70,7 +74,30 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--socket", metavar="PATH", default=None, help="the daemon's control socket (as attach)"
     )
+    s.add_argument(
+        "--max-viewers",
+        type=_viewers_arg,
+        default=MAX_VIEWERS,
+        metavar="N",
+        help=f"browser tabs at once (default {MAX_VIEWERS}); one more gets 503. The daemon "
+        "also bounds its read-only consoles ([control] max_observers)",
+    )
     s.set_defaults(func=cmd_serve)
+
+
+#: The default of ``serve --max-viewers`` (:data:`rx90tui.console.web.MAX_VIEWERS`, which is
+#: not imported here: ``rx90tui --help`` must not need textual-serve).
+MAX_VIEWERS = 4
+
+
+def _viewers_arg(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 1 <= value <= 64:
+        raise argparse.ArgumentTypeError(f"1..64 viewers, got {value}")
+    return value
 
 
 #: How much an attached console lowers its CPU priority (``nice``). On the lab's two-core
@@ -79,6 +106,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 #: CPU use) was the same (README "Benchmarks", ``bench/console_latency.py``): what slowed it was
 #: their competing for the CPUs. A console's 10 Hz redraw needs no more than what is left.
 ATTACH_NICE = 10
+#: An observer's (``attach --read-only``, each ``serve`` viewer): the lowest priority there is.
+#: Sixteen browser tabs at nice 0 took load 10 on the two-core machine and the daemon latched
+#: watchdog holds (issue 18); a view that only watches must never compete with the arm.
+OBSERVER_NICE = 19
 
 
 def lower_priority(nice: int) -> None:
@@ -95,11 +126,16 @@ def lower_priority(nice: int) -> None:
 def cmd_attach(args: argparse.Namespace) -> int:
     from rx90tui.console.app import run_attached
 
-    lower_priority(args.nice)
+    nice = args.nice if args.nice is not None else OBSERVER_NICE if args.read_only else ATTACH_NICE
+    lower_priority(nice)
     config = load(args)
     path = args.socket or str(config.control.socket_path())
     return run_attached(
-        config, path, read_only=args.read_only, verbose=getattr(args, "verbose", False)
+        config,
+        path,
+        read_only=args.read_only,
+        verbose=getattr(args, "verbose", False),
+        name=args.name,
     )
 
 
@@ -111,18 +147,20 @@ WEB_EXTRA_MISSING = (
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    """Serve a read-only attached console over HTTP until interrupted (Ctrl-C)."""
+    """Serve read-only attached consoles over HTTP until interrupted (Ctrl-C), behind a
+    token URL (:mod:`rx90tui.console.web`)."""
     try:
-        from textual_serve.server import Server
+        from rx90tui.console.web import ViewerServer
     except ImportError as exc:
         print(f"rx90tui serve: {WEB_EXTRA_MISSING} ({exc})", file=sys.stderr)
         return 2
-    if not 0 < args.port < 65536:
-        print(f"rx90tui serve: --port must be 1-65535, got {args.port}", file=sys.stderr)
+    if args.port == 0:
+        print("rx90tui serve: --port must be 1-65535 (the URL names it), got 0", file=sys.stderr)
         return 2
     config = load(args)
+    setup_logging(getattr(args, "verbose", False))
     path = args.socket or str(config.control.socket_path())
-    # each browser tab's console: read-only, at the attached consoles' lower priority
+    # each browser tab's console: read-only, at the observers' priority
     command = [sys.executable, "-m", "rx90tui", "attach", "--read-only", "--socket", path]
     if getattr(args, "config", None):
         command[3:3] = ["--config", args.config]
@@ -133,14 +171,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if not loopback:
         print(
             f"rx90tui serve: WARNING listening on {args.host}, not loopback: anyone who can "
-            "reach this port sees the cell (read-only)",
+            "reach this port and has the URL sees the cell (read-only)",
             file=sys.stderr,
         )
+    server = ViewerServer(command, host=args.host, port=args.port, max_viewers=args.max_viewers)
     print(
-        f"rx90tui serve: http://{args.host}:{args.port}/ shows a read-only console of the "
-        f"daemon at {path}",
+        f"rx90tui serve: {server.url} shows a read-only console of the daemon at {path} "
+        "(the URL holds this serve's secret token: share it only with who may watch)",
         file=sys.stderr,
         flush=True,
     )
-    Server(shlex.join(command), host=args.host, port=args.port, title="rx90tui (read-only)").serve()
+    server.serve()
     return 0

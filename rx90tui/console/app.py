@@ -485,13 +485,15 @@ def run_console(config: Config, *, demo: bool, record: str | None, verbose: bool
     return _run_app(bridge, verbose, "rx90tui", ended)
 
 
-def run_attached(config: Config, socket_path: str, *, read_only: bool, verbose: bool) -> int:
+def run_attached(
+    config: Config, socket_path: str, *, read_only: bool, verbose: bool, name: str | None = None
+) -> int:
     """``rx90tui attach``: the console over a running daemon's control socket, until quit or
     hang-up; the daemon keeps running either way. Returns 0 after a quit, 1 if it could not
     attach, or the terminal or the daemon went away."""
     from rx90tui.console.remote import RemoteBridge  # only this command needs it
 
-    bridge = RemoteBridge(config, socket_path, read_only=read_only)
+    bridge = RemoteBridge(config, socket_path, read_only=read_only, name=name)
 
     def ended(reason: str | None) -> None:
         bridge.stop(reason or "the console ended")
