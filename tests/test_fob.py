@@ -14,9 +14,12 @@ from hypothesis import strategies as st
 
 from rx90tui.drivers.fob import (
     PHASING_BIT,
+    BirdLimits,
     FobDriver,
     FobReading,
+    PlausibilityCheck,
     RecordFramer,
+    RejectionReport,
     decode_record,
     decode_word,
     encode_record,
@@ -59,23 +62,75 @@ def test_the_birds_zyx_angles_are_p1s_psi_theta_phi() -> None:
     assert (pose.site_time, pose.x, pose.psi, pose.theta, pose.phi) == (7.0, 0.1, 0.4, 0.5, 0.6)
 
 
-def test_a_record_with_a_lost_byte_or_noise_inside_is_dropped_and_the_next_kept() -> None:
-    a, b, c = (encode_record(FobReading(0.01 * i, 0, 0, 0, 0, 0)) for i in (1, 2, 3))
+def test_a_record_with_a_lost_byte_or_noise_inside_is_dropped_and_so_is_the_next() -> None:
+    a, b, c, d = (encode_record(FobReading(0.01 * i, 0, 0, 0, 0, 0)) for i in (1, 2, 3, 4))
     framer = RecordFramer()
     lost = a[:5] + a[6:]  # one byte lost
     noisy = b[:6] + bytes([0x11, 0x22]) + b[6:]  # two stray bytes inside a record
-    got = framer.feed(lost + noisy + c + a)
-    assert got == [c]  # ``a`` at the end waits for its confirmation
-    assert framer.quiet() == a
-    assert framer.dropped_records == 2
+    # ``c`` is whole but follows noise: it only resynchronises; ``a`` sits between two whole
+    # records and is kept; ``b`` waits for the next phasing byte
+    got = framer.feed(lost + noisy + c + a + b)
+    assert got == [a] and framer.pending
+    assert framer.dropped_records == 3
+    assert framer.feed(d[:1]) == [b]
 
 
-def test_noise_that_looks_like_a_record_is_not_confirmed_by_what_follows() -> None:
-    real = encode_record(FobReading(0.1, 0.1, 0.1, 0, 0, 0))
-    fake = bytes([0x80 | 0x05]) + bytes(11)  # 12 bytes, phasing right, then the real tail
+def test_noise_that_looks_like_a_record_is_never_handed_out() -> None:
+    """Issue 18 point 3: a phasing byte inside a noise burst followed by eleven non-phasing
+    bytes was a "record", confirmed by the next real one (or by quiet)."""
+    real = [encode_record(FobReading(0.1, 0.1, 0.01 * i, 0, 0, 0)) for i in range(4)]
+    fake = bytes([0x80 | 0x05]) + bytes(11)  # 12 bytes, phasing right
     framer = RecordFramer()
-    got = framer.feed(real[:3] + fake + real[3:])
-    assert got == [] and framer.quiet() is None
+    # noise, then the fake, then real records: the fake follows no whole record
+    assert framer.feed(real[0] + b"\x13\x27" + fake + real[1]) == []
+    # the fake cut into a record and followed by the record's tail (``real[1]``, between two
+    # records, is handed out when the next phasing byte comes)
+    assert framer.feed(real[2][:3] + fake + real[2][3:] + real[3]) == [real[1]]
+    # ``real[3]`` followed noise: it resynchronises; ``real[0]`` is between two records
+    assert framer.feed(real[0] + real[1]) == [real[0]]
+
+
+def test_a_record_a_hand_cannot_have_made_is_implausible() -> None:
+    check = PlausibilityCheck(BirdLimits(range_m=0.9144))
+    assert check.check(FobReading(0.3, 0.0, 0.1, 0.0, 0.0, 0.0), 0.0) is None
+    # beyond the range (the words say up to 1.58 m at a corner)
+    assert "beyond its 0.91 m range" in check.check(FobReading(0.9, 0.9, 0.0, 0, 0, 0), 0.01)
+    assert "beyond ±90°" in check.check(FobReading(0.3, 0.0, 0.1, 0, 2.6, 0), 0.01)
+    # 50 mm in 10 ms is 5 m/s: too fast; 20 mm is 2 m/s
+    assert "over 3 m/s" in check.check(FobReading(0.35, 0.0, 0.1, 0, 0, 0), 0.01)
+    assert check.check(FobReading(0.32, 0.0, 0.1, 0, 0, 0), 0.01) is None
+    # a turn of 0.3 rad in 10 ms is 30 rad/s; records delivered together count 1/144 s apart
+    assert "over 20 rad/s" in check.check(FobReading(0.32, 0.0, 0.1, 0.3, 0, 0), 0.02)
+    assert check.check(FobReading(0.32, 0.0, 0.1, 0.1, 0, 0), 0.01) is None
+    # the allowance grows with the time since the last accepted record
+    assert check.check(FobReading(0.62, 0.0, 0.1, 0.1, 0, 0), 0.2) is None
+    # at elevation 90°, azimuth and roll trade: a big change of both is no turn at all
+    check = PlausibilityCheck(BirdLimits())
+    assert check.check(FobReading(0.3, 0, 0, 0.5, math.pi / 2, 0.5), 0.0) is None
+    assert check.check(FobReading(0.3, 0, 0, 1.5, math.pi / 2, 1.5), 0.007) is None
+    with pytest.raises(ValueError, match="max_speed_m_s must be a positive number"):
+        BirdLimits(max_speed_m_s=0)
+
+
+def test_rejections_are_shown_at_the_1st_10th_100th_and_a_burst_as_a_noisy_line(caplog) -> None:
+    report = RejectionReport(logging.getLogger("test.fob"), "record")
+    with caplog.at_level(logging.INFO, logger="test.fob"):
+        for n in range(120):
+            report.reject("moved", t=n * 0.5)  # two a second: no burst
+        shown = [r.getMessage() for r in caplog.records]
+        assert [m.split("(")[1].split()[0] for m in shown] == ["1", "10", "100"]
+        caplog.clear()
+        for n in range(6):
+            report.reject("moved", t=100 + n * 0.01)
+        report.tick(100.5)  # still within the burst's second
+        report.tick(101.5)
+        messages = [r.getMessage() for r in caplog.records]
+    assert report.rejected == 126
+    assert [m for m in messages if m.startswith("noisy line")] == [
+        "noisy line: 5 records rejected within 1 s (bad cable, ground loop, or another "
+        "device on the line?)"
+    ]
+    assert messages[-1] == "line clean again: 6 records rejected in that burst"
 
 
 def test_an_unknown_range_is_refused() -> None:
@@ -177,6 +232,55 @@ async def test_lost_byte_noise_and_silence_never_give_a_wrong_pose_and_it_resume
         messages = [r.getMessage() for r in caplog.records]
         assert any("silent Bird" in m for m in messages)
         assert any("device back" in m for m in messages)
+    finally:
+        await driver.stop()
+        client.close()
+        await stream.stop()
+        emu.close()
+
+
+async def test_the_noise_mode_streams_no_pose_that_was_not_sent(caplog) -> None:
+    """Issue 18 point 3 ("done when"): 10,000 records from the emulator, one in ten with a
+    20-byte noise burst before or inside it; every pose the driver streams is one the Bird
+    sent, in order, within the protocol's resolution. (Before: 3 wrong poses in 200 bursts
+    between records; 545 of 1,134 with noise inside every record.)"""
+    emu = FobEmulator(rate_hz=1000.0, noise_every=10, seed=18).start()
+    stream, driver, client = await start_driver(emu.path)
+    step_m, step_rad = resolution(36)
+    try:
+        with caplog.at_level(logging.INFO, logger="rx90tui.drivers.fob"):
+            await wait_for(lambda: len(emu.sent) >= 10_000, timeout=120, what="10,000 records")
+            emu.noise_every = 0
+            n = len(emu.sent)
+            # the last records sent before the noise stopped are streamed too
+            await wait_for(lambda: len(emu.sent) >= n + 20, timeout=10)
+            await wait_for(
+                lambda: (
+                    client.lines
+                    and parse_pose_line(client.lines[-1]).site_time > emu.sent[n][0] - 1.0
+                ),
+                timeout=10,
+            )
+        sent = [r for _, r in emu.sent]
+        k = 0
+        for line in client.lines:
+            s = parse_pose_line(line)
+            while k < len(sent) and not (
+                abs(s.x - sent[k].x_m) <= step_m
+                and abs(s.y - sent[k].y_m) <= step_m
+                and abs(s.z - sent[k].z_m) <= step_m
+                and abs(s.psi - sent[k].azimuth_rad) <= step_rad
+                and abs(s.theta - sent[k].elevation_rad) <= step_rad
+                and abs(s.phi - sent[k].roll_rad) <= step_rad
+            ):
+                k += 1
+            assert k < len(sent), f"a pose the Bird never sent: {line!r}"
+        assert emu.bursts >= 800 and len(client.lines) >= 0.5 * n
+        assert driver.report.rejected >= emu.bursts
+        messages = [r.getMessage() for r in caplog.records]
+        assert any(m.startswith("noisy line: ") for m in messages)
+        assert any("(1 rejected so far" in m for m in messages)
+        assert any("(1000 rejected so far" in m for m in messages)
     finally:
         await driver.stop()
         client.close()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import math
 import os
 import signal
 import sys
@@ -36,6 +37,21 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         default=1.0,
         metavar="S",
         help="report the Bird silent after S s without a record (default 1)",
+    )
+    p.add_argument(
+        "--max-speed",
+        type=float,
+        default=3.0,
+        metavar="M_S",
+        help="reject a record farther from the last one than a hand moves at M_S m/s "
+        "(default 3): the protocol has no checksum, line noise can look like a record",
+    )
+    p.add_argument(
+        "--max-turn-rate",
+        type=float,
+        default=20.0,
+        metavar="RAD_S",
+        help="reject a record turned from the last one faster than RAD_S rad/s (default 20)",
     )
     p.set_defaults(func=cmd_fob)
 
@@ -68,6 +84,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="records/s (100)")
     p.add_argument("--range", type=int, choices=(36, 72, 144), default=36)
     p.add_argument("--link", metavar="PATH", help="also a symlink PATH to the pty")
+    p.add_argument(
+        "--noise-every",
+        type=int,
+        default=0,
+        metavar="N",
+        help="line noise: about one record in N gets a burst of 20 random bytes before or "
+        "inside it (default 0: none)",
+    )
     p.set_defaults(func=cmd_fob_sim)
 
     p = sub.add_parser("spnav-sim", help="a spacenavd stand-in on a UNIX socket")
@@ -121,15 +145,25 @@ def cmd_fob(args: argparse.Namespace) -> int:
 
     setup_logging_for(args, load(args))
     _port(args)
-    if args.baud <= 0 or not args.silent > 0:
-        print("rx90tui fob: --baud and --silent must be positive", file=sys.stderr)
+    positive = (args.baud, args.silent, args.max_speed, args.max_turn_rate)
+    if not all(math.isfinite(v) and v > 0 for v in positive):
+        print(
+            "rx90tui fob: --baud, --silent, --max-speed and --max-turn-rate must be positive",
+            file=sys.stderr,
+        )
         return 2
     return asyncio.run(
         _serve(
             "fob",
             args,
             lambda stream: FobDriver(
-                stream, args.device, baud=args.baud, range_in=args.range, silent_s=args.silent
+                stream,
+                args.device,
+                baud=args.baud,
+                range_in=args.range,
+                silent_s=args.silent,
+                max_speed_m_s=args.max_speed,
+                max_turn_rad_s=args.max_turn_rate,
             ),
         )
     )
@@ -178,8 +212,13 @@ def cmd_fob_sim(args: argparse.Namespace) -> int:
     if not 0 < args.rate <= 1000:
         print("rx90tui fob-sim: --rate must be within (0, 1000] Hz", file=sys.stderr)
         return 2
+    if args.noise_every < 0:
+        print("rx90tui fob-sim: --noise-every must be 0 (none) or more", file=sys.stderr)
+        return 2
     with contextlib.suppress(KeyboardInterrupt):
-        asyncio.run(_until_signal(serve_forever(args.rate, args.range, args.link)))
+        asyncio.run(
+            _until_signal(serve_forever(args.rate, args.range, args.link, args.noise_every))
+        )
     return 0
 
 

@@ -29,6 +29,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from rx90tui.drivers.stream import P1Stream
 from rx90tui.protocols.p1_site import PoseSample
 
@@ -138,35 +140,42 @@ def resolution(range_in: int) -> tuple[float, float]:
 class RecordFramer:
     """Cuts the byte stream into records, resynchronising on the phasing bit.
 
-    A complete record is only handed out once it is **confirmed**: the next byte is a phasing
-    byte (the next record begins), or the line stays quiet (:meth:`quiet`, the reader's
-    settle time). Noise inserted in the middle of a record would otherwise complete a
-    12-byte "record" of mixed bytes that decodes to a wrong pose; here it is followed by a
-    non-phasing byte and dropped. Bytes outside a record are skipped; a record cut short by a
-    phasing byte is dropped. Counters say what was thrown away.
+    The protocol has no checksum, so the framer trusts a record only **between two records
+    at the right distance**: the twelve bytes just before it were a whole record (a phasing
+    byte and eleven others), and the byte just after it is the next record's phasing byte.
+    A phasing byte inside a noise burst followed by eleven bytes is a whole "record" too; it
+    is never preceded by a whole record, so it is dropped, and so is a record cut short, one
+    with stray bytes inside, or the first whole record after any of them (resynchronising).
+    In stream mode the Bird sends back to back, so a record is handed out when the next one
+    begins: one record period after its last byte. Counters say what was thrown away.
     """
 
     def __init__(self) -> None:
         self._buf = bytearray()
+        self._after_whole = False  # the frame in ``_buf`` began right after a whole record
         self.skipped_bytes = 0  # bytes outside any record (resynchronising)
-        self.dropped_records = 0  # records cut short, or overrun by stray bytes
+        #: Frames not handed out: cut short, overrun by stray bytes, or whole but right
+        #: after such noise (or the very first one).
+        self.dropped_records = 0
         self.records = 0
 
     @property
     def pending(self) -> bool:
-        """A complete record waits for its confirmation."""
+        """A whole record waits for the next phasing byte."""
         return len(self._buf) == RECORD_BYTES
 
     def feed(self, data: bytes) -> list[bytes]:
-        """The confirmed records completed by ``data``."""
+        """The records confirmed by ``data`` (see the class docstring)."""
         out: list[bytes] = []
         for b in data:
             if b & PHASING_BIT:
-                if len(self._buf) == RECORD_BYTES:
+                whole = len(self._buf) == RECORD_BYTES
+                if whole and self._after_whole:
                     out.append(bytes(self._buf))
                     self.records += 1
                 elif self._buf:
                     self.dropped_records += 1
+                self._after_whole = whole
                 self._buf = bytearray((b,))
             elif not self._buf:
                 self.skipped_bytes += 1
@@ -179,27 +188,156 @@ class RecordFramer:
                 self._buf.append(b)
         return out
 
-    def quiet(self) -> bytes | None:
-        """The line was quiet for the settle time: a complete pending record is confirmed."""
-        if len(self._buf) == RECORD_BYTES:
-            record = bytes(self._buf)
-            self._buf.clear()
-            self.records += 1
-            return record
+
+@dataclass(frozen=True)
+class BirdLimits:
+    """What a record may say, for a hand holding the sensor (issue 18).
+
+    ``range_m``: the farthest the sensor may be from the transmitter (its range; the words
+    can say up to √3 times more at a corner); ``max_speed_m_s`` / ``max_turn_rad_s``: the
+    fastest a hand moves and turns between two records (default 3 m/s and 20 rad/s, a fast
+    human gesture); ``min_step_s``: the shortest time two records are taken apart (the
+    Bird's fastest measurement rate, about 144 Hz), so that records delivered together by a
+    USB adapter are not taken as taken at once. Elevation is within ±90° (the Bird's ANGLES
+    format: azimuth and roll ±180°, elevation ±90°).
+    """
+
+    range_m: float = 36 * INCH_M
+    max_speed_m_s: float = 3.0
+    max_turn_rad_s: float = 20.0
+    min_step_s: float = 1 / 144
+
+    def __post_init__(self) -> None:
+        for name in ("range_m", "max_speed_m_s", "max_turn_rad_s", "min_step_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+
+
+def orientation(reading: FobReading) -> np.ndarray:
+    """The sensor's rotation matrix, ``Rz(azimuth)·Ry(elevation)·Rx(roll)``."""
+    ca, sa = math.cos(reading.azimuth_rad), math.sin(reading.azimuth_rad)
+    ce, se = math.cos(reading.elevation_rad), math.sin(reading.elevation_rad)
+    cr, sr = math.cos(reading.roll_rad), math.sin(reading.roll_rad)
+    return np.array(
+        [
+            [ca * ce, ca * se * sr - sa * cr, ca * se * cr + sa * sr],
+            [sa * ce, sa * se * sr + ca * cr, sa * se * cr - ca * sr],
+            [-se, ce * sr, ce * cr],
+        ]
+    )
+
+
+def turn_rad(a: FobReading, b: FobReading) -> float:
+    """The angle of the rotation from ``a``'s orientation to ``b``'s (rad, 0..π): right at
+    the elevation's ±90°, where azimuth and roll change fast for a small turn."""
+    cos = (float(np.trace(orientation(a).T @ orientation(b))) - 1.0) / 2.0
+    return math.acos(max(-1.0, min(1.0, cos)))
+
+
+class PlausibilityCheck:
+    """Rejects records a hand on a Bird cannot have made (:class:`BirdLimits`).
+
+    The step is measured from the last record accepted, so that a rejected one never moves
+    the reference, and the allowance grows with the time since: after a gap, or a wrong
+    reference, a real record is accepted again within a fraction of a second.
+    """
+
+    def __init__(self, limits: BirdLimits) -> None:
+        self.limits = limits
+        self._last: tuple[float, FobReading] | None = None
+
+    def reset(self) -> None:
+        """Forget the reference (the port was re-opened: the hand may be anywhere)."""
+        self._last = None
+
+    def check(self, reading: FobReading, t: float) -> str | None:
+        """Why ``reading`` (taken at monotonic ``t``, s) is implausible, or None: then it is
+        the reference for the next one."""
+        lim = self.limits
+        distance = math.sqrt(reading.x_m**2 + reading.y_m**2 + reading.z_m**2)
+        if distance > lim.range_m:
+            return f"{distance:.2f} m from the transmitter, beyond its {lim.range_m:.2f} m range"
+        if abs(reading.elevation_rad) > math.pi / 2 + 1e-3:
+            return f"elevation {math.degrees(reading.elevation_rad):.0f}° is beyond ±90°"
+        if self._last is not None:
+            t0, last = self._last
+            dt = max(t - t0, lim.min_step_s)
+            step = math.dist(
+                (reading.x_m, reading.y_m, reading.z_m), (last.x_m, last.y_m, last.z_m)
+            )
+            if step > lim.max_speed_m_s * dt:
+                return (
+                    f"moved {step * 1000:.0f} mm in {dt * 1000:.0f} ms "
+                    f"(over {lim.max_speed_m_s:g} m/s)"
+                )
+            turn = turn_rad(last, reading)
+            if turn > lim.max_turn_rad_s * dt:
+                return (
+                    f"turned {math.degrees(turn):.0f}° in {dt * 1000:.0f} ms "
+                    f"(over {lim.max_turn_rad_s:g} rad/s)"
+                )
+        self._last = (t, reading)
         return None
 
 
-def settle_s(baud: int) -> float:
-    """How long the line must stay quiet after a record's last byte to confirm it (s): four
-    byte times (10 bits each), at least 2 ms (a USB adapter delivers bytes in bursts)."""
-    return max(0.002, 4 * 10 / baud)
+class RejectionReport:
+    """Counts rejected records and says so without flooding the log: the 1st, 10th, 100th…
+    rejection with its reason, and a burst (:data:`BURST` within :data:`BURST_WINDOW_S`) once
+    as a noisy line, then once more when the line is clean again."""
+
+    BURST = 5
+    BURST_WINDOW_S = 1.0
+
+    def __init__(self, log: logging.Logger, what: str) -> None:
+        self.log = log
+        self.what = what
+        self.rejected = 0
+        self.noisy = False
+        self._recent: list[float] = []
+        self._burst_start = 0
+
+    def reject(self, why: str, t: float) -> None:
+        self.rejected += 1
+        n = self.rejected
+        if n == 10 ** (len(str(n)) - 1):  # 1, 10, 100, …
+            self.log.warning(
+                "%s rejected: %s (%d rejected so far, shown at the 1st, 10th, 100th…)",
+                self.what,
+                why,
+                n,
+            )
+        self._recent = [r for r in self._recent if t - r < self.BURST_WINDOW_S] + [t]
+        if not self.noisy and len(self._recent) >= self.BURST:
+            self.noisy = True
+            self._burst_start = n - len(self._recent)
+            self.log.warning(
+                "noisy line: %d %ss rejected within %g s (bad cable, ground loop, or another "
+                "device on the line?)",
+                len(self._recent),
+                self.what,
+                self.BURST_WINDOW_S,
+            )
+
+    def tick(self, t: float) -> None:
+        """Called with each accepted record: a noisy line that stayed clean is said so."""
+        if self.noisy and (not self._recent or t - self._recent[-1] >= self.BURST_WINDOW_S):
+            self.noisy = False
+            self.log.info(
+                "line clean again: %d %ss rejected in that burst",
+                self.rejected - self._burst_start,
+                self.what,
+            )
 
 
 class FobDriver:
     """Reads a Bird on ``device`` and streams its poses through ``stream``.
 
     The serial port is read in a thread (pyserial has no asyncio API); each confirmed record
-    is decoded there and handed to the loop with ``call_soon_threadsafe``. A port that cannot
+    is decoded there, checked for plausibility (:class:`PlausibilityCheck`: range, elevation,
+    a hand's speed ``max_speed_m_s`` and turn rate ``max_turn_rad_s``), and handed to the
+    loop with ``call_soon_threadsafe``; every rejection is counted and reported
+    (:class:`RejectionReport`). A port that cannot
     be opened (missing, busy, no permission) or fails (unplugged) is reported through
     :meth:`P1Stream.device_lost` and re-opened with backoff; a Bird that sends no record for
     ``silent_s`` is reported and sent its start commands again (a power-cycled Bird comes up
@@ -218,9 +356,12 @@ class FobDriver:
         backoff_max_s: float = 5.0,
         on_record: Callable[[float], None] | None = None,
         log: logging.Logger | None = None,
+        max_speed_m_s: float = 3.0,
+        max_turn_rad_s: float = 20.0,
     ) -> None:
         if range_in not in RANGES_IN:
             raise ValueError(f"range must be one of {RANGES_IN} inches, got {range_in}")
+        self.limits = BirdLimits(range_in * INCH_M, max_speed_m_s, max_turn_rad_s)
         self.stream = stream
         self.device = device
         self.baud = baud
@@ -231,7 +372,10 @@ class FobDriver:
         self.on_record = on_record  # a bench's hook: called with the monotonic time of the record
         self.log = log or stream.log
         self.framer = RecordFramer()
+        self.plausible = PlausibilityCheck(self.limits)
+        self.report = RejectionReport(self.log, "record")
         self.bad_records = 0
+        self._framing_dropped = 0
         self.opened = 0  # how many times the port was opened
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -294,6 +438,8 @@ class FobDriver:
             return None
         self.opened += 1
         self.framer = RecordFramer()
+        self._framing_dropped = 0
+        self.plausible.reset()
         self.log.info(
             "%s open at %d baud 8N1, range %d in; POSITION/ANGLES stream requested",
             self.device,
@@ -305,23 +451,22 @@ class FobDriver:
     def _read(self, ser) -> None:
         import serial
 
-        settle = settle_s(self.baud)
         last_record = time.monotonic()
         fd = ser.fileno()
         while not self._stop.is_set():
-            wait = settle if self.framer.pending else 0.05
             try:
-                ready, _, _ = select.select([fd], [], [], wait)
+                ready, _, _ = select.select([fd], [], [], 0.05)
                 data = ser.read(ser.in_waiting or 1) if ready else b""
             except (serial.SerialException, OSError) as exc:
                 self._lost(f"{self.device} unplugged or failing: {_why(exc)}")
                 return
             now = time.monotonic()
             records = self.framer.feed(data) if data else []
-            if not data:
-                record = self.framer.quiet()
-                if record is not None:
-                    records.append(record)
+            dropped = self.framer.dropped_records - self._framing_dropped
+            if dropped:
+                self._framing_dropped = self.framer.dropped_records
+                for _ in range(dropped):
+                    self.report.reject("framing: cut short, stray bytes, or just after noise", now)
             for record in records:
                 last_record = now
                 self._deliver(record, now)
@@ -341,6 +486,12 @@ class FobDriver:
             self.bad_records += 1
             self.log.debug("record dropped: %s", exc)
             return
+        why = self.plausible.check(reading, t)
+        if why is not None:
+            self.bad_records += 1
+            self.report.reject(why, t)
+            return
+        self.report.tick(t)
         assert self._loop is not None
         self._loop.call_soon_threadsafe(self._send, reading.pose(t), t)
 

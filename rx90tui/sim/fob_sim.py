@@ -4,7 +4,8 @@ It parses the commands as a Bird does (``B`` POINT, ``@`` STREAM, ``Y`` POSITION
 CHANGE VALUE with its parameter number and data bytes, ``L`` HEMISPHERE with its two bytes,
 ``F``/``G`` RUN/SLEEP), streams POSITION/ANGLES records of a smooth hand motion at ``rate_hz``
 in stream mode, and can misbehave on demand: drop a byte, inject a noise burst, go silent,
-come back. ``rx90tui fob-sim`` runs one and prints the pty's path (or keeps a symlink to it).
+come back; in its noise mode (``noise_every``, ``fob-sim --noise-every N``) about one record in
+N gets a burst of random bytes before it or inside it. ``rx90tui fob-sim`` runs one and prints the pty's path (or keeps a symlink to it).
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ class FobEmulator:
         range_in: int = 36,
         motion: HandMotion | None = None,
         link: str | Path | None = None,
+        noise_every: int = 0,
+        noise_bytes: int = 20,
+        seed: int = 1,
     ) -> None:
         if range_in not in RANGES_IN:
             raise ValueError(f"range must be one of {RANGES_IN} inches")
@@ -73,6 +77,13 @@ class FobEmulator:
         self.unknown = 0
         self.sent: list[tuple[float, FobReading]] = []  # (write time, reading) per record
         self.last_write_t = 0.0
+        #: The noise mode: about one record in ``noise_every`` (0: none) gets a burst of
+        #: ``noise_bytes`` random bytes, before it or inside it (a record with noise inside is
+        #: not in :attr:`sent`: the Bird did not send that).
+        self.noise_every = noise_every
+        self.noise_bytes = noise_bytes
+        self.bursts = 0
+        self._rng = random.Random(seed)
         self._cmd = bytearray()
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -127,6 +138,15 @@ class FobEmulator:
         if self._drop_next:
             self._drop_next = False
             record = record[:4] + record[5:]
+        elif self.noise_every and self._rng.randrange(self.noise_every) == 0:
+            self.bursts += 1
+            burst = self._rng.randbytes(self.noise_bytes)
+            if self._rng.random() < 0.5:  # between two records
+                record = burst + record
+                self.sent.append((now, reading))
+            else:  # inside this one
+                cut = self._rng.randrange(1, len(record))
+                record = record[:cut] + burst + record[cut:]
         else:
             self.sent.append((now, reading))
         self.last_write_t = now
@@ -206,9 +226,11 @@ class FobEmulator:
                     self._send_record()
 
 
-async def serve_forever(rate_hz: float, range_in: int, link: str | None) -> None:
+async def serve_forever(
+    rate_hz: float, range_in: int, link: str | None, noise_every: int = 0
+) -> None:
     """``rx90tui fob-sim``: one emulated Bird until interrupted; prints its device path."""
-    emu = FobEmulator(rate_hz, range_in, link=link).start()
+    emu = FobEmulator(rate_hz, range_in, link=link, noise_every=noise_every).start()
     where = f"{emu.link} -> {emu.path}" if emu.link else emu.path
     print(where, flush=True)
     log.info("fob-sim: an emulated Bird on %s (%g Hz, range %d in)", where, rate_hz, range_in)
