@@ -19,12 +19,12 @@ from rx90tui.drivers.fob import (
     FobReading,
     PlausibilityCheck,
     RecordFramer,
-    RejectionReport,
     decode_record,
     decode_word,
     encode_record,
     resolution,
 )
+from rx90tui.drivers.plausible import RejectionReport
 from rx90tui.drivers.stream import P1Stream
 from rx90tui.protocols.p1_site import parse_pose_line
 from rx90tui.sim.fob_sim import FobEmulator

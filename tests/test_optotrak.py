@@ -248,3 +248,27 @@ def test_the_daemon_follows_the_simulated_optotrak_and_the_arm_moves(tmp_path: P
         if daemon is not None:
             daemon.stop()
         driver.stop()
+
+
+def test_a_body_that_jumps_faster_than_a_hand_is_rejected_and_counted(caplog) -> None:
+    """Issue 18 point 3 (the Optotrak where it applies): a fit that jumps 300 mm in 10 ms (a
+    marker swapped, another body) is not streamed; the next frames near the hand are."""
+    import logging
+
+    from rx90tui.drivers.optotrak import MarkerFrame, OptotrakDriver
+    from rx90tui.drivers.stream import P1Stream
+
+    layout = BodyLayout()
+    model = np.asarray(layout.markers_mm)
+    stream = P1Stream("optotrak", "127.0.0.1", 0)
+    driver = OptotrakDriver(layout, source=None, stream=stream)  # type: ignore[arg-type]
+
+    def frame(i: int, x_mm: float) -> MarkerFrame:
+        return MarkerFrame(i / 100, model + [x_mm, 0.0, -1500.0])
+
+    with caplog.at_level(logging.WARNING, logger="rx90tui.drivers.optotrak"):
+        assert driver.handle(frame(0, 0.0)) and driver.handle(frame(1, 5.0))
+        assert not driver.handle(frame(2, 305.0))  # 30 m/s
+        assert driver.handle(frame(3, 12.0))
+    assert driver.counters.implausible == 1 and driver.counters.streamed == 3
+    assert "frame rejected: moved 300 mm in 10 ms (over 3 m/s)" in caplog.text

@@ -185,3 +185,17 @@ async def test_evdev_records_from_a_fifo_move_the_pose_and_its_end_is_reported(
 def test_one_source_exactly() -> None:
     with pytest.raises(ValueError, match="exactly one"):
         SpaceMouseDriver(P1Stream("spacemouse", "127.0.0.1", 0))
+
+
+def test_a_deflection_no_puck_can_make_is_rejected_not_driven(caplog) -> None:
+    """Issue 18 point 3 (the 3D mouse where it applies): a corrupted event beyond twice the
+    full scale would drive the pose at full speed; it is rejected, counted and shown."""
+    driver = SpaceMouseDriver(P1Stream("spacemouse", "127.0.0.1", 0), spnav="/nonexistent")
+    driver._apply(Motion((100, 0, 0, 0, 0, 0)))
+    with caplog.at_level(logging.WARNING, logger="rx90tui.drivers.spacemouse"):
+        driver._apply(Motion((0, 0, 0, 0, 30000, 0)))
+    assert driver.puck.deflection == [100, 0, 0, 0, 0, 0]  # the last plausible one
+    assert driver.bad_events == 1 and driver.report.rejected == 1
+    assert "event rejected: axis ry at 30000, beyond 2× the full scale" in caplog.text
+    driver._apply(Motion((0, 0, 700, 0, 0, 0)))  # at twice the full scale: still a puck's
+    assert driver.puck.deflection[2] == 700

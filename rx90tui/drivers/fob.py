@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rx90tui.drivers.plausible import HandLimits, RejectionReport, StepCheck
 from rx90tui.drivers.stream import P1Stream
 from rx90tui.protocols.p1_site import PoseSample
 
@@ -190,28 +191,20 @@ class RecordFramer:
 
 
 @dataclass(frozen=True)
-class BirdLimits:
-    """What a record may say, for a hand holding the sensor (issue 18).
-
-    ``range_m``: the farthest the sensor may be from the transmitter (its range; the words
-    can say up to √3 times more at a corner); ``max_speed_m_s`` / ``max_turn_rad_s``: the
-    fastest a hand moves and turns between two records (default 3 m/s and 20 rad/s, a fast
-    human gesture); ``min_step_s``: the shortest time two records are taken apart (the
-    Bird's fastest measurement rate, about 144 Hz), so that records delivered together by a
-    USB adapter are not taken as taken at once. Elevation is within ±90° (the Bird's ANGLES
-    format: azimuth and roll ±180°, elevation ±90°).
+class BirdLimits(HandLimits):
+    """What a record may say, for a hand holding the sensor (issue 18): the hand's speed and
+    turn rate (:class:`~rx90tui.drivers.plausible.HandLimits`), and ``range_m``, the farthest
+    the sensor may be from the transmitter (its range; the words can say up to √3 times more,
+    at a corner). Elevation is within ±90° (the Bird's ANGLES format: azimuth and roll ±180°,
+    elevation ±90°); ``min_step_s`` defaults to the Bird's fastest rate, about 144 Hz.
     """
 
     range_m: float = 36 * INCH_M
-    max_speed_m_s: float = 3.0
-    max_turn_rad_s: float = 20.0
-    min_step_s: float = 1 / 144
 
     def __post_init__(self) -> None:
-        for name in ("range_m", "max_speed_m_s", "max_turn_rad_s", "min_step_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        super().__post_init__()
+        if not (math.isfinite(self.range_m) and self.range_m > 0):
+            raise ValueError(f"range_m must be a positive number, got {self.range_m!r}")
 
 
 def orientation(reading: FobReading) -> np.ndarray:
@@ -228,106 +221,32 @@ def orientation(reading: FobReading) -> np.ndarray:
     )
 
 
-def turn_rad(a: FobReading, b: FobReading) -> float:
-    """The angle of the rotation from ``a``'s orientation to ``b``'s (rad, 0..π): right at
-    the elevation's ±90°, where azimuth and roll change fast for a small turn."""
-    cos = (float(np.trace(orientation(a).T @ orientation(b))) - 1.0) / 2.0
-    return math.acos(max(-1.0, min(1.0, cos)))
-
-
 class PlausibilityCheck:
-    """Rejects records a hand on a Bird cannot have made (:class:`BirdLimits`).
-
-    The step is measured from the last record accepted, so that a rejected one never moves
-    the reference, and the allowance grows with the time since: after a gap, or a wrong
-    reference, a real record is accepted again within a fraction of a second.
-    """
+    """Rejects records a hand on a Bird cannot have made (:class:`BirdLimits`): beyond the
+    range, elevation beyond ±90°, or a step from the last accepted record too fast
+    (:class:`~rx90tui.drivers.plausible.StepCheck`)."""
 
     def __init__(self, limits: BirdLimits) -> None:
         self.limits = limits
-        self._last: tuple[float, FobReading] | None = None
+        self.steps = StepCheck(limits)
 
     def reset(self) -> None:
         """Forget the reference (the port was re-opened: the hand may be anywhere)."""
-        self._last = None
+        self.steps.reset()
 
     def check(self, reading: FobReading, t: float) -> str | None:
         """Why ``reading`` (taken at monotonic ``t``, s) is implausible, or None: then it is
         the reference for the next one."""
-        lim = self.limits
         distance = math.sqrt(reading.x_m**2 + reading.y_m**2 + reading.z_m**2)
-        if distance > lim.range_m:
-            return f"{distance:.2f} m from the transmitter, beyond its {lim.range_m:.2f} m range"
+        if distance > self.limits.range_m:
+            return (
+                f"{distance:.2f} m from the transmitter, beyond its "
+                f"{self.limits.range_m:.2f} m range"
+            )
         if abs(reading.elevation_rad) > math.pi / 2 + 1e-3:
             return f"elevation {math.degrees(reading.elevation_rad):.0f}° is beyond ±90°"
-        if self._last is not None:
-            t0, last = self._last
-            dt = max(t - t0, lim.min_step_s)
-            step = math.dist(
-                (reading.x_m, reading.y_m, reading.z_m), (last.x_m, last.y_m, last.z_m)
-            )
-            if step > lim.max_speed_m_s * dt:
-                return (
-                    f"moved {step * 1000:.0f} mm in {dt * 1000:.0f} ms "
-                    f"(over {lim.max_speed_m_s:g} m/s)"
-                )
-            turn = turn_rad(last, reading)
-            if turn > lim.max_turn_rad_s * dt:
-                return (
-                    f"turned {math.degrees(turn):.0f}° in {dt * 1000:.0f} ms "
-                    f"(over {lim.max_turn_rad_s:g} rad/s)"
-                )
-        self._last = (t, reading)
-        return None
-
-
-class RejectionReport:
-    """Counts rejected records and says so without flooding the log: the 1st, 10th, 100th…
-    rejection with its reason, and a burst (:data:`BURST` within :data:`BURST_WINDOW_S`) once
-    as a noisy line, then once more when the line is clean again."""
-
-    BURST = 5
-    BURST_WINDOW_S = 1.0
-
-    def __init__(self, log: logging.Logger, what: str) -> None:
-        self.log = log
-        self.what = what
-        self.rejected = 0
-        self.noisy = False
-        self._recent: list[float] = []
-        self._burst_start = 0
-
-    def reject(self, why: str, t: float) -> None:
-        self.rejected += 1
-        n = self.rejected
-        if n == 10 ** (len(str(n)) - 1):  # 1, 10, 100, …
-            self.log.warning(
-                "%s rejected: %s (%d rejected so far, shown at the 1st, 10th, 100th…)",
-                self.what,
-                why,
-                n,
-            )
-        self._recent = [r for r in self._recent if t - r < self.BURST_WINDOW_S] + [t]
-        if not self.noisy and len(self._recent) >= self.BURST:
-            self.noisy = True
-            self._burst_start = n - len(self._recent)
-            self.log.warning(
-                "noisy line: %d %ss rejected within %g s (bad cable, ground loop, or another "
-                "device on the line?)",
-                len(self._recent),
-                self.what,
-                self.BURST_WINDOW_S,
-            )
-
-    def tick(self, t: float) -> None:
-        """Called with each accepted record: a noisy line that stayed clean is said so."""
-        if self.noisy and (not self._recent or t - self._recent[-1] >= self.BURST_WINDOW_S):
-            self.noisy = False
-            self.log.info(
-                "line clean again: %d %ss rejected in that burst",
-                self.rejected - self._burst_start,
-                self.what,
-            )
+        position = (reading.x_m, reading.y_m, reading.z_m)
+        return self.steps.check(t, position, orientation(reading))
 
 
 class FobDriver:
@@ -361,7 +280,9 @@ class FobDriver:
     ) -> None:
         if range_in not in RANGES_IN:
             raise ValueError(f"range must be one of {RANGES_IN} inches, got {range_in}")
-        self.limits = BirdLimits(range_in * INCH_M, max_speed_m_s, max_turn_rad_s)
+        self.limits = BirdLimits(
+            max_speed_m_s=max_speed_m_s, max_turn_rad_s=max_turn_rad_s, range_m=range_in * INCH_M
+        )
         self.stream = stream
         self.device = device
         self.baud = baud

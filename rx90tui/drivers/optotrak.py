@@ -38,6 +38,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from rx90tui.arm.rotations import matrix_to_rpy
+from rx90tui.drivers.plausible import HandLimits, RejectionReport, StepCheck
 from rx90tui.drivers.stream import P1Stream
 from rx90tui.errors import ConfigError
 from rx90tui.protocols.p1_site import PoseSample
@@ -269,6 +270,7 @@ class DriverCounters:
     streamed: int = 0
     lost: int = 0
     bad_lines: int = 0
+    implausible: int = 0  # poses a hand cannot have reached from the last one
     visible_hist: dict[int, int] = field(default_factory=dict)
 
 
@@ -276,12 +278,21 @@ class OptotrakDriver:
     """Frames from ``source`` → :func:`fit_body` → P1 samples on ``stream`` (a
     :class:`~rx90tui.drivers.stream.P1Stream`), or ``device_lost`` with the reason."""
 
-    def __init__(self, layout: BodyLayout, source: MarkerSource, stream: P1Stream) -> None:
+    def __init__(
+        self,
+        layout: BodyLayout,
+        source: MarkerSource,
+        stream: P1Stream,
+        limits: HandLimits | None = None,
+    ) -> None:
         self.layout = layout
         self.source = source
         self.stream = stream
         self.counters = DriverCounters()
         self.log = stream.log
+        # the camera's frame times are exact: only frames less than 1 ms apart are floored
+        self.steps = StepCheck(limits or HandLimits(min_step_s=0.001))
+        self.report = RejectionReport(self.log, "frame")
         self._t0: float | None = None
 
     def handle(self, frame: MarkerFrame | MarkerLineError) -> bool:
@@ -299,8 +310,15 @@ class OptotrakDriver:
             self.stream.device_lost(fit.lost)
             return False
         assert fit.rotation is not None and fit.position_mm is not None
-        phi, theta, psi = matrix_to_rpy(fit.rotation)
         x, y, z = (fit.position_mm / 1000.0).tolist()
+        # a marker swapped or a reflection fitted makes the body jump: a hand cannot
+        why = self.steps.check(frame.time_s, (x, y, z), fit.rotation)
+        if why is not None:
+            c.implausible += 1
+            self.report.reject(why, frame.time_s)
+            return False
+        self.report.tick(frame.time_s)
+        phi, theta, psi = matrix_to_rpy(fit.rotation)
         self.stream.send(PoseSample(frame.time_s, x, y, z, phi, theta, psi))
         c.streamed += 1
         return True
@@ -311,11 +329,12 @@ class OptotrakDriver:
             self.handle(frame)
         c = self.counters
         self.log.info(
-            "source ended: %d frames, %d streamed, %d body lost, %d bad lines",
+            "source ended: %d frames, %d streamed, %d body lost, %d bad lines, %d implausible",
             c.frames,
             c.streamed,
             c.lost,
             c.bad_lines,
+            c.implausible,
         )
 
 

@@ -30,6 +30,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from rx90tui.drivers.plausible import RejectionReport
 from rx90tui.drivers.stream import P1Stream
 from rx90tui.protocols.p1_site import PoseSample
 
@@ -198,6 +199,20 @@ class PuckIntegrator:
         return tuple(self.pose)
 
 
+#: A deflection beyond this many times the full scale is no puck's (the device saturates at
+#: its full scale): a corrupted event, rejected rather than driven at full speed.
+IMPLAUSIBLE_DEFLECTION = 2.0
+
+
+def implausible_motion(event: Motion, full_scale: float) -> str | None:
+    """Why ``event`` cannot come from a puck of ``full_scale`` units, or None."""
+    bound = IMPLAUSIBLE_DEFLECTION * full_scale
+    for name, value in zip(AXES, event.axes, strict=True):
+        if abs(value) > bound:
+            return f"axis {name} at {value}, beyond {IMPLAUSIBLE_DEFLECTION:g}× the full scale"
+    return None
+
+
 class SpaceMouseDriver:
     """Reads the puck from ``spnav`` (a spacenavd socket) or ``evdev`` (an input device) and
     streams the integrated pose through ``stream`` every ``1/rate_hz`` s, whatever the device
@@ -236,6 +251,7 @@ class SpaceMouseDriver:
         self.stale: str | None = "not connected yet"
         self.events = 0
         self.bad_events = 0
+        self.report = RejectionReport(self.log, "event")
         self.last_event_t = 0.0  # monotonic time of the last event (a bench's hook)
         self._tasks: list[asyncio.Task] = []
         self._stop = threading.Event()
@@ -267,6 +283,12 @@ class SpaceMouseDriver:
         self.events += 1
         self.last_event_t = time.monotonic()
         if isinstance(event, Motion):
+            why = implausible_motion(event, self.puck.s.full_scale)
+            if why is not None:
+                self.bad_events += 1
+                self.report.reject(why, self.last_event_t)
+                return
+            self.report.tick(self.last_event_t)
             self.puck.motion(event)
         else:
             did = self.puck.button(event)
