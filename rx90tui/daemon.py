@@ -423,6 +423,7 @@ class Daemon:
                 on_connection=self.teleop.on_connection,
                 backoff_initial_s=self.config.daemon.site_backoff_initial_s,
                 backoff_max_s=self.config.daemon.site_backoff_max_s,
+                max_position_m=self.config.teleop.site_position_max_m,
             )
             self.site_client.start()
         # IGRIP mirror

@@ -152,3 +152,33 @@ async def test_a_site_that_closes_is_still_a_fault(daemon_factory) -> None:
     await wait_for(lambda: drops, what="the drop seen")
     assert drops == ["closed by the site"] and changes[0] == (1, -1)
     await site.stop()
+
+
+async def test_a_position_beyond_ten_metres_is_a_bad_line_not_a_traceback(
+    daemon_factory, caplog
+) -> None:
+    """Issue 18 point 4: ``t 1e308 1e308 1e308 0 0 0`` overflowed to -inf in the calibration
+    transform and the pipeline logged a traceback for about half of 100 such lines. A
+    position beyond ``[teleop] site_position_max_m`` (10 m) is rejected, counted, shown once
+    for the burst; the arm follows the next good line."""
+    import logging
+
+    site = await SiteServer().start()
+    d = await daemon_factory(params={"SiteM": 0, "RobotRX90": 1}, site_ports={"opto": site.port})
+    await wait_for(lambda: site.writers and d.state["Opto_Stat"] == 1, what="site connected")
+    with caplog.at_level(logging.INFO):
+        for i in range(5):
+            site.send(POSE.format(t=1.0 + i * 0.01))
+        await wait_for(lambda: d.stack.received == 5, what="good samples")
+        for i in range(100):
+            site.send(f"{2 + i * 0.01} 1e308 1e308 1e308 0 0 0\n")
+        site.send("3.5 0.1 0.2 10.5 0 0 0\n")  # beyond the bound on one axis
+        site.send(POSE.format(t=3.6))
+        await wait_for(lambda: d.stack.received == 6, what="the good line after the burst")
+    assert d.state.rejected["p1"] == 101 and d.teleop.errors == 0
+    assert not [r for r in caplog.records if r.exc_info], "a traceback was logged"
+    shown = [r.getMessage() for r in caplog.records if "beyond ±10 m" in r.getMessage()]
+    assert len(shown) == 2, shown
+    assert "a position beyond ±10 m (no tracker measures that far)" in shown[0]
+    assert "101 lines with a position beyond ±10 m in that burst (all rejected)" in shown[1]
+    await site.stop()

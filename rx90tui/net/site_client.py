@@ -44,6 +44,7 @@ class SiteClient(ReconnectingClient):
         backoff_max_s: float = 1.0,
         connect_timeout_s: float = 1.0,
         open_connection: Opener | None = None,
+        max_position_m: float = 10.0,
     ) -> None:
         super().__init__(
             state,
@@ -57,6 +58,9 @@ class SiteClient(ReconnectingClient):
             open_connection=open_connection,
         )
         self.site = site
+        #: ``[teleop] site_position_max_m``: a position beyond it on any axis is bad input
+        self.max_position_m = max_position_m
+        self._far_in_burst = 0  # lines beyond it since the last good one
         self.on_sample = on_sample
         self.on_connection = on_connection
         self.lines = 0
@@ -97,6 +101,7 @@ class SiteClient(ReconnectingClient):
         self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, source: str
     ) -> str:
         """Read pose lines until the site closes; a bad line is rejected, the link kept."""
+        self._far_in_burst = 0
         async for raw in read_lines(reader, MAX_LINE_BYTES):
             if raw is TOO_LONG:
                 self.state.reject("p1", source, f"line longer than {MAX_LINE_BYTES} bytes", b"")
@@ -107,6 +112,31 @@ class SiteClient(ReconnectingClient):
             except BadLine as exc:
                 self.state.reject("p1", source, exc.reason, raw)
                 continue
+            if self._too_far(sample, source, raw):
+                continue
             self.lines += 1
             self.on_sample(self.site, sample, raw.decode("ascii").rstrip("\r\n"))
         return "closed by the site"
+
+    def _too_far(self, sample: PoseSample, source: str, raw: bytes) -> bool:
+        """A position beyond ``max_position_m``: rejected and counted; the first of a burst
+        is shown like any bad line, the rest are counted, and said when a good line ends the
+        burst (a site sending only such lines would flood the log otherwise)."""
+        bound = self.max_position_m
+        if max(abs(sample.x), abs(sample.y), abs(sample.z)) <= bound:
+            if self._far_in_burst > 1:
+                log.warning(
+                    "%s: %d lines with a position beyond ±%g m in that burst (all rejected)",
+                    source,
+                    self._far_in_burst,
+                    bound,
+                )
+            self._far_in_burst = 0
+            return False
+        self._far_in_burst += 1
+        if self._far_in_burst == 1:
+            why = f"a position beyond ±{bound:g} m (no tracker measures that far)"
+            self.state.reject("p1", source, why, raw)
+        else:
+            self.state.rejected["p1"] += 1
+        return True

@@ -60,6 +60,9 @@ class TeleopSettings:
     orientation_scale: float = 1.0
     singular_leaving_multiplier: float = 2.0
     stack_size: int = 20_000
+    #: A site position farther than this on any axis (m, the site's frame) is bad input:
+    #: no tracker measures 10 m, and 1e308 overflowed the calibration transform (issue 18).
+    site_position_max_m: float = 10.0
     calibration: dict[str, Calibration] = field(
         default_factory=lambda: {k: Calibration() for k in SITE_KEYS}
     )
@@ -92,6 +95,8 @@ class TeleopSettings:
                 kw[key] = real(k, value, source, 0.0, 10.0)
             elif key == "stack_size":
                 kw[key] = integer(k, value, source, 16, 10_000_000)
+            elif key == "site_position_max_m":
+                kw[key] = real(k, value, source, 0.1, 1000.0)
             elif key == "calibration":
                 if not isinstance(value, dict):
                     raise ConfigError(k, "must be a table of sites", source)
