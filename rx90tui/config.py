@@ -341,11 +341,44 @@ def load_config(path: str | Path | None) -> Config:
     path = Path(path)
     source = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise ConfigError("(file)", f"cannot read: {exc.strerror or exc}", source) from None
+    text = _config_text(raw, source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("(syntax)", f"not valid TOML: {exc}", source) from None
-    return parse_config(data, source)
+    except RecursionError:
+        raise ConfigError(*_deepest_line(text), source) from None
+    try:
+        return parse_config(data, source)
+    except RecursionError:  # a value nested deep, but within tomllib's reach
+        raise ConfigError(*_deepest_line(text), source) from None
+
+
+def _config_text(raw: bytes, source: str) -> str:
+    """The file's text: UTF-8 (a UTF-8 byte-order mark is allowed), as TOML requires; else a
+    :class:`ConfigError` saying where it is not, and what it looks like instead."""
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+            looks = "it is UTF-16 (it starts with a UTF-16 byte-order mark): save it as UTF-8"
+        elif b"\0" in raw[:4096]:
+            looks = "it holds NUL bytes: not a text file"
+        else:
+            looks = "TOML files are UTF-8 text"
+        line = raw[: exc.start].count(b"\n") + 1
+        problem = f"not UTF-8: byte 0x{raw[exc.start]:02x} on line {line}; {looks}"
+        raise ConfigError("(file)", problem, source) from None
+
+
+def _deepest_line(text: str) -> tuple[str, str]:
+    """The key and the problem for a file nested too deep to read: the line with the most
+    brackets, and the key it sets (``(line N)`` when it sets none)."""
+    lines = text.splitlines() or [""]
+    number = max(range(len(lines)), key=lambda i: lines[i].count("{") + lines[i].count("["))
+    key = lines[number].split("=", 1)[0].strip() if "=" in lines[number] else ""
+    shown = key[:40] if key and key[0] not in "[{" else f"(line {number + 1})"
+    return shown, f"nested too deep to read (line {number + 1}); a configuration needs a few levels"

@@ -145,3 +145,37 @@ def test_new_daemon_keys_and_the_host_rule_name_the_key(
     with pytest.raises(ConfigError) as info:
         load_config(path)
     assert info.value.key == key
+
+
+@pytest.mark.parametrize(
+    ("content", "key", "problem"),
+    [
+        (bytes(range(256)), "(file)", "not UTF-8: byte 0x80 on line 2; it holds NUL bytes"),
+        ("[params]\nSiteM = 1\n".encode("utf-16"), "(file)", "it is UTF-16"),
+        (
+            ("[params]\nSusp = 0\nweird = " + "{ b = " * 500 + "1" + " }" * 500 + "\n").encode(),
+            "weird",
+            "nested too deep to read (line 3)",
+        ),
+        (b'[control]\ngroup = "nosuch-rx90"\n', "control.group", "no group 'nosuch-rx90'"),
+    ],
+    ids=["binary", "utf-16", "nested-500", "unknown-group"],
+)
+def test_an_unreadable_file_is_one_line_naming_the_file_and_the_key(
+    tmp_path: Path, content: bytes, key: str, problem: str
+) -> None:
+    """Issue 18 point 5: a binary or UTF-16 file gave a UnicodeDecodeError traceback, inline
+    tables 500 deep a RecursionError of 3,000 lines, and an unknown [control] group was found
+    only once the daemon had bound its ports. Each is one line, exit 2, before anything runs."""
+    path = tmp_path / "bad.toml"
+    path.write_bytes(content)
+    proc = subprocess.run(
+        [sys.executable, "-m", "rx90tui", "daemon", "--config", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith(f"rx90tui: configuration error: {path}: {key}: ")
+    assert problem in proc.stderr

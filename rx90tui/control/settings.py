@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import grp
 import os
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
@@ -26,6 +27,17 @@ def default_socket_path() -> Path:
         return Path(runtime) / "rx90tui" / SOCKET_NAME
     data = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
     return Path(data) / "rx90tui" / SOCKET_NAME
+
+
+def _check_group(key: str, name: str, source: str | None) -> None:
+    """The group must exist here, before anything starts (it used to be found missing once
+    the daemon had bound its ports)."""
+    try:
+        grp.getgrnam(name)
+    except KeyError:
+        raise ConfigError(
+            key, f"no group {name!r} on this machine (see getent group)", source
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -61,6 +73,8 @@ class ControlSettings:
                     raise ConfigError(k, f"must be a string, got {value!r}", source)
                 if key == "socket" and len(os.fsencode(value)) > MAX_SOCKET_PATH:
                     raise ConfigError(k, f"longer than {MAX_SOCKET_PATH} bytes", source)
+                if key == "group" and value:
+                    _check_group(k, value, source)
                 kw[key] = value
             elif key == "max_clients":
                 kw[key] = integer(k, value, source, 1, 256)
