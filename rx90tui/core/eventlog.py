@@ -55,6 +55,8 @@ class EventLog:
         self.log = logger or logging.getLogger("rx90tui.events")
         # source -> [window start (s, the bus's monotonic clock), lines logged, suppressed]
         self._reject_window: dict[str, list[float]] = {}
+        # the last safety event logged: the hold it sets says the same, and is not repeated
+        self._last_safety: tuple[str, str] | None = None
 
     def attach(self, bus: EventBus) -> Callable[[], None]:
         """Subscribe to ``bus``; returns the unsubscribe function."""
@@ -62,6 +64,9 @@ class EventLog:
 
     def __call__(self, event: Event) -> None:
         log, source = self.log, event.source
+        said = self._last_safety
+        if not isinstance(event.payload, HoldChanged | TeleopStatusChanged):
+            self._last_safety = None
         match event.payload:
             case ParamChanged(name, old, new) | StateChanged(name, old, new):
                 log.info("%s %s: %s -> %s", source, name, old, new)
@@ -77,13 +82,18 @@ class EventLog:
                     f" ({detail})" if detail else "",
                 )  # fmt: skip
             case HoldChanged(name=name, hold_kind=kind, reason=reason, active=active):
+                if active and said == (name, reason):
+                    return  # the safety line just said it: one line an event (issue 18)
                 log.warning(
                     "%s hold %s (%s): %s", "set" if active else "cleared", name, kind, reason
                 )
             case TeleopStatusChanged(status, detail):
+                if said is not None and detail == said[1]:
+                    return  # the status the safety event set: said already
                 log.info("teleoperation %s%s", status, f": {detail}" if detail else "")
             case SafetyActed(name, detail):
                 log.warning("safety %s: %s", name, detail)
+                self._last_safety = (name, detail)
             case MoveReported(outcome=outcome, description=description, reason=reason):
                 log.info("%s move %s: %s", source, outcome, description or reason or "")
 

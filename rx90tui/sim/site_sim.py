@@ -32,14 +32,19 @@ class HandMotion:
     wobble_rad: float = 0.15
 
     def at(self, t: float) -> PoseSample:
-        # x only ever moves towards the operator (−x): from the default start pose the arm is
-        # well out in front, and moving further out would approach the stretched elbow.
+        # The mapping is relative to wherever the arm engages, and it engages at any phase
+        # (the site selected, a clutch released, a hold cleared): so the hand may move from
+        # the engagement point by the motion's whole width, either way, on every axis. From
+        # the default start pose the arm is well out in front (0.72 m), so out there (x) the
+        # motion is narrow: one engaged at its nearest point never reaches the stretched
+        # elbow. Sideways (y) and up-down (z) cost little reach (issue 18: engaged half a
+        # cycle in, the old motion took the wrist to 0.9 m every cycle).
         w = 2 * math.pi / self.period_s
         a = self.amplitude_m
         cx, cy, cz = self.centre_m
         return PoseSample(
             site_time=t,
-            x=cx - 0.75 * a * (1 - math.cos(w * t)),
+            x=cx + 0.2 * a * math.sin(w * t + math.pi / 2) - 0.2 * a,
             y=cy + a * math.sin(w * t),
             z=cz + a * math.sin(2 * w * t) / 2,
             phi=self.wobble_rad * math.sin(w * t / 2) ** 2,

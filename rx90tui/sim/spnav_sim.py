@@ -64,7 +64,8 @@ class SpnavServer:
 
 
 async def serve_forever(path: str) -> None:
-    """``rx90tui spnav-sim``: push the puck along x, y, then twist it, in turn, forever."""
+    """``rx90tui spnav-sim``: push the puck along x, y, then twist it, in turn, then the same
+    the other way, forever."""
     server = await SpnavServer(path).start()
     log.info("spnav-sim: spacenavd stand-in on %s", path)
     t0 = time.monotonic()
@@ -74,9 +75,12 @@ async def serve_forever(path: str) -> None:
             t = time.monotonic() - t0
             phase, within = divmod(t, 2.0)
             axis = (0, 1, 5)[int(phase) % 3]
+            # one round of pushes one way, the next the other way: the pose comes back to
+            # its start (pushed one way only, it saturated at the box edge: issue 18)
+            sign = 1 if int(phase) // 3 % 2 == 0 else -1
             axes = [0] * 6
             if within < 1.5:  # pushed for 1.5 s, released for 0.5 s
-                axes[axis] = round(200 * math.sin(math.pi * within / 1.5))
+                axes[axis] = sign * round(200 * math.sin(math.pi * within / 1.5))
                 server.send(Motion(tuple(axes)))  # type: ignore[arg-type]
             elif within < 1.5 + 1 / 60:
                 server.send(Motion((0, 0, 0, 0, 0, 0)))

@@ -546,7 +546,7 @@ class Teleoperation:
     def _safety_hold(self, name: str, reason: str) -> None:
         if name not in self._active_safety:
             self._active_safety.add(name)
-            log.warning("teleoperation %s: %s", name, reason)
+            # the event log says it ("safety NAME: …"), once: not here too
             self.state.bus.publish(SafetyActed(name, reason), "teleop")
         self.state.add_hold(name, "transient", reason, "teleop")
 
@@ -559,7 +559,6 @@ class Teleoperation:
         """A safety event once per episode, without a hold (the arm keeps following)."""
         if name not in self._active_safety:
             self._active_safety.add(name)
-            log.info("teleoperation %s: %s", name, detail)
             self.state.bus.publish(SafetyActed(name, detail), "teleop")
 
     def _clear_note(self, name: str) -> None:
