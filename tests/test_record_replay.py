@@ -88,7 +88,7 @@ def trajectory(events: list[Event]) -> tuple[np.ndarray, np.ndarray]:
 
 async def test_a_recorded_session_replays_into_the_same_arm_trajectory(tmp_path, daemon_factory):
     # 1. record: a simulated hand (a gentle figure, well inside the workspace) drives daemon A
-    sim = SiteSimulator("127.0.0.1", 0, 100.0, HandMotion(amplitude_m=0.04, period_s=3.0))
+    sim = SiteSimulator("127.0.0.1", 0, 100.0, HandMotion(amplitude_m=0.08, period_s=3.0))
     await sim.start()
     params = {"SiteM": 0, "RobotRX90": 1}
     # a generous watchdog: a loaded test machine stalling the loop 100 ms must not make one
