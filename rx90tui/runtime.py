@@ -125,10 +125,17 @@ class Session:
 
     # -- recording -------------------------------------------------------------------------
     def start_recording(self, path: str | Path) -> Recorder:
-        """Record from now on to ``path``; refused (ValueError) while a recording is active."""
+        """Record from now on to ``path`` (a relative one in ``[record] directory``, which is
+        made if missing); refused (ValueError) while a recording is active. The recorder's
+        ``path`` is absolute."""
         current = self.recorder
         if current is not None and current.status().active:
             raise ValueError(f"already recording to {current.path}")
+        path = self.config.record.session_path(path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"cannot make {path.parent}: {exc.strerror or exc}") from None
         recorder = Recorder(self.daemon.recording_source(), path)
         recorder.start()
         self.recorder = recorder

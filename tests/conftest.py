@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import socket
 import time
 from collections.abc import Callable
@@ -173,5 +174,8 @@ def own_control_socket(monkeypatch: pytest.MonkeyPatch):
 
     directory = tempfile.mkdtemp(prefix="rx90-")
     monkeypatch.setenv("XDG_RUNTIME_DIR", directory)
+    # and its own data directory: a recording named by a console goes there, never to ~
+    monkeypatch.setenv("XDG_DATA_HOME", os.path.join(directory, "data"))
+    monkeypatch.delenv("STATE_DIRECTORY", raising=False)
     yield directory
     shutil.rmtree(directory, ignore_errors=True)

@@ -38,9 +38,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def make_config(sock: Path, params: dict[str, Any] | None = None, **control: Any):
+def make_config(
+    sock: Path,
+    params: dict[str, Any] | None = None,
+    record: dict[str, Any] | None = None,
+    **control: Any,
+):
     return parse_config(
         {
+            "record": record or {},
             "platforms": {
                 name: {"port": free_port()} for name in ("ihm", "dreams", "opto", "fob", "souris")
             },
@@ -290,6 +296,44 @@ async def test_a_console_that_never_reads_is_dropped_and_the_others_carry_on(
         what="the reading console still follows",
     )
     stuck.close()
+
+
+async def test_a_recording_from_an_attached_console_goes_to_the_sessions_directory(
+    started, sock: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 18 point 8: a recording started from an attached console went into the daemon's
+    working directory (a checkout, or ``/`` under systemd), the panel showed a bare name and
+    ``k`` could not find it. It goes into ``[record] directory``; the console shows the
+    absolute path, and calibrating opens that file."""
+    from textual.widgets import Input
+
+    from rx90tui.console.calibrate import CalibrateModal
+
+    monkeypatch.chdir(tmp_path)  # the daemon's working directory: not where the file goes
+    sessions = tmp_path / "lab" / "sessions"  # made when the first recording starts
+    host = await started(DaemonBridge(make_config(sock, record={"directory": str(sessions)})))
+    remote = await started(RemoteBridge(host.config, sock, name="rec"))
+    app = create_app(remote, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("7")
+        app.query_one("#record-path", Input).value = "run1.jsonl"
+        await pilot.press("r")
+        await until(lambda: "● REC" in text_of(app, "#status-line"), what="recording")
+        await until(
+            lambda: str(sessions / "run1.jsonl") in text_of(app, "#record-status"),
+            what=f"the absolute path shown: {text_of(app, '#record-status')!r}",
+        )
+        await pilot.press("k")  # calibrate: stops the recording, opens its file
+        modal = await until(
+            lambda: isinstance(app.screen, CalibrateModal) and app.screen, what="calibrate"
+        )
+        assert modal.session == str(sessions / "run1.jsonl")
+    assert (sessions / "run1.jsonl").stat().st_size > 0
+    assert not (tmp_path / "run1.jsonl").exists()
+    # a recording with no name typed: named after its start, in the same directory
+    file = await asyncio.to_thread(lambda: remote.start_recording(None).result(5))
+    assert Path(file).parent == sessions and Path(file).name.startswith("session-")
+    await asyncio.to_thread(lambda: remote.stop_recording().result(5))
 
 
 # -- the consoles ----------------------------------------------------------------------------

@@ -67,9 +67,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def make_config(params: dict[str, Any] | None = None, opto_port: int | None = None):
+def make_config(
+    params: dict[str, Any] | None = None, opto_port: int | None = None, **sections: Any
+):
     return parse_config(
         {
+            **sections,
             "platforms": {
                 "ihm": {"port": free_port()},
                 "dreams": {"port": free_port()},
@@ -664,9 +667,11 @@ async def test_recording_starts_and_stops_from_the_console(started, tmp_path: Pa
 async def test_a_recording_is_named_after_the_time_it_starts_not_the_console(
     started, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Issue 9: the default file name carried the console's start time."""
-    monkeypatch.chdir(tmp_path)  # the default file goes to the working directory
-    bridge = await started(make_config())
+    """Issue 9: the default file name carried the console's start time. Issue 18: it went
+    into the daemon's working directory; it goes into ``[record] directory``."""
+    monkeypatch.chdir(tmp_path)  # not where the file goes
+    sessions = tmp_path / "sessions"
+    bridge = await started(make_config(record={"directory": str(sessions)}))
     app = create_app(bridge, handle_signals=False)
 
     def name_at(wall: float) -> str:
@@ -683,9 +688,10 @@ async def test_a_recording_is_named_after_the_time_it_starts_not_the_console(
         after = name_at(time.time())
         await pilot.press("r")
         await until(lambda: "stopped" in text_of(app, "#record-status"), what="stopped")
-    files = sorted(p.name for p in tmp_path.glob("session-*.jsonl"))
+    assert not list(tmp_path.glob("session-*.jsonl"))
+    files = sorted(p.name for p in sessions.glob("session-*.jsonl"))
     assert len(files) == 1 and before <= files[0] <= after, (files, opened, before, after)
-    assert bridge.recorder.status().path == files[0]
+    assert bridge.recorder.status().path == str(sessions / files[0])
 
 
 async def test_a_hangup_latches_a_hold_and_closes_the_session(started, tmp_path: Path) -> None:

@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import dataclasses
 import logging
+import os
 import signal
 
 from rx90tui.commands.common import (
@@ -96,7 +97,10 @@ def cmd_console(args: argparse.Namespace) -> int:
     config = with_foxglove(load_with_robot(args), args)
     log_to_file_only(args, config)
     return run_console(
-        config, demo=args.demo, record=args.record, verbose=getattr(args, "verbose", False)
+        config,
+        demo=args.demo,
+        record=_from_cwd(args.record),
+        verbose=getattr(args, "verbose", False),
     )
 
 
@@ -150,4 +154,10 @@ def cmd_daemon(args: argparse.Namespace) -> int:
     log_file = setup_logging_for(args, config)
     if log_file:
         log.info("logging to %s", log_file)
-    return asyncio.run(run_daemon(config, demo=args.demo, record=args.record))
+    return asyncio.run(run_daemon(config, demo=args.demo, record=_from_cwd(args.record)))
+
+
+def _from_cwd(record: str | None) -> str | None:
+    """``--record FILE`` is typed in a shell: relative to its working directory, as every
+    command-line path (a console's recording goes into ``[record] directory`` instead)."""
+    return os.path.abspath(record) if record else None

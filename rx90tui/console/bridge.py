@@ -301,13 +301,14 @@ class DaemonBridge:
     def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
         """Start recording the session to ``path`` (refused if a recording is active); the
         future's result is the file. Without ``path`` the file is named after the time the
-        recording starts (:func:`~rx90tui.record.recorder.default_session_name`)."""
+        recording starts (:func:`~rx90tui.record.recorder.default_session_name`); a name
+        that is not absolute goes into ``[record] directory``."""
 
         def start() -> str:
             file = path or default_session_name(self._session().daemon.clock.wall())
-            self._session().start_recording(file)
+            recorder = self._session().start_recording(file)
             self._take_snapshot()
-            return file
+            return str(recorder.path)  # absolute: where [record] directory put it
 
         return self.submit(start)
 

@@ -20,7 +20,6 @@ import concurrent.futures
 import contextlib
 import getpass
 import logging
-import os
 import socket
 import threading
 import time
@@ -332,8 +331,9 @@ class RemoteBridge:
         return self.operator_stop()
 
     def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
-        """A path is made absolute here: the daemon's working directory is not this one."""
-        return self._request("start_recording", {"path": os.path.abspath(path) if path else None})
+        """A name (or a relative path) goes into the daemon's ``[record] directory``, as from
+        the console hosting it; an absolute path is kept. The result is the absolute file."""
+        return self._request("start_recording", {"path": path or None})
 
     def stop_recording(self) -> concurrent.futures.Future[Any]:
         return self._request("stop_recording", {})

@@ -45,7 +45,7 @@ from rx90tui.protocols.control import (
 from rx90tui.protocols.errors import BadLine
 from rx90tui.protocols.ihm_param import FLAG_NAMES
 from rx90tui.protocols.p3_ihm import MoveOrder
-from rx90tui.record.recorder import default_session_name
+from rx90tui.record.recorder import Recorder, default_session_name
 
 
 class Session(Protocol):
@@ -53,7 +53,7 @@ class Session(Protocol):
 
     daemon: Daemon
 
-    def start_recording(self, path: str) -> object: ...
+    def start_recording(self, path: str) -> Recorder: ...
 
     def stop_recording(self) -> str: ...
 
@@ -407,9 +407,9 @@ class ControlServer:
                 path = args.get("path")
                 file = path if isinstance(path, str) and path else None
                 file = file or default_session_name(daemon.clock.wall())
-                self.session.start_recording(file)
+                recorder = self.session.start_recording(file)
                 self.feed.take_snapshot()
-                return file
+                return str(recorder.path)  # absolute: where [record] directory put it
             case "stop_recording":
                 file = self.session.stop_recording()
                 self.feed.take_snapshot()

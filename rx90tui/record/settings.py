@@ -3,13 +3,26 @@ Foxglove view's (see ``rx90tui.record.live``)."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 from rx90tui.core.platforms import validate_host, validate_port
 from rx90tui.errors import ConfigError
 from rx90tui.settings_util import boolean, check_unknown, integer, real
+
+
+def default_sessions_dir() -> Path:
+    """``$STATE_DIRECTORY`` when systemd gives the service one (``StateDirectory=rx90tui``:
+    ``/var/lib/rx90tui``), else the XDG data directory ``$XDG_DATA_HOME/rx90tui/sessions``
+    (default ``~/.local/share/rx90tui/sessions``)."""
+    state = os.environ.get("STATE_DIRECTORY", "").split(":")[0]
+    if state:
+        return Path(state).absolute()
+    data = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(data).absolute() / "rx90tui" / "sessions"
 
 
 @dataclass(frozen=True)
@@ -19,13 +32,29 @@ class RecordSettings:
     ``queue_events``: capacity of the writer's queue (several seconds at the highest rates);
     ``flush_interval_s``: the file is flushed at least this often (and on every safety event);
     ``rotate_bytes``: a session file larger than this is closed and continued in the next part
-    (``FILE``, ``FILE.1``, …); 0 disables rotation; ``compress_rotated``: gzip closed parts.
+    (``FILE``, ``FILE.1``, …); 0 disables rotation; ``compress_rotated``: gzip closed parts;
+    ``directory``: where a recording started from a console goes when its name is not an
+    absolute path (``""``: :func:`default_sessions_dir`).
     """
 
     queue_events: int = 200_000
     flush_interval_s: float = 0.1
     rotate_bytes: int = 512 * 1024 * 1024
     compress_rotated: bool = True
+    directory: str = ""
+
+    def sessions_dir(self) -> Path:
+        """The directory of the session files (absolute)."""
+        if self.directory:
+            return Path(self.directory).expanduser().absolute()
+        return default_sessions_dir()
+
+    def session_path(self, name: str | Path) -> Path:
+        """Where the session file ``name`` is: itself if absolute, else in :meth:`sessions_dir`
+        (a recording never lands in whatever the daemon's working directory happens to be:
+        a git checkout, or ``/`` under systemd)."""
+        path = Path(name).expanduser()
+        return path if path.is_absolute() else self.sessions_dir() / path
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> RecordSettings:
@@ -41,6 +70,10 @@ class RecordSettings:
                 kw[key] = integer(k, value, source, 0, 1 << 40)
             elif key == "compress_rotated":
                 kw[key] = boolean(k, value, source)
+            elif key == "directory":
+                if not isinstance(value, str):
+                    raise ConfigError(k, f"must be a string (a directory), got {value!r}", source)
+                kw[key] = value
         return cls(**kw)
 
     def to_mapping(self) -> dict[str, Any]:

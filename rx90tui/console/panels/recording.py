@@ -103,7 +103,10 @@ class RecordingPanel(Panel):
 
             self.report(self.bridge.stop_recording(), "stop recording", on_result=stopped)
             return
-        path = recording.path if recording is not None else self.path
+        typed = self.path
+        # a name typed is looked for where recordings go ([record] directory), as it was made
+        typed = str(self.bridge.config.record.session_path(typed)) if typed else None
+        path = recording.path if recording is not None else typed
         if not path:
             why = (
                 "calibrate: no recording to calibrate from: record the calibration session "
