@@ -391,6 +391,41 @@ async def test_two_attached_consoles_and_a_read_only_one_see_each_change(
     writer.close()
 
 
+async def test_a_read_only_console_says_so_and_greys_what_it_cannot_do(started, sock: Path) -> None:
+    """Issue 18 point 9: a read-only console looked exactly like a full one (STOP, Clutch,
+    Clear and Toggle offered), and after a refused toggle its outcome line said "toggle
+    DREAMS_Telem sent" for good. It says READ-ONLY in the status line and the title, greys
+    the actions, and says "refused: read-only" where the outcome is shown."""
+    from rx90tui.console.keybar import KeyBar
+
+    host = await started(DaemonBridge(make_config(sock)))
+    watcher = await started(RemoteBridge(host.config, sock, read_only=True, name="watch"))
+    app = create_app(watcher, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await until(lambda: "READ-ONLY" in text_of(app, "#status-line"), what="READ-ONLY")
+        assert text_of(app, "#status-line").startswith(" READ-ONLY ")
+        assert "READ-ONLY" in app.title and "READ-ONLY" in app.sub_title
+        keybar = app.query_one(KeyBar)
+        enabled = {key: on for key, _shown, _d, on, _g in keybar.entries()}
+        assert enabled["f8"] is enabled["f9"] is enabled["f10"] is enabled["d"] is False
+        assert enabled["2"] is True  # showing another panel is no action on the cell
+        before = host.daemon.state["DREAMS_Telem"]
+        await pilot.press("1", "d")  # Parameters: toggle DREAMS_Telem
+        await until(
+            lambda: text_of(app, "#param-message").startswith("refused: read-only"),
+            what=f"the refusal on the outcome line: {text_of(app, '#param-message')!r}",
+        )
+        assert host.daemon.state["DREAMS_Telem"] == before
+    # a console that may act shows none of it
+    operator = await started(RemoteBridge(host.config, sock, name="operator"))
+    app = create_app(operator, handle_signals=False)
+    async with app.run_test(size=NARROW):
+        await until(lambda: "clutch" in text_of(app, "#status-line"), what="a status line")
+        assert "READ-ONLY" not in text_of(app, "#status-line") + app.title
+        enabled = {key: on for key, _shown, _d, on, _g in app.query_one(KeyBar).entries()}
+        assert enabled["f9"] is True
+
+
 async def test_an_attached_consoles_quit_and_hangup_leave_the_daemon_running(
     started, sock: Path
 ) -> None:

@@ -337,6 +337,26 @@ ACTIONS: tuple[Action, ...] = (
 )
 ACTION_BY_ID: dict[str, Action] = {a.id: a for a in ACTIONS}
 
+#: The actions that change the cell: a read-only console greys them in its key bar (they
+#: still answer "refused: read-only" when pressed, so an observer learns why nothing moved).
+CHANGES_THE_CELL: frozenset[str] = frozenset(
+    a.id
+    for a in ACTIONS
+    if a.id.startswith(("toggle-", "edit-"))
+    or a.id
+    in {
+        "clutch",
+        "stop",
+        "clear-holds",
+        "record",
+        "choose-site",
+        "apply-platform",
+        "go-joints",
+        "go-cartesian",
+        "calibrate",
+    }
+)
+
 
 def bindings_for(scope: str) -> list[Binding]:
     """The ``BINDINGS`` of the app (:data:`GLOBAL`) or of one panel (its id)."""

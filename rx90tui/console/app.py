@@ -135,7 +135,11 @@ _KEEP, _CLUTCH, _SITE, _ROBOT = 0, 1, 2, 3
 
 
 def status_line(
-    snap: Snapshot | None, width: int | None = None, repeated: tuple[int, str] | None = None
+    snap: Snapshot | None,
+    width: int | None = None,
+    repeated: tuple[int, str] | None = None,
+    *,
+    read_only: bool = False,
 ) -> Text:
     """The one line shown above every panel: teleoperation, clutch, site, holds, recording.
 
@@ -144,12 +148,15 @@ def status_line(
     cut. While a move order executes the first part says MOVING, not the idle teleoperation.
     ``repeated`` (count, reason), from :class:`RepeatedHolds`: teleoperation holds that keep
     recurring, shown as one steady ``HELD ×N`` instead of the flickering status.
+    ``read_only``: an observer's console; the line starts with ``READ-ONLY``, never dropped.
     """
     if snap is None:
         return Text("starting…")
     if not snap.running:
         return Text(" DAEMON STOPPED ", style="bold white on red")
     parts: list[tuple[int, Text]] = []
+    if read_only:
+        parts.append((_KEEP, Text(" READ-ONLY ", style="reverse bold magenta")))
     t = snap.teleop
     if snap.arm_mode == "move" and t.status != "engaged":
         parts.append((_KEEP, Text(" MOVING ", style="reverse bold cyan")))
@@ -252,7 +259,9 @@ class ConsoleApp(App[int]):
         super().__init__()
         self.bridge = bridge
         if not bridge.hosts_daemon:
-            self.sub_title = "attached, read-only" if bridge.read_only else "attached"
+            self.sub_title = "attached, READ-ONLY" if bridge.read_only else "attached"
+        if bridge.read_only:
+            self.title = "rx90tui READ-ONLY"  # the terminal's (and the browser tab's) title
         self.config: Config = bridge.config
         # The UI thread's own kinematic model: Pinocchio's work area is per thread.
         self.model = ArmModel(bridge.config.arm)
@@ -329,7 +338,7 @@ class ConsoleApp(App[int]):
         """Read the bridge's buffers and redraw what changed: the status line, the shown panel."""
         snap = self.bridge.snapshot()
         repeated = self._repeated_holds.see(snap) if snap is not None else None
-        line = status_line(snap, self.size.width, repeated)
+        line = status_line(snap, self.size.width, repeated, read_only=self.bridge.read_only)
         if not self._drawable or self._status_widget is None or not self._status_widget.is_attached:
             return  # not composed yet, or shutting down
         if line.markup != self._status_shown:

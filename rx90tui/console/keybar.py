@@ -22,7 +22,7 @@ from textual import events
 from textual.binding import Binding
 from textual.widget import Widget
 
-from rx90tui.console.actions import SAFETY_FKEYS
+from rx90tui.console.actions import CHANGES_THE_CELL, SAFETY_FKEYS
 
 #: The safety keys (clutch, STOP, clear holds; ``actions.SAFETY_FKEYS``) kept in view at
 #: the right end of the bar whatever else is cut.
@@ -75,10 +75,13 @@ class KeyBar(Widget):
         A group's keys come with an empty description but the last, which has the group's.
         """
         active = self.screen.active_bindings
+        # an observer's key bar greys what it cannot do (issue 18)
+        read_only = bool(getattr(getattr(self.app, "bridge", None), "read_only", False))
         by_action: defaultdict[str, list[tuple[Binding, bool]]] = defaultdict(list)
         for _node, binding, enabled, _tooltip in active.values():
             if binding.show:
-                by_action[binding.action].append((binding, enabled))
+                refused = read_only and binding.id in CHANGES_THE_CELL
+                by_action[binding.action].append((binding, enabled and not refused))
         out: list[tuple[str, str, str, bool, bool]] = []
         for group, members in groupby(by_action.values(), lambda m: m[0][0].group):
             members = list(members)

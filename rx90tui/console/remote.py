@@ -286,7 +286,8 @@ class RemoteBridge:
     ) -> concurrent.futures.Future[Any]:
         future: concurrent.futures.Future[Any] = concurrent.futures.Future()
         if check_read_only and self.read_only:
-            future.set_exception(RemoteError(f"read-only console: {op.replace('_', ' ')} refused"))
+            why = f"read-only console: {op.replace('_', ' ')} not sent"
+            future.set_exception(RemoteError(why))
             return future
         loop, writer = self._loop, self._writer
         if not self._connected or loop is None or writer is None:

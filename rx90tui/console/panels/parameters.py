@@ -148,7 +148,12 @@ class ParametersPanel(Panel):
     def action_toggle_param(self, name: str) -> None:
         """Flip a 0/1 parameter in the daemon (the checkbox follows the daemon's value)."""
         self.tell(f"toggle {name} sent", style="")
-        self.report(self.bridge.toggle(name), f"toggle {name}", on_result=self._applied(name))
+        self.report(
+            self.bridge.toggle(name),
+            f"toggle {name}",
+            on_result=self._applied(name),
+            on_error=self.refuse,  # the outcome line must not keep saying "sent"
+        )
 
     def action_choose_site(self) -> None:
         """Choose the master site directly (a picker: its digit), not by stepping through the
