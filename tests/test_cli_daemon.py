@@ -193,3 +193,31 @@ def test_a_driver_names_itself_once_in_its_log(tmp_path: Path) -> None:
         fob.wait()
     doubled = [line for line in fob.lines if re.search(r"rx90tui\.drivers\.(\w+): \1:", line)]
     assert not doubled and "stopped after" in fob.text, fob.text
+
+
+def test_the_demo_hint_selects_the_site_on_this_daemon(tmp_path: Path) -> None:
+    """Issue 18 point 16: the hint dropped ``--config`` (copying it targeted port 7031, maybe
+    someone else's daemon) and always selected the Optotrak. Copied as printed, it selects
+    the demo's site on the daemon that printed it."""
+    import shlex
+    import subprocess
+    import sys
+
+    ports = {name: free_port() for name in ("ihm", "dreams", "fob")}
+    cfg = ports_config(tmp_path / "ports.toml", ports, '[demo]\nsite = "fob"\n')
+    daemon = Program("daemon", "--demo", "--config", str(cfg))
+    try:
+        line = daemon.wait_line(r"demo: simulated fob site .* select it with: ")
+        command = shlex.split(line.split("select it with: ", 1)[1])
+        assert command[:3] == ["rx90tui", "ihm", "--config"] and command[3] == str(cfg)
+        assert command[4].split()[3] == "1"  # SiteM 1: the Flock of Birds
+        done = subprocess.run(
+            [sys.executable, "-m", "rx90tui", *command[1:]],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert done.returncode == 0, done.stderr
+        daemon.wait_line(r"SiteM: 3 -> 1")
+    finally:
+        daemon.stop()

@@ -7,6 +7,7 @@ import asyncio
 import dataclasses
 import logging
 import os
+import shlex
 import signal
 
 from rx90tui.commands.common import (
@@ -17,7 +18,7 @@ from rx90tui.commands.common import (
     setup_logging_for,
 )
 from rx90tui.config import Config, parse_config
-from rx90tui.core.platforms import validate_port
+from rx90tui.core.platforms import PLATFORM_KEYS, validate_port
 from rx90tui.errors import ConfigError
 
 log = logging.getLogger("rx90tui")
@@ -136,10 +137,11 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
         sim = session.simulator
         if sim is not None:
             log.info(
-                'demo: simulated %s site on %s:%s; select it with: rx90tui ihm "10 0 1 0 1 0 0 0 0 0 1 0"',
+                "demo: simulated %s site on %s:%s; select it with: %s",
                 session.config.demo.site,
                 sim.host,
                 sim.bound_port,
+                demo_hint(session.config),
             )
         reason = await session.wait()
     finally:
@@ -147,6 +149,15 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
     return 1 if reason.startswith("fatal") else 0
+
+
+def demo_hint(config: Config) -> str:
+    """The command that selects the demo's site on *this* daemon: its configuration file
+    (without it, the hint would target the default port 7031, maybe someone else's daemon)
+    and the demo's platform as ``SiteM`` (``10`` sets the eleven parameters, SPEC §2.3)."""
+    site = PLATFORM_KEYS[config.demo.site]
+    where = f" --config {shlex.quote(os.path.abspath(config.source))}" if config.source else ""
+    return f'rx90tui ihm{where} "10 0 1 {site} 1 0 0 0 0 0 1 0"'
 
 
 def cmd_daemon(args: argparse.Namespace) -> int:
