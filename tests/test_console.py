@@ -987,3 +987,31 @@ async def test_repeated_holds_show_once_with_a_count_and_refusals_say_what_to_do
     refused = TeleopStatus("holding", "engagement refused: wrist singular (J5 near 0)")
     text = str(teleop_text(replace(base, teleop=refused)))
     assert "what to do: select the IHM (m then 3), move away from the singularity" in text
+
+
+async def test_enter_submits_and_leaves_the_input_so_a_digit_is_a_panels_again(started) -> None:
+    """Issue 18 point 10: after Enter the focus stayed in the input: J1 ``30`` + Enter sent
+    the move, then ``5`` (Telemetry) made J1 ``305``; port ``25011`` + Enter, then ``1``,
+    gave ``250111``. Enter submits and leaves the input."""
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("4")
+        j1 = app.query_one("#move-J1", Input)
+        j1.focus()
+        j1.value = ""
+        await pilot.press("3", "0", "enter")
+        await until(lambda: not j1.has_focus, what="J1 left")
+        await pilot.press("5")
+        await until(lambda: app.active_panel_id == "telemetry", what="the Telemetry panel")
+        assert j1.value == "30"
+        await pilot.press("2")
+        await until(lambda: app.active_panel_id == "platforms", what="the Platforms panel")
+        port = app.query_one("#platform-port", Input)
+        port.focus()
+        port.value = ""
+        await pilot.press(*"25011", "enter")
+        await until(lambda: not port.has_focus, what="the port left")
+        await pilot.press("1")
+        await until(lambda: app.active_panel_id == "parameters", what="the Parameters panel")
+        assert port.value == "25011"

@@ -198,6 +198,7 @@ class MovePanel(Panel):
             else self._last_form
         )
         self._go(form)
+        self.focus()  # Enter submits and leaves the input: the next digit is a panel's
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         event.stop()

@@ -138,6 +138,7 @@ class ParametersPanel(Panel):
         if name not in REAL_PARAM_KEYS:
             return
         event.stop()
+        self.focus()  # Enter submits and leaves the input: the next digit is a panel's
         try:
             value = parse_number(event.value, name)
         except ValueError as exc:

@@ -88,6 +88,7 @@ class PlatformsPanel(Panel):
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         event.stop()
+        self.focus()  # Enter submits and leaves the input: the next digit is a panel's
         self.action_apply()
 
     def on_button_pressed(self, event: Button.Pressed) -> None:

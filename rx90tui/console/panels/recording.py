@@ -124,6 +124,7 @@ class RecordingPanel(Panel):
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         event.stop()
+        self.focus()  # Enter submits and leaves the input: the next digit is a panel's
         self.toggle()
 
     def update_view(self, snap: Snapshot) -> None:
