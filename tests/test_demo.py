@@ -92,3 +92,21 @@ async def test_a_safety_event_is_logged_once(caplog) -> None:
         assert len(said) == 1 and said[0].startswith("safety jump: sample not followed"), jumped
     finally:
         await stop_daemon(daemon)
+
+
+async def test_the_shutdown_hold_is_not_offered_to_be_cleared(caplog) -> None:
+    """Issue 18 point 18: the shutdown hold's line said "clear it to resume", but that hold
+    cannot be cleared."""
+    import logging
+
+    config = parse_config(
+        {"platforms": {"ihm": {"port": 0}, "dreams": {"port": 0}}, "params": {"SiteM": 0}}
+    )
+    clock = SimulatedClock()
+    daemon = Daemon(config, clock=clock)
+    await daemon.start()
+    with caplog.at_level(logging.INFO):
+        await stop_daemon(daemon)
+    holding = [r.getMessage() for r in caplog.records if "teleoperation holding" in r.getMessage()]
+    assert holding and all("the daemon is stopping" in m for m in holding), holding
+    assert not any("clear it to resume" in m for m in holding)

@@ -52,7 +52,7 @@ from rx90tui.arm.motion import Mode, MotionController
 from rx90tui.arm.trajectory import check_joint_margin
 from rx90tui.clock import Clock
 from rx90tui.core.events import Event, HoldChanged, LogNoted, ParamChanged, SafetyActed
-from rx90tui.core.holds import JUMP, SINGULARITY, WATCHDOG, WORKSPACE
+from rx90tui.core.holds import JUMP, PERMANENT, SINGULARITY, WATCHDOG, WORKSPACE
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.ihm_param import SITE_IHM, SITE_NAMES
 from rx90tui.protocols.p1_site import PoseSample
@@ -575,6 +575,8 @@ class Teleoperation:
             return "idle", "the IHM is the master site: only move orders move the arm"
         if state.latched:
             holds = ", ".join(f"{h.name}: {h.reason}" for h in state.holds.latched)
+            if any(h.name in PERMANENT for h in state.holds.latched):
+                return "holding", f"latched hold ({holds}); the daemon is stopping"
             return "holding", f"latched hold ({holds}); clear it to resume"
         if state["Susp"] == 1:
             return "suspended", "Susp = 1: the clutch is open, the arm holds"
