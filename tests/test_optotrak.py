@@ -198,6 +198,7 @@ def test_replay_streams_the_fitted_pose_skips_bad_lines_and_saves(tmp_path: Path
                 assert chunk, "the driver closed before streaming every frame"
                 received += chunk
         prog.wait_line(r"body lost: 2 of 6 markers visible")
+        prog.wait_line(r"body visible again \(was: body lost: 2 of 6 markers visible")
         prog.wait_line(r"m\.txt:23: 4 fields, expected 19")
         prog.wait_line(r"source ended: 40 frames, 36 streamed, 4 body lost, 1 bad lines")
         assert prog.wait(20) == 0

@@ -101,7 +101,9 @@ class P1Stream:
     def device_ok(self) -> None:
         """The device is back (called by :meth:`send` too)."""
         if self.lost is not None:
-            self.log.info("device back (was: %s); streaming", self.lost)
+            # an Optotrak's body seen again is not a device that came back (issue 18)
+            back = "body visible again" if self.lost.startswith("body lost") else "device back"
+            self.log.info("%s (was: %s); streaming", back, self.lost)
             self.lost = None
 
     async def stop(self) -> None:
