@@ -328,6 +328,9 @@ async def test_a_recording_from_an_attached_console_goes_to_the_sessions_directo
             lambda: isinstance(app.screen, CalibrateModal) and app.screen, what="calibrate"
         )
         assert modal.session == str(sessions / "run1.jsonl")
+        await until(lambda: modal.query("#calibrate-title"), timeout=10, what="modal drawn")
+        await pilot.press("escape")
+        await until(lambda: not isinstance(app.screen, CalibrateModal), what="modal closed")
     assert (sessions / "run1.jsonl").stat().st_size > 0
     assert not (tmp_path / "run1.jsonl").exists()
     # a recording with no name typed: named after its start, in the same directory

@@ -32,11 +32,10 @@ from rx90tui.config import parse_config
 from rx90tui.console.actions import ACTIONS, GLOBAL, Action
 from rx90tui.console.app import (
     PANELS,
-    REPEAT_WINDOW_S,
     ConfirmQuit,
     ConsoleApp,
-    RepeatedHolds,
     create_app,
+    repeated_holds,
     status_line,
 )
 from rx90tui.console.bridge import DaemonBridge
@@ -968,22 +967,18 @@ async def test_who_changed_a_parameter_and_when_fit_at_80x24(started) -> None:
 
 async def test_repeated_holds_show_once_with_a_count_and_refusals_say_what_to_do(started) -> None:
     """Holds flickering with engaged (the jump rule at CoefDem 100) show as one steady
-    ``HELD ×N`` with the reason; a refused engagement says what to do."""
+    ``HELD ×N`` with the reason, as long as the daemon counts them; a refused engagement says
+    what to do."""
     bridge = await started(make_config())
     base = bridge.snapshot()
-    holding = replace(base, teleop=TeleopStatus("holding", "jump of 0.4 m between samples"))
-    engaged = replace(base, teleop=TeleopStatus("engaged", "following"))
-    counter = RepeatedHolds()
-    shown = []
-    for i in range(10):  # 0.1 s apart: one flicker every refresh
-        snap = replace(holding if i % 2 == 0 else engaged, taken_wall=base.taken_wall + i * 0.1)
-        shown.append(str(status_line(snap, NARROW[0], counter.see(snap))))
-    assert all("HELD ×" in x for x in shown[2:]), shown
-    assert "HELD ×5" in shown[-1] and "jump of 0.4 m" in shown[-1]
-    assert "ENGAGED" not in shown[-1]  # no flicker back
-    later = replace(engaged, taken_wall=base.taken_wall + 1 + REPEAT_WINDOW_S)
-    assert counter.see(later) is None  # once they stop, the status is the daemon's again
-    assert "ENGAGED" in str(status_line(later, NARROW[0], None))
+    jump = "jump of 0.4 m between samples"
+    for status in ("holding", "engaged"):  # the daemon's count, whatever the status now
+        snap = replace(base, teleop=TeleopStatus(status, "x", repeats=5, repeat_reason=jump))
+        shown = str(status_line(snap, NARROW[0], repeated_holds(snap)))
+        assert "HELD ×5" in shown and jump in shown and "ENGAGED" not in shown
+    later = replace(base, teleop=TeleopStatus("engaged", "following"))  # the count ended
+    assert repeated_holds(later) is None
+    assert "ENGAGED" in str(status_line(later, NARROW[0], repeated_holds(later)))
     refused = TeleopStatus("holding", "engagement refused: wrist singular (J5 near 0)")
     text = str(teleop_text(replace(base, teleop=refused)))
     assert "what to do: select the IHM (m then 3), move away from the singularity" in text

@@ -145,3 +145,40 @@ def test_a_listener_cannot_be_moved_onto_the_other_listener(state: DaemonState) 
             state.set_platform(IHM, host, 7032, "ihm")
     assert state.platforms[IHM].address == "127.0.0.1:7031"
     assert state.set_platform(IHM, "127.0.0.2", 7032, "ihm")  # another interface is fine
+
+
+async def test_recurring_teleoperation_holds_are_counted_by_the_daemon_and_end_at_a_clear() -> None:
+    """Issue 18 point 6: the console guessed the ``HELD ×N`` count from its 10 Hz view and
+    kept it 3 s after the operator's clear while the arm was already following. The daemon
+    counts them; a latched hold set or cleared ends the count at once."""
+    from rx90tui.clock import SimulatedClock
+    from rx90tui.core.events import EventBus
+    from rx90tui.core.state import REPEAT_WINDOW_S, DaemonState
+
+    clock = SimulatedClock()
+    state = DaemonState(EventBus(clock))
+    jump = "sample not followed: tool jump of 200 mm"
+    for _ in range(3):  # hold, follow, hold, follow…: 0.1 s apart
+        state.set_teleop("holding", jump)
+        await clock.advance(0.1)
+        state.set_teleop("engaged", "following")
+        await clock.advance(0.1)
+    assert (state.teleop.repeats, state.teleop.repeat_reason) == (3, jump)
+    # the operator's STOP then its clear: the count ends at the clear's event, not later
+    state.add_hold("operator_stop", "latched", "STOP", "console")
+    state.set_teleop("holding", "latched hold (operator_stop: STOP); clear it to resume")
+    assert state.teleop.repeats == 0
+    state.clear_latched("console")
+    state.set_teleop("engaged", "following")
+    assert state.teleop.repeats == 0
+    # a single hold is no repeat; recurring ones end REPEAT_WINDOW_S after the last
+    state.set_teleop("holding", jump)
+    state.set_teleop("engaged", "following")
+    assert state.teleop.repeats == 0
+    await clock.advance(1.0)
+    state.set_teleop("holding", jump)
+    state.set_teleop("engaged", "following")
+    assert state.teleop.repeats == 2
+    await clock.advance(REPEAT_WINDOW_S + 0.01)
+    state.set_teleop("engaged", "following")
+    assert state.teleop.repeats == 0

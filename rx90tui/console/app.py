@@ -89,44 +89,13 @@ PANELS: tuple[PanelSpec, ...] = tuple(
 )
 
 
-#: A teleoperation hold that recurs within this long (s, daemon wall clock) of the last one
-#: is counted as a repeat and kept on the status line, instead of flickering HOLDING/ENGAGED.
-REPEAT_WINDOW_S = 3.0
-
-
-class RepeatedHolds:
-    """Counts teleoperation holds (status ``holding``) as the UI's refreshes see them.
-
-    At ``CoefDem`` = 100 the jump rule trips on nearly every sample: the status alternates
-    between holding and engaged faster than an operator can read. Each entry into
-    ``holding`` counts (those between two 10 Hz refreshes are not seen, so the count is a
-    lower bound); while they recur within :data:`REPEAT_WINDOW_S` the status line shows one
-    steady ``HELD ×N: reason``.
-    """
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.reason = ""
-        self._last_wall: float | None = None
-        self._was_holding = False
-
-    def see(self, snap: Snapshot) -> tuple[int, str] | None:
-        """Update from ``snap``; the (count, reason) to show, or None when holds stopped."""
-        t = snap.teleop
-        holding = snap.running and t.status == "holding"
-        if holding and not self._was_holding:
-            recent = (
-                self._last_wall is not None and snap.taken_wall - self._last_wall <= REPEAT_WINDOW_S
-            )
-            self.count = self.count + 1 if recent else 1
-            self.reason = t.detail
-        if holding:
-            self._last_wall = snap.taken_wall
-        self._was_holding = holding
-        if self._last_wall is None or snap.taken_wall - self._last_wall > REPEAT_WINDOW_S:
-            self.count = 0
-            return None
-        return (self.count, self.reason) if self.count > 1 else None
+def repeated_holds(snap: Snapshot) -> tuple[int, str] | None:
+    """Teleoperation holds that keep recurring (the jump rule at ``CoefDem`` = 100 trips on
+    nearly every sample), as the daemon counts them (:attr:`TeleopStatus.repeats`): the
+    (count, reason) the status line shows as one steady ``HELD ×N``, or None. The daemon
+    ends the count at once when a latched hold is set or cleared."""
+    t = snap.teleop
+    return (t.repeats, t.repeat_reason) if snap.running and t.repeats > 1 else None
 
 
 #: Status line parts dropped first when the line is too narrow (higher first); 0 is never
@@ -146,7 +115,7 @@ def status_line(
     ``width`` (columns): when the whole line does not fit, the robot, site and clutch parts are
     dropped (in that order) so the arm's state, a hold with its clearing key and REC are never
     cut. While a move order executes the first part says MOVING, not the idle teleoperation.
-    ``repeated`` (count, reason), from :class:`RepeatedHolds`: teleoperation holds that keep
+    ``repeated`` (count, reason), from :func:`repeated_holds`: teleoperation holds that keep
     recurring, shown as one steady ``HELD ×N`` instead of the flickering status.
     ``read_only``: an observer's console; the line starts with ``READ-ONLY``, never dropped.
     """
@@ -269,7 +238,6 @@ class ConsoleApp(App[int]):
         self.exit_reason: str | None = None
         self.animation_level = "none"
         self._status_shown: str | None = None
-        self._repeated_holds = RepeatedHolds()
         self._panels: dict[str, Panel] = {}
         self._drawable = False  # true once every panel's widgets are mounted
         self.exit_watchdog_s: float | None = None
@@ -337,7 +305,7 @@ class ConsoleApp(App[int]):
     def refresh_view(self) -> None:
         """Read the bridge's buffers and redraw what changed: the status line, the shown panel."""
         snap = self.bridge.snapshot()
-        repeated = self._repeated_holds.see(snap) if snap is not None else None
+        repeated = repeated_holds(snap) if snap is not None else None
         line = status_line(snap, self.size.width, repeated, read_only=self.bridge.read_only)
         if not self._drawable or self._status_widget is None or not self._status_widget.is_attached:
             return  # not composed yet, or shutting down

@@ -10,7 +10,7 @@ owned by the daemon's event loop: other threads (the console) change it through
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from rx90tui.core.events import (
@@ -63,6 +63,17 @@ class TeleopStatus:
 
     status: str = "idle"
     detail: str = ""
+    #: Teleoperation holds (jump, singularity, watchdog…) that keep recurring, each within
+    #: :data:`REPEAT_WINDOW_S` of the last (0 when they do not), and the first one's reason:
+    #: the consoles show one steady ``HELD ×N`` instead of a flickering status. Counted here,
+    #: on every status change, so that no console guesses from its 10 Hz view (issue 18).
+    repeats: int = 0
+    repeat_reason: str = ""
+
+
+#: Teleoperation holds entered within this many seconds of the last one count as recurring;
+#: a latched hold set or cleared (the operator's STOP, its clear) ends the count at once.
+REPEAT_WINDOW_S = 3.0
 
 
 class DaemonState:
@@ -77,6 +88,9 @@ class DaemonState:
         self.rejected: Counter[str] = Counter()
         self.clients: dict[int, ClientInfo] = {}
         self.teleop = TeleopStatus()
+        self._repeats = 0  # teleoperation holds recurring (see TeleopStatus.repeats)
+        self._repeat_reason = ""
+        self._last_hold_t: float | None = None
         self._client_ids = 0
 
     # -- reading -------------------------------------------------------------------------
@@ -159,12 +173,16 @@ class DaemonState:
     def add_hold(self, name: str, kind: HoldKind, reason: str, source: str = "daemon") -> None:
         hold = Hold(name, kind, reason, source, self.bus.clock.now())
         if self.holds.add(hold):
+            if kind == "latched":
+                self._end_repeats()  # an operator's stop is no recurring teleoperation hold
             self.bus.publish(HoldChanged(name, kind, reason, active=True), source)
 
     def clear_hold(self, name: str, source: str = "daemon") -> bool:
         hold = self.holds.remove(name)
         if hold is None:
             return False
+        if hold.kind == "latched":
+            self._end_repeats()  # the line changes at the clear, not a window later
         self.bus.publish(HoldChanged(name, hold.kind, hold.reason, active=False), source)
         return True
 
@@ -182,10 +200,33 @@ class DaemonState:
 
     # -- teleoperation status, clients, counters -----------------------------------------
     def set_teleop(self, status: str, detail: str = "", source: str = "teleop") -> None:
-        new = TeleopStatus(status, detail)
-        if new != self.teleop:
+        now = self.bus.clock.now()
+        old = self.teleop
+        # a teleoperation hold, not the "holding" a latched hold causes
+        own_hold = status == "holding" and not detail.startswith("latched hold")
+        if own_hold and old.status != "holding":
+            last = self._last_hold_t
+            recent = last is not None and now - last <= REPEAT_WINDOW_S
+            self._repeats = self._repeats + 1 if recent else 1
+            if not recent:
+                self._repeat_reason = detail
+        if own_hold:
+            self._last_hold_t = now
+        elif self._last_hold_t is not None and now - self._last_hold_t > REPEAT_WINDOW_S:
+            self._end_repeats()
+        repeats = self._repeats if self._repeats > 1 else 0
+        new = TeleopStatus(status, detail, repeats, self._repeat_reason if repeats else "")
+        if new != old:
             self.teleop = new
-            self.bus.publish(TeleopStatusChanged(status, detail), source)
+            if (status, detail) != (old.status, old.detail):
+                self.bus.publish(TeleopStatusChanged(status, detail), source)
+
+    def _end_repeats(self) -> None:
+        self._repeats = 0
+        self._last_hold_t = None
+        self._repeat_reason = ""
+        if self.teleop.repeats:
+            self.teleop = replace(self.teleop, repeats=0, repeat_reason="")
 
     def add_client(self, role: str, peer: str) -> int:
         self._client_ids += 1
