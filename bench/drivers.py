@@ -33,9 +33,10 @@ def pct(values: list[float], q: float) -> float:
 
 
 async def bench_fob(rate_hz: float, seconds: float) -> None:
-    # A fast motion (2.5 m/s peak), so that successive records differ by far more than the
-    # resolution and each line is matched to its own record.
-    motion = HandMotion(centre_m=(0.3, 0.0, 0.1), amplitude_m=0.2, period_s=0.5)
+    # A fast motion (about 2 m/s peak, within the driver's 3 m/s plausibility limit), so that
+    # successive records differ by far more than the resolution and each line is matched to
+    # its own record.
+    motion = HandMotion(centre_m=(0.3, 0.0, 0.1), amplitude_m=0.2, period_s=0.8)
     emu = FobEmulator(rate_hz=rate_hz, motion=motion).start()
     stream = P1Stream("fob", "127.0.0.1", 0)
     await stream.start()
@@ -67,7 +68,7 @@ async def bench_fob(rate_hz: float, seconds: float) -> None:
     print(
         f"FoB {rate_hz:g} Hz over a pty: byte in → P1 line out p50 {1e3 * pct(latencies, 50):.2f} ms,"
         f" p99 {1e3 * pct(latencies, 99):.2f} ms; sustained {(len(received) - 11) / span:.1f} lines/s;"
-        f" records dropped {driver.framer.dropped_records}"
+        f" records dropped {driver.framer.dropped_records}, rejected {driver.report.rejected}"
     )
 
 

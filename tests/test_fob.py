@@ -99,7 +99,8 @@ def test_a_record_a_hand_cannot_have_made_is_implausible() -> None:
     # 50 mm in 10 ms is 5 m/s: too fast; 20 mm is 2 m/s
     assert "over 3 m/s" in check.check(FobReading(0.35, 0.0, 0.1, 0, 0, 0), 0.01)
     assert check.check(FobReading(0.32, 0.0, 0.1, 0, 0, 0), 0.01) is None
-    # a turn of 0.3 rad in 10 ms is 30 rad/s; records delivered together count 1/144 s apart
+    # a turn of 0.3 rad in 10 ms is 30 rad/s; a record checked after the reference counts
+    # at least 10 ms after it, even read at once
     assert "over 20 rad/s" in check.check(FobReading(0.32, 0.0, 0.1, 0.3, 0, 0), 0.02)
     assert check.check(FobReading(0.32, 0.0, 0.1, 0.1, 0, 0), 0.01) is None
     # the allowance grows with the time since the last accepted record
@@ -245,7 +246,7 @@ async def test_the_noise_mode_streams_no_pose_that_was_not_sent(caplog) -> None:
     sent, in order, within the protocol's resolution. (Before: 3 wrong poses in 200 bursts
     between records; 545 of 1,134 with noise inside every record.)"""
     emu = FobEmulator(rate_hz=1000.0, noise_every=10, seed=18).start()
-    stream, driver, client = await start_driver(emu.path)
+    stream, driver, client = await start_driver(emu.path, rate_hz=1000.0)
     step_m, step_rad = resolution(36)
     try:
         with caplog.at_level(logging.INFO, logger="rx90tui.drivers.fob"):

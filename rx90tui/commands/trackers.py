@@ -53,6 +53,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         metavar="RAD_S",
         help="reject a record turned from the last one faster than RAD_S rad/s (default 20)",
     )
+    p.add_argument(
+        "--bird-rate",
+        type=float,
+        default=100.0,
+        metavar="HZ",
+        help="the Bird's measurement rate (default 100): the time between two records, "
+        "for the speed check",
+    )
     p.set_defaults(func=cmd_fob)
 
     p = sub.add_parser("spacemouse", help="3D mouse driver: spacenavd or evdev, served as P1")
@@ -145,10 +153,11 @@ def cmd_fob(args: argparse.Namespace) -> int:
 
     setup_logging_for(args, load(args))
     _port(args)
-    positive = (args.baud, args.silent, args.max_speed, args.max_turn_rate)
+    positive = (args.baud, args.silent, args.max_speed, args.max_turn_rate, args.bird_rate)
     if not all(math.isfinite(v) and v > 0 for v in positive):
         print(
-            "rx90tui fob: --baud, --silent, --max-speed and --max-turn-rate must be positive",
+            "rx90tui fob: --baud, --silent, --max-speed, --max-turn-rate and --bird-rate must "
+            "be positive",
             file=sys.stderr,
         )
         return 2
@@ -164,6 +173,7 @@ def cmd_fob(args: argparse.Namespace) -> int:
                 silent_s=args.silent,
                 max_speed_m_s=args.max_speed,
                 max_turn_rad_s=args.max_turn_rate,
+                rate_hz=args.bird_rate,
             ),
         )
     )

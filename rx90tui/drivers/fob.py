@@ -196,7 +196,8 @@ class BirdLimits(HandLimits):
     turn rate (:class:`~rx90tui.drivers.plausible.HandLimits`), and ``range_m``, the farthest
     the sensor may be from the transmitter (its range; the words can say up to √3 times more,
     at a corner). Elevation is within ±90° (the Bird's ANGLES format: azimuth and roll ±180°,
-    elevation ±90°); ``min_step_s`` defaults to the Bird's fastest rate, about 144 Hz.
+    elevation ±90°); ``min_step_s`` (10 ms) is the Bird's default measurement rate, about
+    100 Hz.
     """
 
     range_m: float = 36 * INCH_M
@@ -277,11 +278,17 @@ class FobDriver:
         log: logging.Logger | None = None,
         max_speed_m_s: float = 3.0,
         max_turn_rad_s: float = 20.0,
+        rate_hz: float = 100.0,
     ) -> None:
         if range_in not in RANGES_IN:
             raise ValueError(f"range must be one of {RANGES_IN} inches, got {range_in}")
+        # ``rate_hz``: the Bird's measurement rate; each record counts at least one period
+        # after the one before it (HandLimits.min_step_s)
         self.limits = BirdLimits(
-            max_speed_m_s=max_speed_m_s, max_turn_rad_s=max_turn_rad_s, range_m=range_in * INCH_M
+            max_speed_m_s=max_speed_m_s,
+            max_turn_rad_s=max_turn_rad_s,
+            min_step_s=1.0 / rate_hz,
+            range_m=range_in * INCH_M,
         )
         self.stream = stream
         self.device = device
@@ -297,6 +304,7 @@ class FobDriver:
         self.report = RejectionReport(self.log, "record")
         self.bad_records = 0
         self._framing_dropped = 0
+        self._last_t = -math.inf  # the time stamp of the last record delivered
         self.opened = 0  # how many times the port was opened
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -373,6 +381,7 @@ class FobDriver:
         import serial
 
         last_record = time.monotonic()
+        record_s = RECORD_BYTES * 10 / self.baud  # a record's time on the wire (8N1)
         fd = ser.fileno()
         while not self._stop.is_set():
             try:
@@ -388,9 +397,13 @@ class FobDriver:
                 self._framing_dropped = self.framer.dropped_records
                 for _ in range(dropped):
                     self.report.reject("framing: cut short, stray bytes, or just after noise", now)
-            for record in records:
+            # Records read together were sent one after the other: each is stamped a wire
+            # time of a record before the next, and never at or before the one before it.
+            for i, record in enumerate(records):
                 last_record = now
-                self._deliver(record, now)
+                t = max(now - (len(records) - 1 - i) * record_s, self._last_t + 1e-6)
+                self._last_t = t
+                self._deliver(record, t)
             if now - last_record > self.silent_s:
                 self._lost(f"no record from {self.device} for {self.silent_s:g} s (silent Bird)")
                 last_record = now  # ask again once a period, not in a tight loop

@@ -22,12 +22,15 @@ import numpy as np
 class HandLimits:
     """The fastest a hand moves (``max_speed_m_s``, default 3 m/s) and turns
     (``max_turn_rad_s``, default 20 rad/s: a fast human gesture) between two samples;
-    ``min_step_s``: the shortest time two samples are taken apart, so that samples delivered
-    together (a USB adapter's burst) are not taken as taken at once."""
+    ``min_step_s``: the shortest time two successive samples count as taken apart (default
+    10 ms, a tracker's usual 100 Hz): N samples after the reference count at least N times
+    that, so that samples read together (a USB adapter's burst, or a reference read late and
+    the next ones on time) are not taken as taken at once. Timed by their arrival only, on a
+    loaded machine a hand at 2 m/s "moved" 247 mm in 76 ms and was rejected."""
 
     max_speed_m_s: float = 3.0
     max_turn_rad_s: float = 20.0
-    min_step_s: float = 1 / 144
+    min_step_s: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("max_speed_m_s", "max_turn_rad_s", "min_step_s"):
@@ -55,18 +58,21 @@ class StepCheck:
     def __init__(self, limits: HandLimits) -> None:
         self.limits = limits
         self._last: tuple[float, tuple[float, float, float], np.ndarray] | None = None
+        self._since = 0  # samples checked since the reference
 
     def reset(self) -> None:
         """Forget the reference (the source was re-opened: the hand may be anywhere)."""
         self._last = None
+        self._since = 0
 
     def check(self, t: float, position_m: Sequence[float], rotation: np.ndarray) -> str | None:
         """Why the pose at ``t`` (s) is implausible, or None: then it is the new reference."""
         lim = self.limits
         position = (float(position_m[0]), float(position_m[1]), float(position_m[2]))
+        self._since += 1
         if self._last is not None and t >= self._last[0]:
             t0, last_position, last_rotation = self._last
-            dt = max(t - t0, lim.min_step_s)
+            dt = max(t - t0, self._since * lim.min_step_s)
             step = math.dist(position, last_position)
             if step > lim.max_speed_m_s * dt:
                 return (
@@ -80,6 +86,7 @@ class StepCheck:
                     f"(over {lim.max_turn_rad_s:g} rad/s)"
                 )
         self._last = (t, position, rotation)
+        self._since = 0
         return None
 
 
