@@ -266,3 +266,23 @@ async def test_a_client_that_asks_and_never_reads_is_dropped(daemon_factory) -> 
     assert len(await other.ask_states()) == 8
     sock.close()
     await other.close()
+
+
+async def test_lines_sent_just_before_a_reset_are_still_read() -> None:
+    """A peer that sends a line and closes with our data unread is reset by its kernel;
+    asyncio's ``read()`` then raises and drops what it had buffered, so the last request (a
+    STOP) was lost, under load only. The line reader serves the buffered lines, then raises."""
+    import asyncio
+
+    import pytest
+
+    from rx90tui.net.linereader import read_lines
+
+    reader = asyncio.StreamReader()
+    reader.feed_data(b"1000\n10 0 1 0 1 0 0 0 1 0 1 0\nhalf a li")
+    reader.set_exception(ConnectionResetError("reset by peer"))
+    got = []
+    with pytest.raises(ConnectionResetError):
+        async for line in read_lines(reader):
+            got.append(line)
+    assert got == [b"1000\n", b"10 0 1 0 1 0 0 0 1 0 1 0\n"]  # never the partial line

@@ -24,8 +24,20 @@ async def read_lines(
     """
     buffer = bytearray()
     discarding = False
+    reset: ConnectionResetError | None = None
     while True:
-        data = await reader.read(chunk)
+        if reset is not None:
+            raise reset
+        try:
+            data = await reader.read(chunk)
+        except ConnectionResetError as exc:
+            # The peer closed with our data unread, so its kernel reset the connection; what
+            # it sent before is still in the reader's buffer, which asyncio's read() drops
+            # when it raises. Its last lines (a request, a STOP) are still served.
+            reset = exc
+            data = bytes(getattr(reader, "_buffer", b""))
+            if not data:
+                raise
         if not data:
             return
         start = 0
