@@ -120,7 +120,9 @@ async def test_spacenavd_drives_a_steady_stream_that_holds_while_it_is_away(
             await wait_for(lambda: len(client.lines) >= 20, timeout=10)
             assert driver.stale is not None and "cannot connect" in driver.stale
             server = await SpnavServer(sock).start()
-            await wait_for(lambda: driver.stale is None, timeout=10, what="connected")
+            # connected on both sides: the driver's connect returns before the stand-in has
+            # accepted, and an event sent to no one is lost
+            await wait_for(lambda: driver.stale is None and server.writers, timeout=10)
             server.send(Motion((350, 0, 0, 0, 0, 0)))
             await wait_for(
                 lambda: client.lines and parse_pose_line(client.lines[-1]).x > 0.01, timeout=10
