@@ -126,11 +126,18 @@ class Session:
 
     # -- recording -------------------------------------------------------------------------
     async def start_recording(self, path: str | Path) -> Recorder:
-        """Record from now on to ``path``; refused (ValueError) while a recording is active.
-        The file is created on a worker thread: the loop (the arm's control) never waits."""
+        """Record from now on to ``path`` (a relative one in ``[record] directory``, which is
+        made if missing); refused (ValueError) while a recording is active. The recorder's
+        ``path`` is absolute. The folder and the file are made on a worker thread: the loop
+        (the arm's control) never waits."""
         current = self.recorder
         if current is not None and current.status().active:
             raise ValueError(f"already recording to {current.path}")
+        path = self.config.record.session_path(path)
+        try:
+            await asyncio.to_thread(path.parent.mkdir, parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"cannot make {path.parent}: {exc.strerror or exc}") from None
         recorder = Recorder(self.daemon.recording_source(), path)
         self.recorder = recorder
         self._recorders = [r for r in self._recorders if not r.finished] + [recorder]

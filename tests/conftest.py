@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import socket
 import time
 from collections.abc import Callable
@@ -173,6 +174,9 @@ def own_control_socket(monkeypatch: pytest.MonkeyPatch):
 
     directory = tempfile.mkdtemp(prefix="rx90-")
     monkeypatch.setenv("XDG_RUNTIME_DIR", directory)
+    # and its own data directory: a recording named by a console goes there, never to ~
+    monkeypatch.setenv("XDG_DATA_HOME", os.path.join(directory, "data"))
+    monkeypatch.delenv("STATE_DIRECTORY", raising=False)
     yield directory
     shutil.rmtree(directory, ignore_errors=True)
 
@@ -190,3 +194,22 @@ def own_logging():
     for logger, (handlers, level) in zip(loggers, saved, strict=True):
         logger.handlers[:] = handlers
         logger.setLevel(level)
+
+
+@pytest.fixture
+def emulator_factory():
+    """Emulated V+ controllers on ptys (115200 baud unless told), stopped after the test."""
+    from rx90tui.sim.vplus_sim import VPlusEmulator
+
+    made: list = []
+
+    def make(**kwargs):
+        kwargs.setdefault("baud", 115200)
+        kwargs.setdefault("power_press_s", 0.05)
+        emu = VPlusEmulator(**kwargs).start()
+        made.append(emu)
+        return emu
+
+    yield make
+    for emu in made:
+        emu.stop()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import re
 import signal
 import socket
 import stat
@@ -37,9 +38,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def make_config(sock: Path, params: dict[str, Any] | None = None, **control: Any):
+def make_config(
+    sock: Path,
+    params: dict[str, Any] | None = None,
+    record: dict[str, Any] | None = None,
+    **control: Any,
+):
     return parse_config(
         {
+            "record": record or {},
             "platforms": {
                 name: {"port": free_port()} for name in ("ihm", "dreams", "opto", "fob", "souris")
             },
@@ -200,6 +207,75 @@ async def test_bad_input_is_answered_counted_and_harmless(started, sock: Path) -
     assert host.running
 
 
+async def test_deep_nesting_and_huge_numbers_are_answered_as_bad_lines(
+    started, sock: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Issue 18 point 2: 20,000 ``[``, 5,000 ``{`` inside a hello and a 5,000-digit ``id``
+    made the decoder raise (RecursionError, ValueError): the connection was dropped without a
+    reply and the daemon logged a traceback. Each is an error line; the connection stays up."""
+    host = await started(DaemonBridge(make_config(sock)))
+    server = host.session.control
+    raw = await Raw.connect(sock)
+    raw.send(b'{"t": "hello", "name": ' + b'{"n": ' * 5000 + b"0" + b"}" * 5000 + b"}\n")
+    assert "nested 5001 deep" in (await raw.next("error"))["error"]
+    raw.send({"t": "hello", "name": "deep", "read_only": False})
+    await raw.next("welcome")
+    raw.send(b"[" * 20_000 + b"]" * 20_000 + b"\n")
+    assert "nested 20000 deep" in (await raw.next("error"))["error"]
+    raw.send(b'{"t": "do", "id": ' + b"7" * 5000 + b', "op": "operator_stop"}\n')
+    assert "number of 5000 characters" in (await raw.next("error"))["error"]
+    raw.send(b'{"t": "do", "id": 1, "op": "set_param", "args": {"name": "Susp", "value": 1e999}}\n')
+    assert "out of range" in (await raw.next("error"))["error"]
+    raw.send(b'{"t": "do", "id": 2, "op": "set_param", "args": {"name": "Susp", "value": NaN}}\n')
+    assert "NaN is not a number" in (await raw.next("error"))["error"]
+    # brackets inside strings are text, not nesting
+    raw.send({"t": "do", "id": 3, "op": "note", "args": {"message": "[" * 100}})
+    assert (await raw.next("done"))["ok"]
+    raw.send({"t": "do", "id": 4, "op": "set_param", "args": {"name": "Susp", "value": 1}})
+    assert (await raw.next("done"))["result"] == {"Susp": 1}
+    assert server.rejected == 5 and host.running
+    assert not [r for r in caplog.records if r.exc_info], "a traceback was logged"
+    await raw.close()
+
+
+async def test_a_request_pipelined_with_the_hello_is_answered(started, sock: Path) -> None:
+    """Issue 21 fault 4: ``hello`` and a request in one write; the request was lost (the hello
+    and the requests each had their own line reader, the first one's buffer dropped)."""
+    host = await started(DaemonBridge(make_config(sock)))
+    raw = await Raw.connect(sock)
+    hello = {"t": "hello", "name": "eager", "read_only": False}
+    stop = {"t": "do", "id": 1, "op": "operator_stop"}
+    raw.send(json.dumps(hello).encode() + b"\n" + json.dumps(stop).encode() + b"\n")
+    await raw.next("welcome")
+    done = await raw.next("done")
+    assert done["id"] == 1 and done["ok"], done
+    assert any(h.name == OPERATOR_STOP for h in host.daemon.state.holds.latched)
+    await raw.close()
+
+
+async def test_observers_never_take_an_operators_slot(started, sock: Path) -> None:
+    """Issue 18 point 1: eight read-only tabs filled the eight console slots and the operator's
+    own ``rx90tui attach`` was refused, with no STOP. Observers have their own limit."""
+    host = await started(DaemonBridge(make_config(sock, max_clients=2, max_observers=2)))
+    server = host.session.control
+    for n in range(2):
+        await started(RemoteBridge(host.config, sock, read_only=True, name=f"viewer {n}"))
+    extra = RemoteBridge(host.config, sock, read_only=True, name="viewer 3")
+    with pytest.raises(BridgeError, match=r"limit of 2 read-only consoles \(observers\)"):
+        await asyncio.to_thread(extra.start)
+    # the observers are full, the operators' slots are not: STOP is reachable
+    operator = await started(RemoteBridge(host.config, sock, name="operator"))
+    await asyncio.to_thread(lambda: operator.operator_stop().result(5))
+    assert any(h.name == OPERATOR_STOP for h in host.daemon.state.holds.latched)
+    await started(RemoteBridge(host.config, sock, name="second"))
+    third = RemoteBridge(host.config, sock, name="third")
+    with pytest.raises(BridgeError, match="limit of 2 read-write consoles"):
+        await asyncio.to_thread(third.start)
+    assert server.count(read_only=True) == 2 and server.count(read_only=False) == 2
+    assert server.refused_connections == 2
+    assert any("refused a console (viewer 3 pid" in line.message for line in host.log_since(0))
+
+
 async def test_a_console_that_never_reads_is_dropped_and_the_others_carry_on(
     started, sock: Path
 ) -> None:
@@ -220,6 +296,47 @@ async def test_a_console_that_never_reads_is_dropped_and_the_others_carry_on(
         what="the reading console still follows",
     )
     stuck.close()
+
+
+async def test_a_recording_from_an_attached_console_goes_to_the_sessions_directory(
+    started, sock: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 18 point 8: a recording started from an attached console went into the daemon's
+    working directory (a checkout, or ``/`` under systemd), the panel showed a bare name and
+    ``k`` could not find it. It goes into ``[record] directory``; the console shows the
+    absolute path, and calibrating opens that file."""
+    from textual.widgets import Input
+
+    from rx90tui.console.calibrate import CalibrateModal
+
+    monkeypatch.chdir(tmp_path)  # the daemon's working directory: not where the file goes
+    sessions = tmp_path / "lab" / "sessions"  # made when the first recording starts
+    host = await started(DaemonBridge(make_config(sock, record={"directory": str(sessions)})))
+    remote = await started(RemoteBridge(host.config, sock, name="rec"))
+    app = create_app(remote, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("7")
+        app.query_one("#record-path", Input).value = "run1.jsonl"
+        await pilot.press("r")
+        await until(lambda: "● REC" in text_of(app, "#status-line"), what="recording")
+        await until(
+            lambda: str(sessions / "run1.jsonl") in text_of(app, "#record-status"),
+            what=f"the absolute path shown: {text_of(app, '#record-status')!r}",
+        )
+        await pilot.press("k")  # calibrate: stops the recording, opens its file
+        modal = await until(
+            lambda: isinstance(app.screen, CalibrateModal) and app.screen, what="calibrate"
+        )
+        assert modal.session == str(sessions / "run1.jsonl")
+        await until(lambda: modal.query("#calibrate-title"), timeout=10, what="modal drawn")
+        await pilot.press("escape")
+        await until(lambda: not isinstance(app.screen, CalibrateModal), what="modal closed")
+    assert (sessions / "run1.jsonl").stat().st_size > 0
+    assert not (tmp_path / "run1.jsonl").exists()
+    # a recording with no name typed: named after its start, in the same directory
+    file = await asyncio.to_thread(lambda: remote.start_recording(None).result(5))
+    assert Path(file).parent == sessions and Path(file).name.startswith("session-")
+    await asyncio.to_thread(lambda: remote.stop_recording().result(5))
 
 
 # -- the consoles ----------------------------------------------------------------------------
@@ -275,6 +392,41 @@ async def test_two_attached_consoles_and_a_read_only_one_see_each_change(
     assert any("console right pid" in m and "CoefDem" in m for m in messages)
     assert any("watch pid" in m and "attached (read-only)" in m for m in messages)
     writer.close()
+
+
+async def test_a_read_only_console_says_so_and_greys_what_it_cannot_do(started, sock: Path) -> None:
+    """Issue 18 point 9: a read-only console looked exactly like a full one (STOP, Clutch,
+    Clear and Toggle offered), and after a refused toggle its outcome line said "toggle
+    DREAMS_Telem sent" for good. It says READ-ONLY in the status line and the title, greys
+    the actions, and says "refused: read-only" where the outcome is shown."""
+    from rx90tui.console.keybar import KeyBar
+
+    host = await started(DaemonBridge(make_config(sock)))
+    watcher = await started(RemoteBridge(host.config, sock, read_only=True, name="watch"))
+    app = create_app(watcher, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await until(lambda: "READ-ONLY" in text_of(app, "#status-line"), what="READ-ONLY")
+        assert text_of(app, "#status-line").startswith(" READ-ONLY ")
+        assert "READ-ONLY" in app.title and "READ-ONLY" in app.sub_title
+        keybar = app.query_one(KeyBar)
+        enabled = {key: on for key, _shown, _d, on, _g in keybar.entries()}
+        assert enabled["f8"] is enabled["f9"] is enabled["f10"] is enabled["d"] is False
+        assert enabled["2"] is True  # showing another panel is no action on the cell
+        before = host.daemon.state["DREAMS_Telem"]
+        await pilot.press("1", "d")  # Parameters: toggle DREAMS_Telem
+        await until(
+            lambda: text_of(app, "#param-message").startswith("refused: read-only"),
+            what=f"the refusal on the outcome line: {text_of(app, '#param-message')!r}",
+        )
+        assert host.daemon.state["DREAMS_Telem"] == before
+    # a console that may act shows none of it
+    operator = await started(RemoteBridge(host.config, sock, name="operator"))
+    app = create_app(operator, handle_signals=False)
+    async with app.run_test(size=NARROW):
+        await until(lambda: "clutch" in text_of(app, "#status-line"), what="a status line")
+        assert "READ-ONLY" not in text_of(app, "#status-line") + app.title
+        enabled = {key: on for key, _shown, _d, on, _g in app.query_one(KeyBar).entries()}
+        assert enabled["f9"] is True
 
 
 async def test_an_attached_consoles_quit_and_hangup_leave_the_daemon_running(
@@ -425,37 +577,143 @@ def _listening_addresses(port: int) -> set[str]:
     return out
 
 
-async def test_serve_answers_http_on_loopback(tmp_path: Path) -> None:
-    """``rx90tui serve``: the page of the read-only console is served on 127.0.0.1 (only)."""
-    import textual_serve  # noqa: F401  (the test extra installs it)
+SERVE_URL = (
+    r"rx90tui serve: (http://127\.0\.0\.1:\d+/([A-Za-z0-9_-]{32})/) shows a read-only console"
+)
+
+
+async def _when_up(http: Any, url: str) -> Any:
+    """``GET url`` once the server has bound its port."""
+    import aiohttp
+
+    async with asyncio.timeout(30):
+        while True:
+            try:
+                response = await http.get(url)
+                await response.read()
+                return response
+            except aiohttp.ClientConnectionError:
+                await asyncio.sleep(0.05)  # still binding
+
+
+async def test_serve_answers_http_on_loopback_only_with_its_token(tmp_path: Path) -> None:
+    """``rx90tui serve``: the page is served on 127.0.0.1 (only), under the token it printed;
+    anything without the token is 403 (issue 18 point 1: any local user saw the cell)."""
+    import aiohttp
 
     port = free_port()
     server = Program("serve", "--port", str(port), "--socket", str(tmp_path / "c.sock"))
     try:
-        server.wait_line(rf"http://127\.0\.0\.1:{port}/ shows a read-only console")
-
-        async def get() -> bytes:
-            reader, writer = await asyncio.open_connection("127.0.0.1", port)
-            writer.write(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
-            body = await reader.read()
-            writer.close()
-            return body
-
-        async def answered() -> bytes:
-            while True:
-                try:
-                    return await get()
-                except ConnectionRefusedError:
-                    await asyncio.sleep(0.05)  # the server is still binding
-
-        async with asyncio.timeout(20):
-            page = await answered()
-        assert page.startswith(b"HTTP/1.1 200") and b"rx90tui (read-only)" in page
+        url, token = re.search(SERVE_URL, server.wait_line(SERVE_URL)).groups()
+        assert url == f"http://127.0.0.1:{port}/{token}/"
+        async with aiohttp.ClientSession() as http:
+            page = await _when_up(http, url)
+            assert page.status == 200 and "rx90tui (read-only)" in await page.text()
+            root = f"http://127.0.0.1:{port}"
+            wrong = token[:-1] + ("a" if token[-1] != "a" else "b")
+            for path in ("/", "/ws", "/static/js/textual.js", f"/{wrong}/", f"/{token}x/"):
+                response = await http.get(root + path)
+                assert response.status == 403, path
+            # the page's own files are served under the token
+            assert (await http.get(f"{url}static/js/textual.js")).status == 200
         # loopback only: every listening socket on that port is bound to 127.0.0.1
         assert _listening_addresses(port) == {"0100007F"}
+        assert not any(token in line for line in server.lines[1:]), "the token was logged"
     finally:
         server.signal(signal.SIGINT)
         server.wait()
+
+
+def _gone(pid: int) -> bool:
+    """The process ended and was reaped (or is a zombie: it runs no more)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+async def test_serve_refuses_another_origin_and_a_viewer_too_many_and_ends_its_consoles(
+    started, sock: Path
+) -> None:
+    """Issue 18 points 1 and 7, through the real program: a WebSocket from another site's page
+    is 403; past ``--max-viewers`` a tab gets 503; each viewer is a read-only console of its
+    own name at the observers' priority; a tab closed early ends its console, and ``serve``'s
+    end ends the others (before, each child stayed attached, at full CPU, after serve)."""
+    import aiohttp
+
+    host = await started(DaemonBridge(make_config(sock)))
+    control = host.session.control
+    port = free_port()
+    serve = Program("serve", "--port", str(port), "--socket", str(sock), "--max-viewers", "2")
+    drains: list[asyncio.Task[None]] = []
+
+    async def drain(ws: Any) -> None:  # read the screen, as a browser does
+        async for _message in ws:
+            pass
+
+    def viewers() -> dict[int, Any]:
+        return {
+            int(c.name.split()[2]): c
+            for c in control.consoles.values()
+            if c.greeted and c.name.startswith("web viewer ")
+        }
+
+    try:
+        url, _token = re.search(SERVE_URL, serve.wait_line(SERVE_URL)).groups()
+        ws_url = "ws" + url[4:] + "ws?width=80&height=24"
+        origin = f"http://127.0.0.1:{port}"
+        async with aiohttp.ClientSession() as http:
+            await _when_up(http, url)
+            for other in ("http://evil.example", f"http://127.0.0.1:{port + 1}", None):
+                with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+                    await http.ws_connect(ws_url, origin=other)
+                assert refused.value.status == 403, other
+            # a tab that closes at once: its console ends (it may have attached meanwhile)
+            early = await http.ws_connect(ws_url, origin=origin)
+            await early.close()
+            line = serve.wait_line(r"viewer 1 from 127\.0\.0\.1: console pid \d+", timeout=60)
+            early_pid = int(line.rsplit("pid ", 1)[1])
+            serve.wait_line(r"viewer 1 from 127\.0\.0\.1 left: its console ended", timeout=60)
+            assert _gone(early_pid)
+            tabs = [await http.ws_connect(ws_url, origin=origin) for _ in range(2)]
+            drains += [asyncio.ensure_future(drain(ws)) for ws in tabs]
+            with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+                await http.ws_connect(ws_url, origin=origin)
+            assert refused.value.status == 503
+            attached = await until(
+                lambda: len(viewers()) == 2 and viewers(), timeout=90, what="two viewers"
+            )
+            assert 1 not in attached and set(attached) == {2, 3}
+            pids = {}
+            for number, console in attached.items():
+                assert console.read_only
+                assert console.name.startswith(f"web viewer {number} (127.0.0.1) pid ")
+                pids[number] = int(console.name.rsplit("pid ", 1)[1])
+                expected = min(19, os.getpriority(os.PRIO_PROCESS, 0) + 19)
+                assert os.getpriority(os.PRIO_PROCESS, pids[number]) == expected
+            await tabs[0].close()
+            await until(lambda: 2 not in viewers(), timeout=30, what="viewer 2 detached")
+            await until(lambda: _gone(pids[2]), timeout=30, what="viewer 2's console ended")
+            assert 3 in viewers()
+        serve.signal(signal.SIGINT)
+        assert serve.wait() == 0
+        await until(lambda: not viewers(), timeout=30, what="viewer 3 detached")
+        assert _gone(pids[3]) and _gone(early_pid)
+    finally:
+        for task in drains:
+            task.cancel()
+        if serve.proc.poll() is None:
+            serve.signal(signal.SIGINT)
+            serve.wait()
+
+
+def test_serve_allows_four_viewers_by_default() -> None:
+    from rx90tui.commands import build_parser
+
+    args = build_parser().parse_args(["serve"])
+    assert args.max_viewers == 4
+    assert build_parser().parse_args(["serve", "--max-viewers", "2"]).max_viewers == 2
 
 
 async def test_rx90tui_attach_runs_below_the_daemons_cpu_priority(started, sock: Path) -> None:

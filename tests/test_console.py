@@ -32,11 +32,10 @@ from rx90tui.config import parse_config
 from rx90tui.console.actions import ACTIONS, GLOBAL, Action
 from rx90tui.console.app import (
     PANELS,
-    REPEAT_WINDOW_S,
     ConfirmQuit,
     ConsoleApp,
-    RepeatedHolds,
     create_app,
+    repeated_holds,
     status_line,
 )
 from rx90tui.console.bridge import DaemonBridge
@@ -67,9 +66,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def make_config(params: dict[str, Any] | None = None, opto_port: int | None = None):
+def make_config(
+    params: dict[str, Any] | None = None, opto_port: int | None = None, **sections: Any
+):
     return parse_config(
         {
+            **sections,
             "platforms": {
                 "ihm": {"port": free_port()},
                 "dreams": {"port": free_port()},
@@ -664,9 +666,11 @@ async def test_recording_starts_and_stops_from_the_console(started, tmp_path: Pa
 async def test_a_recording_is_named_after_the_time_it_starts_not_the_console(
     started, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Issue 9: the default file name carried the console's start time."""
-    monkeypatch.chdir(tmp_path)  # the default file goes to the working directory
-    bridge = await started(make_config())
+    """Issue 9: the default file name carried the console's start time. Issue 18: it went
+    into the daemon's working directory; it goes into ``[record] directory``."""
+    monkeypatch.chdir(tmp_path)  # not where the file goes
+    sessions = tmp_path / "sessions"
+    bridge = await started(make_config(record={"directory": str(sessions)}))
     app = create_app(bridge, handle_signals=False)
 
     def name_at(wall: float) -> str:
@@ -683,9 +687,10 @@ async def test_a_recording_is_named_after_the_time_it_starts_not_the_console(
         after = name_at(time.time())
         await pilot.press("r")
         await until(lambda: "stopped" in text_of(app, "#record-status"), what="stopped")
-    files = sorted(p.name for p in tmp_path.glob("session-*.jsonl"))
+    assert not list(tmp_path.glob("session-*.jsonl"))
+    files = sorted(p.name for p in sessions.glob("session-*.jsonl"))
     assert len(files) == 1 and before <= files[0] <= after, (files, opened, before, after)
-    assert bridge.recorder.status().path == files[0]
+    assert bridge.recorder.status().path == str(sessions / files[0])
 
 
 async def test_a_hangup_latches_a_hold_and_closes_the_session(started, tmp_path: Path) -> None:
@@ -962,22 +967,46 @@ async def test_who_changed_a_parameter_and_when_fit_at_80x24(started) -> None:
 
 async def test_repeated_holds_show_once_with_a_count_and_refusals_say_what_to_do(started) -> None:
     """Holds flickering with engaged (the jump rule at CoefDem 100) show as one steady
-    ``HELD ×N`` with the reason; a refused engagement says what to do."""
+    ``HELD ×N`` with the reason, as long as the daemon counts them; a refused engagement says
+    what to do."""
     bridge = await started(make_config())
     base = bridge.snapshot()
-    holding = replace(base, teleop=TeleopStatus("holding", "jump of 0.4 m between samples"))
-    engaged = replace(base, teleop=TeleopStatus("engaged", "following"))
-    counter = RepeatedHolds()
-    shown = []
-    for i in range(10):  # 0.1 s apart: one flicker every refresh
-        snap = replace(holding if i % 2 == 0 else engaged, taken_wall=base.taken_wall + i * 0.1)
-        shown.append(str(status_line(snap, NARROW[0], counter.see(snap))))
-    assert all("HELD ×" in x for x in shown[2:]), shown
-    assert "HELD ×5" in shown[-1] and "jump of 0.4 m" in shown[-1]
-    assert "ENGAGED" not in shown[-1]  # no flicker back
-    later = replace(engaged, taken_wall=base.taken_wall + 1 + REPEAT_WINDOW_S)
-    assert counter.see(later) is None  # once they stop, the status is the daemon's again
-    assert "ENGAGED" in str(status_line(later, NARROW[0], None))
+    jump = "jump of 0.4 m between samples"
+    for status in ("holding", "engaged"):  # the daemon's count, whatever the status now
+        snap = replace(base, teleop=TeleopStatus(status, "x", repeats=5, repeat_reason=jump))
+        shown = str(status_line(snap, NARROW[0], repeated_holds(snap)))
+        assert "HELD ×5" in shown and jump in shown and "ENGAGED" not in shown
+    later = replace(base, teleop=TeleopStatus("engaged", "following"))  # the count ended
+    assert repeated_holds(later) is None
+    assert "ENGAGED" in str(status_line(later, NARROW[0], repeated_holds(later)))
     refused = TeleopStatus("holding", "engagement refused: wrist singular (J5 near 0)")
     text = str(teleop_text(replace(base, teleop=refused)))
     assert "what to do: select the IHM (m then 3), move away from the singularity" in text
+
+
+async def test_enter_submits_and_leaves_the_input_so_a_digit_is_a_panels_again(started) -> None:
+    """Issue 18 point 10: after Enter the focus stayed in the input: J1 ``30`` + Enter sent
+    the move, then ``5`` (Telemetry) made J1 ``305``; port ``25011`` + Enter, then ``1``,
+    gave ``250111``. Enter submits and leaves the input."""
+    bridge = await started(make_config())
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await pilot.press("4")
+        j1 = app.query_one("#move-J1", Input)
+        j1.focus()
+        j1.value = ""
+        await pilot.press("3", "0", "enter")
+        await until(lambda: not j1.has_focus, what="J1 left")
+        await pilot.press("5")
+        await until(lambda: app.active_panel_id == "telemetry", what="the Telemetry panel")
+        assert j1.value == "30"
+        await pilot.press("2")
+        await until(lambda: app.active_panel_id == "platforms", what="the Platforms panel")
+        port = app.query_one("#platform-port", Input)
+        port.focus()
+        port.value = ""
+        await pilot.press(*"25011", "enter")
+        await until(lambda: not port.has_focus, what="the port left")
+        await pilot.press("1")
+        await until(lambda: app.active_panel_id == "parameters", what="the Parameters panel")
+        assert port.value == "25011"

@@ -13,11 +13,11 @@ from hypothesis import strategies as st
 from rx90tui.arm.model import ArmModel
 from rx90tui.arm.motion import MotionController
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.robots.sim import SimulatedArm
 from rx90tui.clock import SimulatedClock
 from rx90tui.core.events import EventBus
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.p1_site import PoseSample
+from rx90tui.robots.sim import SimulatedArm
 from rx90tui.teleop.pipeline import Teleoperation
 from rx90tui.teleop.safety import Workspace
 from rx90tui.teleop.settings import TeleopSettings

@@ -22,7 +22,7 @@ from rx90tui.protocols.p3_ihm import MOVE_CARTESIAN, MOVE_JOINTS, MoveOrder
 from rx90tui.robots.vplus_link import CommandDropped, VPlusLink
 from rx90tui.sim.vplus_sim import VPlusEmulator
 from tests.conftest import make_config, wait_for
-from tests.test_vplus_robot import emulator_factory, robot_for  # noqa: F401 (a fixture)
+from tests.test_vplus_robot import robot_for
 
 START_DEG = np.array(ArmSettings().start_pose_deg, dtype=float)
 
@@ -56,7 +56,7 @@ def after_connect(emu: VPlusEmulator) -> int:
 
 # --- 1. do move returns its prompt when the motion is done ----------------------------
 async def test_a_move_longer_than_the_command_timeout_finishes_and_nothing_is_sent_during_it(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
     robot, said = robot_for(emu, command_timeout_s=0.3)
@@ -86,7 +86,7 @@ async def test_a_move_longer_than_the_command_timeout_finishes_and_nothing_is_se
 
 # --- 3. the stop: Ctrl-C at once, then the prompt, then abort --------------------------
 async def test_stop_while_a_move_runs_writes_ctrl_c_at_once_then_abort_and_where(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
     robot, _ = robot_for(emu)
@@ -113,7 +113,7 @@ async def test_stop_while_a_move_runs_writes_ctrl_c_at_once_then_abort_and_where
 
 
 async def test_a_newer_order_preempts_the_running_one_and_each_order_is_one_move(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
     robot, _ = robot_for(emu)
@@ -136,7 +136,7 @@ async def test_a_newer_order_preempts_the_running_one_and_each_order_is_one_move
 
 
 async def test_queued_motion_is_never_written_after_a_stop_or_a_cancelled_await(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
     link = VPlusLink(emu.path, 115200)
@@ -195,7 +195,7 @@ async def test_a_move_the_controller_does_not_reach_is_a_fault_not_a_finish() ->
 
 
 async def test_text_without_a_star_in_reply_to_a_move_is_a_refusal(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
     robot, said = robot_for(emu)
@@ -215,7 +215,7 @@ async def test_text_without_a_star_in_reply_to_a_move_is_a_refusal(
 async def test_the_link_works_with_and_without_echo_and_either_line_end(
     emulator_factory,
     echo: bool,
-    eol: str,  # noqa: F811
+    eol: str,
 ) -> None:
     emu = emulator_factory(powered=False, calibrated=False, echo=echo, line_ending=eol)
     robot, _ = robot_for(emu)
@@ -231,7 +231,7 @@ async def test_the_link_works_with_and_without_echo_and_either_line_end(
 
 
 async def test_a_silent_controller_gives_a_hold_reason_that_names_what_failed(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True, echo=False)
     robot, _ = robot_for(emu, command_timeout_s=0.3)
@@ -244,7 +244,7 @@ async def test_a_silent_controller_gives_a_hold_reason_that_names_what_failed(
 
 # --- 8. the controller's tool is the model's -----------------------------------------
 async def test_the_tool_is_set_at_connect_and_a_straight_line_ends_at_the_pose(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
 ) -> None:
     arm = ArmSettings(tool_xyz_m=(0.0, 0.0, 0.15), tool_rpy_rad=(0.0, math.radians(30), 0.0))
     emu = emulator_factory(powered=True, calibrated=True, arm=arm)
@@ -293,7 +293,7 @@ async def powered_daemon(daemon_factory, device: str, **robot):
 
 async def test_one_boot_while_parameters_change_during_a_slow_connect(
     emulator_factory,
-    daemon_factory,  # noqa: F811
+    daemon_factory,
 ) -> None:
     emu = emulator_factory(powered=False, calibrated=True, power_press_s=2.0)
     d = await daemon_factory(vplus_config(emu.path))
@@ -313,7 +313,7 @@ async def test_one_boot_while_parameters_change_during_a_slow_connect(
 
 async def test_a_move_order_is_finished_when_the_controller_says_so_with_its_duration(
     emulator_factory,
-    daemon_factory,  # noqa: F811
+    daemon_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
     d = await powered_daemon(daemon_factory, emu.path)
@@ -376,7 +376,7 @@ async def test_a_star_reply_to_a_move_latches_robot_link_and_nothing_more_moves(
 
 async def test_a_link_failure_during_a_move_aborts_it_at_once(
     emulator_factory,
-    daemon_factory,  # noqa: F811
+    daemon_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
     d = await powered_daemon(daemon_factory, emu.path, command_timeout_s=0.3)
@@ -428,7 +428,7 @@ async def test_clearing_robot_link_boots_the_link_again_on_the_same_name(
 
 async def test_a_cartesian_order_with_a_tool_ends_at_the_ordered_pose(
     emulator_factory,
-    daemon_factory,  # noqa: F811
+    daemon_factory,
 ) -> None:
     tool = {"tool_xyz_m": [0.0, 0.0, 0.12], "tool_rpy_rad": [0.0, math.radians(20), 0.0]}
     arm = ArmSettings(tool_xyz_m=(0.0, 0.0, 0.12), tool_rpy_rad=(0.0, math.radians(20), 0.0))
@@ -455,7 +455,7 @@ async def test_a_cartesian_order_with_a_tool_ends_at_the_ordered_pose(
 # --- the console: F9 while the controller runs a move -----------------------------------
 async def test_f9_in_the_console_stops_a_controller_move_and_the_console_says_so(
     emulator_factory,
-    monkeypatch,  # noqa: F811
+    monkeypatch,
 ) -> None:
     from rx90tui.console.app import create_app
     from rx90tui.console.bridge import DaemonBridge

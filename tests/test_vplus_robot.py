@@ -19,22 +19,6 @@ from rx90tui.sim.vplus_sim import VPlusEmulator
 from tests.conftest import make_config, wait_for
 
 
-@pytest.fixture
-def emulator_factory():
-    made: list[VPlusEmulator] = []
-
-    def make(**kwargs) -> VPlusEmulator:
-        kwargs.setdefault("baud", 115200)
-        kwargs.setdefault("power_press_s", 0.05)
-        emu = VPlusEmulator(**kwargs).start()
-        made.append(emu)
-        return emu
-
-    yield make
-    for emu in made:
-        emu.stop()
-
-
 def robot_for(emu: VPlusEmulator, **settings) -> tuple[VPlusRobot, list[tuple[str, str]]]:
     said: list[tuple[str, str]] = []
     arm = ArmSettings()

@@ -6,6 +6,8 @@ import argparse
 import asyncio
 import dataclasses
 import logging
+import os
+import shlex
 import signal
 
 from rx90tui.commands.common import (
@@ -16,7 +18,7 @@ from rx90tui.commands.common import (
     setup_logging_for,
 )
 from rx90tui.config import Config, parse_config
-from rx90tui.core.platforms import validate_port
+from rx90tui.core.platforms import PLATFORM_KEYS, validate_port
 from rx90tui.errors import ConfigError
 
 log = logging.getLogger("rx90tui")
@@ -96,7 +98,10 @@ def cmd_console(args: argparse.Namespace) -> int:
     config = with_foxglove(load_with_robot(args), args)
     log_to_file_only(args, config)
     return run_console(
-        config, demo=args.demo, record=args.record, verbose=getattr(args, "verbose", False)
+        config,
+        demo=args.demo,
+        record=_from_cwd(args.record),
+        verbose=getattr(args, "verbose", False),
     )
 
 
@@ -132,10 +137,11 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
         sim = session.simulator
         if sim is not None:
             log.info(
-                'demo: simulated %s site on %s:%s; select it with: rx90tui ihm "10 0 1 0 1 0 0 0 0 0 1 0"',
+                "demo: simulated %s site on %s:%s; select it with: %s",
                 session.config.demo.site,
                 sim.host,
                 sim.bound_port,
+                demo_hint(session.config),
             )
         reason = await session.wait()
     finally:
@@ -145,9 +151,24 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
     return 1 if reason.startswith("fatal") else 0
 
 
+def demo_hint(config: Config) -> str:
+    """The command that selects the demo's site on *this* daemon: its configuration file
+    (without it, the hint would target the default port 7031, maybe someone else's daemon)
+    and the demo's platform as ``SiteM`` (``10`` sets the eleven parameters, SPEC §2.3)."""
+    site = PLATFORM_KEYS[config.demo.site]
+    where = f" --config {shlex.quote(os.path.abspath(config.source))}" if config.source else ""
+    return f'rx90tui ihm{where} "10 0 1 {site} 1 0 0 0 0 0 1 0"'
+
+
 def cmd_daemon(args: argparse.Namespace) -> int:
     config = with_foxglove(load_with_robot(args), args)
     log_file = setup_logging_for(args, config)
     if log_file:
         log.info("logging to %s", log_file)
-    return asyncio.run(run_daemon(config, demo=args.demo, record=args.record))
+    return asyncio.run(run_daemon(config, demo=args.demo, record=_from_cwd(args.record)))
+
+
+def _from_cwd(record: str | None) -> str | None:
+    """``--record FILE`` is typed in a shell: relative to its working directory, as every
+    command-line path (a console's recording goes into ``[record] directory`` instead)."""
+    return os.path.abspath(record) if record else None

@@ -89,44 +89,13 @@ PANELS: tuple[PanelSpec, ...] = tuple(
 )
 
 
-#: A teleoperation hold that recurs within this long (s, daemon wall clock) of the last one
-#: is counted as a repeat and kept on the status line, instead of flickering HOLDING/ENGAGED.
-REPEAT_WINDOW_S = 3.0
-
-
-class RepeatedHolds:
-    """Counts teleoperation holds (status ``holding``) as the UI's refreshes see them.
-
-    At ``CoefDem`` = 100 the jump rule trips on nearly every sample: the status alternates
-    between holding and engaged faster than an operator can read. Each entry into
-    ``holding`` counts (those between two 10 Hz refreshes are not seen, so the count is a
-    lower bound); while they recur within :data:`REPEAT_WINDOW_S` the status line shows one
-    steady ``HELD ×N: reason``.
-    """
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.reason = ""
-        self._last_wall: float | None = None
-        self._was_holding = False
-
-    def see(self, snap: Snapshot) -> tuple[int, str] | None:
-        """Update from ``snap``; the (count, reason) to show, or None when holds stopped."""
-        t = snap.teleop
-        holding = snap.running and t.status == "holding"
-        if holding and not self._was_holding:
-            recent = (
-                self._last_wall is not None and snap.taken_wall - self._last_wall <= REPEAT_WINDOW_S
-            )
-            self.count = self.count + 1 if recent else 1
-            self.reason = t.detail
-        if holding:
-            self._last_wall = snap.taken_wall
-        self._was_holding = holding
-        if self._last_wall is None or snap.taken_wall - self._last_wall > REPEAT_WINDOW_S:
-            self.count = 0
-            return None
-        return (self.count, self.reason) if self.count > 1 else None
+def repeated_holds(snap: Snapshot) -> tuple[int, str] | None:
+    """Teleoperation holds that keep recurring (the jump rule at ``CoefDem`` = 100 trips on
+    nearly every sample), as the daemon counts them (:attr:`TeleopStatus.repeats`): the
+    (count, reason) the status line shows as one steady ``HELD ×N``, or None. The daemon
+    ends the count at once when a latched hold is set or cleared."""
+    t = snap.teleop
+    return (t.repeats, t.repeat_reason) if snap.running and t.repeats > 1 else None
 
 
 #: Status line parts dropped first when the line is too narrow (higher first); 0 is never
@@ -135,21 +104,28 @@ _KEEP, _CLUTCH, _SITE, _ROBOT = 0, 1, 2, 3
 
 
 def status_line(
-    snap: Snapshot | None, width: int | None = None, repeated: tuple[int, str] | None = None
+    snap: Snapshot | None,
+    width: int | None = None,
+    repeated: tuple[int, str] | None = None,
+    *,
+    read_only: bool = False,
 ) -> Text:
     """The one line shown above every panel: teleoperation, clutch, site, holds, recording.
 
     ``width`` (columns): when the whole line does not fit, the robot, site and clutch parts are
     dropped (in that order) so the arm's state, a hold with its clearing key and REC are never
     cut. While a move order executes the first part says MOVING, not the idle teleoperation.
-    ``repeated`` (count, reason), from :class:`RepeatedHolds`: teleoperation holds that keep
+    ``repeated`` (count, reason), from :func:`repeated_holds`: teleoperation holds that keep
     recurring, shown as one steady ``HELD ×N`` instead of the flickering status.
+    ``read_only``: an observer's console; the line starts with ``READ-ONLY``, never dropped.
     """
     if snap is None:
         return Text("starting…")
     if not snap.running:
         return Text(" DAEMON STOPPED ", style="bold white on red")
     parts: list[tuple[int, Text]] = []
+    if read_only:
+        parts.append((_KEEP, Text(" READ-ONLY ", style="reverse bold magenta")))
     t = snap.teleop
     if snap.arm_mode == "move" and t.status != "engaged":
         parts.append((_KEEP, Text(" MOVING ", style="reverse bold cyan")))
@@ -254,7 +230,9 @@ class ConsoleApp(App[int]):
         super().__init__()
         self.bridge = bridge
         if not bridge.hosts_daemon:
-            self.sub_title = "attached, read-only" if bridge.read_only else "attached"
+            self.sub_title = "attached, READ-ONLY" if bridge.read_only else "attached"
+        if bridge.read_only:
+            self.title = "rx90tui READ-ONLY"  # the terminal's (and the browser tab's) title
         self.config: Config = bridge.config
         # The UI thread's own kinematic model: Pinocchio's work area is per thread.
         self.model = ArmModel(bridge.config.arm)
@@ -262,7 +240,6 @@ class ConsoleApp(App[int]):
         self.exit_reason: str | None = None
         self.animation_level = "none"
         self._status_shown: str | None = None
-        self._repeated_holds = RepeatedHolds()
         self._panels: dict[str, Panel] = {}
         self._drawable = False  # true once every panel's widgets are mounted
         self.exit_watchdog_s: float | None = None
@@ -330,8 +307,8 @@ class ConsoleApp(App[int]):
     def refresh_view(self) -> None:
         """Read the bridge's buffers and redraw what changed: the status line, the shown panel."""
         snap = self.bridge.snapshot()
-        repeated = self._repeated_holds.see(snap) if snap is not None else None
-        line = status_line(snap, self.size.width, repeated)
+        repeated = repeated_holds(snap) if snap is not None else None
+        line = status_line(snap, self.size.width, repeated, read_only=self.bridge.read_only)
         if not self._drawable or self._status_widget is None or not self._status_widget.is_attached:
             return  # not composed yet, or shutting down
         if line.markup != self._status_shown:
@@ -487,13 +464,15 @@ def run_console(config: Config, *, demo: bool, record: str | None, verbose: bool
     return _run_app(bridge, verbose, "rx90tui", ended)
 
 
-def run_attached(config: Config, socket_path: str, *, read_only: bool, verbose: bool) -> int:
+def run_attached(
+    config: Config, socket_path: str, *, read_only: bool, verbose: bool, name: str | None = None
+) -> int:
     """``rx90tui attach``: the console over a running daemon's control socket, until quit or
     hang-up; the daemon keeps running either way. Returns 0 after a quit, 1 if it could not
     attach, or the terminal or the daemon went away."""
     from rx90tui.console.remote import RemoteBridge  # only this command needs it
 
-    bridge = RemoteBridge(config, socket_path, read_only=read_only)
+    bridge = RemoteBridge(config, socket_path, read_only=read_only, name=name)
 
     def ended(reason: str | None) -> None:
         bridge.stop(reason or "the console ended")

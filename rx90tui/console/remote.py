@@ -20,7 +20,6 @@ import concurrent.futures
 import contextlib
 import getpass
 import logging
-import os
 import socket
 import threading
 import time
@@ -287,7 +286,8 @@ class RemoteBridge:
     ) -> concurrent.futures.Future[Any]:
         future: concurrent.futures.Future[Any] = concurrent.futures.Future()
         if check_read_only and self.read_only:
-            future.set_exception(RemoteError(f"read-only console: {op.replace('_', ' ')} refused"))
+            why = f"read-only console: {op.replace('_', ' ')} not sent"
+            future.set_exception(RemoteError(why))
             return future
         loop, writer = self._loop, self._writer
         if not self._connected or loop is None or writer is None:
@@ -329,8 +329,9 @@ class RemoteBridge:
         )
 
     def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
-        """A path is made absolute here: the daemon's working directory is not this one."""
-        return self._request("start_recording", {"path": os.path.abspath(path) if path else None})
+        """A name (or a relative path) goes into the daemon's ``[record] directory``, as from
+        the console hosting it; an absolute path is kept. The result is the absolute file."""
+        return self._request("start_recording", {"path": path or None})
 
     def stop_recording(self) -> concurrent.futures.Future[Any]:
         return self._request("stop_recording", {})

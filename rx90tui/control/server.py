@@ -26,7 +26,7 @@ import os
 import socket
 import stat
 import struct
-from collections.abc import Awaitable
+from collections.abc import AsyncIterator, Awaitable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -46,7 +46,7 @@ from rx90tui.protocols.control import (
 from rx90tui.protocols.errors import BadLine
 from rx90tui.protocols.ihm_param import FLAG_NAMES
 from rx90tui.protocols.p3_ihm import MoveOrder
-from rx90tui.record.recorder import default_session_name
+from rx90tui.record.recorder import Recorder, default_session_name
 
 
 class Session(Protocol):
@@ -54,7 +54,7 @@ class Session(Protocol):
 
     daemon: Daemon
 
-    async def start_recording(self, path: str) -> object: ...
+    async def start_recording(self, path: str) -> Recorder: ...
 
     async def stop_recording(self) -> str: ...
 
@@ -87,6 +87,7 @@ class _Console:
     writer: asyncio.StreamWriter
     read_only: bool = True
     greeted: bool = False
+    refusal: str = ""  # why its hello was refused (no slot of its kind)
     requests: int = 0
     errors: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
@@ -238,18 +239,26 @@ class ControlServer:
         log.info("control socket closed")
 
     # -- connections ---------------------------------------------------------------------
+    def count(self, *, read_only: bool) -> int:
+        """Consoles attached (greeted) that are read-only, or read-write."""
+        return sum(c.greeted and c.read_only == read_only for c in self.consoles.values())
+
+    async def _refuse(self, writer: asyncio.StreamWriter, who: str, why: str) -> None:
+        self.refused_connections += 1
+        log.warning("refused a console (%s): %s", who, why)
+        writer.write(encode({"t": "refused", "error": why}))
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(writer.drain(), 1.0)
+        writer.close()
+
     async def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         creds = peer_credentials(writer)
         pid = f"pid {creds[0]}" if creds else "pid ?"
-        if len(self.consoles) >= self.settings.max_clients:
-            self.refused_connections += 1
-            log.warning("refused a console (%s): limit of %d", pid, self.settings.max_clients)
-            writer.write(
-                encode({"t": "refused", "error": f"limit of {self.settings.max_clients} consoles"})
-            )
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(writer.drain(), 1.0)
-            writer.close()
+        # Connections that have not said hello yet are bounded on their own: they cannot
+        # know yet whether they are operators or observers.
+        if sum(not c.greeted for c in self.consoles.values()) >= self.settings.max_clients:
+            why = f"limit of {self.settings.max_clients} connections waiting for their hello"
+            await self._refuse(writer, pid, why)
             return
         self._next_id += 1
         console = _Console(self._next_id, pid, writer)
@@ -258,10 +267,16 @@ class ControlServer:
         task = asyncio.current_task()
         assert task is not None
         self._tasks.add(task)
+        # One line reader for the whole connection: a request sent in the same write as
+        # the hello is in its buffer, and is served next (issue 21, fault 4).
+        lines = read_lines(reader, MAX_REQUEST_BYTES)
         try:
-            await asyncio.wait_for(self._hello(console, reader), HELLO_TIMEOUT_S)
+            async with asyncio.timeout(HELLO_TIMEOUT_S):
+                await self._hello(console, lines)
             if console.greeted:
-                await self._serve(console, reader)
+                await self._serve(console, lines)
+            elif console.refusal:
+                await self._refuse(writer, console.name, console.refusal)
         except TimeoutError:
             log.warning("console %s: no hello within %g s: closed", console.name, HELLO_TIMEOUT_S)
         except (ConnectionError, asyncio.IncompleteReadError):
@@ -274,10 +289,11 @@ class ControlServer:
             self.outbox.remove(console.client_id)
             if console.greeted:
                 log.info("console %s detached", console.name)
+            await lines.aclose()
             writer.close()
 
-    async def _hello(self, console: _Console, reader: asyncio.StreamReader) -> None:
-        async for line in read_lines(reader, MAX_REQUEST_BYTES):
+    async def _hello(self, console: _Console, lines: AsyncIterator[bytes | object]) -> None:
+        async for line in lines:
             try:
                 message = self._decode(line)
                 if message["t"] != "hello":
@@ -287,6 +303,9 @@ class ControlServer:
                 continue
             console.read_only = message.get("read_only") is not False
             console.name = f"{clean_name(message.get('name'))} {console.extra['pid']}"
+            console.refusal = self._no_slot(console.read_only)
+            if console.refusal:
+                return
             console.greeted = True
             mode = "read-only" if console.read_only else "read-write"
             log.info("console %s attached (%s)", console.name, mode)
@@ -297,8 +316,17 @@ class ControlServer:
             self.outbox.add(console.client_id, console.name, console.writer)
             return
 
-    async def _serve(self, console: _Console, reader: asyncio.StreamReader) -> None:
-        async for line in read_lines(reader, MAX_REQUEST_BYTES):
+    def _no_slot(self, read_only: bool) -> str:
+        """Why a console of this kind cannot attach now ("" if it can): read-only consoles
+        and read-write ones each have their own limit."""
+        if read_only and self.count(read_only=True) >= self.settings.max_observers:
+            return f"limit of {self.settings.max_observers} read-only consoles (observers)"
+        if not read_only and self.count(read_only=False) >= self.settings.max_clients:
+            return f"limit of {self.settings.max_clients} read-write consoles"
+        return ""
+
+    async def _serve(self, console: _Console, lines: AsyncIterator[bytes | object]) -> None:
+        async for line in lines:
             try:
                 message = self._decode(line)
                 if message["t"] != "do":
@@ -313,7 +341,7 @@ class ControlServer:
         if line is TOO_LONG:
             raise BadLine(f"line longer than {MAX_REQUEST_BYTES} bytes")
         assert isinstance(line, bytes)
-        return decode(line)
+        return decode(line, bounded=True)
 
     def _refuse_line(self, console: _Console, why: str) -> None:
         self.rejected += 1
@@ -386,7 +414,7 @@ class ControlServer:
                 path = args.get("path")
                 file = path if isinstance(path, str) and path else None
                 file = file or default_session_name(daemon.clock.wall())
-                return self._recording(self.session.start_recording(file), file)
+                return self._started(self.session.start_recording(file))
             case "stop_recording":
                 return self._recording(self.session.stop_recording())
             case "note":
@@ -398,11 +426,17 @@ class ControlServer:
                 return None
         raise ValueError(f"unknown action {op!r}")
 
-    async def _recording(self, change: Awaitable[object], file: str | None = None) -> object:
-        """A recording started or stopped (the file named, or the one the stop returns)."""
+    async def _started(self, start: Awaitable[Recorder]) -> str:
+        """A recording started: its absolute path (where ``[record] directory`` put it)."""
+        recorder = await start
+        self.feed.take_snapshot()
+        return str(recorder.path)
+
+    async def _recording(self, change: Awaitable[object]) -> object:
+        """A recording stopped: the path the stop returns."""
         result = await change
         self.feed.take_snapshot()
-        return file if file is not None else result
+        return result
 
     # -- the stream ----------------------------------------------------------------------
     def _snapshot_taken(self, _snap: Snapshot) -> None:

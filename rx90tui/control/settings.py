@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import grp
 import os
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
@@ -28,17 +29,32 @@ def default_socket_path() -> Path:
     return Path(data) / "rx90tui" / SOCKET_NAME
 
 
+def _check_group(key: str, name: str, source: str | None) -> None:
+    """The group must exist here, before anything starts (it used to be found missing once
+    the daemon had bound its ports)."""
+    try:
+        grp.getgrnam(name)
+    except KeyError:
+        raise ConfigError(
+            key, f"no group {name!r} on this machine (see getent group)", source
+        ) from None
+
+
 @dataclass(frozen=True)
 class ControlSettings:
     """The control socket: ``enabled``; ``socket`` (``""``: :func:`default_socket_path`);
     ``group`` (``""``: the socket is the owner's only, mode 0600; a group name: mode 0660 and
-    that group); ``max_clients`` consoles at once; ``client_buffer_bytes``: a console with more
-    unsent data than this is dropped (it never slows the daemon)."""
+    that group); ``max_clients`` read-write consoles at once; ``max_observers`` read-only
+    consoles (observers, the browser's viewers among them) at once, counted apart: observers
+    can never take an operator's slot, so STOP stays reachable from an attached console;
+    ``client_buffer_bytes``: a console with more unsent data than this is dropped (it never
+    slows the daemon)."""
 
     enabled: bool = True
     socket: str = ""
     group: str = ""
     max_clients: int = 8
+    max_observers: int = 4
     client_buffer_bytes: int = 1024 * 1024
 
     def socket_path(self) -> Path:
@@ -57,9 +73,13 @@ class ControlSettings:
                     raise ConfigError(k, f"must be a string, got {value!r}", source)
                 if key == "socket" and len(os.fsencode(value)) > MAX_SOCKET_PATH:
                     raise ConfigError(k, f"longer than {MAX_SOCKET_PATH} bytes", source)
+                if key == "group" and value:
+                    _check_group(k, value, source)
                 kw[key] = value
             elif key == "max_clients":
                 kw[key] = integer(k, value, source, 1, 256)
+            elif key == "max_observers":
+                kw[key] = integer(k, value, source, 0, 256)
             elif key == "client_buffer_bytes":
                 kw[key] = integer(k, value, source, 16 * 1024, 1 << 30)
         return cls(**kw)

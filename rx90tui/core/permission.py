@@ -4,23 +4,21 @@ words are the operator's.
 
 ``why_not(state, by=…)`` returns None when the arm may move, else ``(status, reason)``:
 ``status`` is the teleoperation status it means (``idle``, ``holding``, ``suspended``,
-``released``, ``stopping``), ``reason`` one line for the operator.
+``released``), ``reason`` one line for the operator.
 """
 
 from __future__ import annotations
 
 from typing import Literal
 
-from rx90tui.core.holds import SHUTDOWN
+from rx90tui.core.holds import PERMANENT
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.ihm_param import SITE_IHM
 
 Mover = Literal["order", "teleop"]
 
 
-def why_not(
-    state: DaemonState, *, by: Mover, stopping: bool = False
-) -> tuple[str, str] | None:
+def why_not(state: DaemonState, *, by: Mover, stopping: bool = False) -> tuple[str, str] | None:
     """Why ``by`` may not move the arm now (None: it may). ``stopping``: the daemon stops.
 
     A move order runs only while the IHM is the master site (SiteM = 3), the robot is
@@ -28,8 +26,11 @@ def why_not(
     computes while ``RobotRX90`` = 0: the arm holds). Both: no latched hold, the clutch
     closed (``Susp`` = 0), the daemon not stopping.
     """
-    if stopping or any(h.name == SHUTDOWN for h in state.holds.latched):
-        return "stopping", "the daemon is stopping: the arm brakes to rest and nothing moves it"
+    latched = state.holds.latched
+    if stopping or any(h.name in PERMANENT for h in latched):
+        holds = ", ".join(f"{h.name}: {h.reason}" for h in latched)
+        why = f" (latched hold {holds})" if holds else ""
+        return "holding", f"the daemon is stopping: the arm brakes to rest{why}"
     site = state["SiteM"]
     if by == "order" and site != SITE_IHM:
         return "idle", (
