@@ -21,13 +21,13 @@ from typing import Protocol
 from rx90tui.daemon import Daemon
 from rx90tui.protocols.ihm_param import FLAG_NAMES
 from rx90tui.protocols.p3_ihm import MoveOrder
-from rx90tui.record.recorder import default_session_name
+from rx90tui.record.recorder import Recorder, default_session_name
 
 
 class Recording(Protocol):
     """What records a session (:class:`rx90tui.runtime.Session`)."""
 
-    async def start_recording(self, path: str | Path) -> object: ...
+    async def start_recording(self, path: str | Path) -> Recorder: ...
 
     async def stop_recording(self) -> str: ...
 
@@ -69,12 +69,13 @@ class Operations:
         self.daemon.handle_move_order(order, source)
 
     async def start_recording(self, path: str | None, source: str) -> str:
-        """Record from now on (to ``path``, else a name from the recording's start time);
-        the file's absolute path. ValueError while a recording is active or without one."""
+        """Record from now on (to ``path``, else a name from the recording's start time; a
+        relative one in ``[record] directory``); the file's absolute path. ValueError while a
+        recording is active, or without a session."""
         recording = self._recording()
         file = path or default_session_name(self.daemon.clock.wall())
-        await recording.start_recording(file)
-        return str(Path(file).absolute())
+        recorder = await recording.start_recording(file)
+        return str(recorder.path)
 
     async def stop_recording(self, source: str) -> str:
         """Stop the active recording; its path once the file is closed."""

@@ -39,6 +39,7 @@ from rx90tui.control.server import ControlServer
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.daemon import Daemon
 from rx90tui.demo import demo_config, make_site_simulator
+from rx90tui.operations import Operations
 from rx90tui.record.live import LivePublisher
 from rx90tui.record.recorder import Recorder
 from rx90tui.sim.site_sim import SiteSimulator
@@ -72,6 +73,8 @@ class Session:
         self.demo = demo
         self.select_demo_site = select_demo_site
         self.daemon = Daemon(config, clock, quiet_gc=quiet_gc)
+        #: the one set of commands the front ends give (the consoles, the control socket)
+        self.operations = Operations(self.daemon, self)
         self.simulator: SiteSimulator | None = make_site_simulator(config) if demo else None
         self.recorder: Recorder | None = None
         self._recorders: list[Recorder] = []  # every one started: the stop waits for each

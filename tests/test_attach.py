@@ -763,3 +763,32 @@ async def test_rx90tui_attach_runs_below_the_daemons_cpu_priority(started, sock:
         await asyncio.to_thread(drainer.join, 5)  # the pty reads EIO once the console ended
         os.close(master)
     assert host.running
+
+
+async def test_a_move_order_travels_as_a_typed_value_and_a_bad_one_is_refused_whole(
+    started, sock: Path
+) -> None:
+    """Issue 21: the attached path sends the MoveOrder itself (rebuilt and validated by its
+    own constructor), not six values re-encoded by hand; a malformed one is an error."""
+    from rx90tui.core.events import MoveReported
+
+    host = await started(DaemonBridge(make_config(sock)))
+    seen: list = []
+    host.daemon.bus.subscribe(seen.append, {MoveReported})
+    raw = await Raw.connect(sock)
+    raw.send({"t": "hello", "name": "mover", "read_only": False})
+    await raw.next("welcome")
+    bad = {"$": "MoveOrder", "kind": 0, "values": ["a", 0, 0, 0, 0, 0], "duration_s": 1.0}
+    raw.send({"t": "do", "id": 1, "op": "move", "args": {"order": bad}})
+    refused = await raw.next("error")
+    assert "MoveOrder" in refused["error"], refused
+    raw.send({"t": "do", "id": 2, "op": "move", "args": {"kind": 0, "values": [0] * 6}})
+    done = await raw.next("done")
+    assert done["id"] == 2 and not done["ok"] and "MoveOrder" in done["error"], done
+    good = {"$": "MoveOrder", "kind": 0, "values": [0, -1.0, 2.3, 0, 1.0, 0], "duration_s": 1.0}
+    raw.send({"t": "do", "id": 3, "op": "move", "args": {"order": good}})
+    done = await raw.next("done")
+    assert done["id"] == 3 and done["ok"], done
+    await until(lambda: len(seen) == 1, what="the move reported")
+    assert seen[0].source.startswith("console mover") or "mover" in seen[0].source
+    await raw.close()

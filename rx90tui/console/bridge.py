@@ -45,7 +45,7 @@ from rx90tui.daemon import Daemon
 from rx90tui.demo import demo_config
 from rx90tui.protocols.ihm_param import FLAG_NAMES
 from rx90tui.protocols.p3_ihm import MoveOrder
-from rx90tui.record.recorder import Recorder, default_session_name
+from rx90tui.record.recorder import Recorder
 from rx90tui.runtime import Session
 from rx90tui.sim.site_sim import SiteSimulator
 
@@ -277,53 +277,45 @@ class DaemonBridge:
         else:
             future.set_result(task.result())
 
+    # Every action is one of the daemon's commands (rx90tui.operations), source "console".
     def set_param(self, name: str, value: int | float) -> concurrent.futures.Future[Any]:
         """Set one parameter from the console. The state validates it (once, for every front
         end): a bad value comes back as the future's ParamValueError, and changes nothing."""
-        return self.submit(self._apply_params, {name: value})
+        return self._do("set_params", {name: value})
 
     def toggle(self, name: str) -> concurrent.futures.Future[Any]:
         """Flip a 0/1 parameter, reading its value on the daemon thread (never a stale one)."""
         if name not in FLAG_NAMES:
             raise ValueError(f"{name} is not a 0/1 parameter")
-
-        def flip() -> dict[str, int | float]:
-            state = self.daemon.state
-            return state.set_params({name: 1 - int(state[name])}, "console")
-
-        return self.submit(flip)
-
-    def _apply_params(self, changes: dict[str, int | float]) -> dict[str, int | float]:
-        return self.daemon.state.set_params(changes, "console")
+        return self._do("toggle", name)
 
     def operator_stop(self) -> concurrent.futures.Future[Any]:
         """The stop key: a latched hold (SPEC §2.3); the arm decelerates and holds."""
-        return self.submit(self.daemon.operator_stop, "console")
+        return self._do("stop")
 
     def clear_holds(self) -> concurrent.futures.Future[Any]:
         """The explicit clear of every latched hold; the future holds their names."""
-        return self.submit(self.daemon.clear_holds, "console")
+        return self._do("clear_holds")
 
     def set_platform(self, number: int, host: str, port: int) -> concurrent.futures.Future[Any]:
         """Same effect as ``100 N Port AddIP``. The state validates it with the one address
         rule: a bad address comes back as the future's ValueError, and changes nothing."""
-        return self.submit(self.daemon.set_platform, number, host, port, "console")
+        return self._do("set_platform", number, host, port)
 
     def move(self, order: MoveOrder) -> concurrent.futures.Future[Any]:
         """Hand a MoveOrder (protocol units: rad, m, s) to the daemon, as a ``10000`` line."""
-        return self.submit(self.daemon.handle_move_order, order, "console")
+        return self._do("move", order)
 
     def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
         """Start recording the session to ``path`` (refused if a recording is active); the
-        future's result is the file. Without ``path`` the file is named after the time the
-        recording starts (:func:`~rx90tui.record.recorder.default_session_name`); a name
-        that is not absolute goes into ``[record] directory``."""
+        future's result is the file's absolute path. Without ``path`` the file is named after
+        the time the recording starts; a name that is not absolute goes into
+        ``[record] directory``."""
 
         async def start() -> str:
-            file = path or default_session_name(self._session().daemon.clock.wall())
-            recorder = await self._session().start_recording(file)
+            file = await self._session().operations.start_recording(path, "console")
             self._take_snapshot()
-            return str(recorder.path)  # absolute: where [record] directory put it
+            return file
 
         return self.submit(start)
 
@@ -331,11 +323,19 @@ class DaemonBridge:
         """Stop the active recording; the future holds its path."""
 
         async def stop() -> str:
-            path = await self._session().stop_recording()
+            file = await self._session().operations.stop_recording("console")
             self._take_snapshot()
-            return path
+            return file
 
         return self.submit(stop)
+
+    def _do(self, command: str, *args: Any) -> concurrent.futures.Future[Any]:
+        session = self.session
+        if session is None:
+            future: concurrent.futures.Future[Any] = concurrent.futures.Future()
+            future.set_exception(BridgeError("the daemon is not running"))
+            return future
+        return self.submit(getattr(session.operations, command), *args, "console")
 
     def _session(self) -> Session:
         if self.session is None:

@@ -324,9 +324,7 @@ class RemoteBridge:
         return self._request("set_platform", {"number": number, "host": host, "port": port})
 
     def move(self, order: MoveOrder) -> concurrent.futures.Future[Any]:
-        return self._request(
-            "move", {"kind": order.kind, "values": order.values, "duration_s": order.duration_s}
-        )
+        return self._request("move", {"order": order})  # a typed value, rebuilt and checked there
 
     def start_recording(self, path: str | None = None) -> concurrent.futures.Future[Any]:
         """A name (or a relative path) goes into the daemon's ``[record] directory``, as from

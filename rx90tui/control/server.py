@@ -36,6 +36,7 @@ from rx90tui.control.settings import ControlSettings
 from rx90tui.daemon import Daemon
 from rx90tui.net.linereader import TOO_LONG, read_lines
 from rx90tui.net.outbox import Outbox
+from rx90tui.operations import Operations
 from rx90tui.protocols.control import (
     MAX_REQUEST_BYTES,
     READ_ONLY_OPS,
@@ -44,19 +45,18 @@ from rx90tui.protocols.control import (
     parse_request,
 )
 from rx90tui.protocols.errors import BadLine
-from rx90tui.protocols.ihm_param import FLAG_NAMES
 from rx90tui.protocols.p3_ihm import MoveOrder
-from rx90tui.record.recorder import Recorder, default_session_name
 
 
 class Session(Protocol):
     """What the server uses of :class:`rx90tui.runtime.Session` (which owns the server)."""
 
     daemon: Daemon
+    operations: Operations
 
-    async def start_recording(self, path: str) -> Recorder: ...
 
-    async def stop_recording(self) -> str: ...
+#: The typed values a request may carry (a move order travels as itself, validated when built).
+REQUEST_TYPES: dict[str, type] = {"MoveOrder": MoveOrder}
 
 
 log = logging.getLogger("rx90tui.control")
@@ -341,7 +341,7 @@ class ControlServer:
         if line is TOO_LONG:
             raise BadLine(f"line longer than {MAX_REQUEST_BYTES} bytes")
         assert isinstance(line, bytes)
-        return decode(line, bounded=True)
+        return decode(line, REQUEST_TYPES, bounded=True)
 
     def _refuse_line(self, console: _Console, why: str) -> None:
         self.rejected += 1
@@ -386,37 +386,32 @@ class ControlServer:
         return {"t": "done", "id": rid, "ok": True, "result": result}
 
     def _action(self, console: _Console, op: str, args: dict[str, Any]) -> Any:
-        daemon = self.session.daemon
+        ops = self.session.operations  # the daemon's one set of commands
         source = console.source
         match op:
             case "set_param":
-                return daemon.state.set_params({_text(args, "name"): args["value"]}, source)
+                return ops.set_params({_text(args, "name"): args["value"]}, source)
             case "toggle":
-                name = _text(args, "name")
-                if name not in FLAG_NAMES:
-                    raise ValueError(f"{name} is not a 0/1 parameter")
-                return daemon.state.set_params({name: 1 - int(daemon.state[name])}, source)
+                return ops.toggle(_text(args, "name"), source)
             case "operator_stop":
-                return daemon.operator_stop(source)
+                return ops.stop(source)
             case "clear_holds":
-                return daemon.clear_holds(source)
+                return ops.clear_holds(source)
             case "set_platform":
-                return daemon.set_platform(
+                return ops.set_platform(
                     _int(args, "number"), _text(args, "host"), _int(args, "port"), source
                 )
             case "move":
-                values = args.get("values")
-                if not isinstance(values, tuple):
-                    raise ValueError("a move needs six values")
-                order = MoveOrder(_int(args, "kind"), values, args.get("duration_s"))  # type: ignore[arg-type]
-                return daemon.handle_move_order(order, source)
+                order = args.get("order")
+                if not isinstance(order, MoveOrder):
+                    raise ValueError("a move needs its order (a MoveOrder value)")
+                return ops.move(order, source)
             case "start_recording":
                 path = args.get("path")
                 file = path if isinstance(path, str) and path else None
-                file = file or default_session_name(daemon.clock.wall())
-                return self._started(self.session.start_recording(file))
+                return self._recorded(ops.start_recording(file, source))
             case "stop_recording":
-                return self._recording(self.session.stop_recording())
+                return self._recorded(ops.stop_recording(source))
             case "note":
                 level = args.get("level", logging.INFO)
                 level = min(level, logging.WARNING) if isinstance(level, int) else logging.INFO
@@ -426,14 +421,8 @@ class ControlServer:
                 return None
         raise ValueError(f"unknown action {op!r}")
 
-    async def _started(self, start: Awaitable[Recorder]) -> str:
-        """A recording started: its absolute path (where ``[record] directory`` put it)."""
-        recorder = await start
-        self.feed.take_snapshot()
-        return str(recorder.path)
-
-    async def _recording(self, change: Awaitable[object]) -> object:
-        """A recording stopped: the path the stop returns."""
+    async def _recorded(self, change: Awaitable[str]) -> str:
+        """A recording started or stopped: its file (absolute), once the change is made."""
         result = await change
         self.feed.take_snapshot()
         return result
