@@ -16,6 +16,7 @@ import asyncio
 import gc
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -67,8 +68,37 @@ BRAKING_TIME_MARGIN = 1.5
 BRAKING_TIME_SLACK_S = 0.5
 
 
+@dataclass(frozen=True)
+class DaemonView:
+    """What a front end reads of the daemon, at one instant (:meth:`Daemon.view`, built on the
+    daemon's loop; plain values only, safe to hand to another thread or encode)."""
+
+    fields: dict[str, int | float]
+    platforms: tuple[Any, ...]
+    holds: tuple[Any, ...]
+    teleop: Any
+    clients: tuple[Any, ...]
+    rejected: dict[str, int]
+    move_refusal: str | None
+    ihm_port: int | None
+    dreams_port: int | None
+    site_lines: int
+    telemetry_lines: int
+    arm_mode: str  # the motion controller's mode: hold, move, stream, stopping
+    measure_note: str | None  # why the measured joints are not live, else None
+    #: the selected site's hand in World (live, delayed) and the tool target streamed, as
+    #: (x, y, z m, roll, pitch, yaw rad), or None
+    live_hand: tuple[float, ...] | None
+    delayed_hand: tuple[float, ...] | None
+    teleop_target: tuple[float, ...] | None
+
+
+def _xyz_rpy(pose: Pose | None) -> tuple[float, ...] | None:
+    return None if pose is None else pose.to_xyz_rpy()
+
+
 class Daemon:
-    """The whole daemon, headless. Front ends subscribe to :attr:`bus`."""
+    """The whole daemon, headless. Front ends subscribe to :attr:`bus` and read :meth:`view`."""
 
     def __init__(
         self, config: Config, clock: Clock | None = None, *, quiet_gc: bool = False
@@ -576,6 +606,29 @@ class Daemon:
 
     def _move_ended(self, outcome: MoveOutcome, how: MoveEnd) -> None:
         self.bus.publish(_move_report(how.value, outcome), "arm")
+
+    def view(self) -> DaemonView:
+        """The read model: one immutable copy of what the front ends show (call on the loop)."""
+        st = self.state
+        site = self.site_client
+        return DaemonView(
+            fields=dict(st.fields),
+            platforms=tuple(st.platforms.named()),
+            holds=tuple(st.holds.active),
+            teleop=st.teleop,
+            clients=tuple(st.clients.values()),
+            rejected=dict(st.rejected),
+            move_refusal=self.move_refusal(),
+            ihm_port=self.ihm_listener.port,
+            dreams_port=self.dreams_listener.port,
+            site_lines=site.lines if site is not None else 0,
+            telemetry_lines=self.telemetry_lines,
+            arm_mode=self.motion.mode.value,
+            measure_note=self.robot.measure_note,
+            live_hand=_xyz_rpy(self.teleop.live_pose),
+            delayed_hand=_xyz_rpy(self.teleop.delayed_pose),
+            teleop_target=_xyz_rpy(self.teleop.target_pose),
+        )
 
     def move_refusal(self) -> str | None:
         """Why a move order would be refused now (None: it would run): the one rule."""

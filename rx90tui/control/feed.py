@@ -384,30 +384,30 @@ class Feed:
         if d is None or self._closed:
             return
         self._last_snapshot_t = self._clock_now()
-        st = d.state
+        v = d.view()  # the daemon's read model: the feed reads nothing else of it
         snap = self._snapshot = Snapshot(
             version=self._version,
             taken_wall=time.time(),
-            fields=dict(st.fields),
-            platforms=tuple(st.platforms.named()),
-            holds=tuple(st.holds.active),
-            teleop=st.teleop,
-            clients=tuple(st.clients.values()),
-            rejected=dict(st.rejected),
+            fields=v.fields,
+            platforms=v.platforms,
+            holds=v.holds,
+            teleop=v.teleop,
+            clients=v.clients,
+            rejected=v.rejected,
             last_change=dict(self._last_change),
             move=self._last_move,
-            move_refusal=d.move_refusal(),
-            ihm_port=d.ihm_listener.port,
-            dreams_port=d.dreams_listener.port,
-            site_lines=d.site_client.lines if d.site_client is not None else 0,
-            telemetry_lines=d.telemetry_lines,
+            move_refusal=v.move_refusal,
+            ihm_port=v.ihm_port,
+            dreams_port=v.dreams_port,
+            site_lines=v.site_lines,
+            telemetry_lines=v.telemetry_lines,
             recording=self.recording_status(),
             demo_site=self._demo_site,
-            arm_mode=d.motion.mode.value,
-            measure_note=d.robot.measure_note,
-            live_hand=_xyz_rpy(d.teleop.live_pose),
-            delayed_hand=_xyz_rpy(d.teleop.delayed_pose),
-            teleop_target=_xyz_rpy(d.teleop.target_pose),
+            arm_mode=v.arm_mode,
+            measure_note=v.measure_note,
+            live_hand=v.live_hand,
+            delayed_hand=v.delayed_hand,
+            teleop_target=v.teleop_target,
         )
         for callback in self.on_snapshot:
             callback(snap)
