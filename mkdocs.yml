@@ -33,10 +33,8 @@ validation:
 # Pages other engineers are adding (issue 21's branches): built, and checked, before they are
 # given a place in the nav below — move each into the nav, then drop it from this list.
 not_in_nav: |
-  /security.md
   /scene.md
   /ros2.md
-  /issue18-notes.md
 nav:
   - Home: index.md
   - Operating the cell: operator.md
@@ -48,4 +46,5 @@ nav:
   - The arm, motion and teleoperation: motion.md
   - Architecture: architecture.md
   - Benchmarks: benchmarks.md
+  - Security: security.md
   - Troubleshooting: troubleshooting.md
