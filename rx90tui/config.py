@@ -19,6 +19,7 @@ Sections:
 - ``[optotrak]`` — the Optotrak driver's rigid body (markers, fit rules; drivers/optotrak.py).
 - ``[foxglove]`` — the live Foxglove view of ``--foxglove`` (see ``rx90tui.record.live``).
 - ``[control]`` — the local control socket attached consoles use (control/settings.py).
+- ``[ros2]`` — the cell on ROS 2 over DDS, ``--ros2`` (ros2/settings.py).
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ KNOWN_SECTIONS = {
     "robot",
     "foxglove",
     "control",
+    "ros2",
 }
 
 
@@ -117,6 +119,7 @@ class Config:
     robot: Any = None  # RobotSettings (the [robot] table: which backend drives the arm)
     foxglove: Any = None  # LiveSettings
     control: Any = None  # ControlSettings (the [control] table: the local control socket)
+    ros2: Any = None  # Ros2Settings (the [ros2] table: the cell on ROS 2)
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -153,6 +156,7 @@ class Config:
             "optotrak": plain(self.optotrak),
             "robot": plain(self.robot),
             "foxglove": plain(self.foxglove),
+            "ros2": plain(self.ros2),
             "source": self.source,
         }
 
@@ -303,6 +307,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
     from rx90tui.record.settings import LiveSettings, RecordSettings
     from rx90tui.robots.settings import RobotSettings
+    from rx90tui.ros2.settings import Ros2Settings
     from rx90tui.teleop.settings import TeleopSettings
 
     for key in data:
@@ -329,6 +334,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         robot=RobotSettings.from_mapping(sections["robot"], source),
         foxglove=LiveSettings.from_mapping(sections["foxglove"], source),
         control=ControlSettings.from_mapping(sections["control"], source),
+        ros2=Ros2Settings.from_mapping(sections["ros2"], source),
         source=source,
         raw=data,
     )

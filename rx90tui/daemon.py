@@ -178,6 +178,8 @@ class Daemon:
             log=logging.getLogger("rx90tui.dreams"),
         )
         self.site_client: SiteClient | None = None
+        #: master-site slots fed by another source (the ROS 2 node): no TCP client for them
+        self.external_sites: dict[int, str] = {}
         self.igrip = IgripClient(
             self.state,
             self.clock,
@@ -405,7 +407,7 @@ class Daemon:
         state.set_state("RX90_Stat", self.robot.status)
         # master site
         site = int(state["SiteM"])
-        if site == SITE_IHM:
+        if site == SITE_IHM or site in self.external_sites:
             if self.site_client is not None:
                 await self._stop_site()
         elif (

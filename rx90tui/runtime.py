@@ -7,7 +7,8 @@ Every front end that hosts a daemon runs it through :class:`Session`: the headle
 Start: the recorder first (so that it holds the daemon's start-up events), then the demo site
 (so that the daemon's site client finds it listening), then the daemon, then the live Foxglove
 view when ``[foxglove] enabled`` (``--foxglove``; :mod:`rx90tui.record.live`), a subscriber of
-the daemon's bus, then the local control socket attached consoles use
+the daemon's bus, then the ROS 2 node when ``[ros2] enabled`` (``--ros2``; :mod:`rx90tui.ros2.node`),
+then the local control socket attached consoles use
 (:mod:`rx90tui.control.server`; refused, and nothing runs, when another daemon serves that
 socket).
 
@@ -16,10 +17,11 @@ Stop, whatever asked for it (a signal, the console's quit, a hang-up, a fatal er
 1. :meth:`Session.request_stop` — synchronous, safe from a signal handler — latches the
    daemon's permanent ``shutdown`` hold and locks the motion controller out: from this
    instant no source can give the arm a new target, and the arm brakes within its limits;
+   the ROS 2 node's commands stop reaching the daemon;
 2. :meth:`~rx90tui.daemon.Daemon.stop` stops the sources (teleoperation, the master-site
    client; move orders are refused by the hold), waits for the arm to be at rest (bounded by
    its braking time), lets go of the drive, and closes the listeners and tasks; the live
-   Foxglove view stops right after it (it showed the whole stop);
+   Foxglove view and the ROS 2 node stop right after it (they showed the whole stop);
 3. the control socket closes (attached consoles watched the arm brake; their actions were
    refused by the hold), then the recorder, after the daemon, so the recording holds the whole
    stop down to the arm at rest;
@@ -31,6 +33,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from pathlib import Path
+from typing import Any
 
 from rx90tui.clock import Clock
 from rx90tui.config import Config
@@ -76,6 +79,8 @@ class Session:
         self.recorder: Recorder | None = None
         #: the live Foxglove view (``[foxglove] enabled``), started after the daemon
         self.live: LivePublisher | None = None
+        #: the ROS 2 node (``[ros2] enabled``), started after the daemon
+        self.ros2: Any = None
         self._initial_record = record
         control = config.control
         if feed is None and control is not None and control.enabled:
@@ -111,6 +116,12 @@ class Session:
                 )
                 live.start()  # LiveStartError (an OSError) when it cannot
                 self.live = live
+            if getattr(self.config.ros2, "enabled", False):
+                from rx90tui.ros2.node import Ros2Node
+
+                node = Ros2Node(self.daemon, self.config.ros2)
+                node.start()  # Ros2StartError (an OSError) when it cannot
+                self.ros2 = node
             if self.feed is not None:
                 self.feed.start()
             if self.control is not None:
@@ -152,6 +163,8 @@ class Session:
         if self.stop_reason is None:
             self.stop_reason = reason
         self.daemon.begin_stop(reason)
+        if self.ros2 is not None:
+            self.ros2.stop_commands()
         self._stop_requested.set()
 
     async def wait(self) -> str:
@@ -181,6 +194,11 @@ class Session:
                     self.live.stop()
                 except Exception:  # the daemon is stopped; report and go on closing
                     log.exception("the foxglove live view did not stop cleanly")
+            if self.ros2 is not None:
+                try:
+                    self.ros2.stop()
+                except Exception:  # the daemon is stopped; report and go on closing
+                    log.exception("the ros2 node did not stop cleanly")
             if self.control is not None:
                 await self.control.close(self.stop_reason or "stop requested")
             if self.feed is not None:

@@ -44,6 +44,12 @@ def add_session_args(p: argparse.ArgumentParser) -> None:
         "PORT default [foxglove] port, 8765; 0 any free port); needs pip install 'rx90tui[foxglove]'",
     )
     p.add_argument(
+        "--ros2",
+        action="store_true",
+        help="publish the cell on ROS 2 over DDS ([ros2]; loopback only unless allow_remote); "
+        "needs pip install 'rx90tui[ros2]'",
+    )
+    p.add_argument(
         "--host", dest="robot_host", metavar="H", help="--robot stream: controller ([robot] host)"
     )
     p.add_argument(
@@ -80,6 +86,13 @@ def with_foxglove(config: Config, args: argparse.Namespace) -> Config:
     return dataclasses.replace(config, foxglove=live)
 
 
+def with_ros2(config: Config, args: argparse.Namespace) -> Config:
+    """``config`` with the ROS 2 node on when ``--ros2`` was given."""
+    if not getattr(args, "ros2", False):
+        return config
+    return dataclasses.replace(config, ros2=dataclasses.replace(config.ros2, enabled=True))
+
+
 def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
     """The console on the top-level parser, ``daemon`` as a subcommand."""
     add_session_args(parser)
@@ -93,7 +106,7 @@ def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction
 def cmd_console(args: argparse.Namespace) -> int:
     from rx90tui.console.app import run_console
 
-    config = with_foxglove(load_with_robot(args), args)
+    config = with_ros2(with_foxglove(load_with_robot(args), args), args)
     log_to_file_only(args, config)
     return run_console(
         config, demo=args.demo, record=args.record, verbose=getattr(args, "verbose", False)
@@ -146,7 +159,7 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
 
 
 def cmd_daemon(args: argparse.Namespace) -> int:
-    config = with_foxglove(load_with_robot(args), args)
+    config = with_ros2(with_foxglove(load_with_robot(args), args), args)
     log_file = setup_logging_for(args, config)
     if log_file:
         log.info("logging to %s", log_file)
