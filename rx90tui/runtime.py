@@ -100,6 +100,10 @@ class Session:
     async def start(self) -> None:
         """Recorder, demo site, daemon. On a failure everything started is stopped again and
         the error is raised (an ``OSError`` for a port in use, for instance)."""
+        if getattr(self.config.ros2, "enabled", False):
+            from rx90tui.ros2.node import check_extra
+
+            check_extra()  # Ros2StartError (an OSError), before anything starts
         try:
             if self._initial_record:
                 self.start_recording(self._initial_record)

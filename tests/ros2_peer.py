@@ -80,7 +80,9 @@ class Peer:
 
     def writer(self, topic: str, data_type: type, *, latched: bool = False) -> DataWriter:
         return DataWriter(
-            self.participant, Topic(self.participant, "rt" + topic, data_type), ros_qos(latched=latched)
+            self.participant,
+            Topic(self.participant, "rt" + topic, data_type),
+            ros_qos(latched=latched),
         )
 
     def _poll(self) -> None:

@@ -9,6 +9,7 @@ Servo twists, a JointTrajectory) and checks what the arm did on ``/joint_states`
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import socket
@@ -41,13 +42,15 @@ def _own_network(monkeypatch):
     monkeypatch.delenv("ROS_DOMAIN_ID", raising=False)
 
 
-def start_daemon(tmp_path: Path, ros2: str, extra: str = "") -> tuple[Program, dict, int]:
+def start_daemon(
+    tmp_path: Path, ros2: str, extra: str = "", *args: str
+) -> tuple[Program, dict, int]:
     domain = fresh_domain()
     ports = {"ihm": free_port(), "dreams": free_port()}
     config = ports_config(
         tmp_path / "cell.toml", ports, f"[ros2]\ndomain_id = {domain}\n{ros2}\n{extra}"
     )
-    program = Program("daemon", "--config", str(config), "--ros2")
+    program = Program("daemon", "--config", str(config), "--ros2", *args)
     program.wait_line(r"ros2 node on DDS domain \d+, loopback only")
     program.wait_line("daemon running")
     return program, ports, domain
@@ -109,7 +112,11 @@ def test_joint_states_tf_and_a_late_robot_description(tmp_path):
     program, ports, domain = start_daemon(tmp_path, "")
     peer = Peer(domain)
     try:
-        for topic, kind in (("/joint_states", m.JointState), ("/tf", m.TFMessage), ("/diagnostics", m.DiagnosticArray)):
+        for topic, kind in (
+            ("/joint_states", m.JointState),
+            ("/tf", m.TFMessage),
+            ("/diagnostics", m.DiagnosticArray),
+        ):
             peer.listen(topic, kind)
         peer.listen("/tf_static", m.TFMessage, latched=True)
         peer.listen("/rx90/commanded_joint_states", m.JointState)
@@ -143,30 +150,57 @@ def test_joint_states_tf_and_a_late_robot_description(tmp_path):
     by_stamp = {stamp_s(j): j for j in joint_states}
     frames = next(t for t in reversed(tf) if stamp_s(t.transforms[0]) in by_stamp)
     joints = by_stamp[stamp_s(frames.transforms[0])]
-    rotation, position = compose(list(frames.transforms) + list(tf_static.transforms), "world", "flange")
+    rotation, position = compose(
+        list(frames.transforms) + list(tf_static.transforms), "world", "flange"
+    )
     flange = MODEL.flange_pose(q_user(joints))
     assert np.allclose(position, flange.position_m, atol=1e-9)
     assert np.allclose(rotation, flange.rotation, atol=1e-9)
-    tool_rot, tool_pos = compose(list(frames.transforms) + list(tf_static.transforms), "world", "tool")
+    tool_rot, tool_pos = compose(
+        list(frames.transforms) + list(tf_static.transforms), "world", "tool"
+    )
     assert np.allclose(tool_pos, MODEL.fk(q_user(joints)).position_m, atol=1e-9)
     assert {t.child_frame_id for t in tf_static.transforms} >= {"mounting_face", "flange", "tool"}
     assert urdf[-1].data == Path(parse_config({}).arm.urdf_path).read_text(encoding="utf-8")
     names = {s.name for s in diagnostics.status}
-    assert {"rx90tui: IHM_Param", "rx90tui: holds", "rx90tui: robot link", "rx90tui: master site"} <= names
+    assert {
+        "rx90tui: IHM_Param",
+        "rx90tui: holds",
+        "rx90tui: robot link",
+        "rx90tui: master site",
+    } <= names
     params = next(s for s in diagnostics.status if s.name == "rx90tui: IHM_Param")
     assert {kv.key: kv.value for kv in params.values}["SiteM"] == "3"
 
 
 def commanding(tmp_path, accept: bool = True) -> tuple[Program, dict, Peer]:
+    """A daemon taking ROS 2 commands (recording to ``tmp_path / "session.jsonl"``), a peer."""
     program, ports, domain = start_daemon(
         tmp_path,
         f'accept_commands = {"true" if accept else "false"}\nmaster_site = "opto"\n',
         "[teleop]\nwatchdog_s = 0.5\n",  # a loaded 2-core machine: the test's stream jitters
+        "--record",
+        str(tmp_path / "session.jsonl"),
     )
     peer = Peer(domain)
     peer.listen("/joint_states", m.JointState)
     peer.listen("/diagnostics", m.DiagnosticArray)
     return program, ports, peer
+
+
+def recorded_sources(path: Path, kind: str) -> set[str]:
+    """The sources of the recorded events of ``kind``."""
+    events = [json.loads(line) for line in path.read_text().splitlines()[1:] if line.strip()]
+    return {e["source"] for e in events if e.get("kind") == kind}
+
+
+def refusals(peer: Peer) -> list[str]:
+    return [
+        s.message
+        for d in peer.messages("/diagnostics")
+        for s in d.status
+        if s.name == "rx90tui: ros2 commands" and "refused" in s.message
+    ]
 
 
 def teleop_status(peer: Peer) -> str:
@@ -202,7 +236,9 @@ def test_a_pose_stamped_stream_engages_and_moves_the_arm_without_a_jump(tmp_path
         stream = Stream(writer, circle)
         peer.wait(lambda: teleop_status(peer).startswith("engaged"), what="engaged")
         peer.wait(
-            lambda: np.max(np.abs(q_user(peer.messages("/joint_states")[-1]) - q_user(rest))) > 0.01,
+            lambda: (
+                np.max(np.abs(q_user(peer.messages("/joint_states")[-1]) - q_user(rest))) > 0.01
+            ),
             what="the arm moving",
         )
         stream.stop()
@@ -217,9 +253,13 @@ def test_a_pose_stamped_stream_engages_and_moves_the_arm_without_a_jump(tmp_path
     first = moving[0]
     assert np.max(np.abs(q_user(first) - q_user(rest))) < 0.01  # it left the rest pose smoothly
     # the flange followed the circle's motion: centimetres, not a leap to the hand's pose
-    travel = np.linalg.norm(MODEL.fk(q_user(moving[-1])).position_m - MODEL.fk(q_user(rest)).position_m)
+    travel = np.linalg.norm(
+        MODEL.fk(q_user(moving[-1])).position_m - MODEL.fk(q_user(rest)).position_m
+    )
     assert 0.001 < travel < 0.07
-    assert "ros2:master_pose" in program.text or program.wait(20) == 0
+    assert program.wait(20) == 0
+    sources = recorded_sources(tmp_path / "session.jsonl", "sample")
+    assert sources == {"ros2:master_pose"}
 
 
 def test_a_twist_stream_that_stops_holds_the_arm_within_the_timeout(tmp_path):
@@ -236,8 +276,10 @@ def test_a_twist_stream_that_stops_holds_the_arm_within_the_timeout(tmp_path):
 
         stream = Stream(writer, twist)
         peer.wait(
-            lambda: MODEL.fk(q_user(peer.messages("/joint_states")[-1])).position_m[0]
-            > MODEL.fk(q_user(rest)).position_m[0] + 0.02,
+            lambda: (
+                MODEL.fk(q_user(peer.messages("/joint_states")[-1])).position_m[0]
+                > MODEL.fk(q_user(rest)).position_m[0] + 0.02
+            ),
             what="the tool moving 2 cm along x",
         )
         last_sent = stream.stop()
@@ -258,7 +300,11 @@ def test_a_twist_stream_that_stops_holds_the_arm_within_the_timeout(tmp_path):
     assert all(np.allclose(j.position, still[0].position) for j in after if stamp_s(j) >= rest_at)
     start = MODEL.fk(q_user(rest)).position_m
     end = MODEL.fk(q_user(still[0])).position_m
-    assert end[0] - start[0] > 0.02 and abs(end[1] - start[1]) < 0.005 and abs(end[2] - start[2]) < 0.005
+    assert (
+        end[0] - start[0] > 0.02
+        and abs(end[1] - start[1]) < 0.005
+        and abs(end[2] - start[2]) < 0.005
+    )
     assert_no_jump(joint_states)
 
 
@@ -275,22 +321,26 @@ def test_a_joint_trajectory_runs_as_move_orders_and_a_bad_one_is_refused(tmp_pat
             m.JointTrajectoryPoint(list(middle), [], [], [], m.Duration(1, 0)),
             m.JointTrajectoryPoint(list(target), [], [], [], m.Duration(2, 0)),
         ]
-        peer.wait(lambda: writer.get_matched_subscriptions() if hasattr(writer, "get_matched_subscriptions") else True)
+        peer.wait(writer.get_matched_subscriptions, what="the daemon's joint_trajectory reader")
         # a point out of joint 2's range (V+ -227.5..47.5 deg): refused, the arm stays
         bad = list(target)
         bad[1] += math.radians(200)
-        writer.write(m.JointTrajectory(m.Header(), names, [m.JointTrajectoryPoint(bad, [], [], [], m.Duration(1, 0))]))
-        peer.wait(
-            lambda: any(
-                s.name == "rx90tui: ros2 commands" and "refused" in s.message
-                for d in peer.messages("/diagnostics")
-                for s in d.status
-            ),
-            what="the refusal on /diagnostics",
+        writer.write(
+            m.JointTrajectory(
+                m.Header(), names, [m.JointTrajectoryPoint(bad, [], [], [], m.Duration(1, 0))]
+            )
         )
-        writer.write(m.JointTrajectory(m.Header(), names[::-1], [
-            m.JointTrajectoryPoint(list(p.positions)[::-1], [], [], [], p.time_from_start) for p in points
-        ]))
+        refused = peer.wait(lambda: refusals(peer), what="the refusal on /diagnostics")[0]
+        writer.write(
+            m.JointTrajectory(
+                m.Header(),
+                names[::-1],
+                [
+                    m.JointTrajectoryPoint(list(p.positions)[::-1], [], [], [], p.time_from_start)
+                    for p in points
+                ],
+            )
+        )
         peer.wait(
             lambda: np.allclose(peer.messages("/joint_states")[-1].position, target, atol=1e-6),
             what="the arm at the last point",
@@ -299,8 +349,16 @@ def test_a_joint_trajectory_runs_as_move_orders_and_a_bad_one_is_refused(tmp_pat
     finally:
         peer.close()
         program.stop()
-    program.wait(20)
-    assert "joint_trajectory refused" in program.text and "out of range" in program.text.lower() or "range" in program.text
+    assert program.wait(20) == 0
+    assert refused.startswith("joint_trajectory refused: point 1 of 1:"), refused
+    assert "J2" in refused or "joint 2" in refused, refused
+    assert f"joint_trajectory refused: {refused.split(': ', 1)[1]}" in program.text
+    moves = [
+        e
+        for e in map(json.loads, (tmp_path / "session.jsonl").read_text().splitlines()[1:])
+        if e.get("kind") == "move" and e["source"] == "ros2:joint_trajectory"
+    ]
+    assert [e["data"]["outcome"] for e in moves] == ["rejected", "executed", "executed"]
     assert_no_jump(joint_states)
     # it passed through the middle point (the arm stops at every point)
     assert any(np.allclose(j.position, middle, atol=1e-6) for j in joint_states)
@@ -320,18 +378,24 @@ def test_with_accept_commands_false_every_command_is_ignored(tmp_path):
             )
         )
         count = len(peer.messages("/joint_states"))
-        peer.wait(lambda: len(peer.messages("/joint_states")) > count + 150, what="1.5 s of joint states")
+        peer.wait(
+            lambda: len(peer.messages("/joint_states")) > count + 150, what="1.5 s of joint states"
+        )
         ihm(ports, "10 0 1 3 1 0 0 0 0 0 1 0")
         names = [f"joint{i}" for i in range(1, 7)]
         target = list(np.asarray(rest.position) + 0.1)
         peer.writer("/joint_trajectory", m.JointTrajectory).write(
-            m.JointTrajectory(m.Header(), names, [m.JointTrajectoryPoint(target, [], [], [], m.Duration(1, 0))])
+            m.JointTrajectory(
+                m.Header(), names, [m.JointTrajectoryPoint(target, [], [], [], m.Duration(1, 0))]
+            )
         )
         count = len(peer.messages("/joint_states"))
         peer.wait(lambda: len(peer.messages("/joint_states")) > count + 150, what="1.5 s more")
         joint_states = peer.messages("/joint_states")
         status = next(
-            s for s in peer.messages("/diagnostics")[-1].status if s.name == "rx90tui: ros2 commands"
+            s
+            for s in peer.messages("/diagnostics")[-1].status
+            if s.name == "rx90tui: ros2 commands"
         )
     finally:
         for stream in streams:
@@ -348,12 +412,21 @@ def test_a_missing_extra_is_one_line_naming_the_install(tmp_path):
     shim.mkdir(parents=True)
     (shim / "__init__.py").write_text("raise ImportError('No module named cyclonedds')\n")
     config = ports_config(tmp_path / "cell.toml", {"ihm": 0, "dreams": 0})
-    env = {**os.environ, "PYTHONPATH": f"{shim.parent}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    env = {
+        **os.environ,
+        "PYTHONPATH": f"{shim.parent}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+    }
     done = subprocess.run(
         [sys.executable, "-m", "rx90tui", "daemon", "--ros2", "--config", str(config)],
-        capture_output=True, text=True, timeout=60, env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
     )
     assert done.returncode == 1
     assert "pip install 'rx90tui[ros2]'" in done.stderr
     assert "Traceback" not in done.stderr
-    assert [line for line in done.stderr.splitlines() if "rx90tui[ros2]" in line][0].count("cannot start") == 1
+    assert [line for line in done.stderr.splitlines() if "rx90tui[ros2]" in line] == [
+        done.stderr.splitlines()[-1]
+    ]
+    assert "cannot start: ros2: " in done.stderr

@@ -461,7 +461,11 @@ class Ros2Commands:
             self.daemon.handle_move_order(order, source)
             move = motion.current_move
             if self._move_rejection is not None or move is None or move is before:
-                self._refuse(f"point {i} of {len(orders)}: {self._move_rejection or 'not started'}")
+                # the daemon reported the order's refusal already (a "move" event)
+                self._refuse(
+                    f"point {i} of {len(orders)}: {self._move_rejection or 'not started'}",
+                    report=self._move_rejection is None,
+                )
                 return
             while motion.mode is Mode.MOVE and motion.current_move is move:
                 await self.clock.sleep(self.daemon.config.arm.control_period_s)
@@ -483,11 +487,13 @@ class Ros2Commands:
         ):
             self._move_ends[report.move_id] = report.outcome
 
-    def _refuse(self, reason: str) -> None:
-        """A refused trajectory: logged with its reason, on the bus, on /diagnostics."""
+    def _refuse(self, reason: str, *, report: bool = True) -> None:
+        """A refused trajectory: logged with its reason, on the bus (a ``move`` event unless
+        the daemon reported the order already), on /diagnostics."""
         self.refusal = (reason, self.clock.now())
         log.error("ros2: joint_trajectory refused: %s", reason)
-        self.bus.publish(MoveReported("rejected", None, reason), source_of(TRAJECTORY))
+        if report:
+            self.bus.publish(MoveReported("rejected", None, reason), source_of(TRAJECTORY))
 
 
 __all__ = [

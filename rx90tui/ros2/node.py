@@ -71,6 +71,14 @@ class Ros2StartError(OSError):
     either, with this message (an OSError, as any listener's failure)."""
 
 
+def check_extra() -> None:
+    """:class:`Ros2StartError` naming ``pip install 'rx90tui[ros2]'`` when the binding is missing."""
+    try:
+        require_cyclonedds()
+    except MissingExtraError as exc:
+        raise Ros2StartError(f"ros2: {exc}") from None
+
+
 def topic_name(namespace: str, name: str) -> str:
     """A relative topic under ``namespace`` ("" or "/ns"): ``/ns/joint_states``."""
     return f"{namespace}/{name}"
@@ -232,10 +240,7 @@ class Ros2Node:
         Raises :class:`Ros2StartError` when the extra is missing or DDS cannot start.
         """
         s = self.settings
-        try:
-            require_cyclonedds()
-        except MissingExtraError as exc:
-            raise Ros2StartError(f"ros2: {exc}") from None
+        check_extra()
         from rx90tui.ros2 import messages as m
 
         daemon = self.daemon
