@@ -45,6 +45,7 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.drivers": "services",  # master-site drivers: tracker in, P1 lines out
     "rx90tui.robots": "services",  # robot backends beside the simulated arm (V+ serial, stream)
     "rx90tui.control": "services",  # the local control socket attached consoles use
+    "rx90tui.ros2": "services",  # the cell on ROS 2 over DDS (node, commands, rosbag2)
     "rx90tui.daemon": "services",
     "rx90tui.config": "services",  # it assembles the services' own settings
     "rx90tui.gcpolicy": "services",
