@@ -84,6 +84,13 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
     p.add_argument("--csv", metavar="OUT", help="CSV file to write ('-': standard output)")
     p.add_argument("--mcap", metavar="OUT", help="MCAP file to write (overwritten)")
+    p.add_argument(
+        "--rosbag2",
+        metavar="DIR",
+        help="rosbag2 directory to write (new; MCAP storage, ros2msg schemas, cdr messages): "
+        "/joint_states, /tf, /tf_static, /robot_description, /diagnostics, /rx90/master_pose, "
+        "for ros2 bag play; needs pip install 'rx90tui[ros2]'",
+    )
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser(
@@ -124,15 +131,42 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    if not args.csv and not args.mcap:
-        return _fail("session export", "give --csv OUT and/or --mcap OUT", 2)
+    if not args.csv and not args.mcap and not args.rosbag2:
+        return _fail("session export", "give --csv OUT, --mcap OUT and/or --rosbag2 DIR", 2)
     if args.csv == "-" and args.mcap == "-":
         return _fail("session export", "--mcap cannot write to standard output", 2)
     if args.csv:
         code = _export_csv(args)
         if code:
             return code
-    return _export_mcap(args) if args.mcap else 0
+    if args.mcap:
+        code = _export_mcap(args)
+        if code:
+            return code
+    return _export_rosbag2(args) if args.rosbag2 else 0
+
+
+def _export_rosbag2(args: argparse.Namespace) -> int:
+    from rx90tui.record.extras import MissingExtraError
+    from rx90tui.ros2.rosbag import export_rosbag2
+
+    try:
+        report = export_rosbag2(args.file, args.rosbag2, load(args).arm)
+    except MissingExtraError as exc:
+        return _fail("session export", str(exc))
+    except SessionFormatError as exc:
+        return _fail("session export", str(exc))
+    except FileExistsError as exc:
+        return _fail("session export", str(exc))
+    except OSError as exc:
+        return _fail("session export", f"cannot write {args.rosbag2}: {exc.strerror or exc}")
+    _report_problems("session export", report.problems)
+    print(
+        f"{report.messages} messages on {len(report.counts)} topics written to the rosbag2 "
+        f"directory {args.rosbag2} (frames from {report.arm_note})",
+        file=sys.stderr,
+    )
+    return 0
 
 
 def _export_csv(args: argparse.Namespace) -> int:

@@ -53,13 +53,12 @@ from rx90tui.core.platforms import SITE_STATE
 from rx90tui.protocols.ihm_param import SITE_IHM, SITE_NAMES
 from rx90tui.record.extras import MissingExtraError
 from rx90tui.record.topics import ArmFrames, stamp_ns
+from rx90tui.ros2 import diagnostics as d
 from rx90tui.ros2.dds import Participant, network_description, require_cyclonedds
 from rx90tui.ros2.settings import Ros2Settings
 
 log = logging.getLogger("rx90tui.ros2")
 
-#: diagnostic levels (diagnostic_msgs/DiagnosticStatus), without importing the binding here
-OK, WARN, ERROR = 0, 1, 2
 #: the command intake polls this often (s) when commands are accepted
 COMMAND_POLL_S = 0.005
 #: the diagnostics snapshot is re-taken at most this often on a change (s)
@@ -85,47 +84,19 @@ def topic_name(namespace: str, name: str) -> str:
 
 
 def diagnostics_snapshot(daemon: Any, commands: Any, site_rate_hz: float) -> list[dict[str, Any]]:
-    """The statuses of ``/diagnostics`` (plain data; the node's thread builds the messages).
-
-    On the daemon's loop: reads the state, the holds, the robot link, the site, teleoperation.
-    """
+    """The statuses of ``/diagnostics`` (plain data, :mod:`rx90tui.ros2.diagnostics`; the
+    node's thread builds the messages). On the daemon's loop: reads the state, the holds, the
+    robot link, the site, teleoperation, the commands."""
     state = daemon.state
-    statuses: list[dict[str, Any]] = []
-    fields = [(name, f"{value:g}") for name, value in state.fields.items()]
-    statuses.append(
-        {"level": OK, "name": "rx90tui: IHM_Param", "message": "the 19 fields", "values": fields}
-    )
-    holds = state.holds.active
-    latched = [h for h in holds if h.kind == "latched"]
-    level = ERROR if latched else WARN if holds else OK
-    message = "; ".join(f"{h.name} ({h.kind}): {h.reason}" for h in holds) or "no hold"
-    statuses.append(
-        {
-            "level": level,
-            "name": "rx90tui: holds",
-            "message": message,
-            "values": [(h.name, f"{h.kind}: {h.reason}") for h in holds],
-        }
-    )
-    stat = int(state["RX90_Stat"])
-    robot = daemon.robot
-    link = {1: (OK, "on"), 0: (WARN, "off")}.get(stat, (ERROR, robot.fault or "fault"))
-    statuses.append(
-        {
-            "level": link[0],
-            "name": "rx90tui: robot link",
-            "message": link[1],
-            "values": [
-                ("RX90_Stat", str(stat)),
-                ("RobotRX90", f"{state['RobotRX90']:g}"),
-                ("backend", type(robot).__name__),
-            ],
-        }
-    )
+    statuses = [
+        d.params_status(state.fields),
+        d.holds_status((h.name, h.kind, h.reason) for h in state.holds.active),
+        d.robot_link_status(int(state["RX90_Stat"]), state["RobotRX90"], daemon.robot.fault or ""),
+    ]
     site = int(state["SiteM"])
     values = [("SiteM", str(site)), ("name", SITE_NAMES.get(site, str(site)))]
     if site == SITE_IHM:
-        level, message = OK, "the IHM (move orders only)"
+        level, message = d.OK, "the IHM (move orders only)"
     else:
         entry = state.platforms[site]
         ros = commands is not None and commands.site == site
@@ -135,48 +106,24 @@ def diagnostics_snapshot(daemon: Any, commands: Any, site_rate_hz: float) -> lis
             ("rate_hz", f"{site_rate_hz:.1f}"),
             (SITE_STATE[site], f"{state[SITE_STATE[site]]:g}"),
         ]
-        level = OK if entry.connected else WARN
-        message = (
-            f"{SITE_NAMES.get(site, site)}: {site_rate_hz:.0f} Hz"
-            if entry.connected
-            else (f"{SITE_NAMES.get(site, site)}: not connected")
-        )
-    statuses.append(
-        {"level": level, "name": "rx90tui: master site", "message": message, "values": values}
-    )
-    teleop = state.teleop
-    level = WARN if teleop.status in ("holding", "halted") else OK
-    statuses.append(
-        {
-            "level": level,
-            "name": "rx90tui: teleoperation",
-            "message": f"{teleop.status}: {teleop.detail}" if teleop.detail else teleop.status,
-            "values": [("status", teleop.status), ("detail", teleop.detail)],
-        }
-    )
+        name = SITE_NAMES.get(site, str(site))
+        level = d.OK if entry.connected else d.WARN
+        message = f"{name}: {site_rate_hz:.0f} Hz" if entry.connected else f"{name}: not connected"
+    statuses.append(d.status(level, d.MASTER_SITE, message, values))
+    statuses.append(d.teleop_status(state.teleop.status, state.teleop.detail))
     if commands is None:
-        statuses.append(
-            {
-                "level": OK,
-                "name": "rx90tui: ros2 commands",
-                "message": "not accepted (accept_commands = false)",
-                "values": [],
-            }
-        )
+        statuses.append(d.status(d.OK, d.COMMANDS, "not accepted (accept_commands = false)"))
     else:
         refusal = commands.refusal
         values = [(f"received {t}", str(n)) for t, n in sorted(commands.received.items())]
         values += [(f"ignored {t}", str(n)) for t, n in sorted(commands.ignored.items())]
         if refusal is not None:
             values.append(("joint_trajectory refused", refusal[0]))
-        statuses.append(
-            {
-                "level": ERROR if refusal else OK,
-                "name": "rx90tui: ros2 commands",
-                "message": f"joint_trajectory refused: {refusal[0]}" if refusal else "accepted",
-                "values": values,
-            }
-        )
+            statuses.append(
+                d.status(d.ERROR, d.COMMANDS, f"joint_trajectory refused: {refusal[0]}", values)
+            )
+        else:
+            statuses.append(d.status(d.OK, d.COMMANDS, "accepted", values))
     return statuses
 
 
