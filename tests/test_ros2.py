@@ -430,3 +430,26 @@ def test_a_missing_extra_is_one_line_naming_the_install(tmp_path):
         done.stderr.splitlines()[-1]
     ]
     assert "cannot start: ros2: " in done.stderr
+
+
+def test_ros2_sim_echoes_the_joint_states_and_its_circle_drives_the_arm(tmp_path):
+    program, ports, domain = start_daemon(
+        tmp_path, 'accept_commands = true\nmaster_site = "opto"\n', "[teleop]\nwatchdog_s = 0.5\n"
+    )
+    try:
+        ihm(ports, "10 0 1 0 1 0 0 0 0 0 1 0")
+        sim = subprocess.run(
+            [sys.executable, "-m", "rx90tui", "ros2-sim", "--domain", str(domain)]
+            + ["--send", "pose", "--period", "2", "--duration", "6", "--echo-hz", "5"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        program.stop()
+    assert sim.returncode == 0, sim.stderr
+    lines = [line.split() for line in sim.stdout.splitlines() if line.startswith("joint_states")]
+    assert len(lines) >= 10, sim.stdout
+    joints = np.array([[float(v.split("=")[1]) for v in line[2:]] for line in lines])
+    assert lines[0][2].startswith("joint1=")
+    assert np.ptp(joints, axis=0).max() > 0.005  # the arm followed the circle

@@ -10,6 +10,7 @@
 - :mod:`~rx90tui.commands.trackers`: ``fob``, ``spacemouse`` (master-site drivers), ``fob-sim``, ``spnav-sim``;
 - :mod:`~rx90tui.commands.attach`: ``attach``, the console on a running daemon's socket;
 - :mod:`~rx90tui.commands.robot`: ``vplus-sim`` and ``stream-sim``, the arm controllers' stand-ins;
+- :mod:`~rx90tui.commands.ros2`: ``ros2-sim``, a ROS 2 user on DDS;
 - :mod:`~rx90tui.commands.common`: ``--config``/``-v``/``--log`` and logging set-up.
 
 Every command takes ``--config FILE`` (TOML; see ``config/rx90tui.toml``) and ``--help``.
@@ -30,6 +31,7 @@ from rx90tui.commands import (
     kin,
     optotrak,
     robot,
+    ros2,
     session,
     stand_ins,
     trackers,
@@ -57,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     trackers.add_parsers(sub)
     attach.add_parsers(sub)
     robot.add_parsers(sub)
+    ros2.add_parsers(sub)
     return parser
 
 
