@@ -25,6 +25,11 @@ period and one telemetry period; no line lost at 1 kHz for 60 s (``--duration 60
 subscribed to every topic), and the control cycle's lateness of both runs is printed side
 by side: the live view must leave it within noise.
 
+``--ros2``: the same, with the ROS 2 node (``rx90tui.ros2.node``, its default rates, a DDS
+subscriber to ``/joint_states``, ``/tf`` and ``/diagnostics`` in a third process, loopback, a
+domain of its own) instead of the live view: the goal is a lateness p99 within 10 % of the run
+without it. ``bench/ros2.py`` measures the node's own latency.
+
 ``measure(daemon_factory, rate_hz, duration_s)`` is the reusable part: the console's engineer
 adds ``--console`` by passing a factory that starts the console in the same process, and
 prints both runs side by side.
@@ -225,11 +230,35 @@ def _foxglove_client(port: int, ready: Any) -> None:
             return
 
 
+def _ros2_subscriber(domain: int, ready: Any, done: Any) -> None:
+    """A ROS 2 subscriber (another process) to the node's streams, until ``done`` is set."""
+    from rx90tui.ros2 import messages as m
+    from rx90tui.ros2.dds import Participant
+    from rx90tui.ros2.settings import Ros2Settings
+
+    participant = Participant(Ros2Settings(domain_id=domain))
+    readers = [
+        participant.reader("/joint_states", m.JointState),
+        participant.reader("/tf", m.TFMessage),
+        participant.reader("/diagnostics", m.DiagnosticArray),
+    ]
+    ready.set()
+    while not done.wait(0.01):
+        for reader in readers:
+            reader.take(256)
+    participant.close()
+
+
 async def measure(
-    daemon_factory: DaemonFactory, rate_hz: float, duration_s: float, foxglove: bool = False
+    daemon_factory: DaemonFactory,
+    rate_hz: float,
+    duration_s: float,
+    foxglove: bool = False,
+    ros2: bool = False,
 ) -> dict[str, Any]:
     """One run at ``rate_hz`` for ``duration_s``: the figures of the module docstring; with
-    ``foxglove`` the live view runs beside the daemon, a client subscribed to every topic."""
+    ``foxglove`` the live view runs beside the daemon, a client subscribed to every topic; with
+    ``ros2`` the ROS 2 node, a subscriber to its streams."""
     parent, child_conn = mp.Pipe()
     child = mp.get_context("spawn").Process(target=_child, args=(child_conn, rate_hz, duration_s))
     child.start()
@@ -249,6 +278,24 @@ async def measure(
         viewer = ctx.Process(target=_foxglove_client, args=(live.port, ready))
         viewer.start()
         await loop.run_in_executor(None, ready.wait, 30.0)
+    node, subscriber, done = None, None, None
+    if ros2:
+        import random
+
+        from rx90tui.ros2.node import Ros2Node
+        from rx90tui.ros2.settings import Ros2Settings
+
+        domain = random.randint(100, 230)
+        ctx = mp.get_context("spawn")
+        ready, done = ctx.Event(), ctx.Event()
+        subscriber = ctx.Process(target=_ros2_subscriber, args=(domain, ready, done))
+        subscriber.start()
+        await loop.run_in_executor(None, ready.wait, 30.0)
+        node = Ros2Node(daemon, Ros2Settings(enabled=True, domain_id=domain))
+        node.start()
+    # the start-up (a view's or a node's own start stalls the loop once) is not the figure
+    await asyncio.sleep(0.2)
+    daemon.motion.lateness_s.clear()
     relay = Relay()
     relay_port = await relay.start(site_port)
     parent.send((daemon.dreams_listener.port, relay_port))
@@ -275,6 +322,8 @@ async def measure(
         "jumps": daemon.teleop.counters.jumps,
         "foxglove": foxglove,
         "foxglove_messages": sum(live.published.values()) if live else 0,
+        "ros2": ros2,
+        "ros2_messages": sum(node.published.values()) if node else 0,
     }
     relay.close()
     await daemon.stop()
@@ -282,6 +331,10 @@ async def measure(
         live.stop()
     if viewer is not None:
         viewer.join(10)
+    if node is not None and subscriber is not None and done is not None:
+        node.stop()
+        done.set()
+        subscriber.join(10)
     child.join(5)
     return figures
 
@@ -297,6 +350,8 @@ def report(f: dict[str, Any]) -> str:
         + (
             f", live Foxglove view ({f['foxglove_messages']} messages) =="
             if f["foxglove"]
+            else f", ROS 2 node ({f['ros2_messages']} messages) =="
+            if f["ros2"]
             else " =="
         ),
         f"  sample → Ruckig target   {_ms(f['sample_to_target_s'])}   target p99 < 1 ms",
@@ -309,10 +364,22 @@ def report(f: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-async def main(rates: list[float], duration_s: float, foxglove: bool = False) -> None:
+async def main(
+    rates: list[float], duration_s: float, foxglove: bool = False, ros2: bool = False
+) -> None:
     for rate in rates:
         without = await measure(default_daemon, rate, duration_s)
         print(report(without), flush=True)
+        if ros2:
+            with_node = await measure(default_daemon, rate, duration_s, ros2=True)
+            print(report(with_node), flush=True)
+            ratio = with_node["lateness_s"]["p99"] / without["lateness_s"]["p99"]
+            print(
+                f"  lateness without / with the ROS 2 node: {_ms(without['lateness_s'])}\n"
+                f"                                          {_ms(with_node['lateness_s'])}\n"
+                f"  p99 with / without: {ratio:.2f} (goal: within 1.10)",
+                flush=True,
+            )
         if foxglove:
             with_view = await measure(default_daemon, rate, duration_s, foxglove=True)
             print(report(with_view), flush=True)
@@ -336,7 +403,12 @@ if __name__ == "__main__":
         action="store_true",
         help="run each rate again with the live Foxglove view and a client, side by side",
     )
+    parser.add_argument(
+        "--ros2",
+        action="store_true",
+        help="run each rate again with the ROS 2 node and a subscriber, side by side",
+    )
     args = parser.parse_args()
     if args.duration <= 0 or any(r <= 0 for r in args.rates):
         parser.error("duration and rates must be positive")
-    asyncio.run(main(args.rates, args.duration, args.foxglove))
+    asyncio.run(main(args.rates, args.duration, args.foxglove, args.ros2))

@@ -1,0 +1,160 @@
+"""Benchmark: the ROS 2 node (issue 19) — daemon → subscriber latency of ``/joint_states``, and
+the control loop's lateness with and without the node.
+
+Run from the repository root:  PYTHONPATH=. python bench/ros2.py [--duration 8]
+
+The daemon runs in this process (real clock, simulated arm, move orders back and forth so the
+joints change); a DDS subscriber in a child process (its own participant, loopback, a domain of
+its own) reads ``/joint_states``, ``/tf`` and ``/diagnostics`` with a listener (Cyclone's
+receive thread: the instant of arrival) and records, for each ``/joint_states``, its arrival
+wall time minus its header stamp. The stamp is the control cycle that produced the joints, so
+the figure is control cycle → subscriber: the wait for the node's next publishing tick (up to
+``1 / joint_rate_hz``), serialisation, DDS over loopback, the subscriber's deserialisation.
+
+Reported: that latency p50/p99/max; messages received; the control cycle's lateness
+(``MotionController.lateness_s``) p50/p99 of a run without the node and of a run with it and the
+subscriber (goal: p99 within 10 % of the run without, or within noise on a loaded machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import multiprocessing as mp
+import random
+import time
+from typing import Any
+
+import numpy as np
+
+from rx90tui.config import parse_config
+from rx90tui.daemon import Daemon
+from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
+
+A_DEG = [0.0, -60.0, 135.0, 0.0, 60.0, 0.0]
+B_DEG = [20.0, -45.0, 120.0, 20.0, 45.0, 30.0]
+
+
+def _subscriber(domain: int, conn: Any, duration_s: float) -> None:
+    """The child: listen, then send the latencies back."""
+    from cyclonedds.core import Listener
+
+    from rx90tui.ros2 import messages as m
+    from rx90tui.ros2.dds import Participant
+    from rx90tui.ros2.settings import Ros2Settings
+
+    latencies: list[float] = []
+    counts = {"joint_states": 0, "tf": 0, "diagnostics": 0}
+    participant = Participant(Ros2Settings(domain_id=domain))
+
+    def on_joints(reader: Any) -> None:
+        now = time.time()
+        for message in reader.take(64):
+            if hasattr(message, "position"):
+                stamp = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+                latencies.append(now - stamp)
+                counts["joint_states"] += 1
+
+    def counter(key: str) -> Any:
+        def on_data(reader: Any) -> None:
+            counts[key] += len(reader.take(64))
+
+        return on_data
+
+    readers = [
+        _reader(participant, "/joint_states", m.JointState, Listener(on_data_available=on_joints)),
+        _reader(participant, "/tf", m.TFMessage, Listener(on_data_available=counter("tf"))),
+        _reader(
+            participant,
+            "/diagnostics",
+            m.DiagnosticArray,
+            Listener(on_data_available=counter("diagnostics")),
+        ),
+    ]
+    conn.send("ready")
+    conn.recv()  # the run is over
+    del readers
+    conn.send({"latencies": latencies, "counts": counts})
+    participant.close()
+
+
+def _reader(participant: Any, topic: str, kind: type, listener: Any) -> Any:
+    from cyclonedds.sub import DataReader
+
+    from rx90tui.ros2.dds import qos
+
+    return DataReader(participant.participant, participant.topic(topic, kind), qos(), listener)
+
+
+async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
+    cfg = parse_config({"platforms": {"ihm": {"port": 0}, "dreams": {"port": 0}}})
+    daemon = Daemon(cfg, quiet_gc=True)
+    await daemon.start()
+    if not with_node:
+        await asyncio.sleep(1.0)  # as the run with the node does
+    node, child, parent = None, None, None
+    if with_node:
+        from rx90tui.ros2.node import Ros2Node
+        from rx90tui.ros2.settings import Ros2Settings
+
+        domain = random.randint(100, 230)
+        parent, child_conn = mp.Pipe()
+        child = mp.get_context("spawn").Process(
+            target=_subscriber, args=(domain, child_conn, duration_s)
+        )
+        child.start()
+        loop = asyncio.get_running_loop()
+        await loop.run_in_executor(None, parent.recv)
+        node = Ros2Node(daemon, Ros2Settings(enabled=True, domain_id=domain))
+        node.start()
+    await asyncio.sleep(1.0)  # the start's own stall (participant, discovery) is not the figure
+    daemon.motion.lateness_s.clear()
+    t0 = time.monotonic()
+    target = B_DEG
+    while time.monotonic() - t0 < duration_s:
+        order = MoveOrder(MOVE_JOINTS, tuple(np.radians(target).tolist()), 1.0)
+        daemon.handle_move_order(order, "bench")
+        target = A_DEG if target is B_DEG else B_DEG
+        await asyncio.sleep(1.5)
+    lateness = list(daemon.motion.lateness_s)
+    result: dict[str, Any] = {"lateness": lateness}
+    if node is not None and parent is not None and child is not None:
+        parent.send("stop")
+        result.update(await asyncio.get_running_loop().run_in_executor(None, parent.recv))
+        result["published"] = dict(node.published)
+        node.stop()
+        child.join(10)
+    await daemon.stop()
+    return result
+
+
+def _ms(values: list[float]) -> str:
+    if not values:
+        return "(none)"
+    a = np.asarray(values) * 1e3
+    return (
+        f"p50 {np.percentile(a, 50):7.3f}  p99 {np.percentile(a, 99):7.3f}  "
+        f"max {a.max():7.3f} ms  (n={len(a)})"
+    )
+
+
+async def main(duration_s: float) -> None:
+    without = await run(duration_s, with_node=False)
+    with_node = await run(duration_s, with_node=True)
+    print(f"== ROS 2 node, {duration_s:g} s per run ==")
+    print(f"  /joint_states control cycle → subscriber  {_ms(with_node['latencies'])}")
+    print(f"  received by the subscriber: {with_node['counts']}")
+    print(f"  published by the node:      {with_node['published']}")
+    print(f"  control cycle lateness without the node   {_ms(without['lateness'])}")
+    print(f"  control cycle lateness with the node      {_ms(with_node['lateness'])}")
+    p99 = [float(np.percentile(r["lateness"], 99)) for r in (without, with_node)]
+    print(f"  lateness p99 with / without: {p99[1] / p99[0]:.2f}")
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--duration", type=float, default=8.0, help="seconds per run")
+    args = parser.parse_args()
+    if args.duration <= 0:
+        parser.error("--duration must be positive")
+    asyncio.run(main(args.duration))
