@@ -4,7 +4,8 @@ the control loop's lateness with and without the node.
 Run from the repository root:  PYTHONPATH=. python bench/ros2.py [--duration 8]
 
 The daemon runs in this process (real clock, simulated arm, move orders back and forth so the
-joints change); a DDS subscriber in a child process (its own participant, loopback, a domain of
+joints change); a DDS subscriber in a child process (in both runs, so that it loads the machine
+alike) (its own participant, loopback, a domain of
 its own) reads ``/joint_states``, ``/tf`` and ``/diagnostics`` with a listener (Cyclone's
 receive thread: the instant of arrival) and records, for each ``/joint_states``, its arrival
 wall time minus its header stamp. The stamp is the control cycle that produced the joints, so
@@ -90,21 +91,21 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
     cfg = parse_config({"platforms": {"ihm": {"port": 0}, "dreams": {"port": 0}}})
     daemon = Daemon(cfg, quiet_gc=True)
     await daemon.start()
-    if not with_node:
-        await asyncio.sleep(1.0)  # as the run with the node does
-    node, child, parent = None, None, None
+    # the subscriber runs in both runs (it loads the machine alike; without the node it
+    # receives nothing): the difference is the node's
+    domain = random.randint(100, 230)
+    parent, child_conn = mp.Pipe()
+    child = mp.get_context("spawn").Process(
+        target=_subscriber, args=(domain, child_conn, duration_s)
+    )
+    child.start()
+    loop = asyncio.get_running_loop()
+    await loop.run_in_executor(None, parent.recv)
+    node = None
     if with_node:
         from rx90tui.ros2.node import Ros2Node
         from rx90tui.ros2.settings import Ros2Settings
 
-        domain = random.randint(100, 230)
-        parent, child_conn = mp.Pipe()
-        child = mp.get_context("spawn").Process(
-            target=_subscriber, args=(domain, child_conn, duration_s)
-        )
-        child.start()
-        loop = asyncio.get_running_loop()
-        await loop.run_in_executor(None, parent.recv)
         node = Ros2Node(daemon, Ros2Settings(enabled=True, domain_id=domain))
         node.start()
     await asyncio.sleep(1.0)  # the start's own stall (participant, discovery) is not the figure
@@ -118,12 +119,12 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
         await asyncio.sleep(1.5)
     lateness = list(daemon.motion.lateness_s)
     result: dict[str, Any] = {"lateness": lateness}
-    if node is not None and parent is not None and child is not None:
-        parent.send("stop")
-        result.update(await asyncio.get_running_loop().run_in_executor(None, parent.recv))
+    parent.send("stop")
+    result.update(await loop.run_in_executor(None, parent.recv))
+    child.join(10)
+    if node is not None:
         result["published"] = dict(node.published)
         node.stop()
-        child.join(10)
     await daemon.stop()
     return result
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import threading
+import time
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from typing import Any
@@ -61,6 +62,8 @@ log = logging.getLogger("rx90tui.ros2")
 
 #: the command intake polls this often (s) when commands are accepted
 COMMAND_POLL_S = 0.005
+#: this thread blocks this long after each message, so the daemon's thread gets the GIL (s)
+YIELD_S = 0.0002
 #: the diagnostics snapshot is re-taken at most this often on a change (s)
 DIAGNOSTICS_MIN_S = 0.1
 
@@ -330,6 +333,10 @@ class Ros2Node:
         self._writers[key].write(message)
         topic = self._topics[key]
         self.published[topic] = self.published.get(topic, 0) + 1
+        # hand the GIL to the daemon's thread between messages: a waiting thread otherwise
+        # gets it only after the interpreter's switch interval (5 ms), and a release that
+        # does not block (sleep(0)) is taken back before it wakes
+        time.sleep(YIELD_S)
 
     def _write_latched(self, frames: ArmFrames) -> None:
         from rx90tui.ros2 import messages as m

@@ -3,7 +3,7 @@
 ``enabled`` (false; ``--ros2`` turns it on); ``domain_id`` (the ``ROS_DOMAIN_ID`` environment
 variable when set, else 0); ``namespace`` ("": topics at the root; "/cell1": ``/cell1/joint_states``);
 ``frame_prefix`` (prepended to every frame id of ``/tf``, as robot_state_publisher's parameter);
-``joint_rate_hz`` (100), ``tf_rate_hz`` (50), ``diagnostics_rate_hz`` (1);
+``joint_rate_hz`` (100), ``tf_rate_hz`` (30, RViz's frame rate), ``diagnostics_rate_hz`` (1);
 ``interfaces`` (["lo"]: DDS stays on this machine) with ``allow_remote`` (false: any other
 interface is refused) and ``peers`` (unicast discovery peers beyond 127.0.0.1);
 ``accept_commands`` (false: every command topic is ignored); ``master_site`` (the platform slot,
@@ -59,7 +59,7 @@ class Ros2Settings:
     namespace: str = ""
     frame_prefix: str = ""
     joint_rate_hz: float = 100.0
-    tf_rate_hz: float = 50.0
+    tf_rate_hz: float = 30.0
     diagnostics_rate_hz: float = 1.0
     interfaces: tuple[str, ...] = ("lo",)
     allow_remote: bool = False
