@@ -188,10 +188,15 @@ def commanding(tmp_path, accept: bool = True) -> tuple[Program, dict, Peer]:
     return program, ports, peer
 
 
+def recorded(path: Path, kind: str) -> list[dict]:
+    """The recorded events of ``kind``, as written."""
+    events = [json.loads(line) for line in path.read_text().splitlines()[1:] if line.strip()]
+    return [e for e in events if e.get("kind") == kind]
+
+
 def recorded_sources(path: Path, kind: str) -> set[str]:
     """The sources of the recorded events of ``kind``."""
-    events = [json.loads(line) for line in path.read_text().splitlines()[1:] if line.strip()]
-    return {e["source"] for e in events if e.get("kind") == kind}
+    return {e["source"] for e in recorded(path, kind)}
 
 
 def refusals(peer: Peer) -> list[str]:
@@ -201,6 +206,15 @@ def refusals(peer: Peer) -> list[str]:
         for s in d.status
         if s.name == "rx90tui: ros2 commands" and "refused" in s.message
     ]
+
+
+def command_count(peer: Peer, key: str) -> int:
+    """A counter of the daemon's ``rx90tui: ros2 commands`` status (0 until it shows)."""
+    for diagnostics in reversed(peer.messages("/diagnostics")):
+        for status in diagnostics.status:
+            if status.name == "rx90tui: ros2 commands":
+                return int({kv.key: kv.value for kv in status.values}.get(key, 0))
+    return 0
 
 
 def teleop_status(peer: Peer) -> str:
@@ -233,6 +247,12 @@ def test_a_pose_stamped_stream_engages_and_moves_the_arm_without_a_jump(tmp_path
     try:
         rest = peer.wait(lambda: peer.messages("/joint_states"), what="joint states")[-1]
         ihm(ports, "10 0 1 0 1 0 0 0 0 0 1 0")  # SiteM 0: the slot ROS 2 feeds; RobotRX90 1
+        peer.wait(writer.get_matched_subscriptions, what="the daemon's master_pose reader")
+        # not a quaternion: rejected like a bad line, nothing moves
+        writer.write(
+            m.PoseStamped(m.Header(), m.Pose(m.Point(0.5, 0, 0.3), m.Quaternion(0, 0, 0, 0)))
+        )
+        peer.wait(lambda: command_count(peer, "received master_pose"), what="the bad pose taken")
         stream = Stream(writer, circle)
         peer.wait(lambda: teleop_status(peer).startswith("engaged"), what="engaged")
         peer.wait(
@@ -260,6 +280,11 @@ def test_a_pose_stamped_stream_engages_and_moves_the_arm_without_a_jump(tmp_path
     assert program.wait(20) == 0
     sources = recorded_sources(tmp_path / "session.jsonl", "sample")
     assert sources == {"ros2:master_pose"}
+    rejected = recorded(tmp_path / "session.jsonl", "rejected")
+    assert [(e["source"], e["data"]["protocol"]) for e in rejected] == [
+        ("ros2:master_pose", "ros2")
+    ]
+    assert "unit quaternion" in rejected[0]["data"]["reason"]
 
 
 def test_a_twist_stream_that_stops_holds_the_arm_within_the_timeout(tmp_path):
@@ -305,6 +330,33 @@ def test_a_twist_stream_that_stops_holds_the_arm_within_the_timeout(tmp_path):
         and abs(end[1] - start[1]) < 0.005
         and abs(end[2] - start[2]) < 0.005
     )
+    assert_no_jump(joint_states)
+
+
+def test_joint_jog_velocities_move_the_named_joint_in_the_urdf_convention(tmp_path):
+    program, ports, peer = commanding(tmp_path)
+    writer = peer.writer("/servo/delta_joint_cmds", m.JointJog)
+    try:
+        rest = peer.wait(lambda: peer.messages("/joint_states"), what="joint states")[-1]
+        ihm(ports, "10 0 1 0 1 0 0 0 0 0 1 0")
+
+        def jog(_t: float) -> m.JointJog:  # joint 4 at +0.3 rad/s (URDF convention)
+            return m.JointJog(m.Header(m.ros_time(time.time_ns())), ["joint4"], [], [0.3], 0.0)
+
+        stream = Stream(writer, jog)
+        peer.wait(
+            lambda: peer.messages("/joint_states")[-1].position[3] > rest.position[3] + 0.05,
+            what="joint 4 turning",
+        )
+        stream.stop()
+        joint_states = peer.messages("/joint_states")
+    finally:
+        peer.close()
+        program.stop()
+    moved = np.asarray(joint_states[-1].position) - np.asarray(rest.position)
+    assert moved[3] > 0.05
+    # the others stay (the pose through the pipeline's IK comes back to the same joints)
+    assert np.all(np.abs(np.delete(moved, 3)) < 0.01), moved
     assert_no_jump(joint_states)
 
 
