@@ -37,9 +37,17 @@ TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 XCDR1_LE = b"\x00\x01"
 
 
+_USED: set[int] = set()
+
+
 def fresh_domain() -> int:
-    """A DDS domain id for one test (ports 7400 + 250·id stay below 65 535)."""
-    return random.Random(os.getpid() * 1000 + time.monotonic_ns()).randint(100, 230)
+    """A DDS domain id for one test, never the same twice in this process (ports
+    7400 + 250·id stay below 65 535)."""
+    rng = random.Random(os.getpid() * 1000 + time.monotonic_ns())
+    free = sorted(set(range(100, 231)) - _USED)
+    domain = rng.choice(free)
+    _USED.add(domain)
+    return domain
 
 
 def ros_qos(*, latched: bool = False, best_effort: bool = False) -> Qos:
@@ -124,6 +132,7 @@ class Peer:
         self._stop.set()
         self._thread.join(5)
         self.participant.__del__()
+        self.domain.__del__()  # its id may be opened again in this process
 
 
 class Stream:

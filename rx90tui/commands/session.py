@@ -73,12 +73,15 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser(
         "export",
-        help="joints and poses as CSV columns (PlotJuggler, spreadsheets); every event as MCAP (Foxglove)",
+        help="joints and poses as CSV columns (PlotJuggler, spreadsheets); every event as MCAP "
+        "(Foxglove); the cell's ROS 2 topics as rosbag2",
         description="--csv: one CSV row per joints or sample event, time first: t_s, wall_s, kind, "
         "commanded and measured q1..q6 (rad), site, site_time_s, x_m y_m z_m phi_rad theta_rad psi_rad "
         "(PlotJuggler opens it as is, t_s as the time axis). --mcap: every event on its own topic "
         "(/rx90/<kind>) with a JSON schema, the arm's link frames (/tf, foxglove.FrameTransforms) from "
-        f"the model's forward kinematics and the URDF, for Foxglove; needs {FOXGLOVE_EXTRA}.",
+        f"the model's forward kinematics and the URDF, for Foxglove; needs {FOXGLOVE_EXTRA}. "
+        "--rosbag2: a rosbag2 directory for ros2 bag play (docs/ros2.md); needs "
+        "pip install 'rx90tui[ros2]'.",
     )
     add_common_args(p)
     p.add_argument("file", metavar="FILE", help="session file (as given to --record)")

@@ -142,7 +142,9 @@ class Participant:
         participant, self.participant = self.participant, None
         if participant is not None:
             participant.__del__()  # dds_delete: its writers and readers go with it
-        self._domain = None
+        domain, self._domain = self._domain, None
+        if domain is not None:
+            domain.__del__()  # the domain id may be opened again in this process
 
 
 def qos(*, latched: bool = False, depth: int = 10, best_effort: bool = False) -> Any:

@@ -240,11 +240,22 @@ class Ros2Node:
         except Exception as exc:  # DDS reports its failures as DDSException
             self._close_participant()
             raise Ros2StartError(f"ros2: DDS could not start: {exc}") from None
+        try:
+            self._start_publishing(frames)
+        except BaseException:
+            self.stop()  # never a half-started node
+            raise
+
+    def _start_publishing(self, frames: ArmFrames) -> None:
+        """The latched topics, the thread, the subscriptions, the tasks, the start line."""
+        s, daemon = self.settings, self.daemon
         self._anchor = (self.clock.now(), self.clock.wall())
         self._loop = asyncio.get_running_loop()
         self._write_latched(frames)
         if s.master_site:
-            daemon.external_sites[self.commands.site if self.commands else _site(s)] = "ROS 2"
+            daemon.external_sites[_site(s)] = "ROS 2"
+            # a TCP client the start may have opened for that slot closes now
+            asyncio.ensure_future(daemon.reconcile())
         self._stop.clear()
         self._thread = threading.Thread(
             target=self._run, args=(frames,), name="rx90tui-ros2", daemon=True
