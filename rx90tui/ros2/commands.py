@@ -53,6 +53,7 @@ from rx90tui.protocols.ihm_param import SITE_NAMES
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, BadLine, MoveOrder
 from rx90tui.ros2.settings import Ros2Settings
+from rx90tui.tasks import spawn
 from rx90tui.teleop.mapping import calibration_pose
 
 log = logging.getLogger("rx90tui.ros2")
@@ -143,6 +144,7 @@ class Ros2Commands:
         self._last_sample: float | None = None
         self._trajectory: asyncio.Task | None = None
         self._servo_task: asyncio.Task | None = None
+        self._tasks: set[asyncio.Task] = set()
         self._move_rejection: str | None = None
         self._move_ends: dict[int, str] = {}
         self._unsubscribe = self.bus.subscribe(self._on_move, {MoveReported})
@@ -151,7 +153,7 @@ class Ros2Commands:
     # -- life cycle ---------------------------------------------------------------------------
     def start(self) -> None:
         """The servo integrator's task (on the running loop)."""
-        self._servo_task = asyncio.ensure_future(self._run_servo())
+        self._servo_task = spawn(self._run_servo(), name="ros2 servo", keep=self._tasks, logger=log)
 
     def stop(self) -> None:
         """No command from now on; the running trajectory and servo stream end."""
@@ -418,7 +420,9 @@ class Ros2Commands:
         if self._trajectory is not None and not self._trajectory.done():
             self._trajectory.cancel()  # a new trajectory replaces the running one
         self.refusal = None
-        self._trajectory = asyncio.ensure_future(self._run_trajectory(orders))
+        self._trajectory = spawn(
+            self._run_trajectory(orders), name="ros2 joint_trajectory", keep=self._tasks, logger=log
+        )
 
     def _orders(self, names: list[str], points: list[Any]) -> list[MoveOrder]:
         """The move orders of a trajectory's points; ValueError naming what is wrong."""

@@ -57,6 +57,7 @@ from rx90tui.record.topics import ArmFrames, stamp_ns
 from rx90tui.ros2 import diagnostics as d
 from rx90tui.ros2.dds import Participant, network_description, require_cyclonedds
 from rx90tui.ros2.settings import Ros2Settings
+from rx90tui.tasks import spawn
 
 log = logging.getLogger("rx90tui.ros2")
 
@@ -149,6 +150,7 @@ class Ros2Node:
         self._stop = threading.Event()
         self._unsubscribe: list[Callable[[], None]] = []
         self._diag_task: asyncio.Task | None = None
+        self._tasks: set[asyncio.Task] = set()
         self._anchor = (0.0, 0.0)
         self._loop: asyncio.AbstractEventLoop | None = None
 
@@ -255,7 +257,7 @@ class Ros2Node:
         if s.master_site:
             daemon.external_sites[_site(s)] = "ROS 2"
             # a TCP client the start may have opened for that slot closes now
-            asyncio.ensure_future(daemon.reconcile())
+            spawn(daemon.reconcile(), name="ros2 reconcile", keep=self._tasks, logger=log)
         self._stop.clear()
         self._thread = threading.Thread(
             target=self._run, args=(frames,), name="rx90tui-ros2", daemon=True
@@ -276,7 +278,9 @@ class Ros2Node:
                 },
             ),
         ]
-        self._diag_task = asyncio.ensure_future(self._diagnostics_loop())
+        self._diag_task = spawn(
+            self._diagnostics_loop(), name="ros2 diagnostics", keep=self._tasks, logger=log
+        )
         if self.commands is not None:
             self.commands.start()
         self._announce()
