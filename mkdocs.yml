@@ -34,7 +34,6 @@ validation:
 # given a place in the nav below — move each into the nav, then drop it from this list.
 not_in_nav: |
   /scene.md
-  /ros2.md
 nav:
   - Home: index.md
   - Operating the cell: operator.md
@@ -46,5 +45,6 @@ nav:
   - The arm, motion and teleoperation: motion.md
   - Architecture: architecture.md
   - Benchmarks: benchmarks.md
+  - ROS 2: ros2.md
   - Security: security.md
   - Troubleshooting: troubleshooting.md
