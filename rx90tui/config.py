@@ -19,6 +19,8 @@ Sections:
 - ``[optotrak]`` — the Optotrak driver's rigid body (markers, fit rules; drivers/optotrak.py).
 - ``[foxglove]`` — the live Foxglove view of ``--foxglove`` (see ``rx90tui.record.live``).
 - ``[control]`` — the local control socket attached consoles use (control/settings.py).
+- ``[scene]`` — the cell's obstacles and the proximity rules (scene/settings.py,
+  docs/scene.md); checked against the arm at READY here.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ KNOWN_SECTIONS = {
     "robot",
     "foxglove",
     "control",
+    "scene",
 }
 
 
@@ -117,6 +120,7 @@ class Config:
     robot: Any = None  # RobotSettings (the [robot] table: which backend drives the arm)
     foxglove: Any = None  # LiveSettings
     control: Any = None  # ControlSettings (the [control] table: the local control socket)
+    scene: Any = None  # SceneSettings (the [scene] table: obstacles, proximity distances)
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -153,6 +157,7 @@ class Config:
             "optotrak": plain(self.optotrak),
             "robot": plain(self.robot),
             "foxglove": plain(self.foxglove),
+            "scene": plain(self.scene),
             "source": self.source,
         }
 
@@ -297,12 +302,15 @@ def _parse_demo(table: dict[str, Any], source: str | None) -> DemoSettings:
 
 def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     """Validate a parsed TOML document into a :class:`Config`, or raise ConfigError."""
+    from rx90tui.arm.collision import validate_scene
+    from rx90tui.arm.model import ArmModel
     from rx90tui.arm.settings import ArmSettings
     from rx90tui.control.settings import ControlSettings
     from rx90tui.drivers.optotrak import BodyLayout
     from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
     from rx90tui.record.settings import LiveSettings, RecordSettings
     from rx90tui.robots.settings import RobotSettings
+    from rx90tui.scene.settings import SceneSettings
     from rx90tui.teleop.settings import TeleopSettings
 
     for key in data:
@@ -314,6 +322,10 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     igrip_table = dict(sections["igrip"])
     igrip_host = _check_host("igrip.host", igrip_table.pop("host", "127.0.0.1"), source)
     igrip_port = _check_port("igrip.port", igrip_table.pop("port", 7040), source)
+    arm = ArmSettings.from_mapping(sections["arm"], source)
+    teleop = TeleopSettings.from_mapping(sections["teleop"], source)
+    scene = SceneSettings.from_mapping(sections["scene"], source, floor_z_m=teleop.floor_z_m)
+    validate_scene(ArmModel(arm), scene, source)
     return Config(
         daemon=_parse_daemon(sections["daemon"], source),
         params=_parse_params(sections["params"], source),
@@ -321,14 +333,15 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         telemetry=TelemetryFormat.from_mapping(sections["telemetry"], source),
         igrip_address=(igrip_host, igrip_port),
         igrip=IgripFormat.from_mapping(igrip_table, source),
-        arm=ArmSettings.from_mapping(sections["arm"], source),
-        teleop=TeleopSettings.from_mapping(sections["teleop"], source),
+        arm=arm,
+        teleop=teleop,
         record=RecordSettings.from_mapping(sections["record"], source),
         demo=_parse_demo(sections["demo"], source),
         optotrak=BodyLayout.from_mapping(sections["optotrak"], source),
         robot=RobotSettings.from_mapping(sections["robot"], source),
         foxglove=LiveSettings.from_mapping(sections["foxglove"], source),
         control=ControlSettings.from_mapping(sections["control"], source),
+        scene=scene,
         source=source,
         raw=data,
     )

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from rx90tui import gcpolicy
+from rx90tui.arm.collision import CollisionModel
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController, MoveEnd, MoveOutcome
 from rx90tui.arm.robot import Robot
@@ -52,6 +53,7 @@ from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.protocols.p2_telemetry import format_telemetry
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 from rx90tui.record.recorder import RecordingSource
+from rx90tui.scene.settings import SceneSettings
 from rx90tui.teleop.pipeline import Teleoperation
 
 log = logging.getLogger("rx90tui.daemon")
@@ -81,7 +83,10 @@ class Daemon:
         # the arm
         self.model = ArmModel(config.arm)
         self.robot = self._build_robot(config)
-        self.motion = MotionController(config.arm, self.model, self.robot, self.clock)
+        self.collision = CollisionModel(self.model, config.scene or SceneSettings())
+        self.motion = MotionController(
+            config.arm, self.model, self.robot, self.clock, collision=self.collision
+        )
         self.motion.subscribe_moves(self._move_ended)
 
         # teleoperation

@@ -40,6 +40,7 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.net": "services",
     "rx90tui.arm": "services",
     "rx90tui.teleop": "services",
+    "rx90tui.scene": "services",  # the cell's obstacles ([scene]); the arm checks them
     "rx90tui.record": "services",
     "rx90tui.sim": "services",
     "rx90tui.drivers": "services",  # master-site drivers: tracker in, P1 lines out

@@ -35,6 +35,7 @@ import numpy as np
 
 from rx90tui.arm import ik
 from rx90tui.arm.cartesian import CartesianPlan, IKSolve, plan_cartesian_move
+from rx90tui.arm.collision import PATH_TOLERANCE_M, CollisionModel, Proximity
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.robot import RX90_STAT_ON, JointState, Robot
 from rx90tui.arm.settings import ArmSettings
@@ -145,8 +146,16 @@ class MotionController:
         clock: Clock,
         *,
         ik_solve: IKSolve = ik.solve_nearest,
+        collision: CollisionModel | None = None,
     ) -> None:
+        """``collision``: the arm's and the scene's shapes. With it, every move order's whole
+        path is checked before it starts (:meth:`start_move`), and each cycle measures the
+        commanded joints' nearest pair (:attr:`proximity`)."""
         self.settings = settings
+        self.collision = collision
+        #: the nearest pair at the commanded joints, measured every cycle (None: no
+        #: collision model)
+        self.proximity: Proximity | None = None
         self.model = model
         self.robot = robot
         self.clock = clock
@@ -293,6 +302,7 @@ class MotionController:
             plans = self._plan_line(q_target, pose_target, duration_s)
         else:
             plans = [self._plan_joints(q_target, pose_target, duration_s)]
+        self._check_clearance(plans)
         target = plans[-1].target
         brake_s = plans[0].duration if len(plans) == 2 else 0.0
         total = sum(p.duration for p in plans)
@@ -320,6 +330,31 @@ class MotionController:
         self._mode = Mode.MOVE
         log.info("move order accepted: %s", outcome.describe())
         return outcome
+
+    def _check_clearance(self, plans: list[Plan]) -> None:
+        """MoveRejected when the planned path comes closer to the scene or to the arm itself
+        than the stop distance (or, for an arm already closer, than it is now), naming where
+        along the path and which bodies (:meth:`CollisionModel.check_path` gives the bound
+        that makes the sampled check hold for the whole path)."""
+        collision = self.collision
+        if collision is None:
+            return
+        now = collision.proximity(self._commanded.q).distance_m
+        floor = min(collision.stop_m, now - PATH_TOLERANCE_M)
+        offset_s = 0.0
+        total_s = sum(p.duration for p in plans)
+        for plan in plans:
+            contact, _ = collision.check_path(plan.at, plan.duration, floor_m=floor)
+            if contact is not None:
+                t_s = offset_s + contact.t_s
+                fraction = t_s / total_s if total_s > 0.0 else 1.0
+                joints = ", ".join(f"{math.degrees(v):.1f}" for v in contact.q_rad)
+                raise MoveRejected(
+                    f"the path comes too close: {contact.proximity.describe()} at "
+                    f"{t_s:.3f} s ({fraction * 100:.0f} % of the way, joints {joints}°), "
+                    f"closer than {max(floor, 0.0) * 1e3:.0f} mm (scene.proximity_stop_m)"
+                )
+            offset_s += plan.duration
 
     def _plan_joints(
         self, q_target: np.ndarray | None, pose_target: Pose | None, duration_s: float
@@ -541,6 +576,8 @@ class MotionController:
         else:
             q = np.clip(q, self.limits.q_min, self.limits.q_max)  # round-off only (checked)
         self._commanded = JointState(t, q, v, a)
+        if self.collision is not None:
+            self.proximity = self.collision.proximity(q)
         if driving:
             self.robot.command(self._commanded)
         self._measured = self.robot.measured()
