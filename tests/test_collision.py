@@ -112,7 +112,10 @@ cylinder = st.fixed_dictionaries(
 
 
 def _named(entries: list[dict], prefix: str) -> list[dict]:
-    return [{**e, "name": f"{prefix}{i}", "center_m": list(e["center_m"])} for i, e in enumerate(entries)]
+    return [
+        {**e, "name": f"{prefix}{i}", "center_m": list(e["center_m"])}
+        for i, e in enumerate(entries)
+    ]
 
 
 @settings(max_examples=150, deadline=None)
@@ -158,27 +161,83 @@ def test_the_example_scene_file_is_valid_and_has_each_kind() -> None:
     ("scene", "key", "needle"),
     [
         ({"sphere": []}, "scene.sphere", "unknown key"),
-        ({"box": [{"name": "t", "size_m": [1, 1, 1], "colour": "red"}]}, "scene.box[0].colour", "unknown"),
-        ({"box": [{"name": "t", "size_m": [1, 0, 1], "center_m": [2, 2, 2]}]}, "scene.box[0].size_m[1]", "positive"),
-        ({"cylinder": [{"name": "c", "radius_m": -0.1, "length_m": 1}]}, "scene.cylinder[0].radius_m", "positive"),
+        (
+            {"box": [{"name": "t", "size_m": [1, 1, 1], "colour": "red"}]},
+            "scene.box[0].colour",
+            "unknown",
+        ),
+        (
+            {"box": [{"name": "t", "size_m": [1, 0, 1], "center_m": [2, 2, 2]}]},
+            "scene.box[0].size_m[1]",
+            "positive",
+        ),
+        (
+            {"cylinder": [{"name": "c", "radius_m": -0.1, "length_m": 1}]},
+            "scene.cylinder[0].radius_m",
+            "positive",
+        ),
         ({"cylinder": [{"name": "c", "radius_m": 0.1}]}, "scene.cylinder[0].length_m", "required"),
         ({"box": [{"size_m": [1, 1, 1]}]}, "scene.box[0].name", "non-empty"),
-        ({"box": [{"name": "t", "size_m": [1, 1, 1], "center_m": [1, 2]}]}, "scene.box[0].center_m", "3 numbers"),
-        ({"box": [{"name": "t", "size_m": [0.1, 0.1, 0.1], "attached": "wrist"}]}, "scene.box[0].attached", "tool"),
+        (
+            {"box": [{"name": "t", "size_m": [1, 1, 1], "center_m": [1, 2]}]},
+            "scene.box[0].center_m",
+            "3 numbers",
+        ),
+        (
+            {"box": [{"name": "t", "size_m": [0.1, 0.1, 0.1], "attached": "wrist"}]},
+            "scene.box[0].attached",
+            "tool",
+        ),
         ({"plane": [{"name": "p", "attached": "tool"}]}, "scene.plane[0].attached", "cannot"),
         (
-            {"box": [{"name": "a", "size_m": [0.1] * 3, "center_m": [2, 0, 0]}], "cylinder": [{"name": "a", "radius_m": 0.1, "length_m": 0.1, "center_m": [0, 2, 0]}]},
+            {
+                "box": [{"name": "a", "size_m": [0.1] * 3, "center_m": [2, 0, 0]}],
+                "cylinder": [
+                    {"name": "a", "radius_m": 0.1, "length_m": 0.1, "center_m": [0, 2, 0]}
+                ],
+            },
             "scene.cylinder[0].name",
             "already",
         ),
         ({"proximity_slowdown_m": 0.01}, "scene.proximity_slowdown_m", "exceed"),
         ({"proximity_stop_m": 0}, "scene.proximity_stop_m", "within"),
         # a post through the upper arm at READY (straight up)
-        ({"cylinder": [{"name": "post", "radius_m": 0.05, "length_m": 2.0, "center_m": [0, 0, 0.4], "rpy_deg": [90, 0, 0]}]}, "scene.cylinder[0]", "overlaps the arm's upper arm at READY"),
+        (
+            {
+                "cylinder": [
+                    {
+                        "name": "post",
+                        "radius_m": 0.05,
+                        "length_m": 2.0,
+                        "center_m": [0, 0, 0.4],
+                        "rpy_deg": [90, 0, 0],
+                    }
+                ]
+            },
+            "scene.cylinder[0]",
+            "overlaps the arm's upper arm at READY",
+        ),
         # a plane above the shoulder: READY reaches through it
-        ({"plane": [{"name": "ceiling", "center_m": [0, 0, 0.8], "rpy_deg": [180, 0, 0]}]}, "scene.plane[0]", "READY"),
+        (
+            {"plane": [{"name": "ceiling", "center_m": [0, 0, 0.8], "rpy_deg": [180, 0, 0]}]},
+            "scene.plane[0]",
+            "READY",
+        ),
         # a box carried by the tool, through the forearm at READY
-        ({"box": [{"name": "gripper", "size_m": [0.05, 0.05, 0.6], "center_m": [0, 0, -0.3], "attached": "tool"}]}, "scene.box[0]", "READY"),
+        (
+            {
+                "box": [
+                    {
+                        "name": "gripper",
+                        "size_m": [0.05, 0.05, 0.6],
+                        "center_m": [0, 0, -0.3],
+                        "attached": "tool",
+                    }
+                ]
+            },
+            "scene.box[0]",
+            "READY",
+        ),
     ],
 )
 def test_a_bad_scene_is_refused_naming_the_key(scene, key, needle, tmp_path: Path) -> None:
@@ -257,7 +316,9 @@ async def test_a_move_order_beside_the_fixture_is_accepted_and_keeps_its_distanc
     scene = _scene(box=[FIXTURE])
     async with running(scene) as (clock, controller, closest):
         outcome = controller.start_move(q_target=BESIDE, duration_s=1.0, cartesian=False)
-        assert await clock.run_until(lambda: controller.mode == Mode.HOLD, outcome.duration_s + 0.1, 0.01)
+        assert await clock.run_until(
+            lambda: controller.mode == Mode.HOLD, outcome.duration_s + 0.1, 0.01
+        )
         np.testing.assert_allclose(controller.commanded.q, BESIDE, atol=1e-9)
         assert closest.cycles > 100
         assert closest.smallest_m >= STOP_M
@@ -274,9 +335,13 @@ async def test_folding_the_forearm_into_the_base_is_refused() -> None:
 @settings(max_examples=20, deadline=None)
 @given(
     boxes=st.lists(box, min_size=1, max_size=3),
-    targets=st.lists(st.tuples(joints, st.floats(0.05, 2.0), st.floats(0.0, 1.0)), min_size=1, max_size=3),
+    targets=st.lists(
+        st.tuples(joints, st.floats(0.05, 2.0), st.floats(0.0, 1.0)), min_size=1, max_size=3
+    ),
 )
-def test_property_no_executed_move_order_comes_closer_than_the_stop_distance(boxes, targets) -> None:
+def test_property_no_executed_move_order_comes_closer_than_the_stop_distance(
+    boxes, targets
+) -> None:
     scene = _scene(box=_named(boxes, "b"))
     start = CollisionModel(MODEL, scene).proximity(SETTINGS.start_pose_rad)
     assume(start.distance_m > STOP_M + 0.001)

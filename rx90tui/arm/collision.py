@@ -307,11 +307,20 @@ class CollisionModel:
         return max(dt_vmax, dt_acc)
 
     def check_path(
-        self, at: PlanAt, duration_s: float, *, floor_m: float | None = None
+        self,
+        at: PlanAt,
+        duration_s: float,
+        *,
+        floor_m: float | None = None,
+        capped: bool = True,
+        start: Proximity | None = None,
     ) -> tuple[PathContact | None, int]:
         """Check a planned motion from t = 0 to ``duration_s``: the first place it comes
         closer than ``floor_m`` (default: the stop distance), or None; and the number of
-        configurations checked.
+        configurations checked. ``capped``: no body moves more than half the stop distance
+        between two samples (False: only the bound's own step, for teleoperation's many short
+        checks); ``start`` is the nearest pair at t = 0 when the
+        caller already knows it.
 
         The bound. Let R_j be the farthest any point of a body that joint j moves can be from
         j's axis (:func:`_reach_per_joint`, a sum of link lengths and shape extents that holds
@@ -321,7 +330,7 @@ class CollisionModel:
         (:meth:`displacement_bound_m`). The distance between two bodies changes by at most
         the sum of their displacements, 2·D. At a sample with distance d ≥ floor +
         PATH_TOLERANCE_M, the next sample is taken where D = min(stop/2, (d − floor)/2): no
-        body moves more than half the stop distance between samples, and every
+        body moves more than half the stop distance between samples (``capped``), and every
         configuration between the two is at least d − 2·D ≥ floor away. By induction the
         whole path — every setpoint the controller will command on it — keeps the floor.
         The steps never shrink below the time to move PATH_TOLERANCE_M / 2, so the check ends.
@@ -333,14 +342,16 @@ class CollisionModel:
         while True:
             q, v, _ = at(t)
             q = np.asarray(q, dtype=float)
-            prox = self.proximity(q)
+            prox = start if (start is not None and t == 0.0) else self.proximity(q)
             samples += 1
             if prox.distance_m < floor + PATH_TOLERANCE_M or samples > PATH_MAX_SAMPLES:
                 fraction = t / duration if duration > 0.0 else 1.0
                 return PathContact(t, fraction, q.copy(), prox, floor), samples
             if t >= duration:
                 return None, samples
-            budget = min(self.stop_m / 2.0, (prox.distance_m - floor) / 2.0)
+            budget = (prox.distance_m - floor) / 2.0
+            if capped:
+                budget = min(budget, self.stop_m / 2.0)
             t = min(duration, t + self._step_for(np.asarray(v, dtype=float), budget))
 
 

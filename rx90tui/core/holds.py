@@ -28,6 +28,7 @@ WATCHDOG = "watchdog"
 JUMP = "jump"
 SINGULARITY = "singularity"
 WORKSPACE = "workspace"
+COLLISION = "collision"  # teleoperation at the stop distance from the scene or the arm itself
 SHUTDOWN = "shutdown"
 
 #: Latched holds that no operator's clear lifts: the daemon is stopping for good.

@@ -6,10 +6,12 @@ anything, what the arm should do about it:
 workspace clamp (the flange stays in the box, with the stopping distance at the current speed)
 → at engagement, the first target must be within a jump of the tool → IK, nearest the previous
 joint target → joint jump check (a configuration change is not followed) → skip a target equal
-to the previous one → singularity scaling (MoveIt Servo's rule on the condition number) → the
-workspace path check (every setpoint the generator would command on its way to the joint
-setpoint keeps the flange in the box, else the arm keeps heading for its previous target) →
-the joint setpoint to stream.
+to the previous one → singularity scaling (MoveIt Servo's rule on the condition number) → proximity scaling
+(MoveIt Servo's collision rule: the step shrinks linearly from the slowdown distance to a
+hold at the stop distance, unless it moves away from the nearest obstacle) → the path check
+(every setpoint the generator would command on its way to the joint setpoint keeps the
+flange in the box and every body beyond the stop distance, else the arm keeps heading for
+its previous target) → the joint setpoint to stream.
 
 The verdict (:class:`FollowVerdict`) says which of these ended the step and why; the pipeline
 (:mod:`rx90tui.teleop.pipeline`) turns it into holds, status, counters and the streamed target.
@@ -22,11 +24,12 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from rx90tui.arm import ik
+from rx90tui.arm.collision import PATH_TOLERANCE_M, CollisionModel, Proximity
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.robot import JointState
 from rx90tui.arm.trajectory import JointLimits, PlannedPath
@@ -44,6 +47,12 @@ class Step(enum.Enum):
     HALTED = "halted"  # a singularity ahead: no step in that direction
     OUTSIDE = "outside"  # the way to the solution leaves the workspace: not streamed
     TOO_FAR = "too_far"  # engagement: the first target is farther than a jump from the tool
+    COLLISION = "collision"  # at the stop distance, or the way there comes closer: not streamed
+
+
+#: Within this much (m) of the stop distance the arm counts as holding at it: the linear
+#: slowdown only reaches the stop distance asymptotically.
+HOLD_BAND_M = 0.001
 
 
 @dataclass(frozen=True)
@@ -54,7 +63,8 @@ class FollowRules:
     ``skip_tolerance_rad`` rad; the singularity thresholds are the arm's
     (``model.settings.singular_slow_cond`` / ``singular_halt_cond``); ``tool_offset_m`` and
     ``tool_rotation`` the tool in the flange frame (the workspace bounds the flange);
-    ``chain`` the flange's kinematics for the path check (of ``model``).
+    ``chain`` the flange's kinematics for the path check (of ``model``); ``collision`` the
+    arm's and the scene's shapes (None: no proximity rule).
     """
 
     model: ArmModel
@@ -69,12 +79,17 @@ class FollowRules:
     skip_tolerance_rad: float
     leaving_multiplier: float
     chain: safety.FlangeChain
+    collision: CollisionModel | None = None
 
     @classmethod
     def from_settings(
-        cls, settings: TeleopSettings, model: ArmModel, limits: JointLimits
+        cls,
+        settings: TeleopSettings,
+        model: ArmModel,
+        limits: JointLimits,
+        collision: CollisionModel | None = None,
     ) -> FollowRules:
-        """The rules of a ``[teleop]`` table for this arm."""
+        """The rules of a ``[teleop]`` table for this arm (and its cell's scene)."""
         return cls(
             model=model,
             limits=limits,
@@ -90,6 +105,7 @@ class FollowRules:
             skip_tolerance_rad=settings.skip_tolerance_rad,
             leaving_multiplier=settings.singular_leaving_multiplier,
             chain=safety.FlangeChain(model),
+            collision=collision,
         )
 
 
@@ -103,6 +119,8 @@ class FollowVerdict:
     that a solution exists outside the joint ranges. For :attr:`Step.STREAM`: ``q_send`` is
     the joint setpoint (rad), ``singularity`` the scaling applied, and ``cond_next`` the
     condition number to take as the arm's "now" on the next step (nan: compute it then).
+    ``proximity`` is the nearest pair at the arm's setpoint now (None: no collision model),
+    ``proximity_scale`` the fraction of the step kept for it (1: not slowed).
     """
 
     step: Step
@@ -113,6 +131,8 @@ class FollowVerdict:
     q_send: np.ndarray | None = None
     singularity: safety.SingularityScale | None = None
     cond_next: float = math.nan
+    proximity: Proximity | None = None
+    proximity_scale: float = 1.0
 
 
 #: What the streamer would command towards a joint setpoint (rad) from the arm's state now
@@ -170,14 +190,40 @@ def follow_step(
     if np.abs(q_solution - q_previous_rad).max() <= rules.skip_tolerance_rad:
         return FollowVerdict(Step.SKIP, clamped, faces)
     verdict = _scale_for_singularity(rules, clamped, faces, q_solution, commanded.q, cond_now)
+    if verdict.step is Step.STREAM and rules.collision is not None:
+        verdict = _scale_for_proximity(rules.collision, verdict, commanded.q)
     if plan is None or verdict.step is not Step.STREAM:
         return verdict
     assert verdict.q_send is not None
     return _check_path(rules, verdict, plan(verdict.q_send))
 
 
+def _scale_for_proximity(
+    collision: CollisionModel, verdict: FollowVerdict, q_now: np.ndarray
+) -> FollowVerdict:
+    """MoveIt Servo's collision rule on a streamed step: a step that brings the nearest pair
+    closer is scaled by :meth:`CollisionModel.speed_scale` of the distance now (1 beyond the
+    slowdown distance, 0 at the stop distance, where the arm holds); a step that moves away
+    is taken whole, so the operator backs out without clearing anything."""
+    assert verdict.q_send is not None
+    now = collision.proximity(q_now)
+    ahead = collision.proximity(verdict.q_send)
+    if ahead.distance_m >= now.distance_m or now.distance_m >= collision.slowdown_m:
+        return replace(verdict, proximity=now)
+    if now.distance_m <= collision.stop_m + HOLD_BAND_M:
+        why = (
+            f"holding at the stop distance: {now.describe()} "
+            f"(stop at {collision.stop_m * 1e3:.0f} mm); move away to go on"
+        )
+        return replace(verdict, step=Step.COLLISION, reason=why, proximity=now, proximity_scale=0.0)
+    scale = collision.speed_scale(now.distance_m)
+    q_send = q_now + scale * (verdict.q_send - q_now)
+    return replace(verdict, q_send=q_send, proximity=now, proximity_scale=scale, cond_next=math.nan)
+
+
 def _check_path(rules: FollowRules, verdict: FollowVerdict, path: PlannedPath) -> FollowVerdict:
-    """The workspace path check: the streamed step's verdict, or :attr:`Step.OUTSIDE`.
+    """The path checks: the streamed step's verdict, :attr:`Step.OUTSIDE` (workspace) or
+    :attr:`Step.COLLISION` (too close to the scene or to the arm itself).
 
     The workspace clamp bounds the target, not the way there: from a moving state the joints'
     profiles overshoot and the flange bulges off the line, while "the flange never leaves the
@@ -188,13 +234,37 @@ def _check_path(rules: FollowRules, verdict: FollowVerdict, path: PlannedPath) -
     start_m = rules.model.flange_pose(path.start_rad).position_m
     crossed = safety.path_faces(rules.chain, path, rules.workspace, start_m)
     if not crossed:
-        return verdict
+        return _check_clearance(rules, verdict, path)
     faces = verdict.faces + tuple(f for f in crossed if f not in verdict.faces)
     why = (
         f"the way to this target from the arm's motion would take the flange past the "
         f"workspace ({', '.join(crossed)}): the arm keeps to its previous target"
     )
     return FollowVerdict(Step.OUTSIDE, verdict.target, faces, why)
+
+
+def _check_clearance(
+    rules: FollowRules, verdict: FollowVerdict, path: PlannedPath
+) -> FollowVerdict:
+    """The collision path check: every setpoint on the way to the target keeps the stop
+    distance (or, for an arm already closer, its distance now), by the bound of
+    :meth:`CollisionModel.check_path`; else the arm keeps to its previous target, which passed
+    this check when it was streamed: by induction no streamed setpoint comes closer."""
+    collision = rules.collision
+    if collision is None:
+        return verdict
+    now = verdict.proximity or collision.proximity(path.start_rad)
+    floor = min(collision.stop_m, now.distance_m - PATH_TOLERANCE_M)
+    contact, _ = collision.check_path(
+        path.trajectory.at_time, path.duration, floor_m=floor, capped=False, start=now
+    )
+    if contact is None:
+        return verdict
+    why = (
+        f"the way to this target comes too close: {contact.proximity.describe()} "
+        f"(stop at {collision.stop_m * 1e3:.0f} mm): the arm keeps to its previous target"
+    )
+    return replace(verdict, step=Step.COLLISION, reason=why, proximity=now)
 
 
 def _scale_for_singularity(

@@ -47,12 +47,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rx90tui.arm.collision import Proximity
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController
 from rx90tui.arm.trajectory import check_joint_margin
 from rx90tui.clock import Clock
 from rx90tui.core.events import Event, HoldChanged, LogNoted, ParamChanged, SafetyActed
-from rx90tui.core.holds import JUMP, SINGULARITY, WATCHDOG, WORKSPACE
+from rx90tui.core.holds import COLLISION, JUMP, SINGULARITY, WATCHDOG, WORKSPACE
 from rx90tui.core.state import DaemonState
 from rx90tui.protocols.ihm_param import SITE_IHM, SITE_NAMES
 from rx90tui.protocols.p1_site import PoseSample
@@ -78,7 +79,7 @@ from rx90tui.teleop.stack import PoseStack, StampedSample
 log = logging.getLogger("rx90tui.teleop")
 
 #: The transient holds this pipeline sets and clears.
-OWN_HOLDS = (WATCHDOG, JUMP, SINGULARITY, WORKSPACE)
+OWN_HOLDS = (WATCHDOG, JUMP, SINGULARITY, WORKSPACE, COLLISION)
 #: Safety note (an event, no hold) for targets with no joint solution.
 REACH = "reach"
 #: Safety note (an event, no hold of its own: the workspace hold is on) for targets not
@@ -134,7 +135,7 @@ class Teleoperation:
         # clamps them with it, for the braking distance).
         self._joint_margin_rad = math.radians(settings.joint_margin_deg)
         check_joint_margin(self._joint_margin_rad, motion.limits)
-        self._rules = FollowRules.from_settings(settings, model, motion.limits)
+        self._rules = FollowRules.from_settings(settings, model, motion.limits, motion.collision)
         # What the generator would command towards a joint target, for the path check.
         self._plan: PathPlanner = lambda q: motion.preview_stream(
             q, margin_rad=self._joint_margin_rad
@@ -151,6 +152,9 @@ class Teleoperation:
         self.counters = TeleopCounters()
         #: condition number of the joint target last streamed (dimensionless)
         self.condition_target = math.nan
+        #: the nearest pair at the arm's setpoint when the last target was decided (None:
+        #: no collision model, or no target yet)
+        self.proximity: Proximity | None = None
         #: seconds from a sample's arrival to its joint target handed to the generator
         self.latency_s: deque[float] = deque(maxlen=LATENCY_HISTORY)
 
@@ -470,6 +474,13 @@ class Teleoperation:
             self._safety_hold(SINGULARITY, verdict.reason)
             self._verdict = ("halted", "singularity ahead: halted in that direction")
             self.state.set_teleop(*self._verdict)
+        elif step is Step.COLLISION:
+            # Not streamed: the generator keeps to its previous (checked) target; a step
+            # away from the nearest obstacle is always taken and clears the hold.
+            self.proximity = verdict.proximity
+            self._safety_hold(COLLISION, verdict.reason)
+            self._verdict = ("halted", verdict.reason)
+            self.state.set_teleop(*self._verdict)
         elif step is Step.OUTSIDE:
             # The generator keeps to its previous (checked) target; the next sample tries
             # again from the arm's state then (the hold's detail disables the skip).
@@ -483,7 +494,9 @@ class Teleoperation:
         """Hand the step's joint setpoint to the trajectory generator."""
         assert verdict.q_send is not None and verdict.singularity is not None
         self._clear_safety(SINGULARITY)
+        self._clear_safety(COLLISION)
         self._clear_note(WORKSPACE_PATH)
+        self.proximity = verdict.proximity
         self.condition_target = verdict.singularity.cond_target
         self._cond_previous = verdict.cond_next
         self.motion.stream_target(verdict.q_send, margin_rad=self._joint_margin_rad)
@@ -493,6 +506,13 @@ class Teleoperation:
         self.target_pose = verdict.target
         if verdict.singularity.status == "slowed":
             self._verdict = ("slowed", "approaching a singularity: motion slowed")
+        elif verdict.proximity_scale < 1.0 and verdict.proximity is not None:
+            # The pair, not its distance: the status changes when the situation does, not
+            # every sample (the distance is on the Arm panel and in the recording).
+            self._verdict = (
+                "slowed",
+                f"near an obstacle ({verdict.proximity.pair}): motion slowed",
+            )
         else:
             self._verdict = None
         self._refresh_engaged_status()
