@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from hypothesis import HealthCheck, event, given, settings, target
+from hypothesis import strategies as st
 
 from rx90tui.arm.collision import CollisionModel
 from rx90tui.arm.model import ArmModel
@@ -104,3 +106,111 @@ def test_teleoperation_slows_holds_at_the_stop_distance_and_backs_out(tmp_path: 
     # it came close (held within a few mm of the stop distance), then went away
     assert min(distances) < config.scene.proximity_stop_m + 0.005
     assert distances[-1] > 0.06
+
+
+# --- property: no streamed setpoint comes closer than the stop distance -----------------------
+
+start_pose = st.tuples(
+    st.floats(-60, 60),
+    st.floats(-100, -20),
+    st.floats(60, 160),
+    st.floats(-90, 90),
+    st.floats(30, 100),
+    st.floats(-90, 90),
+)
+obstacle = st.tuples(
+    st.tuples(*[st.floats(-0.35, 0.35)] * 3),  # centre, from the start pose's flange
+    st.tuples(*[st.floats(0.05, 0.4)] * 3),  # size
+    st.floats(-180, 180),  # yaw
+)
+drift = st.tuples(
+    st.tuples(*[st.floats(-0.01, 0.01)] * 3),  # hand step per sample (m), up to 1 m/s
+    st.integers(1, 60),  # samples
+)
+
+
+async def _stream_near(start_deg, obstacles, drifts) -> float:
+    """Stream the hand along ``drifts`` with the arm among ``obstacles``; the smallest distance
+    at any control cycle (inf when the scene starts too close to test anything)."""
+    import asyncio
+
+    from rx90tui.arm.motion import MotionController
+    from rx90tui.arm.settings import ArmSettings
+    from rx90tui.arm.sim_arm import SimulatedArm
+    from rx90tui.clock import SimulatedClock
+    from rx90tui.core.events import EventBus
+    from rx90tui.core.state import DaemonState
+    from rx90tui.protocols.p1_site import PoseSample
+    from rx90tui.scene.settings import SceneSettings
+    from rx90tui.teleop.pipeline import Teleoperation
+    from rx90tui.teleop.settings import TeleopSettings
+
+    arm = ArmSettings(start_pose_deg=start_deg)
+    model = ArmModel(arm)
+    flange = model.flange_pose(arm.start_pose_rad).position_m
+    boxes = [
+        {
+            "name": f"b{i}",
+            "size_m": list(size),
+            "center_m": list(flange + np.array(offset)),
+            "rpy_deg": [0.0, 0.0, yaw],
+        }
+        for i, (offset, size, yaw) in enumerate(obstacles)
+    ]
+    scene = SceneSettings.from_mapping({"box": boxes})
+    collision = CollisionModel(model, scene)
+    stop = scene.proximity_stop_m
+    if collision.proximity(arm.start_pose_rad).distance_m <= stop + 0.001:
+        return float("inf")
+    clock = SimulatedClock()
+    state = DaemonState(EventBus(clock))
+    robot = SimulatedArm(arm, clock)
+    await robot.connect()
+    motion = MotionController(arm, model, robot, clock, collision=collision)
+    teleop = Teleoperation(
+        state=state, motion=motion, model=model, settings=TeleopSettings(), clock=clock
+    )
+    smallest = [float("inf")]
+
+    def watch(commanded, measured) -> None:
+        assert motion.proximity is not None
+        smallest[0] = min(smallest[0], motion.proximity.distance_m)
+
+    motion.subscribe(watch)
+    state.set_params({"SiteM": 0}, "test")
+    tasks = [asyncio.ensure_future(motion.run()), asyncio.ensure_future(teleop.run())]
+    teleop.on_connection(0, True)
+    hand = np.zeros(6)
+    t = 0.0
+    try:
+        for step, count in drifts:
+            for _ in range(count):
+                hand[:3] += step
+                t += 0.01
+                await clock.advance(0.01)
+                teleop.on_sample(0, PoseSample(t, *hand), clock.now())
+        await clock.advance(1.0)
+        assert motion.safety_violations == 0 and teleop.errors == 0
+    finally:
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+    return smallest[0]
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    start_deg=start_pose,
+    obstacles=st.lists(obstacle, min_size=1, max_size=3),
+    drifts=st.lists(drift, min_size=1, max_size=4),
+)
+def test_property_no_streamed_setpoint_comes_closer_than_the_stop_distance(
+    start_deg, obstacles, drifts
+) -> None:
+    import asyncio
+
+    smallest = asyncio.run(_stream_near(start_deg, obstacles, drifts))
+    # Steer the search towards streams that press against an obstacle.
+    target(-min(smallest, 1.0), label="closest approach (negated, m)")
+    event("came within the slowdown distance" if smallest < 0.1 else "stayed away")
+    assert smallest >= 0.02, f"a setpoint came {smallest * 1e3:.2f} mm from an obstacle"
