@@ -1,0 +1,206 @@
+"""Benchmark: the collision checks of issue 20, and the closed-form IK against DLS, in µs.
+
+Run from the repository root:  PYTHONPATH=. python bench/collision.py [--n 2000] [--seed 1]
+
+- the per-cycle query (:meth:`CollisionModel.proximity`: every checked pair, self and scene,
+  the nearest named) at random configurations within the joint ranges, for the default scene
+  (the table) and for a 20-obstacle scene (the table and 19 boxes, cylinders and planes
+  around the arm, none overlapping it at READY);
+- teleoperation's per-sample cost with the checks on: the proximity now and at the target,
+  and the path check of the generator's preview (``capped=False``), on a hand streaming at
+  100 Hz around the start pose;
+- the path check of a typical move order (start pose → a pose 90° round J1, 1.5 s) and of a
+  straight line, with the number of configurations checked;
+- the closed-form IK (nearest, verified by FK) against damped least squares from the start
+  pose, on the same poses, interleaved in blocks so a change of load falls on both alike.
+
+Percentiles are of wall-clock time (perf_counter_ns) per call; keep runs short (seconds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from rx90tui.arm import ik
+from rx90tui.arm.cartesian import plan_cartesian_move
+from rx90tui.arm.collision import CollisionModel, ready_pose_rad
+from rx90tui.arm.model import ArmModel
+from rx90tui.arm.settings import ArmSettings
+from rx90tui.arm.trajectory import JointLimits, OnlineGenerator, plan_joint_move
+from rx90tui.config import parse_config
+from rx90tui.scene.settings import SceneSettings, default_scene
+
+
+def percentiles(durations_us: list[float]) -> str:
+    ordered = sorted(durations_us)
+
+    def at(p: float) -> float:
+        return ordered[min(len(ordered) - 1, int(p * len(ordered)))]
+
+    return (
+        f"mean {statistics.fmean(ordered):7.1f}  median {at(0.5):7.1f}  "
+        f"p99 {at(0.99):7.1f}  max {ordered[-1]:8.1f} µs"
+    )
+
+
+def timed(calls: list[Callable[[], object]]) -> list[float]:
+    out = []
+    for call in calls:
+        start = time.perf_counter_ns()
+        call()
+        out.append((time.perf_counter_ns() - start) / 1000.0)
+    return out
+
+
+def crowded_scene(model: ArmModel, rng: np.random.Generator) -> SceneSettings:
+    """The table and 19 more obstacles around the arm, none overlapping it at READY."""
+    table = default_scene(-0.35)[0]
+    boxes = [table.to_mapping()]
+    cylinders: list[dict] = []
+    planes = [{"name": "wall", "center_m": [-0.9, 0.0, 0.0], "rpy_deg": [0, 90, 0]}]
+    ready = ready_pose_rad(model.settings)
+    while len(boxes) + len(cylinders) + len(planes) < 20:
+        angle = rng.uniform(-math.pi, math.pi)
+        radius = rng.uniform(0.45, 1.1)
+        centre = [radius * math.cos(angle), radius * math.sin(angle), rng.uniform(-0.3, 0.8)]
+        kind = "box" if rng.random() < 0.6 else "cylinder"
+        name = f"{kind}{len(boxes) + len(cylinders)}"
+        if kind == "box":
+            entry = {
+                "name": name,
+                "size_m": rng.uniform(0.05, 0.25, 3).tolist(),
+                "center_m": centre,
+                "rpy_deg": rng.uniform(-180, 180, 3).tolist(),
+            }
+        else:
+            entry = {
+                "name": name,
+                "radius_m": float(rng.uniform(0.02, 0.1)),
+                "length_m": float(rng.uniform(0.1, 0.6)),
+                "center_m": centre,
+                "rpy_deg": rng.uniform(-180, 180, 3).tolist(),
+            }
+        trial = SceneSettings.from_mapping(
+            {"box": boxes + ([entry] if kind == "box" else []),
+             "cylinder": cylinders + ([entry] if kind == "cylinder" else []),
+             "plane": planes}
+        )  # fmt: skip
+        if CollisionModel(model, trial).proximity(ready).distance_m > 0.05:
+            (boxes if kind == "box" else cylinders).append(entry)
+    return SceneSettings.from_mapping({"box": boxes, "cylinder": cylinders, "plane": planes})
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=2000, help="configurations / poses")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--block", type=int, default=100, help="IK poses per turn")
+    args = parser.parse_args(argv)
+    if args.n <= 0 or args.block <= 0:
+        parser.error("--n and --block must be positive")
+    rng = np.random.default_rng(args.seed)
+    settings = ArmSettings()
+    model = ArmModel(settings)
+    limits = JointLimits.from_settings(settings)
+    q_random = [rng.uniform(model.q_min_rad, model.q_max_rad) for _ in range(args.n)]
+
+    print(f"{args.n} random configurations within the joint ranges (seed {args.seed})\n")
+    default = CollisionModel(model, parse_config({}).scene)
+    crowded = CollisionModel(model, crowded_scene(model, rng))
+    for label, collision in (("default scene (table)", default), ("20 obstacles", crowded)):
+        times = timed([lambda q=q, c=collision: c.proximity(q) for q in q_random])
+        print(f"per-cycle query, {label:<22} {collision.pair_count:3d} pairs: {percentiles(times)}")
+
+    # Teleoperation's per-sample collision work: proximity now, at the target, path check.
+    gen = OnlineGenerator(limits, settings.control_period_s)
+    q = settings.start_pose_rad.copy()
+    gen.reset(q, np.zeros(6), np.zeros(6))
+    per_sample: list[float] = []
+    checked: list[int] = []
+    for k in range(min(args.n, 1000)):
+        target = settings.start_pose_rad + 0.15 * math.sin(2 * math.pi * k / 400.0)
+        start = time.perf_counter_ns()
+        now = default.proximity(gen.state()[0])
+        default.proximity(target)
+        path = gen.preview(target, np.zeros(6, dtype=bool))
+        contact, samples = default.check_path(
+            path.trajectory.at_time, path.duration, capped=False, start=now
+        )
+        per_sample.append((time.perf_counter_ns() - start) / 1000.0)
+        checked.append(samples)
+        gen.set_target(target)
+        for _ in range(2):  # 100 Hz samples, 250 Hz cycles
+            gen.step()
+    print(
+        f"teleoperation, collision work per sample (default scene): {percentiles(per_sample)}"
+        f"  ({statistics.fmean(checked):.1f} configurations a path)"
+    )
+
+    # A typical move order and a straight line, default scene.
+    q0 = settings.start_pose_rad
+    q1 = q0 + np.radians([90.0, 10.0, -20.0, 30.0, -20.0, 45.0])
+    move = plan_joint_move(q0, np.zeros(6), np.zeros(6), q1, 1.5, limits)
+    line_target = model.fk(q0)
+    line_target = type(line_target)(line_target.position_m - [0.3, 0.2, 0.3], line_target.rotation)
+    line = plan_cartesian_move(model, q0, line_target, 1.0, limits, ik.solve_nearest)
+    for label, plan in (("joint move, 1.5 s", move), ("straight line, 0.3 m", line)):
+        samples_n = [0]
+
+        def check(plan=plan, samples_n=samples_n) -> None:
+            contact, samples_n[0] = default.check_path(plan.at, plan.duration)
+            assert contact is None
+
+        times = timed([check] * 50)
+        print(
+            f"path check of a {label:<20}: {percentiles(times)}  "
+            f"({samples_n[0]} configurations, {plan.duration:.2f} s)"
+        )
+
+    # Closed-form IK vs DLS, same poses, interleaved.
+    poses = []
+    for q in q_random:
+        if abs(model.to_model(q)[4]) < math.radians(settings.wrist_singular_deg):
+            continue
+        if model.condition_number(q) >= settings.singular_halt_cond:
+            continue
+        poses.append(model.fk(q))
+    closed_us: list[float] = []
+    dls_us: list[float] = []
+    failures = {"closed": 0, "dls": 0}
+    worst = 0.0
+    for first in range(0, len(poses), args.block):
+        block = poses[first : first + args.block]
+        for name, out in (("closed", closed_us), ("dls", dls_us)):
+            for pose in block:
+                start = time.perf_counter_ns()
+                try:
+                    if name == "closed":
+                        solution = ik.solve_nearest(model, pose, q0, check_singular=False)
+                    else:
+                        solution = ik.solve_dls(model, pose, q0)
+                except ik.IKError:
+                    failures[name] += 1
+                    solution = None
+                out.append((time.perf_counter_ns() - start) / 1000.0)
+                if name == "closed" and solution is not None:
+                    worst = max(worst, ik.pose_errors(model, solution, pose)[0])
+    print(f"\nIK on {len(poses)} reachable poses, from the start pose:")
+    print(f"  closed form, nearest, verified by FK: {percentiles(closed_us)}")
+    print(f"  damped least squares (baseline):      {percentiles(dls_us)}")
+    print(
+        f"  speed-up: {statistics.fmean(dls_us) / statistics.fmean(closed_us):.1f}x (mean), "
+        f"{statistics.median(dls_us) / statistics.median(closed_us):.1f}x (median); "
+        f"failures: closed {failures['closed']}, DLS {failures['dls']}; "
+        f"worst closed-form FK position error {worst:.1e} m"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
