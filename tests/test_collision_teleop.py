@@ -19,7 +19,7 @@ from rx90tui.core.events import HoldChanged, JointsSampled, TeleopStatusChanged
 from rx90tui.core.holds import COLLISION
 from rx90tui.record.format import read_session
 from tests.conftest import free_port
-from tests.procs import Program, ports_config
+from tests.procs import Program, ports_config, rx90tui
 
 #: How far (m) the box starts from the arm: inside the slowdown distance (0.10 m), beyond the
 #: stop distance (0.02 m). site-sim's hand goes 0.08 m to +y, so the arm would go through.
@@ -106,6 +106,10 @@ def test_teleoperation_slows_holds_at_the_stop_distance_and_backs_out(tmp_path: 
     # it came close (held within a few mm of the stop distance), then went away
     assert min(distances) < config.scene.proximity_stop_m + 0.005
     assert distances[-1] > 0.06
+    # session info lists the hold like every other
+    info = rx90tui("session", "info", str(record))
+    assert info.returncode == 0, info.stderr
+    assert "hold collision (transient) set: holding at the stop distance" in info.stdout
 
 
 # --- property: no streamed setpoint comes closer than the stop distance -----------------------

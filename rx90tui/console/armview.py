@@ -18,6 +18,10 @@ Pinocchio chain — on the UI thread's own :class:`~rx90tui.arm.model.ArmModel`:
   workspace box's extent in that plane;
 - **top**: World X to the right, Y up, the workspace box as it is.
 
+Both draw the scene's fixed shapes (``[scene]``: in the side view the extent of each in the
+arm's plane, in the top view its wireframe) and the nearest pair of bodies
+as a line between their nearest points, coloured by the proximity rule (docs/scene.md).
+
 Both show the measured arm, the commanded arm as a ghost, teleoperation's target, and — with a
 master site engaged — the hand's live pose and the delayed pose the arm follows. All lengths
 in metres, angles in radians unless named ``_deg``.
@@ -60,14 +64,16 @@ class Layer(IntEnum):
 
     BOX = 1
     FLOOR = 2
-    GHOST = 3
-    DELAY = 4  # the line from the delayed hand to the live one
-    TARGET = 5
-    ARM = 6
-    ARM_WARN = 7
-    ARM_ALERT = 8
-    DELAYED = 9
-    LIVE = 10
+    OBSTACLE = 3  # the scene's shapes ([scene]), as wireframes
+    GHOST = 4
+    DELAY = 5  # the line from the delayed hand to the live one
+    TARGET = 6
+    ARM = 7
+    ARM_WARN = 8
+    ARM_ALERT = 9
+    NEAREST = 10  # the nearest pair of bodies, as a line between their nearest points
+    DELAYED = 11
+    LIVE = 12
 
 
 class DotCanvas:
@@ -224,6 +230,50 @@ class Scene:
     target: tuple[float, float, float] | None = None
     live: tuple[float, float, float] | None = None
     delayed: tuple[float, float, float] | None = None
+    #: the scene's fixed shapes, each as its wireframe edges (pairs of World points, m)
+    obstacles: tuple[tuple[tuple[tuple[float, ...], tuple[float, ...]], ...], ...] = ()
+    #: the nearest pair's two points (World, m), and the layer to draw their line in
+    nearest: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    nearest_layer: Layer = Layer.NEAREST
+
+
+def shape_edges(
+    kind: str, size_m: Sequence[float], placement: pin.SE3, segments: int = 16
+) -> list[tuple[tuple[float, ...], tuple[float, ...]]]:
+    """A scene shape's wireframe in World (m): a box's 12 edges, a cylinder's two end circles
+    (``segments`` chords each) and 4 of its sides. ``size_m``: a box's full extents, or a
+    cylinder's (radius, length). A plane has no edges (it is unbounded)."""
+    rotation, origin = placement.rotation, placement.translation
+
+    def world(p: Sequence[float]) -> tuple[float, ...]:
+        return tuple((rotation @ np.asarray(p, dtype=float) + origin).tolist())
+
+    edges: list[tuple[tuple[float, ...], tuple[float, ...]]] = []
+    if kind == "box":
+        hx, hy, hz = (v / 2.0 for v in size_m)
+        corners = [
+            (sx * hx, sy * hy, sz * hz) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)
+        ]
+        for i, a in enumerate(corners):
+            for b in corners[i + 1 :]:
+                if sum(x != y for x, y in zip(a, b, strict=True)) == 1:  # one axis apart
+                    edges.append((world(a), world(b)))
+    elif kind == "cylinder":
+        radius, half = size_m[0], size_m[1] / 2.0
+        for z in (-half, half):
+            ring = [
+                (
+                    radius * math.cos(2 * math.pi * k / segments),
+                    radius * math.sin(2 * math.pi * k / segments),
+                    z,
+                )
+                for k in range(segments + 1)
+            ]
+            edges += [(world(a), world(b)) for a, b in zip(ring, ring[1:], strict=False)]
+        for k in range(4):
+            c, s_ = radius * math.cos(k * math.pi / 2), radius * math.sin(k * math.pi / 2)
+            edges.append((world((c, s_, -half)), world((c, s_, half))))
+    return edges
 
 
 def draw_views(scene: Scene, cols: int, rows: int) -> tuple[DotCanvas, DotCanvas]:
@@ -268,6 +318,18 @@ def draw_views(scene: Scene, cols: int, rows: int) -> tuple[DotCanvas, DotCanvas
         angle = 2 * math.pi * k / 24
         top.dot(round(cx + foot * math.cos(angle)), round(cy + foot * math.sin(angle)), Layer.FLOOR)
 
+    # the scene's shapes: in the side view the extent of each in the arm's plane (as the
+    # box), in the top view its wireframe
+    for edges in scene.obstacles:
+        points = [p for edge in edges for p in edge]
+        along = [p[0] * fx + p[1] * fy for p in points]
+        heights = [p[2] for p in points]
+        a = s_xy((min(along) * fx, min(along) * fy, min(heights)))
+        b = s_xy((max(along) * fx, max(along) * fy, max(heights)))
+        side.rect(a[0], a[1], b[0], b[1], Layer.OBSTACLE)
+        for p, q in edges:
+            (x0, y0), (x1, y1) = t_xy(p), t_xy(q)
+            top.line(x0, y0, x1, y1, Layer.OBSTACLE)
     for canvas, to_xy in ((side, s_xy), (top, t_xy)):
         if scene.commanded is not None:
             pts = [to_xy(p) for p in scene.commanded.points]
@@ -278,6 +340,9 @@ def draw_views(scene: Scene, cols: int, rows: int) -> tuple[DotCanvas, DotCanvas
             canvas.line(x0, y0, x1, y1, layer)
         for (x, y), layer in zip(pts[1:4], scene.links[1:4], strict=False):
             canvas.mark(x, y, layer, "block")  # shoulder, elbow, wrist centre
+        if scene.nearest is not None:
+            (x0, y0), (x1, y1) = to_xy(scene.nearest[0]), to_xy(scene.nearest[1])
+            canvas.line(x0, y0, x1, y1, scene.nearest_layer)
         if scene.target is not None:
             canvas.mark(*to_xy(scene.target), Layer.TARGET, "cross")
         if scene.delayed is not None and scene.live is not None:
@@ -295,6 +360,8 @@ LAYER_STYLES: dict[int, Style] = {
     0: Style(),
     Layer.BOX: Style(color="blue"),
     Layer.FLOOR: Style(color="bright_black"),
+    Layer.OBSTACLE: Style(color="bright_blue"),
+    Layer.NEAREST: Style(color="bright_yellow", bold=True),
     Layer.GHOST: Style(color="white", dim=True),
     Layer.DELAY: Style(color="cyan", dim=True),
     Layer.TARGET: Style(color="bright_white", bold=True),

@@ -12,13 +12,17 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+import pinocchio as pin
 from rich.segment import Segment
 from rich.style import Style
 from textual.app import ComposeResult
 from textual.strip import Strip
 from textual.widget import Widget
 
+from rx90tui.arm.collision import CollisionModel, Proximity
 from rx90tui.arm.model import ArmModel
+from rx90tui.arm.rotations import rpy_to_matrix
 from rx90tui.console.armview import (
     LAYER_STYLES,
     Layer,
@@ -26,6 +30,7 @@ from rx90tui.console.armview import (
     arm_points,
     draw_views,
     link_layers,
+    shape_edges,
 )
 from rx90tui.console.bridge import JointReading, Snapshot
 from rx90tui.console.link import ConsoleBridge
@@ -40,8 +45,8 @@ _OK = Style(color="green")
 #: Teleoperation statuses that colour the measured arm: held (red) or limited (yellow).
 _HELD_STATUS = frozenset({"holding", "halted"})
 _LIMITED_STATUS = frozenset({"slowed", "joint_bound"})
-#: The lines under the two views (key, hand, status).
-LEGEND_LINES = 3
+#: The lines under the two views (key, hand, status, nearest pair).
+LEGEND_LINES = 4
 
 
 def _xyz(pose: tuple[float, ...] | None) -> tuple[float, float, float] | None:
@@ -161,6 +166,13 @@ class ArmView:
         self._box_min = tuple(float(v) for v in teleop.workspace_min_m)
         self._box_max = tuple(float(v) for v in teleop.workspace_max_m)
         self._floor_z = float(teleop.floor_z_m)
+        scene = getattr(bridge.config, "scene", None)
+        self._obstacles = tuple(_scene_edges(scene))
+        # The UI thread's own collision model (on its own ArmModel, as the figure's FK): the
+        # nearest pair is of the joints drawn, not of a snapshot taken at another time.
+        self._collision = None if scene is None else CollisionModel(model, scene)
+        self._slowdown_m = scene.proximity_slowdown_m if scene is not None else 0.10
+        self._stop_m = scene.proximity_stop_m if scene is not None else 0.02
 
     def update(self, snap: Snapshot) -> None:
         """Redraw if the joints, the hand or the state changed since the last call."""
@@ -194,6 +206,10 @@ class ArmView:
         live = _xyz(snap.live_hand) if engaged_site else None
         delayed = _xyz(snap.delayed_hand) if engaged_site else None
         target = _xyz(snap.teleop_target) if snap.teleop.status == "engaged" else None
+        proximity = None
+        if self._collision is not None:
+            proximity = self._collision.proximity(np.asarray(reading.measured_rad))
+        nearest = None if proximity is None else (proximity.point_a_m, proximity.point_b_m)
         scene = Scene(
             measured=measured,
             commanded=commanded,
@@ -204,6 +220,8 @@ class ArmView:
             target=target,
             live=live,
             delayed=delayed,
+            obstacles=self._obstacles,
+            nearest=nearest,
         )
         latched = [h.name for h in snap.holds if h.kind == "latched"]
         transient = [h.name for h in snap.holds if h.kind != "latched"]
@@ -218,8 +236,34 @@ class ArmView:
             self._key_line(arm_style),
             self._hand_line(snap, live, delayed),
             self._status_line(reading, snap, latched, transient, near),
+            self._nearest_line(proximity),
         ]
         return scene, arm_style, legend
+
+    def _proximity_style(self, distance_m: float) -> Style:
+        """Green beyond the slowdown distance, yellow inside it (slowed), red at the stop."""
+        if distance_m <= self._stop_m + 0.001:
+            return _HELD
+        if distance_m < self._slowdown_m:
+            return _WARN
+        return _OK
+
+    def _nearest_line(self, proximity: Proximity | None) -> list[Segment]:
+        if proximity is None or not math.isfinite(proximity.distance_m):
+            return [Segment("nearest: nothing to check", _DIM)]
+        distance_m = proximity.distance_m
+        style = self._proximity_style(distance_m)
+        if distance_m <= self._stop_m + 0.001:
+            rule = "held at the stop distance"
+        elif distance_m < self._slowdown_m:
+            scale = (distance_m - self._stop_m) / (self._slowdown_m - self._stop_m)
+            rule = f"slowed to {scale * 100:.0f} %"
+        else:
+            rule = "clear"
+        return [
+            Segment("╌ nearest ", LAYER_STYLES[Layer.NEAREST]),
+            Segment(f"{proximity.pair} {distance_m * 1000:.0f} mm ({rule})", style),
+        ]
 
     def _key_line(self, arm_style: Style) -> list[Segment]:
         return [
@@ -283,6 +327,21 @@ class ArmView:
         else:
             out.append(Segment("joint margins ok", _OK))
         return out
+
+
+def _scene_edges(scene: Any) -> list[tuple[tuple[tuple[float, ...], tuple[float, ...]], ...]]:
+    """Per fixed shape of the scene, its wireframe edges (the ones the tool carries move with
+    it and are not drawn; planes are unbounded and are not drawn either)."""
+    if scene is None:
+        return []
+    edges = []
+    for shape in scene.shapes:
+        if shape.attached != "world" or shape.kind == "plane":
+            continue
+        placement = pin.SE3(rpy_to_matrix(*shape.rpy_rad), np.array(shape.center_m, dtype=float))
+        size = shape.size_m if shape.kind == "box" else (shape.radius_m, shape.length_m)
+        edges.append(tuple(shape_edges(shape.kind, size, placement)))
+    return edges
 
 
 class ArmPanel(Panel):
