@@ -1,5 +1,5 @@
 """Teleoperation near the scene, through the real program (issue 20): ``site-sim opto`` drives
-the simulated arm towards a box; the arm slows, holds at the stop distance with a
+the simulated arm towards racks on either side; the arm slows, holds at the stop distance with a
 ``collision`` hold naming the bodies, and backs out when the hand moves away — no clearing,
 and no recorded setpoint closer than the stop distance."""
 
@@ -21,17 +21,22 @@ from rx90tui.record.format import read_session
 from tests.conftest import free_port
 from tests.procs import Program, ports_config, rx90tui
 
-#: How far (m) the box starts from the arm: inside the slowdown distance (0.10 m), beyond the
-#: stop distance (0.02 m). site-sim's hand goes 0.08 m to +y, so the arm would go through.
+#: How far (m) each rack starts from the arm: inside the slowdown distance (0.10 m), beyond
+#: the stop distance (0.02 m). site-sim's hand sweeps ±0.08 m in y: whatever its phase when
+#: teleoperation engages (relative mode), it then goes 0.08 m or more towards one rack.
 START_GAP_M = 0.045
+#: After the hold, "backed out" is this much (m) farther than the stop distance.
+BACKED_OUT_M = 0.015
 
 
 def _scene_toml(y_centre_m: float) -> str:
     return (
         "[params]\nSiteM = 0\nRobotRX90 = 1\n"
         "[[scene.box]]\nname = 'table'\nsize_m = [1.6, 1.6, 0.05]\ncenter_m = [0, 0, -0.375]\n"
-        "[[scene.box]]\nname = 'rack'\nsize_m = [0.2, 0.1, 0.8]\n"
+        "[[scene.box]]\nname = 'left rack'\nsize_m = [0.2, 0.1, 0.8]\n"
         f"center_m = [0.72, {y_centre_m:.6f}, 0.45]\n"
+        "[[scene.box]]\nname = 'right rack'\nsize_m = [0.2, 0.1, 0.8]\n"
+        f"center_m = [0.72, {-y_centre_m:.6f}, 0.45]\n"
     )
 
 
@@ -39,7 +44,7 @@ def _rack_gap(cfg_path: Path) -> float:
     config = load_config(cfg_path)
     collision = CollisionModel(ArmModel(config.arm), config.scene)
     q = config.arm.start_pose_rad
-    return min(d for a, b, d in collision.distances(q) if "rack" in (a.name, b.name))
+    return min(d for a, b, d in collision.distances(q) if "rack" in a.name + b.name)
 
 
 def _events(record: Path) -> list:
@@ -49,8 +54,8 @@ def _events(record: Path) -> list:
 def test_teleoperation_slows_holds_at_the_stop_distance_and_backs_out(tmp_path: Path) -> None:
     ports = {name: free_port() for name in ("ihm", "dreams", "opto")}
     cfg = tmp_path / "cell.toml"
-    # Place the rack START_GAP_M to the +y side of the arm at its start pose (the gap is
-    # linear in the rack's y while the same face is nearest).
+    # Place the racks START_GAP_M from the arm at its start pose, either side (the arm is
+    # symmetric there; the gap is linear in the racks' y while the same faces are nearest).
     ports_config(cfg, ports, _scene_toml(0.5))
     y_centre = 0.5 - (_rack_gap(cfg) - START_GAP_M)
     ports_config(cfg, ports, _scene_toml(y_centre))
@@ -77,7 +82,8 @@ def test_teleoperation_slows_holds_at_the_stop_distance_and_backs_out(tmp_path: 
             return (
                 bool(joints)
                 and cleared
-                and (collision.proximity(np.array(joints[-1].commanded_rad)).distance_m > 0.06)
+                and collision.proximity(np.array(joints[-1].commanded_rad)).distance_m
+                > config.scene.proximity_stop_m + BACKED_OUT_M
             )
 
         deadline = time.monotonic() + 30
@@ -105,7 +111,7 @@ def test_teleoperation_slows_holds_at_the_stop_distance_and_backs_out(tmp_path: 
     assert min(distances) >= config.scene.proximity_stop_m
     # it came close (held within a few mm of the stop distance), then went away
     assert min(distances) < config.scene.proximity_stop_m + 0.005
-    assert distances[-1] > 0.06
+    assert distances[-1] > config.scene.proximity_stop_m + BACKED_OUT_M
     # session info lists the hold like every other
     info = rx90tui("session", "info", str(record))
     assert info.returncode == 0, info.stderr

@@ -161,7 +161,8 @@ def _export_mcap(args: argparse.Namespace) -> int:
     if args.mcap == "-":
         return _fail("session export", "--mcap needs a file (MCAP is written with seeks)", 2)
     try:
-        report = export_mcap(args.file, args.mcap, load(args).arm)
+        config = load(args)
+        report = export_mcap(args.file, args.mcap, config.arm, config.scene)
     except MissingExtraError as exc:
         return _fail("session export", str(exc))
     except SessionFormatError as exc:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rx90tui.arm.collision import CollisionModel
 from rx90tui.arm.model import ArmModel
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.core.events import KINDS, JointsSampled, UnknownEvent
@@ -24,6 +25,8 @@ from rx90tui.record.format import Problem, SessionReader
 from rx90tui.record.topics import (
     DELAYED_TOPIC,
     FRAME_TRANSFORMS_SCHEMA,
+    SCENE_TOPIC,
+    SCENE_UPDATE_SCHEMA,
     TF_TOPIC,
     URDF_SCHEMA,
     URDF_TOPIC,
@@ -33,9 +36,11 @@ from rx90tui.record.topics import (
     event_schema,
     known_topics,
     measured_joints,
+    scene_update_message,
     stamp_ns,
     topic_of,
 )
+from rx90tui.scene.settings import SceneSettings
 
 log = logging.getLogger("rx90tui.record")
 
@@ -75,10 +80,24 @@ class McapReport:
         return sum(self.counts.values())
 
 
-def export_mcap(path: str | Path, out: str | Path, arm: ArmSettings) -> McapReport:
-    """Write session ``path`` to ``out`` (MCAP, overwritten); ``arm``: the settings used when
-    the session's header has none usable. Raises :class:`MissingExtraError`,
-    :class:`~rx90tui.record.format.SessionFormatError`, ``OSError``."""
+def recorded_scene(header: dict[str, Any], fallback: SceneSettings) -> SceneSettings:
+    """The scene the session was recorded with (its header), else ``fallback``."""
+    table = (header.get("config") or {}).get("scene")
+    if isinstance(table, dict):
+        try:
+            return SceneSettings.from_mapping(table)
+        except ConfigError as exc:
+            log.warning("the recorded [scene] does not parse (%s): the configured one instead", exc)
+    return fallback
+
+
+def export_mcap(
+    path: str | Path, out: str | Path, arm: ArmSettings, scene: SceneSettings | None = None
+) -> McapReport:
+    """Write session ``path`` to ``out`` (MCAP, overwritten); ``arm`` and ``scene``: the
+    settings used when the session's header has none usable (no scene: none). Raises
+    :class:`MissingExtraError`, :class:`~rx90tui.record.format.SessionFormatError`,
+    ``OSError``."""
     foxglove = import_foxglove()
     reader = SessionReader(path)
     header = reader.header
@@ -117,6 +136,8 @@ def export_mcap(path: str | Path, out: str | Path, arm: ArmSettings) -> McapRepo
             data=frames.urdf_text.encode("utf-8"),
         )
         write(URDF_TOPIC, URDF_SCHEMA, {"data": frames.urdf_text}, start_ns)
+        bodies = CollisionModel(frames.model, recorded_scene(header, scene or SceneSettings()))
+        write(SCENE_TOPIC, SCENE_UPDATE_SCHEMA, scene_update_message(bodies, start_ns), start_ns)
         for event in reader:
             ns = stamp_ns(event.t, anchor_t, anchor_wall)
             for at, sample in delayed.due(event.t):  # in time order with the others

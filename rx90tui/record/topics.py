@@ -15,7 +15,10 @@ Shared by the MCAP export (:mod:`rx90tui.record.mcap_export`) and the live WebSo
 - ``/tf`` — ``foxglove.FrameTransforms`` (JSON encoding, Foxglove's own schema name): every
   URDF joint's parent link → child link placement, and ``flange`` → ``tool``, computed by the
   arm model's forward kinematics (Pinocchio) from each ``joints`` event's *measured* joints;
-- ``/robot_description`` — the URDF text (``{"data": "<robot …>"}``), once at the start.
+- ``/robot_description`` — the URDF text (``{"data": "<robot …>"}``), once at the start;
+- ``/scene`` — ``foxglove.SceneUpdate``, once at the start: the arm's collision shapes in
+  their link frames (locked to ``/tf``) and the cell's scene (``[scene]``) in ``world``, so
+  Foxglove's 3D panel shows the bodies and the table, not only frames.
 
 Message times are nanoseconds since the Unix epoch on the daemon's monotonic clock, anchored
 at the recording's start (``header.wall + (t - header.t)``): they never go backwards, even if
@@ -282,6 +285,136 @@ class ArmFrames:
         }
 
 
+# -- the bodies: foxglove.SceneUpdate ---------------------------------------------------------
+SCENE_TOPIC = "/scene"
+#: Foxglove's ``foxglove.SceneUpdate`` (JSON encoding): the structure this export writes.
+SCENE_UPDATE_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.SceneUpdate",
+    "description": "An update to the entities displayed in a 3D scene",
+    "type": "object",
+    "properties": {
+        "deletions": {"type": "array", "items": {"type": "object"}},
+        "entities": {
+            "type": "array",
+            "items": {
+                "title": "foxglove.SceneEntity",
+                "type": "object",
+                "properties": {
+                    "timestamp": {"type": "object"},
+                    "frame_id": {"type": "string"},
+                    "id": {"type": "string"},
+                    "lifetime": {"type": "object"},
+                    "frame_locked": {"type": "boolean"},
+                    "metadata": {"type": "array", "items": {"type": "object"}},
+                    **{
+                        kind: {"type": "array", "items": {"type": "object"}}
+                        for kind in (
+                            "arrows",
+                            "cubes",
+                            "spheres",
+                            "cylinders",
+                            "lines",
+                            "triangles",
+                            "texts",
+                            "models",
+                        )
+                    },  # fmt: skip
+                },
+                "required": ["frame_id", "id"],
+            },
+        },
+    },
+    "required": ["entities"],
+}
+#: Colours (r, g, b, a) of the arm's bodies and of the scene's shapes.
+_ARM_RGBA = (0.9, 0.6, 0.1, 0.6)
+_SCENE_RGBA = (0.3, 0.5, 0.9, 0.5)
+#: A plane is drawn as a square of this side (m), 1 mm thick, on its surface.
+_PLANE_SIDE_M = 3.0
+
+
+def _pose(placement: pin.SE3) -> dict[str, Any]:
+    x, y, z, w = (float(v) for v in pin.Quaternion(placement.rotation).coeffs())
+    return {
+        "position": dict(zip("xyz", (float(v) for v in placement.translation), strict=True)),
+        "orientation": {"x": x, "y": y, "z": z, "w": w},
+    }
+
+
+def _primitives(geometry: Any, placement: pin.SE3, rgba: tuple[float, ...]) -> dict[str, list]:
+    """The SceneEntity primitive lists drawing one Coal shape at ``placement``."""
+    import coal
+
+    color = dict(zip("rgba", rgba, strict=True))
+    out: dict[str, list] = {"cubes": [], "spheres": [], "cylinders": []}
+    if isinstance(geometry, coal.Box):
+        size = dict(zip("xyz", (2.0 * float(v) for v in geometry.halfSide), strict=True))
+        out["cubes"].append({"pose": _pose(placement), "size": size, "color": color})
+    elif isinstance(geometry, coal.Sphere):
+        d = 2.0 * float(geometry.radius)
+        out["spheres"].append(
+            {"pose": _pose(placement), "size": {"x": d, "y": d, "z": d}, "color": color}
+        )
+    elif isinstance(geometry, coal.Cylinder | coal.Capsule):
+        d, length = 2.0 * float(geometry.radius), 2.0 * float(geometry.halfLength)
+        out["cylinders"].append(
+            {
+                "pose": _pose(placement),
+                "size": {"x": d, "y": d, "z": length},
+                "bottom_scale": 1.0,
+                "top_scale": 1.0,
+                "color": color,
+            }
+        )
+        if isinstance(geometry, coal.Capsule):  # its two hemispheres, as spheres
+            for end in (-length / 2.0, length / 2.0):
+                cap = placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, end]))
+                out["spheres"].append(
+                    {"pose": _pose(cap), "size": {"x": d, "y": d, "z": d}, "color": color}
+                )
+    elif isinstance(geometry, coal.Halfspace):
+        size = {"x": _PLANE_SIDE_M, "y": _PLANE_SIDE_M, "z": 0.001}
+        out["cubes"].append({"pose": _pose(placement), "size": size, "color": color})
+    return out
+
+
+def scene_update_message(collision: Any, ns: int) -> dict[str, Any]:
+    """A ``foxglove.SceneUpdate`` of every body of ``collision`` (a
+    :class:`~rx90tui.arm.collision.CollisionModel`): the arm's shapes in their link frames
+    (locked to them, so they move with ``/tf``), the scene's in ``world``; forever."""
+    pm = collision.model.pinocchio_model
+    sec, nsec = divmod(ns, 1_000_000_000)
+    entities = []
+    for body in collision.bodies:
+        obj = collision.geometry_model.geometryObjects[body.index]
+        # A geometry's placement is in its joint's frame: the link frame the joint moves
+        # (world for joint 0).
+        frame = _link_of_joint(pm, obj.parentJoint)
+        rgba = _SCENE_RGBA if body.scene else _ARM_RGBA
+        entities.append(
+            {
+                "timestamp": {"sec": sec, "nsec": nsec},
+                "frame_id": frame,
+                "id": f"{'scene' if body.scene else 'arm'}/{body.name}/{body.index}",
+                "lifetime": {"sec": 0, "nsec": 0},
+                "frame_locked": True,
+                "metadata": [{"key": "body", "value": body.name}],
+                **_primitives(obj.geometry, obj.placement, rgba),
+            }
+        )
+    return {"deletions": [], "entities": entities}
+
+
+def _link_of_joint(pm: pin.Model, joint: int) -> str:
+    """The URDF link whose frame is joint ``joint``'s (``world`` for the universe)."""
+    if joint == 0:
+        return WORLD_FRAME
+    for frame in pm.frames:
+        if frame.parentJoint == joint and frame.type == pin.FrameType.BODY:
+            return frame.name
+    return pm.names[joint]
+
+
 def measured_joints(payload: JointsSampled) -> list[float] | None:
     """The six measured joints of a ``joints`` event, or None when any is missing/not finite."""
     q = payload.measured_rad
@@ -326,6 +459,8 @@ class DelayLine:
 __all__ = [
     "DELAYED_TOPIC",
     "FRAME_TRANSFORMS_SCHEMA",
+    "SCENE_TOPIC",
+    "SCENE_UPDATE_SCHEMA",
     "TF_TOPIC",
     "TOPIC_PREFIX",
     "URDF_SCHEMA",
@@ -338,6 +473,7 @@ __all__ = [
     "event_schema",
     "known_topics",
     "measured_joints",
+    "scene_update_message",
     "stamp_ns",
     "topic_of",
 ]
