@@ -69,7 +69,8 @@ def test_teleoperation_slows_holds_at_the_stop_distance_and_backs_out(tmp_path: 
     try:
         site.wait_line("simulated master site")
         daemon.wait_line("teleoperation engaged")
-        daemon.wait_line("teleoperation collision: holding at the stop distance", timeout=30)
+        # the hold: at the stop distance, or the way to a target would pass it
+        daemon.wait_line("set hold collision", timeout=30)
 
         def backed_out() -> bool:
             joints = [e.payload for e in _events(record) if isinstance(e.payload, JointsSampled)]
@@ -103,19 +104,34 @@ def test_teleoperation_slows_holds_at_the_stop_distance_and_backs_out(tmp_path: 
     statuses = [e.payload for e in events if isinstance(e.payload, TeleopStatusChanged)]
     assert any(s.status == "slowed" and "near an obstacle" in s.detail for s in statuses)
     # never closer than the stop distance, at every recorded setpoint
-    distances = [
-        collision.proximity(np.array(e.payload.commanded_rad)).distance_m
+    joints = [
+        (e.t, collision.proximity(np.array(e.payload.commanded_rad)).distance_m)
         for e in events
         if isinstance(e.payload, JointsSampled)
     ]
-    assert min(distances) >= config.scene.proximity_stop_m
-    # it came close (held within a few mm of the stop distance), then went away
-    assert min(distances) < config.scene.proximity_stop_m + 0.005
-    assert distances[-1] > config.scene.proximity_stop_m + BACKED_OUT_M
+    stop = config.scene.proximity_stop_m
+    assert min(d for _, d in joints) >= stop
+    # held within a few mm of the stop distance, then backed out without any clearing
+    t_hold = next(
+        e.t
+        for e in events
+        if isinstance(e.payload, HoldChanged) and e.payload.active and e.payload.name == COLLISION
+    )
+    t_clear = next(
+        e.t
+        for e in events
+        if isinstance(e.payload, HoldChanged)
+        and not e.payload.active
+        and e.payload.name == COLLISION
+    )
+    assert t_clear > t_hold
+    assert min(d for t, d in joints if t <= t_clear) < stop + 0.005
+    assert max(d for t, d in joints if t >= t_clear) > stop + BACKED_OUT_M
     # session info lists the hold like every other
     info = rx90tui("session", "info", str(record))
     assert info.returncode == 0, info.stderr
-    assert "hold collision (transient) set: holding at the stop distance" in info.stdout
+    listed = [line for line in info.stdout.splitlines() if "hold collision (transient) set" in line]
+    assert listed and "rack" in listed[0]
 
 
 # --- property: no streamed setpoint comes closer than the stop distance -----------------------
