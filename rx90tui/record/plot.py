@@ -5,7 +5,10 @@ configured joint convention (SPEC §6), against seconds since the recording star
 events and holds being set are marked by a red vertical line on every panel. When the session
 holds master-site samples, a seventh panel shows the tracker's hand position x, y, z (mm, the
 site's frame): live (solid, as received) and delayed (dashed, as teleoperation applied it:
-arrival + ``Retard``, see :class:`rx90tui.record.topics.DelayLine`).
+arrival + ``Retard``, see :class:`rx90tui.record.topics.DelayLine`). The last panel is the
+nearest distance between the arm's bodies and the scene (or the arm itself) at the commanded
+joints, in mm, with the slowdown and stop distances (docs/scene.md): the arm and scene of the
+session's header, as ``session export --mcap`` takes them.
 
 matplotlib is the optional extra ``rx90tui[plot]``; without it :func:`plot_session` raises
 :class:`~rx90tui.record.extras.MissingExtraError` naming the extra. Only its object-oriented
@@ -22,6 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from rx90tui.arm.collision import CollisionModel
+from rx90tui.arm.model import ArmModel
+from rx90tui.arm.settings import ArmSettings
 from rx90tui.core.events import HoldChanged, JointsSampled, SafetyActed, SampleReceived
 from rx90tui.record.extras import PLOT_EXTRA, import_extra
 from rx90tui.record.format import SessionReader
@@ -29,6 +35,7 @@ from rx90tui.record.topics import DelayLine
 
 MEASURED_COLOR, COMMANDED_COLOR, SAFETY_COLOR = "#1f77b4", "#ff7f0e", "#d62728"
 XYZ_COLORS = ("#1f77b4", "#2ca02c", "#9467bd")
+DISTANCE_COLOR, SLOWDOWN_COLOR = "#8c564b", "#bcbd22"
 #: Figure size (inches) and resolution of a PNG (dots per inch): 1200 × 1000 pixels.
 FIGSIZE_IN, PNG_DPI = (12.0, 10.0), 100
 
@@ -49,6 +56,10 @@ class JointSeries:
     live_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     delayed_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     delayed_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: the nearest pair's distance at each commanded sample (N,), mm; the proximity rules, mm
+    distance_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    slowdown_mm: float = 100.0
+    stop_mm: float = 20.0
 
 
 def load_joint_series(path: str | Path) -> JointSeries:
@@ -99,6 +110,15 @@ def load_joint_series(path: str | Path) -> JointSeries:
 
     live_t, live_mm = columns(live)
     delayed_t, delayed_mm = columns(delayed)
+    collision = _recorded_collision(header)
+    distance_mm = np.array(
+        [
+            collision.proximity(np.asarray(row)).distance_m * 1e3
+            if all(map(math.isfinite, row))
+            else math.nan
+            for row in commanded
+        ]
+    )
     return JointSeries(
         np.asarray(t, dtype=float),
         np.degrees(np.asarray(commanded, dtype=float).reshape(shape)),
@@ -109,7 +129,19 @@ def load_joint_series(path: str | Path) -> JointSeries:
         live_mm,
         delayed_t,
         delayed_mm,
+        distance_mm,
+        collision.slowdown_m * 1e3,
+        collision.stop_m * 1e3,
     )
+
+
+def _recorded_collision(header: dict[str, Any]) -> CollisionModel:
+    """The collision model of the session's recorded arm and scene (else the defaults)."""
+    from rx90tui.record.mcap_export import recorded_arm, recorded_scene
+    from rx90tui.scene.settings import SceneSettings
+
+    arm, _ = recorded_arm(header, ArmSettings())
+    return CollisionModel(ArmModel(arm), recorded_scene(header, SceneSettings()))
 
 
 def _float(value: object) -> float:
@@ -117,10 +149,11 @@ def _float(value: object) -> float:
 
 
 def draw(series: JointSeries, title: str) -> Any:
-    """The figure (a matplotlib ``Figure``): six joint panels, then the hand's if any."""
+    """The figure (a matplotlib ``Figure``): six joint panels, the hand's if any, then the
+    nearest distance."""
     figure_mod = import_extra("matplotlib.figure", "matplotlib", PLOT_EXTRA)
     has_hand = len(series.live_t_s) > 0
-    rows = 7 if has_hand else 6
+    rows = (7 if has_hand else 6) + 1
     fig = figure_mod.Figure(figsize=FIGSIZE_IN, layout="constrained")
     axes = fig.subplots(rows, 1, sharex=True)
     fig.suptitle(title)
@@ -162,6 +195,12 @@ def draw(series: JointSeries, title: str) -> Any:
             )
         ax.set_ylabel(f"site {series.hand_site} hand (mm)")
         ax.legend(loc="upper right", ncol=6, fontsize="small")
+    ax = axes[-1]
+    ax.plot(series.t_s, series.distance_mm, color=DISTANCE_COLOR, linewidth=1.2, label="nearest")
+    ax.axhline(series.slowdown_mm, color=SLOWDOWN_COLOR, linestyle=":", label="slowdown")
+    ax.axhline(series.stop_mm, color=SAFETY_COLOR, linestyle=":", label="stop")
+    ax.set_ylabel("min distance (mm)")
+    ax.legend(loc="upper right", ncol=3, fontsize="small")
     for ax in axes:
         for when in series.safety_t_s:
             ax.axvline(when, color=SAFETY_COLOR, linewidth=1.0, alpha=0.7)
