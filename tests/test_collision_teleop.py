@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, event, given, settings, target
+from hypothesis import HealthCheck, event, example, given, settings, target
 from hypothesis import strategies as st
 
 from rx90tui.arm.collision import CollisionModel
@@ -229,6 +229,14 @@ async def _stream_near(start_deg, obstacles, drifts) -> float:
     start_deg=start_pose,
     obstacles=st.lists(obstacle, min_size=1, max_size=3),
     drifts=st.lists(drift, min_size=1, max_size=4),
+)
+#: Found by hypothesis: the hand lifts the tool towards a box above it, then falls silent; the
+#: watchdog's stop braked along another way than the checked one and came 19.2 mm close. The
+#: stop is now checked too (else the arm finishes the checked way to its last target).
+@example(
+    start_deg=(0.0, -52.0, 128.0, 0.0, 30.0, 0.0),
+    obstacles=[((0.0, 0.0, 0.25), (0.25, 0.25, 0.125), 0.0)],
+    drifts=[((0.0, 0.0, 0.0), 1), ((0.0, 0.0, 0.0), 1), ((0.0, 0.0, 0.00390625), 13)],
 )
 def test_property_no_streamed_setpoint_comes_closer_than_the_stop_distance(
     start_deg, obstacles, drifts

@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rx90tui.arm import ik
-from rx90tui.arm.collision import PATH_TOLERANCE_M, CollisionModel, Proximity
+from rx90tui.arm.collision import PATH_TOLERANCE_M, CollisionModel, PathContact, Proximity
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.robot import JointState
 from rx90tui.arm.trajectory import JointLimits, PlannedPath
@@ -254,10 +254,7 @@ def _check_clearance(
     if collision is None:
         return verdict
     now = verdict.proximity or collision.proximity(path.start_rad)
-    floor = min(collision.stop_m, now.distance_m - PATH_TOLERANCE_M)
-    contact, _ = collision.check_path(
-        path.trajectory.at_time, path.duration, floor_m=floor, capped=False, start=now
-    )
+    contact = path_contact(collision, path, now)
     if contact is None:
         return verdict
     why = (
@@ -265,6 +262,25 @@ def _check_clearance(
         f"(stop at {collision.stop_m * 1e3:.0f} mm): the arm keeps to its previous target"
     )
     return replace(verdict, step=Step.COLLISION, reason=why, proximity=now)
+
+
+def path_contact(
+    collision: CollisionModel, path: PlannedPath, now: Proximity | None = None
+) -> PathContact | None:
+    """Where the generator's ``path`` comes closer than the stop distance (or, for an arm
+    already closer, than it is now: ``now`` is the nearest pair at its start), or None."""
+    if now is None:
+        now = collision.proximity(path.start_rad)
+    floor = min(collision.stop_m, now.distance_m - PATH_TOLERANCE_M)
+    contact, _ = collision.check_path(
+        path.trajectory.at_time, path.duration, floor_m=floor, capped=False, start=now
+    )
+    return contact
+
+
+def clearance_breached(collision: CollisionModel | None, path: PlannedPath) -> bool:
+    """True when ``path`` (a stop, say) would come closer than the stop distance."""
+    return collision is not None and path_contact(collision, path) is not None
 
 
 def _scale_for_singularity(
@@ -334,6 +350,8 @@ def singular_reason(model: ArmModel, q_rad: np.ndarray, wrist_only: bool = False
 
 __all__ = [
     "FollowRules",
+    "clearance_breached",
+    "path_contact",
     "FollowVerdict",
     "Step",
     "condition_with_wrist",

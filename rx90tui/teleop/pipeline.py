@@ -63,6 +63,7 @@ from rx90tui.teleop.follow import (
     FollowVerdict,
     PathPlanner,
     Step,
+    clearance_breached,
     follow_step,
     singular_reason,
 )
@@ -542,8 +543,11 @@ class Teleoperation:
             return
         assert stop is not None  # streaming
         start_m = self.model.flange_pose(stop.start_rad).position_m
-        if not safety.path_faces(self._rules.chain, stop, self.workspace, start_m):
-            motion.stop()
+        if safety.path_faces(self._rules.chain, stop, self.workspace, start_m):
+            return
+        if clearance_breached(self._rules.collision, stop):
+            return  # braking would swerve closer than the stop distance: finish the way there
+        motion.stop()
 
     def _arm_at_rest(self) -> bool:
         """HOLD, or streaming that has reached its target (see :meth:`_halt_arm`)."""
