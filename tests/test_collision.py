@@ -18,11 +18,11 @@ from rx90tui.arm.model import ArmModel
 from rx90tui.arm.motion import Mode, MotionController
 from rx90tui.arm.robot import JointState
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.arm.sim_arm import SimulatedArm
 from rx90tui.arm.trajectory import JointLimits, MoveRejected
 from rx90tui.clock import SimulatedClock
 from rx90tui.config import load_config, parse_config
 from rx90tui.errors import ConfigError
+from rx90tui.robots.sim import SimulatedArm
 from rx90tui.scene.settings import SceneSettings
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -162,11 +162,11 @@ async def _stream_near(start_deg, obstacles, drifts) -> float:
 
     from rx90tui.arm.motion import MotionController
     from rx90tui.arm.settings import ArmSettings
-    from rx90tui.arm.sim_arm import SimulatedArm
     from rx90tui.clock import SimulatedClock
     from rx90tui.core.events import EventBus
     from rx90tui.core.state import DaemonState
     from rx90tui.protocols.p1_site import PoseSample
+    from rx90tui.robots.sim import SimulatedArm
     from rx90tui.scene.settings import SceneSettings
     from rx90tui.teleop.pipeline import Teleoperation
     from rx90tui.teleop.settings import TeleopSettings

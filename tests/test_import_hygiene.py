@@ -34,6 +34,8 @@ LAYER_OF: dict[str, str] = {
     "rx90tui": "base",  # the package root: __version__
     "rx90tui.errors": "base",
     "rx90tui.clock": "base",
+    "rx90tui.tasks": "base",  # the one way to start a background task (kept, named, logged)
+    "rx90tui.operations": "services",  # the one command facade the front ends call
     "rx90tui.settings_util": "base",
     "rx90tui.protocols": "codecs",  # pure parse / format of the wire lines
     "rx90tui.core": "state",  # platforms, holds, the shared state, events
@@ -44,7 +46,7 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.record": "services",
     "rx90tui.sim": "services",
     "rx90tui.drivers": "services",  # master-site drivers: tracker in, P1 lines out
-    "rx90tui.robots": "services",  # robot backends beside the simulated arm (V+ serial, stream)
+    "rx90tui.robots": "services",  # the robot backends: the simulated arm, V+ serial, stream
     "rx90tui.control": "services",  # the local control socket attached consoles use
     "rx90tui.daemon": "services",
     "rx90tui.config": "services",  # it assembles the services' own settings
