@@ -99,7 +99,10 @@ def test_the_daemon_follows_the_driver_and_the_arm_moves(tmp_path: Path, driver:
         daemon = Program("daemon", "--config", str(cfg))
         procs.append(daemon)
         daemon.wait_line("daemon running")
-        daemon.wait_line(r"site (FoB|Souris) .*(connected|up)", timeout=20)
+        connected = r"site (FoB|Souris) .*(connected|up)"
+        # the site may connect while the daemon starts, before it says it is running
+        if not any(re.search(connected, line) for line in daemon.lines):
+            daemon.wait_line(connected, timeout=20)
         lines = rx90tui("dreams", "--config", str(cfg), "--count", "150").stdout.splitlines()
         joints = {line.split(" ", 4)[4] for line in lines}
         assert len(joints) > 10, f"the arm did not move: {sorted(joints)[:3]}"
