@@ -7,8 +7,9 @@ Run from the repository root:  PYTHONPATH=. python bench/collision.py [--n 2000]
   (the table) and for a 20-obstacle scene (the table and 19 boxes, cylinders and planes
   around the arm, none overlapping it at READY);
 - teleoperation's per-sample cost with the checks on: the proximity now and at the target,
-  and the path check of the generator's preview (``capped=False``), on a hand streaming at
-  100 Hz around the start pose;
+  and the path check of the generator's preview (the sweep bound, then sampling where it is
+  not enough: ``teleop.follow.path_contact``), on a hand streaming at 100 Hz around the
+  start pose;
 - the path check of a typical move order (start pose → a pose 90° round J1, 1.5 s) and of a
   straight line, with the number of configurations checked;
 - the closed-form IK (nearest, verified by FK) against damped least squares from the start
@@ -35,6 +36,7 @@ from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import JointLimits, OnlineGenerator, plan_joint_move
 from rx90tui.config import parse_config
 from rx90tui.scene.settings import SceneSettings, default_scene
+from rx90tui.teleop.follow import path_contact
 
 
 def percentiles(durations_us: list[float]) -> str:
@@ -129,17 +131,16 @@ def main(argv: list[str] | None = None) -> int:
         now = default.proximity(gen.state()[0])
         default.proximity(target)
         path = gen.preview(target, np.zeros(6, dtype=bool))
-        contact, samples = default.check_path(
-            path.trajectory.at_time, path.duration, capped=False, start=now
-        )
+        path_contact(default, path, now)  # the sweep bound first, then sampling if needed
         per_sample.append((time.perf_counter_ns() - start) / 1000.0)
-        checked.append(samples)
+        swept = 2.0 * default.sweep_bound_m(path.extent_rad())
+        checked.append(int(now.distance_m - swept < default.stop_m))
         gen.set_target(target)
         for _ in range(2):  # 100 Hz samples, 250 Hz cycles
             gen.step()
     print(
         f"teleoperation, collision work per sample (default scene): {percentiles(per_sample)}"
-        f"  ({statistics.fmean(checked):.1f} configurations a path)"
+        f"  (paths needing samples: {sum(checked)} of {len(checked)})"
     )
 
     # A typical move order and a straight line, default scene.

@@ -359,3 +359,16 @@ def test_property_no_executed_move_order_comes_closer_than_the_stop_distance(
             assert closest.smallest_m >= STOP_M, closest.smallest_m
 
     asyncio.run(scenario())
+
+
+@settings(max_examples=200, deadline=None)
+@given(q0=joints, q1=joints, boxes=st.lists(box, max_size=2))
+def test_property_no_pair_closes_by_more_than_twice_the_sweep_bound(q0, q1, boxes) -> None:
+    """The bound under every path check: between two configurations no point of a body moves
+    more than Σ R_j·|Δq_j|, so no pair's distance changes by more than twice that."""
+    collision = CollisionModel(MODEL, _scene(box=_named(boxes, "b")))
+    bound = 2.0 * collision.sweep_bound_m(q1 - q0)
+    before = {(a.index, b.index): d for a, b, d in collision.distances(q0)}
+    for a, b, d in collision.distances(q1):
+        # (Coal's GJK is accurate to about 1e-6 m: the same configuration twice differs that much)
+        assert abs(d - before[(a.index, b.index)]) <= bound + 1e-5, (a.name, b.name)

@@ -296,6 +296,13 @@ class CollisionModel:
         per_joint = np.minimum(self._vmax * dt_s, v * dt_s + 0.5 * self._amax * dt_s * dt_s)
         return float(self._reach_m @ per_joint)
 
+    def sweep_bound_m(self, extent_rad: np.ndarray) -> float:
+        """How far (m) any point of any body can be from where it starts, along any motion
+        whose joints stay within ``extent_rad`` of their start (per joint, rad): Σ_j R_j·e_j
+        (the straight joint-space segment to any configuration reached moves each point at
+        most that far, and the point's place depends on the configuration only)."""
+        return float(self._reach_m @ np.abs(np.asarray(extent_rad, dtype=float)))
+
     def _step_for(self, v_rad_s: np.ndarray, budget_m: float) -> float:
         """The longest dt (s) whose displacement bound from this state is ≤ ``budget_m``."""
         # Two valid bounds (each sums an upper bound per joint): the speed limit alone, and

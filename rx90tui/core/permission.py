@@ -18,9 +18,7 @@ from rx90tui.protocols.ihm_param import SITE_IHM
 Mover = Literal["order", "teleop"]
 
 
-def why_not(
-    state: DaemonState, *, by: Mover, stopping: bool = False
-) -> tuple[str, str] | None:
+def why_not(state: DaemonState, *, by: Mover, stopping: bool = False) -> tuple[str, str] | None:
     """Why ``by`` may not move the arm now (None: it may). ``stopping``: the daemon stops.
 
     A move order runs only while the IHM is the master site (SiteM = 3), the robot is

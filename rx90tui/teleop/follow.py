@@ -272,6 +272,11 @@ def path_contact(
     if now is None:
         now = collision.proximity(path.start_rad)
     floor = min(collision.stop_m, now.distance_m - PATH_TOLERANCE_M)
+    # Far from everything (the common case) one bound clears the whole path: no body can
+    # move more than the sweep bound from where it is, so no pair closes by more than twice
+    # that (Ruckig's exact position extrema give each joint's extent).
+    if now.distance_m - 2.0 * collision.sweep_bound_m(path.extent_rad()) >= floor:
+        return None
     contact, _ = collision.check_path(
         path.trajectory.at_time, path.duration, floor_m=floor, capped=False, start=now
     )
