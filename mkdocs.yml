@@ -30,10 +30,6 @@ validation:
   absolute_links: warn
   unrecognized_links: warn
   anchors: warn
-# Pages other engineers are adding (issue 21's branches): built, and checked, before they are
-# given a place in the nav below — move each into the nav, then drop it from this list.
-not_in_nav: |
-  /scene.md
 nav:
   - Home: index.md
   - Operating the cell: operator.md
@@ -43,6 +39,7 @@ nav:
   - Sessions: sessions.md
   - The wire protocols: protocols.md
   - The arm, motion and teleoperation: motion.md
+  - The cell's scene: scene.md
   - Architecture: architecture.md
   - Benchmarks: benchmarks.md
   - ROS 2: ros2.md

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from rx90tui import gcpolicy
+from rx90tui.arm.collision import CollisionModel
 from rx90tui.arm.ik import IKError
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController, MoveEnd, MoveOutcome
@@ -57,6 +58,7 @@ from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 from rx90tui.record.recorder import RecordingSource
 from rx90tui.robots.errors import describe
 from rx90tui.robots.sim import SimulatedArm
+from rx90tui.scene.settings import SceneSettings
 from rx90tui.tasks import cancel_all, spawn
 from rx90tui.teleop.pipeline import Teleoperation
 
@@ -116,7 +118,10 @@ class Daemon:
         # the arm
         self.model = ArmModel(config.arm)
         self.robot = self._build_robot(config)
-        self.motion = MotionController(config.arm, self.model, self.robot, self.clock)
+        self.collision = CollisionModel(self.model, config.scene or SceneSettings())
+        self.motion = MotionController(
+            config.arm, self.model, self.robot, self.clock, collision=self.collision
+        )
         self.motion.subscribe_moves(self._move_ended)
 
         # teleoperation
