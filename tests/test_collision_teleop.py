@@ -70,7 +70,7 @@ def test_teleoperation_slows_holds_at_the_stop_distance_and_backs_out(tmp_path: 
         site.wait_line("simulated master site")
         daemon.wait_line("teleoperation engaged")
         # the hold: at the stop distance, or the way to a target would pass it
-        daemon.wait_line("set hold collision", timeout=30)
+        daemon.wait_line("safety collision: holding", timeout=30)  # logged once (issue 18)
 
         def backed_out() -> bool:
             joints = [e.payload for e in _events(record) if isinstance(e.payload, JointsSampled)]
