@@ -68,6 +68,9 @@ log = logging.getLogger("rx90tui.daemon")
 #: plus the slack below (s). Past it the daemon lets go anyway, and says so.
 BRAKING_TIME_MARGIN = 1.5
 BRAKING_TIME_SLACK_S = 0.5
+#: Letting go of the robot at a stop (power off, the link closed) takes at most this plus three
+#: times its settle time (s); past it the daemon stops without it, and says so.
+ROBOT_RELEASE_SLACK_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -299,13 +302,22 @@ class Daemon:
                 task.cancel()
             await asyncio.gather(*self._tasks, return_exceptions=True)
             await cancel_all(self._side_tasks)
-            await self.robot.disconnect()
+            await self._disconnect_robot()
             self.state.set_state("RX90_Stat", int(self.robot.status))
             if self.quiet_gc:
                 gcpolicy.uninstall()
             log.info("daemon stopped")
         finally:
             self._stopped.set()
+
+    async def _disconnect_robot(self) -> None:
+        """Let go of the robot (power off, close its link), bounded: a stop never hangs on a
+        controller that does not answer."""
+        bound_s = ROBOT_RELEASE_SLACK_S + 3.0 * self.robot.stop_settle_s
+        try:
+            await asyncio.wait_for(self.robot.disconnect(), bound_s)
+        except TimeoutError:
+            log.error("the robot did not let go within %.1f s: closing without it", bound_s)
 
     def begin_stop(self, reason: str) -> None:
         """Step 1 of :meth:`stop`, synchronous (safe from a signal handler on the loop): the

@@ -111,7 +111,16 @@ async def stop_daemon(d, timeout_s: float = 30.0) -> None:
         end = clock.now() + timeout_s
         while not stopping.done() and clock.now() < end:
             await clock.advance(0.004)
-    await stopping
+    done, _ = await asyncio.wait({stopping}, timeout=120.0)  # a stop that hangs is a failure
+    if not done:
+        import io
+
+        stacks = io.StringIO()
+        for task in asyncio.all_tasks():
+            task.print_stack(file=stacks)
+        stopping.cancel()
+        raise AssertionError(f"the daemon's stop hung; its tasks:\n{stacks.getvalue()}")
+    stopping.result()
 
 
 class SiteServer:

@@ -493,3 +493,22 @@ async def test_f9_in_the_console_stops_a_controller_move_and_the_console_says_so
             assert d.robot.status == 1  # a stop is no fault
     finally:
         await asyncio.to_thread(bridge.stop, "test over")
+
+
+async def test_every_command_sent_while_the_link_closes_gets_an_answer(emulator_factory) -> None:
+    """A command queued as the link closes (a stop's `abort` racing the release) was left
+    waiting for ever: the daemon's stop hung. Each is answered or refused, never lost."""
+    emu = emulator_factory(powered=True, calibrated=True)
+    loop = asyncio.get_running_loop()
+    for _ in range(5):
+        link = VPlusLink(emu.path, 115200)
+        await loop.run_in_executor(None, link.open)
+        sent = [asyncio.ensure_future(link.run("where", timeout_s=2.0)) for _ in range(20)]
+        closing = loop.run_in_executor(None, link.close)
+        sent += [asyncio.ensure_future(link.run("where", timeout_s=2.0)) for _ in range(20)]
+        await asyncio.sleep(0)
+        sent += [asyncio.ensure_future(link.run("where", timeout_s=2.0)) for _ in range(20)]
+        done, pending = await asyncio.wait(sent, timeout=30.0)
+        assert not pending, f"{len(pending)} commands never answered"
+        await closing
+        assert all(t.exception() is None or isinstance(t.exception(), Exception) for t in done)

@@ -119,6 +119,7 @@ class VPlusLink:
         self._taken: _Job | None = None  # taken by the thread, not yet written
         self._current: _Job | None = None  # written, its reply not finished
         self._thread: threading.Thread | None = None
+        self._closed = False  # no job is taken any more (set under _lock, with the last drop)
         self._pending = ""  # text read but not yet part of a reply
         self.echo_seen = False  # this controller echoes: a prompt before the echo is stray
         self.bytes_sent = 0
@@ -145,7 +146,12 @@ class VPlusLink:
 
     @property
     def is_open(self) -> bool:
-        return self._serial is not None and self._thread is not None and self._thread.is_alive()
+        return (
+            not self._closed
+            and self._serial is not None
+            and self._thread is not None
+            and self._thread.is_alive()
+        )
 
     @property
     def in_flight(self) -> str | None:
@@ -157,10 +163,12 @@ class VPlusLink:
         """Stop the thread (after the command in flight) and close the port; queued commands
         fail with :class:`CommandDropped`. Blocking: call it off the loop."""
         thread = self._thread
-        if thread is not None and thread.is_alive():
-            with self._lock:
+        with self._lock:  # from now on a new command fails at once: none can be left waiting
+            self._closed = True
+            if thread is not None and thread.is_alive():
                 self._jobs.appendleft(_Job(_CLOSE, 0.0, None, False, lambda r, e: None))
                 self._lock.notify()
+        if thread is not None and thread.is_alive():
             thread.join(10.0)
         self._thread = None
         self._drop_all("the link closed")
@@ -223,7 +231,9 @@ class VPlusLink:
                 loop.call_soon_threadsafe(settle)
 
         job.done = done
-        with self._lock:
+        with self._lock:  # checked and queued at once: a closing link drops or refuses it
+            if self._closed:
+                raise LinkLost(job.command, f"the link to {self.device} is closed")
             if urgent:
                 self._jobs.appendleft(job)
             else:
@@ -306,6 +316,8 @@ class VPlusLink:
             except LinkError as exc:
                 job.done(None, exc)
                 if isinstance(exc, LinkLost):
+                    with self._lock:
+                        self._closed = True  # the port is gone: nothing more is queued
                     self._drop_all(str(exc))
                     return
             except Exception as exc:  # a bug must fail the command, not kill the thread silently
