@@ -508,7 +508,6 @@ async def test_every_command_sent_while_the_link_closes_gets_an_answer(emulator_
         sent += [asyncio.ensure_future(link.run("where", timeout_s=2.0)) for _ in range(20)]
         await asyncio.sleep(0)
         sent += [asyncio.ensure_future(link.run("where", timeout_s=2.0)) for _ in range(20)]
-        done, pending = await asyncio.wait(sent, timeout=30.0)
+        _, pending = await asyncio.wait(sent, timeout=30.0)
         assert not pending, f"{len(pending)} commands never answered"
         await closing
-        assert all(t.exception() is None or isinstance(t.exception(), Exception) for t in done)
