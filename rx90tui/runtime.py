@@ -209,7 +209,11 @@ class Session:
             await self.daemon.stop(self.stop_reason or "stop requested")
             if self.live is not None:
                 try:
-                    await asyncio.to_thread(self.live.stop)  # joins its thread: off the loop
+                    # On the loop, not a worker thread: the daemon has stopped (no control
+                    # cycle is left to delay), and the Foxglove SDK's server stopped from a
+                    # worker thread lost the loop's wake-up now and then (the session hung
+                    # after "foxglove live view stopped"; reproduced 1 run in 2 under load).
+                    self.live.stop()
                 except Exception:  # the daemon is stopped; report and go on closing
                     log.exception("the foxglove live view did not stop cleanly")
             if self.ros2 is not None:

@@ -302,6 +302,7 @@ class VPlusRobot(RobotBase):
         await self._stop_task()
         link = self._link
         if link is not None and link.is_open:
+            link.interrupt()  # a move still in flight ends now (Ctrl-C), not at its deadline
             try:
                 if self._in_program:
                     await self._leave_program()
