@@ -11,7 +11,7 @@ from typing import Any
 
 from rx90tui.core.platforms import validate_host, validate_port
 from rx90tui.errors import ConfigError
-from rx90tui.settings_util import boolean, check_unknown, integer, real
+from rx90tui.settings_util import parse_table, setting
 
 
 def default_sessions_dir() -> Path:
@@ -23,6 +23,12 @@ def default_sessions_dir() -> Path:
         return Path(state).absolute()
     data = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
     return Path(data).absolute() / "rx90tui" / "sessions"
+
+
+def _directory(key: str, value: Any, source: str | None) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(key, f"must be a string (a directory), got {value!r}", source)
+    return value
 
 
 @dataclass(frozen=True)
@@ -37,11 +43,19 @@ class RecordSettings:
     absolute path (``""``: :func:`default_sessions_dir`).
     """
 
-    queue_events: int = 200_000
-    flush_interval_s: float = 0.1
-    rotate_bytes: int = 512 * 1024 * 1024
-    compress_rotated: bool = True
-    directory: str = ""
+    queue_events: int = setting(
+        200_000, lo=1000, hi=10_000_000, doc="the writer's queue, in events (seconds of them)"
+    )
+    flush_interval_s: float = setting(
+        0.1, lo=0.001, hi=0.1, doc="flushed at least this often (s), and on every safety event"
+    )
+    rotate_bytes: int = setting(
+        512 * 1024 * 1024, lo=0, hi=1 << 40, doc="a part larger than this is closed (0: never)"
+    )
+    compress_rotated: bool = setting(True, doc="gzip the closed parts")
+    directory: str = setting(
+        "", check=_directory, doc='where a console\'s recording goes ("": the XDG default)'
+    )
 
     def sessions_dir(self) -> Path:
         """The directory of the session files (absolute)."""
@@ -58,26 +72,24 @@ class RecordSettings:
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> RecordSettings:
-        check_unknown("record", table, set(cls.__dataclass_fields__), source)
-        kw: dict[str, Any] = {}
-        for key, value in table.items():
-            k = f"record.{key}"
-            if key == "queue_events":
-                kw[key] = integer(k, value, source, 1000, 10_000_000)
-            elif key == "flush_interval_s":
-                kw[key] = real(k, value, source, 0.001, 0.1)
-            elif key == "rotate_bytes":
-                kw[key] = integer(k, value, source, 0, 1 << 40)
-            elif key == "compress_rotated":
-                kw[key] = boolean(k, value, source)
-            elif key == "directory":
-                if not isinstance(value, str):
-                    raise ConfigError(k, f"must be a string (a directory), got {value!r}", source)
-                kw[key] = value
-        return cls(**kw)
+        return parse_table(cls, "record", table, source)
 
     def to_mapping(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def _host(key: str, value: Any, source: str | None) -> str:
+    try:
+        return validate_host(value, "host")
+    except ValueError as exc:
+        raise ConfigError(key, str(exc), source) from None
+
+
+def _port(key: str, value: Any, source: str | None) -> int:
+    try:
+        return validate_port(value, "port", any_port=True)
+    except ValueError as exc:
+        raise ConfigError(key, str(exc), source) from None
 
 
 @dataclass(frozen=True)
@@ -86,32 +98,19 @@ class LiveSettings:
     topics (joints, frames, samples); ``buffer_events``: low-rate events held for the
     publisher at most (beyond: dropped and counted)."""
 
-    enabled: bool = False
-    host: str = "127.0.0.1"
-    port: int = 8765
-    rate_hz: float = 20.0
-    buffer_events: int = 50_000
+    enabled: bool = setting(False, doc="start the live view with the daemon (as --foxglove)")
+    host: str = setting("127.0.0.1", check=_host, doc="the address the live view listens on")
+    port: int = setting(8765, check=_port, doc="its port (0: any free one)")
+    rate_hz: float = setting(
+        20.0, lo=0.1, hi=200.0, doc="the high-rate topics' rate (joints, frames, samples)"
+    )
+    buffer_events: int = setting(
+        50_000, lo=100, hi=10_000_000, doc="low-rate events held at most (then dropped, counted)"
+    )
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> LiveSettings:
-        check_unknown("foxglove", table, set(cls.__dataclass_fields__), source)
-        kw: dict[str, Any] = {}
-        for key, value in table.items():
-            k = f"foxglove.{key}"
-            try:
-                if key == "enabled":
-                    kw[key] = boolean(k, value, source)
-                elif key == "host":
-                    kw[key] = validate_host(value, "host")
-                elif key == "port":
-                    kw[key] = validate_port(value, "port", any_port=True)
-                elif key == "rate_hz":
-                    kw[key] = real(k, value, source, 0.1, 200.0)
-                elif key == "buffer_events":
-                    kw[key] = integer(k, value, source, 100, 10_000_000)
-            except ValueError as exc:
-                raise ConfigError(k, str(exc), source) from None
-        return cls(**kw)
+        return parse_table(cls, "foxglove", table, source)
 
     def to_mapping(self) -> dict[str, Any]:
         return asdict(self)
