@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from rx90tui.errors import ConfigError
-from rx90tui.settings_util import boolean, check_unknown, integer
+from rx90tui.settings_util import parse_table, setting
 
 SOCKET_NAME = "control.sock"
 #: A UNIX socket's path is limited by ``sockaddr_un.sun_path`` (108 bytes on Linux, with the
@@ -29,15 +29,27 @@ def default_socket_path() -> Path:
     return Path(data) / "rx90tui" / SOCKET_NAME
 
 
-def _check_group(key: str, name: str, source: str | None) -> None:
+def _check_group(key: str, name: Any, source: str | None) -> str:
     """The group must exist here, before anything starts (it used to be found missing once
     the daemon had bound its ports)."""
-    try:
-        grp.getgrnam(name)
-    except KeyError:
-        raise ConfigError(
-            key, f"no group {name!r} on this machine (see getent group)", source
-        ) from None
+    if not isinstance(name, str):
+        raise ConfigError(key, f"must be a string, got {name!r}", source)
+    if name:
+        try:
+            grp.getgrnam(name)
+        except KeyError:
+            raise ConfigError(
+                key, f"no group {name!r} on this machine (see getent group)", source
+            ) from None
+    return name
+
+
+def _check_socket(key: str, value: Any, source: str | None) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(key, f"must be a string, got {value!r}", source)
+    if len(os.fsencode(value)) > MAX_SOCKET_PATH:
+        raise ConfigError(key, f"longer than {MAX_SOCKET_PATH} bytes", source)
+    return value
 
 
 @dataclass(frozen=True)
@@ -50,39 +62,21 @@ class ControlSettings:
     ``client_buffer_bytes``: a console with more unsent data than this is dropped (it never
     slows the daemon)."""
 
-    enabled: bool = True
-    socket: str = ""
-    group: str = ""
-    max_clients: int = 8
-    max_observers: int = 4
-    client_buffer_bytes: int = 1024 * 1024
+    enabled: bool = setting(True, doc="serve the control socket (attached consoles, serve)")
+    socket: str = setting("", check=_check_socket, doc='its path ("": the XDG runtime dir)')
+    group: str = setting("", check=_check_group, doc='"": mode 0600; a group: 0660 and it')
+    max_clients: int = setting(8, lo=1, hi=256, doc="read-write consoles at once")
+    max_observers: int = setting(4, lo=0, hi=256, doc="read-only consoles at once, apart")
+    client_buffer_bytes: int = setting(
+        1024 * 1024, lo=16 * 1024, hi=1 << 30, doc="a console with more unsent is dropped"
+    )
 
     def socket_path(self) -> Path:
         return Path(self.socket).expanduser() if self.socket else default_socket_path()
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> ControlSettings:
-        check_unknown("control", table, set(cls.__dataclass_fields__), source)
-        kw: dict[str, Any] = {}
-        for key, value in table.items():
-            k = f"control.{key}"
-            if key == "enabled":
-                kw[key] = boolean(k, value, source)
-            elif key in ("socket", "group"):
-                if not isinstance(value, str):
-                    raise ConfigError(k, f"must be a string, got {value!r}", source)
-                if key == "socket" and len(os.fsencode(value)) > MAX_SOCKET_PATH:
-                    raise ConfigError(k, f"longer than {MAX_SOCKET_PATH} bytes", source)
-                if key == "group" and value:
-                    _check_group(k, value, source)
-                kw[key] = value
-            elif key == "max_clients":
-                kw[key] = integer(k, value, source, 1, 256)
-            elif key == "max_observers":
-                kw[key] = integer(k, value, source, 0, 256)
-            elif key == "client_buffer_bytes":
-                kw[key] = integer(k, value, source, 16 * 1024, 1 << 30)
-        return cls(**kw)
+        return parse_table(cls, "control", table, source)
 
     def to_mapping(self) -> dict[str, Any]:
         return asdict(self)
