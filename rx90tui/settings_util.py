@@ -65,8 +65,9 @@ Check = Callable[[str, Any, "str | None"], Any]
 
 
 def setting(
-    default: Any,
+    default: Any = dataclasses.MISSING,
     *,
+    default_factory: Callable[[], Any] | None = None,
     lo: float | None = None,
     hi: float | None = None,
     choices: Sequence[Any] | None = None,
@@ -85,6 +86,8 @@ def setting(
     }
     if isinstance(default, list | dict | set):
         raise TypeError("a setting's default must be immutable (a tuple, not a list)")
+    if default_factory is not None:
+        return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -134,4 +137,7 @@ def _parse_value(
         if not isinstance(value, str):
             raise ConfigError(key, f"must be a string, got {value!r}", source)
         return value
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) is tuple and args and all(a is float for a in args):
+        return vector(key, value, source, len(args))  # a fixed-length vector of numbers
     raise TypeError(f"{key}: no parser for {hint!r}: declare a check")  # a declaration's bug

@@ -28,11 +28,11 @@ Distances in metres, angles in degrees where the key says ``_deg``, times in sec
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from rx90tui.errors import ConfigError
-from rx90tui.settings_util import check_unknown, integer, real, vector
+from rx90tui.settings_util import check_unknown, parse_table, setting, vector
 
 SITE_KEYS = ("opto", "fob", "souris")
 
@@ -45,74 +45,61 @@ class Calibration:
     rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
+def _calibration(key: str, value: Any, source: str | None) -> dict[str, Calibration]:
+    """``[teleop.calibration.<site>]`` tables: ``xyz_m`` and ``rpy_rad`` of each tracker."""
+    if not isinstance(value, dict):
+        raise ConfigError(key, "must be a table of sites", source)
+    check_unknown(key, value, set(SITE_KEYS), source)
+    cal = {s: Calibration() for s in SITE_KEYS}
+    for site, entry in value.items():
+        ks = f"{key}.{site}"
+        if not isinstance(entry, dict):
+            raise ConfigError(ks, "must be a table with xyz_m and rpy_rad", source)
+        check_unknown(ks, entry, {"xyz_m", "rpy_rad"}, source)
+        cal[site] = Calibration(
+            vector(f"{ks}.xyz_m", entry.get("xyz_m", [0, 0, 0]), source, 3),
+            vector(f"{ks}.rpy_rad", entry.get("rpy_rad", [0, 0, 0]), source, 3),
+        )
+    return cal
+
+
 @dataclass(frozen=True)
 class TeleopSettings:
-    watchdog_s: float = 0.1
-    jump_max_m: float = 0.05
-    jump_max_deg: float = 30.0
-    joint_jump_max_deg: float = 30.0
-    workspace_min_m: tuple[float, float, float] = (-0.95, -0.95, -0.30)
-    workspace_max_m: tuple[float, float, float] = (0.95, 0.95, 0.95)
-    floor_z_m: float = -0.35
-    workspace_guard_m: float = 0.01
-    joint_margin_deg: float = 5.0
-    skip_tolerance_rad: float = 1e-6
-    orientation_scale: float = 1.0
-    singular_leaving_multiplier: float = 2.0
-    stack_size: int = 20_000
+    watchdog_s: float = setting(0.1, lo=0.005, hi=10.0, doc="no sample this long: hold (s)")
+    jump_max_m: float = setting(0.05, lo=0.0001, hi=2.0, doc="a larger tool jump is not followed")
+    jump_max_deg: float = setting(30.0, lo=0.1, hi=180.0, doc="a larger tool turn: not followed")
+    joint_jump_max_deg: float = setting(
+        30.0, lo=0.1, hi=180.0, doc="a joint solution this far from the last: not followed"
+    )
+    workspace_min_m: tuple[float, float, float] = setting(
+        (-0.95, -0.95, -0.30), doc="the flange's box in World, its lower corner (m)"
+    )
+    workspace_max_m: tuple[float, float, float] = setting(
+        (0.95, 0.95, 0.95), doc="the box's upper corner (m)"
+    )
+    floor_z_m: float = setting(-0.35, lo=-2.0, hi=2.0, doc="the flange never goes below (m)")
+    workspace_guard_m: float = setting(0.01, lo=0.0, hi=0.2, doc="targets clamped this inside")
+    joint_margin_deg: float = setting(5.0, lo=0.0, hi=45.0, doc="targets kept this inside ranges")
+    skip_tolerance_rad: float = setting(1e-6, lo=0.0, hi=0.01, doc="a closer target is skipped")
+    orientation_scale: float = setting(1.0, lo=0.0, hi=10.0, doc="relative orientation's scale")
+    singular_leaving_multiplier: float = setting(
+        2.0, lo=1.0, hi=10.0, doc="singularity thresholds × this when leaving one (MoveIt)"
+    )
+    stack_size: int = setting(20_000, lo=16, hi=10_000_000, doc="the pose stack's capacity")
     #: A site position farther than this on any axis (m, the site's frame) is bad input:
     #: no tracker measures 10 m, and 1e308 overflowed the calibration transform (issue 18).
-    site_position_max_m: float = 10.0
-    calibration: dict[str, Calibration] = field(
-        default_factory=lambda: {k: Calibration() for k in SITE_KEYS}
+    site_position_max_m: float = setting(
+        10.0, lo=0.1, hi=1000.0, doc="a site position beyond this on any axis is bad input (m)"
+    )
+    calibration: dict[str, Calibration] = setting(
+        default_factory=lambda: {k: Calibration() for k in SITE_KEYS},
+        check=_calibration,
+        doc="each tracker's frame in World",
     )
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> TeleopSettings:
-        check_unknown("teleop", table, set(cls.__dataclass_fields__), source)
-        kw: dict[str, Any] = {}
-        for key, value in table.items():
-            k = f"teleop.{key}"
-            if key == "watchdog_s":
-                kw[key] = real(k, value, source, 0.005, 10.0)
-            elif key == "jump_max_m":
-                kw[key] = real(k, value, source, 0.0001, 2.0)
-            elif key in ("jump_max_deg", "joint_jump_max_deg"):
-                kw[key] = real(k, value, source, 0.1, 180.0)
-            elif key == "workspace_guard_m":
-                kw[key] = real(k, value, source, 0.0, 0.2)
-            elif key == "singular_leaving_multiplier":
-                kw[key] = real(k, value, source, 1.0, 10.0)
-            elif key in ("workspace_min_m", "workspace_max_m"):
-                kw[key] = vector(k, value, source, 3)
-            elif key == "floor_z_m":
-                kw[key] = real(k, value, source, -2.0, 2.0)
-            elif key == "joint_margin_deg":
-                kw[key] = real(k, value, source, 0.0, 45.0)
-            elif key == "skip_tolerance_rad":
-                kw[key] = real(k, value, source, 0.0, 0.01)
-            elif key == "orientation_scale":
-                kw[key] = real(k, value, source, 0.0, 10.0)
-            elif key == "stack_size":
-                kw[key] = integer(k, value, source, 16, 10_000_000)
-            elif key == "site_position_max_m":
-                kw[key] = real(k, value, source, 0.1, 1000.0)
-            elif key == "calibration":
-                if not isinstance(value, dict):
-                    raise ConfigError(k, "must be a table of sites", source)
-                check_unknown(k, value, set(SITE_KEYS), source)
-                cal = {s: Calibration() for s in SITE_KEYS}
-                for site, entry in value.items():
-                    ks = f"{k}.{site}"
-                    if not isinstance(entry, dict):
-                        raise ConfigError(ks, "must be a table with xyz_m and rpy_rad", source)
-                    check_unknown(ks, entry, {"xyz_m", "rpy_rad"}, source)
-                    cal[site] = Calibration(
-                        vector(f"{ks}.xyz_m", entry.get("xyz_m", [0, 0, 0]), source, 3),
-                        vector(f"{ks}.rpy_rad", entry.get("rpy_rad", [0, 0, 0]), source, 3),
-                    )
-                kw[key] = cal
-        settings = cls(**kw)
+        settings = parse_table(cls, "teleop", table, source)
         for i, (lo, hi) in enumerate(
             zip(settings.workspace_min_m, settings.workspace_max_m, strict=True)
         ):
