@@ -141,9 +141,15 @@ async def test_the_picture_follows_a_move_order(started) -> None:
             what="J1 at 90°",
         )
         await until(lambda: picture.text != before, what="redrawn")
-        # redrawn from the last reading: drawing it again now gives the same picture
+        # the move over (not only within 0.01° of its end: the nearest-pair line to the scene
+        # still moves with the last hundredths), a picture drawn from the last reading is
+        # drawn the same again
+        await until(lambda: bridge.daemon.motion.mode.value == "hold", what="the move ended")
+        last = bridge.latest_joints()
+        await until(lambda: bridge.latest_joints().t > last.t, what="a reading at rest")
+        await pilot.pause(0.3)  # the picture's next refreshes
         settled = picture.text
-        await pilot.pause()
+        await pilot.pause(0.3)
         assert picture.text == settled
 
 
