@@ -145,11 +145,13 @@ async def test_the_picture_follows_a_move_order(started) -> None:
         # still moves with the last hundredths), a picture drawn from the last reading is
         # drawn the same again
         await until(lambda: bridge.daemon.motion.mode.value == "hold", what="the move ended")
-        last = bridge.latest_joints()
-        await until(lambda: bridge.latest_joints().t > last.t, what="a reading at rest")
-        await pilot.pause(0.3)  # the picture's next refreshes
-        settled = picture.text
-        await pilot.pause(0.3)
+        def readings_after(t: float) -> bool:  # the console refreshes at 10 Hz from these
+            return bridge.latest_joints().t > t + 0.25
+
+        at_rest = bridge.latest_joints().t
+        await until(lambda: readings_after(at_rest), what="readings at rest")
+        settled, now = picture.text, bridge.latest_joints().t
+        await until(lambda: readings_after(now), what="later readings")
         assert picture.text == settled
 
 

@@ -146,11 +146,11 @@ def test_a_new_operators_first_session_on_vplus_sim_with_a_link_no_echo_and_lf(
         order = "10000 0 " + " ".join(f"{v:.6f}" for v in back) + " 1.0"
         assert rx90tui("ihm", "--config", str(cfg), order).returncode == 0
         daemon.wait_line(r"reply deadline", 10.0)
-        time.sleep(3.0)  # the operator lets it go a while (the stop is checked to be between)
+        # the clutch as soon as the move is under way: the ~12 s move is then stopped on its way
         assert rx90tui("ihm", "--config", str(cfg), "10 0 1 3 1 0 0 0 1 0 1 0").returncode == 0
         daemon.wait_line(r"move #\d+ stopped after", 10.0)
         stopped = telemetry_joints(cfg)
-        assert min(abs(stopped[0] - back[0]), abs(stopped[0] - target[0])) > 0.1
+        assert back[0] + 0.1 < stopped[0] < target[0], (stopped, back, target)  # on its way
         text = daemon.text
         assert "ERROR" not in text and "Traceback" not in text + sim.text
         # a restarted emulator keeps the name

@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import time
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from rx90tui.protocols.p3_ihm import MOVE_CARTESIAN, MOVE_JOINTS, MoveOrder
 from rx90tui.robots.vplus_link import CommandDropped, VPlusLink
 from rx90tui.sim.vplus_sim import VPlusEmulator
 from tests.conftest import make_config, wait_for
+from tests.test_console import no_idle_wait  # noqa: F401 (autouse: Pilot waits on conditions)
 from tests.test_vplus_robot import robot_for
 
 START_DEG = np.array(ArmSettings().start_pose_deg, dtype=float)
@@ -153,7 +155,7 @@ async def test_queued_motion_is_never_written_after_a_stop_or_a_cancelled_await(
         cancelled = asyncio.ensure_future(
             link.run("do set #zzz = #PPOINT(1,1,1,1,1,1)", timeout_s=2.0)
         )
-        await asyncio.sleep(0)
+        await wait_for(lambda: len(link._jobs) == 2, 5.0, "both commands queued")
         cancelled.cancel()
         assert link.interrupt()
         with pytest.raises(CommandDropped):
@@ -324,7 +326,8 @@ async def test_a_move_order_is_finished_when_the_controller_says_so_with_its_dur
     (started,) = [e for e in seen if isinstance(e, MoveReported)]
     assert started.outcome == "executed" and "not tps" in (started.description or "")
     await wait_for(lambda: emu.moving, 5.0, "the controller moving")
-    await asyncio.sleep(0.6)  # past the local plan's 0.5 s: still moving, still MOVE
+    # past the local plan's 0.5 s the controller still moves: the move is still MOVE
+    await wait_for(lambda: time.monotonic() - emu.move_log[-1][1] > 0.6, 5.0, "0.6 s of motion")
     assert emu.moving and d.motion.mode.value == "move"
     await wait_for(
         lambda: len([e for e in seen if isinstance(e, MoveReported)]) == 2, 20.0, "the move's end"
@@ -335,7 +338,8 @@ async def test_a_move_order_is_finished_when_the_controller_says_so_with_its_dur
     assert abs(ended.duration_s - (t1 - t0)) < 0.25 and ended.duration_s > 1.0
     assert "controller's time" in (ended.description or "")
     assert emu.commands[first:].count("do move #rxj") == 1  # no replayed profile
-    await asyncio.sleep(0.3)
+    polls = emu.commands.count("where")
+    await wait_for(lambda: emu.commands.count("where") >= polls + 3, 5.0, "three more polls")
     assert emu.commands[first:].count("do move #rxj") == 1
     np.testing.assert_allclose(np.degrees(d.motion.measured.q), np.degrees(target), atol=1e-3)
 
@@ -461,12 +465,6 @@ async def test_f9_in_the_console_stops_a_controller_move_and_the_console_says_so
     from rx90tui.console.bridge import DaemonBridge
     from tests.test_console import NARROW, text_of, until
 
-    async def yield_briefly(min_sleep: float = 0.0, max_sleep: float = 0.0) -> None:
-        for _ in range(3):
-            await asyncio.sleep(0.002)
-
-    monkeypatch.setattr("textual.pilot.wait_for_idle", yield_briefly)
-    monkeypatch.setattr("textual.app.wait_for_idle", yield_briefly)
     emu = emulator_factory(powered=True, calibrated=True)
     bridge = DaemonBridge(vplus_config(emu.path))
     await asyncio.to_thread(bridge.start)
@@ -480,7 +478,10 @@ async def test_f9_in_the_console_stops_a_controller_move_and_the_console_says_so
             d.call_soon(d.handle_move_order, order, "test")
             await wait_for(lambda: emu.moving, 10.0, "the controller moving")
             await until(lambda: "MOVING" in text_of(app, "#status-line"), what="MOVING shown")
-            assert "joints: before the move" in text_of(app, "#status-line")
+            await until(
+                lambda: "joints: before the move" in text_of(app, "#status-line"),
+                what="the measure said to be from before the move",
+            )
             await pilot.press("f9")
             await wait_for(lambda: emu.interrupts == 1, 5.0, "Ctrl-C at the controller")
             await wait_for(lambda: not emu.moving, 5.0, "the arm stopped")

@@ -184,7 +184,7 @@ class VPlusRobot(RobotBase):
     # --- the Robot interface (status, fault, measured: RobotBase) ----------------------
     @property
     def measure_note(self) -> str | None:
-        moving = self._moving
+        moving = self._moving or self._order  # sent, or about to be: no poll until it ends
         if moving is None:
             return None
         age = self._clock.now() - self._measured.t
