@@ -506,8 +506,7 @@ class Daemon:
         try:
             await self.robot.connect()
         except Exception as exc:  # the link failed: latched hold, the daemon keeps running
-            reason = describe(exc)
-            log.error("robot link failed: %s", reason)
+            reason = describe(exc)  # the backend said it already; the hold says it once more
             self.state.add_hold("robot_link", "latched", f"robot link failed: {reason}")
             self._link_fault_latched = True
         else:

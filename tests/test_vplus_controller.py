@@ -512,3 +512,14 @@ async def test_every_command_sent_while_the_link_closes_gets_an_answer(emulator_
         _, pending = await asyncio.wait(sent, timeout=30.0)
         assert not pending, f"{len(pending)} commands never answered"
         await closing
+
+
+async def test_a_missing_device_is_one_clear_reason(emulator_factory) -> None:
+    emu = emulator_factory()
+    robot, said = robot_for(emu)
+    robot.settings = robot.settings.__class__(backend="vplus", device="/dev/rx90-none")
+    with pytest.raises(Exception, match="cannot open /dev/rx90-none: No such file or directory$"):
+        await robot.connect()
+    assert robot.status == -1
+    errors = [text for level, text in said if level == "error"]
+    assert errors == ["connect failed: cannot open /dev/rx90-none: No such file or directory"]

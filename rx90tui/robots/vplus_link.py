@@ -32,6 +32,7 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
+import os
 import threading
 import time
 from collections import deque
@@ -139,7 +140,7 @@ class VPlusLink:
         try:
             port.open()
         except (serial.SerialException, OSError) as exc:
-            raise LinkLost("", f"cannot open {self.device}: {exc}") from None
+            raise LinkLost("", f"cannot open {self.device}: {_why(exc)}") from None
         self._serial = port
         self._thread = threading.Thread(target=self._run, name=f"vplus {self.device}", daemon=True)
         self._thread.start()
@@ -421,7 +422,7 @@ class VPlusLink:
             port.write(data)
             port.flush()
         except (serial.SerialException, OSError) as exc:
-            raise LinkLost(command, f"write to {self.device} failed: {exc}") from None
+            raise LinkLost(command, f"write to {self.device} failed: {_why(exc)}") from None
         self.bytes_sent += len(data)
 
     def _read(self, port: serial.Serial, command: str) -> str:
@@ -429,7 +430,7 @@ class VPlusLink:
             waiting = port.in_waiting
             data = port.read(waiting or 1)
         except (serial.SerialException, OSError) as exc:
-            raise LinkLost(command, f"read from {self.device} failed: {exc}") from None
+            raise LinkLost(command, f"read from {self.device} failed: {_why(exc)}") from None
         self.bytes_read += len(data)
         return data.decode("ascii", errors="replace")
 
@@ -439,7 +440,7 @@ class VPlusLink:
             waiting = port.in_waiting
             data = port.read(waiting) if waiting else b""
         except (serial.SerialException, OSError) as exc:
-            raise LinkLost("", f"read from {self.device} failed: {exc}") from None
+            raise LinkLost("", f"read from {self.device} failed: {_why(exc)}") from None
         self.bytes_read += len(data)
         text = normalise(self._pending + data.decode("ascii", errors="replace"))
         self._pending = ""
@@ -447,6 +448,12 @@ class VPlusLink:
             line = line.strip()
             if line and line != "." and self._on_stray is not None:
                 self._on_stray(line)
+
+
+def _why(exc: BaseException) -> str:
+    """An OS error in words, once ("No such file or directory"; pyserial repeats it)."""
+    code = getattr(exc, "errno", None)
+    return os.strerror(code) if isinstance(code, int) and code > 0 else str(exc)
 
 
 def _no_done(reply: Reply | None, error: BaseException | None) -> None:
