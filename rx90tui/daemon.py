@@ -576,9 +576,12 @@ class Daemon:
         return changed
 
     # -- inputs --------------------------------------------------------------------------
-    def handle_sample(self, site: int, sample: PoseSample, raw: str) -> None:
-        """A master-site pose line arrived: publish it (the recording), hand it to
-        teleoperation (which stacks it)."""
+    def handle_sample(
+        self, site: int, sample: PoseSample, raw: str, source: str | None = None
+    ) -> None:
+        """A master-site pose line arrived (from the site client, or another intake such as
+        ROS 2 naming its ``source``): publish it (the recording), hand it to teleoperation
+        (which stacks it)."""
         now = self.clock.now()
         values = (
             sample.site_time,
@@ -589,7 +592,7 @@ class Daemon:
             sample.theta,
             sample.psi,
         )
-        self.bus.publish(SampleReceived(site, raw, values), f"site {site}")
+        self.bus.publish(SampleReceived(site, raw, values), source or f"site {site}")
         try:
             self.teleop.on_sample(site, sample, now)
         except Exception:  # never let a pipeline bug end the site connection

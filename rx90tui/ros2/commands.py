@@ -47,7 +47,7 @@ import pinocchio as pin
 from rx90tui.arm.model import Pose
 from rx90tui.arm.motion import Mode
 from rx90tui.arm.rotations import matrix_to_rpy
-from rx90tui.core.events import LogNoted, MoveReported, SampleReceived
+from rx90tui.core.events import LogNoted, MoveReported
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.protocols.ihm_param import SITE_NAMES
 from rx90tui.protocols.p1_site import PoseSample
@@ -244,20 +244,7 @@ class Ros2Commands:
             self.state.set_platform_connected(site, True, f"ROS 2 ({topic})")
             teleop.on_connection(site, True)
         self._last_sample = now
-        values = (
-            sample.site_time,
-            sample.x,
-            sample.y,
-            sample.z,
-            sample.phi,
-            sample.theta,
-            sample.psi,
-        )
-        self.bus.publish(SampleReceived(site, raw, values), source_of(topic))
-        try:
-            teleop.on_sample(site, sample, now)
-        except Exception:  # never let a pipeline bug end the command intake
-            teleop.fail_safe(f"teleoperation failed on a ROS 2 {topic} sample")
+        self.daemon.handle_sample(site, sample, raw, source_of(topic))  # as a P1 line is
 
     # -- MoveIt Servo -------------------------------------------------------------------------
     def on_twist(self, message: Any) -> None:
