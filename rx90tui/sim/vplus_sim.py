@@ -18,6 +18,13 @@ controller's TOOL), ``do set`` of ``#PPOINT`` and ``trans`` variables, ``tool NA
 - ``misread=True``: a controller that misread a command: ``do set`` and a move of a variable
   it does not know answer text **without** ``*`` and change nothing.
 
+What the sources do not show is modelled as assumed, and listed in ``docs/real-arm.md``,
+"Check on the controller", with the test to run there: the text Ctrl-C prints (here only the
+prompt), what type-ahead does during a move (here: run after the prompt), the words of the
+errors (``*Line too long*``, ``*Undefined value*``, ``*Location out of range*``, the
+"not calibrated" refusal, the E-stop line), ``LISTL``'s layout (one row of six numbers), and
+the smooth (cosine) profile of a move at the monitor speed.
+
 Every byte in and out takes 10 bit times at ``baud``, as on the real 8N1 line, so the link's
 throughput can be measured against it.
 
