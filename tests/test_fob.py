@@ -294,7 +294,7 @@ async def test_a_missing_then_unplugged_device_is_reported_and_reopened(tmp_path
     stream, driver, client = await start_driver(str(link))
     try:
         await wait_for(lambda: stream.lost is not None, timeout=10, what="missing reported")
-        assert "no such device" in stream.lost
+        assert "No such file or directory (not there" in stream.lost
         emu = FobEmulator(rate_hz=200.0, link=link).start()
         await wait_for(lambda: len(client.lines) >= 5, timeout=10, what="lines once plugged")
         emu.close()  # unplugged

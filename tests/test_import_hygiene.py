@@ -35,6 +35,7 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.errors": "base",
     "rx90tui.clock": "base",
     "rx90tui.tasks": "base",  # the one way to start a background task (kept, named, logged)
+    "rx90tui.workers": "base",  # the one device thread: bounded, guarded hand-off; OS errors in words
     "rx90tui.operations": "services",  # the one command facade the front ends call
     "rx90tui.settings_util": "base",
     "rx90tui.protocols": "codecs",  # pure parse / format of the wire lines

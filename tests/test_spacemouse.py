@@ -5,9 +5,9 @@ evdev FIFO, its P1 stream read over TCP on 127.0.0.1."""
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import os
+import threading
 from pathlib import Path
 
 import pytest
@@ -179,9 +179,9 @@ async def test_evdev_records_from_a_fifo_move_the_pose_and_its_end_is_reported(
         await driver.stop()
         client.close()
         await stream.stop()
-        # The reader thread may be blocked opening the FIFO again: let it go (ENXIO: it is not).
-        with contextlib.suppress(OSError):
-            os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+    # The reader thread ends with the driver (it used to stay blocked in open or read).
+    assert driver.worker is not None and not driver.worker.alive
+    assert not [t for t in threading.enumerate() if t.name.startswith("evdev")]
 
 
 def test_one_source_exactly() -> None:

@@ -60,7 +60,7 @@ def test_fob_streams_p1_saves_it_and_says_when_the_bird_is_gone(tmp_path: Path) 
 def test_a_missing_device_is_said_and_the_driver_keeps_running(tmp_path: Path) -> None:
     fob = Program("fob", "--device", str(tmp_path / "nothing"), "--port", str(free_port()))
     try:
-        fob.wait_line(r"WARNING.*cannot open .*nothing: no such device")
+        fob.wait_line(r"WARNING.*cannot open .*nothing: No such file or directory \(not there")
         assert fob.proc.poll() is None
     finally:
         fob.stop()

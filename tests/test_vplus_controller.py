@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import re
 import time
 
 import numpy as np
@@ -518,8 +519,9 @@ async def test_a_missing_device_is_one_clear_reason(emulator_factory) -> None:
     emu = emulator_factory()
     robot, said = robot_for(emu)
     robot.settings = robot.settings.__class__(backend="vplus", device="/dev/rx90-none")
-    with pytest.raises(Exception, match="cannot open /dev/rx90-none: No such file or directory$"):
+    words = "No such file or directory (not there: is it plugged in, or its program running?)"
+    with pytest.raises(Exception, match=re.escape(f"cannot open /dev/rx90-none: {words}") + "$"):
         await robot.connect()
     assert robot.status == -1
     errors = [text for level, text in said if level == "error"]
-    assert errors == ["connect failed: cannot open /dev/rx90-none: No such file or directory"]
+    assert errors == [f"connect failed: cannot open /dev/rx90-none: {words}"]  # said once

@@ -19,12 +19,10 @@ the port in a thread and hands complete records to the event loop.
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import logging
 import math
 import select
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,6 +32,7 @@ import numpy as np
 from rx90tui.drivers.plausible import HandLimits, RejectionReport, StepCheck
 from rx90tui.drivers.stream import P1Stream
 from rx90tui.protocols.p1_site import PoseSample
+from rx90tui.workers import Worker, os_error_words
 
 CMD_POINT = b"B"
 CMD_STREAM = b"@"
@@ -253,11 +252,11 @@ class PlausibilityCheck:
 class FobDriver:
     """Reads a Bird on ``device`` and streams its poses through ``stream``.
 
-    The serial port is read in a thread (pyserial has no asyncio API); each confirmed record
-    is decoded there, checked for plausibility (:class:`PlausibilityCheck`: range, elevation,
-    a hand's speed ``max_speed_m_s`` and turn rate ``max_turn_rad_s``), and handed to the
-    loop with ``call_soon_threadsafe``; every rejection is counted and reported
-    (:class:`RejectionReport`). A port that cannot
+    The serial port is read on a :class:`~rx90tui.workers.Worker` thread (pyserial has no
+    asyncio API); each confirmed record is decoded there, checked for plausibility
+    (:class:`PlausibilityCheck`: range, elevation, a hand's speed ``max_speed_m_s`` and turn
+    rate ``max_turn_rad_s``), and posted to the loop (bounded); every rejection is counted
+    and reported (:class:`RejectionReport`). A port that cannot
     be opened (missing, busy, no permission) or fails (unplugged) is reported through
     :meth:`P1Stream.device_lost` and re-opened with backoff; a Bird that sends no record for
     ``silent_s`` is reported and sent its start commands again (a power-cycled Bird comes up
@@ -306,33 +305,25 @@ class FobDriver:
         self._framing_dropped = 0
         self._last_t = -math.inf  # the time stamp of the last record delivered
         self.opened = 0  # how many times the port was opened
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._serial = None
+        self.worker = Worker(f"fob {self.device}", self._run)
 
     async def start(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._thread = threading.Thread(target=self._run, name=f"fob {self.device}", daemon=True)
-        self._thread.start()
+        self.worker.start()
 
     async def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            await asyncio.to_thread(self._thread.join, 5.0)
+        await self.worker.stop()
 
     # -- the reader thread --------------------------------------------------------------
 
     def _lost(self, reason: str) -> None:
-        assert self._loop is not None
-        self._loop.call_soon_threadsafe(self.stream.device_lost, reason)
+        self.worker.post(self.stream.device_lost, reason)
 
-    def _run(self) -> None:
+    def _run(self, worker: Worker) -> None:
         backoff = self.backoff_initial_s
-        while not self._stop.is_set():
+        while not worker.stopping:
             ser = self._open()
             if ser is None:
-                self._stop.wait(backoff)
+                worker.pause(backoff)
                 backoff = min(self.backoff_max_s, backoff * 2)
                 continue
             backoff = self.backoff_initial_s
@@ -357,12 +348,12 @@ class FobDriver:
         try:
             ser.open()
         except (serial.SerialException, OSError, ValueError) as exc:
-            self._lost(f"cannot open {self.device}: {_why(exc)}")
+            self._lost(f"cannot open {self.device}: {os_error_words(exc)}")
             return None
         try:
             ser.write(START_COMMANDS)
         except (serial.SerialException, OSError) as exc:
-            self._lost(f"{self.device}: cannot send the start commands: {_why(exc)}")
+            self._lost(f"{self.device}: cannot send the start commands: {os_error_words(exc)}")
             ser.close()
             return None
         self.opened += 1
@@ -383,12 +374,12 @@ class FobDriver:
         last_record = time.monotonic()
         record_s = RECORD_BYTES * 10 / self.baud  # a record's time on the wire (8N1)
         fd = ser.fileno()
-        while not self._stop.is_set():
+        while not self.worker.stopping:
             try:
                 ready, _, _ = select.select([fd], [], [], 0.05)
                 data = ser.read(ser.in_waiting or 1) if ready else b""
             except (serial.SerialException, OSError) as exc:
-                self._lost(f"{self.device} unplugged or failing: {_why(exc)}")
+                self._lost(f"{self.device} unplugged or failing: {os_error_words(exc)}")
                 return
             now = time.monotonic()
             records = self.framer.feed(data) if data else []
@@ -410,7 +401,7 @@ class FobDriver:
                 try:
                     ser.write(START_COMMANDS)
                 except (serial.SerialException, OSError) as exc:
-                    self._lost(f"{self.device} unplugged or failing: {_why(exc)}")
+                    self._lost(f"{self.device} unplugged or failing: {os_error_words(exc)}")
                     return
 
     def _deliver(self, record: bytes, t: float) -> None:
@@ -426,8 +417,7 @@ class FobDriver:
             self.report.reject(why, t)
             return
         self.report.tick(t)
-        assert self._loop is not None
-        self._loop.call_soon_threadsafe(self._send, reading.pose(t), t)
+        self.worker.post(self._send, reading.pose(t), t)
 
     def _send(self, sample: PoseSample, t: float) -> None:
         self.stream.send(sample)
@@ -437,21 +427,8 @@ class FobDriver:
     def _close(self, ser) -> None:
         # A port that failed may refuse even these: nothing more to do about it.
         with contextlib.suppress(Exception):
-            if self._stop.is_set():
+            if self.worker.stopping:
                 ser.write(CMD_POINT)  # leave stream mode: the Bird is left quiet
                 ser.flush()
         with contextlib.suppress(Exception):
             ser.close()
-
-
-def _why(exc: BaseException) -> str:
-    """A short reason for a port error, naming the usual causes."""
-    text = str(exc)
-    errno_ = getattr(exc, "errno", None)
-    if errno_ == 2 or "No such file" in text:
-        return f"no such device ({text})"
-    if errno_ == 13 or "Permission denied" in text:
-        return f"permission denied (add yourself to the 'dialout' group) ({text})"
-    if errno_ == 11 or "exclusively lock" in text or "Resource temporarily unavailable" in text:
-        return f"busy: another program holds the port ({text})"
-    return text

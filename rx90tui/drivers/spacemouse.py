@@ -24,15 +24,17 @@ import asyncio
 import contextlib
 import logging
 import os
+import select
 import struct
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from rx90tui.clock import Clock, MonotonicClock
 from rx90tui.drivers.plausible import RejectionReport
 from rx90tui.drivers.stream import P1Stream
 from rx90tui.protocols.p1_site import PoseSample
+from rx90tui.workers import Worker, os_error_words
 
 DEFAULT_SPNAV_SOCKET = "/var/run/spnav.sock"
 
@@ -40,6 +42,8 @@ SPNAV_EVENT = struct.Struct("=8i")
 SPNAV_MOTION, SPNAV_PRESS, SPNAV_RELEASE = 0, 1, 2
 
 INPUT_EVENT = struct.Struct("@llHHi")  # struct input_event: timeval, type, code, value
+#: Seconds an evdev read waits at most, so that the reader sees a stop at once.
+EVDEV_SLICE_S = 0.05
 EV_SYN, EV_KEY, EV_REL, EV_ABS = 0, 1, 2, 3
 BTN_0 = 0x100
 AXES = ("x", "y", "z", "rx", "ry", "rz")
@@ -234,6 +238,7 @@ class SpaceMouseDriver:
         backoff_initial_s: float = 0.2,
         backoff_max_s: float = 5.0,
         log: logging.Logger | None = None,
+        clock: Clock | None = None,
     ) -> None:
         if (spnav is None) == (evdev is None):
             raise ValueError("give exactly one source: a spacenavd socket or an evdev device")
@@ -253,18 +258,26 @@ class SpaceMouseDriver:
         self.bad_events = 0
         self.report = RejectionReport(self.log, "event")
         self.last_event_t = 0.0  # monotonic time of the last event (a bench's hook)
+        self.clock = clock if clock is not None else MonotonicClock()
+        #: stream periods skipped because the loop woke a whole period late or more
+        self.missed_ticks = 0
         self._tasks: list[asyncio.Task] = []
-        self._stop = threading.Event()
+        self.worker: Worker | None = None  # the evdev reader (spacenavd is read on the loop)
 
     async def start(self) -> None:
-        reader = self._read_spnav() if self.spnav is not None else self._read_evdev()
-        self._tasks = [asyncio.ensure_future(reader), asyncio.ensure_future(self._stream())]
+        if self.spnav is not None:
+            self._tasks = [asyncio.ensure_future(self._read_spnav())]
+        else:
+            self.worker = Worker(f"evdev {self.evdev}", self._evdev_thread)
+            self.worker.start()
+        self._tasks.append(asyncio.ensure_future(self._stream()))
 
     async def stop(self) -> None:
-        self._stop.set()
         for task in self._tasks:
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self.worker is not None:
+            await self.worker.stop()
 
     # -- health -------------------------------------------------------------------------
 
@@ -298,18 +311,12 @@ class SpaceMouseDriver:
     # -- the steady stream -----------------------------------------------------------------
 
     async def _stream(self) -> None:
-        period = 1.0 / self.rate_hz
-        t0 = last = time.monotonic()
-        n = 0
-        while True:
-            n += 1
-            await asyncio.sleep(max(0.0, t0 + n * period - time.monotonic()))
-            now = time.monotonic()
-            if now - (t0 + n * period) > 1.0:  # suspended: skip ahead, do not burst
-                n = int((now - t0) / period)
-            pose = self.puck.step(min(now - last, 0.1))  # a long stall integrates 0.1 s at most
-            last = now
-            self.stream.send(PoseSample(now, *pose))
+        last = self.clock.now()
+        async for tick in self.clock.ticks(1.0 / self.rate_hz):
+            self.missed_ticks += tick.missed  # a suspended process skips ahead, never bursts
+            pose = self.puck.step(min(tick.now - last, 0.1))  # a long stall integrates 0.1 s
+            last = tick.now
+            self.stream.send(PoseSample(tick.now, *pose))
 
     # -- sources ---------------------------------------------------------------------------
 
@@ -324,7 +331,7 @@ class SpaceMouseDriver:
             try:
                 reader, writer = await asyncio.open_unix_connection(self.spnav)
             except OSError as exc:
-                self._gone(f"cannot connect to spacenavd at {self.spnav}: {_why(exc)}")
+                self._gone(f"cannot connect to spacenavd at {self.spnav}: {os_error_words(exc)}")
                 backoff = await self._retry(backoff)
                 continue
             backoff = self.backoff_initial_s
@@ -340,7 +347,9 @@ class SpaceMouseDriver:
                         continue
                     self._apply(event)
             except (asyncio.IncompleteReadError, OSError) as exc:
-                reason = "closed the connection" if isinstance(exc, EOFError) else _why(exc)
+                reason = (
+                    "closed the connection" if isinstance(exc, EOFError) else os_error_words(exc)
+                )
                 self._gone(f"spacenavd at {self.spnav} went away ({reason})")
             finally:
                 writer.close()
@@ -348,67 +357,56 @@ class SpaceMouseDriver:
                     await writer.wait_closed()
             backoff = await self._retry(backoff)
 
-    async def _read_evdev(self) -> None:
+    def _evdev_thread(self, worker: Worker) -> None:
+        """Read ``input_event`` records from the device file (on the worker's thread), and
+        re-open it with backoff when it cannot be opened or goes away."""
         assert self.evdev is not None
-        loop = asyncio.get_running_loop()
         backoff = self.backoff_initial_s
-        while True:
-            queue: asyncio.Queue[Motion | Button | BaseException] = asyncio.Queue()
-            thread = threading.Thread(
-                target=self._evdev_thread, args=(loop, queue), name="evdev", daemon=True
-            )
-            thread.start()
-            while True:
-                item = await queue.get()
-                if isinstance(item, BaseException):
-                    break
-                if item is _OPENED:
-                    backoff = self.backoff_initial_s
-                    self._back()
-                    continue
-                self._apply(item)
-            self._gone(f"{self.evdev}: {_why(item)}")
-            backoff = await self._retry(backoff)
+        while not worker.stopping:
+            try:
+                fd = os.open(self.evdev, os.O_RDONLY | os.O_NONBLOCK)
+            except OSError as exc:
+                worker.post(self._gone, f"{self.evdev}: {os_error_words(exc)}")
+                worker.pause(backoff)
+                backoff = min(self.backoff_max_s, backoff * 2)
+                continue
+            backoff = self.backoff_initial_s
+            worker.post(self._back)
+            try:
+                self._read_events(worker, fd)
+            except (OSError, EOFError) as exc:
+                worker.post(self._gone, f"{self.evdev}: {os_error_words(exc)}")
+                worker.pause(backoff)
+                backoff = min(self.backoff_max_s, backoff * 2)
+            finally:
+                os.close(fd)
 
-    def _evdev_thread(self, loop: asyncio.AbstractEventLoop, queue: asyncio.Queue) -> None:
-        """Read ``input_event`` records from the device file (blocking reads, in this thread)."""
-        assert self.evdev is not None
+    def _read_events(self, worker: Worker, fd: int) -> None:
+        """Read until the device ends or fails (raises) or the worker stops (returns); a
+        read waits :data:`EVDEV_SLICE_S` at most, so that a stop is seen at once."""
         decoder = EvdevDecoder()
-        try:
-            fd = os.open(self.evdev, os.O_RDONLY)
-        except OSError as exc:
-            loop.call_soon_threadsafe(queue.put_nowait, exc)
-            return
-        loop.call_soon_threadsafe(queue.put_nowait, _OPENED)
-        try:
-            while not self._stop.is_set():
+        seen = False  # anything read yet: a FIFO stand-in reads as ended until it has a writer
+        while not worker.stopping:
+            ready, _, _ = select.select([fd], [], [], EVDEV_SLICE_S)
+            if not ready:
+                continue
+            try:
                 data = os.read(fd, 64 * INPUT_EVENT.size)
-                if not data:
-                    raise EOFError("the device ended (unplugged, or the writer went away)")
-                for event in decoder.feed(data):
-                    loop.call_soon_threadsafe(queue.put_nowait, event)
-        except (OSError, EOFError) as exc:
-            with contextlib.suppress(RuntimeError):  # the loop may be closed at exit
-                loop.call_soon_threadsafe(queue.put_nowait, exc)
-        finally:
-            os.close(fd)
+            except BlockingIOError:
+                continue
+            if not data and not seen:
+                worker.pause(EVDEV_SLICE_S)  # a FIFO with no writer yet: wait for one
+                continue
+            if not data:
+                raise EOFError("the device ended (unplugged, or the writer went away)")
+            seen = True
+            events = decoder.feed(data)
+            if events:
+                worker.post(self._apply_all, events)
 
-
-_OPENED = Button(-1, False)  # the evdev thread's "open" marker (never a real button)
-
-
-def _why(exc: BaseException) -> str:
-    text = str(exc) or type(exc).__name__
-    errno_ = getattr(exc, "errno", None)
-    if errno_ == 2:
-        return f"not there ({text}); is it running / plugged in?"
-    if errno_ == 13:
-        return f"permission denied ({text}); see docs/trackers.md, 3D mouse"
-    if errno_ == 111:
-        return f"nobody listening ({text}); is spacenavd running?"
-    if errno_ == 19:
-        return f"unplugged ({text})"
-    return text
+    def _apply_all(self, events: list[Motion | Button]) -> None:
+        for event in events:
+            self._apply(event)
 
 
 def settings_from(

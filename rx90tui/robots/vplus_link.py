@@ -32,7 +32,6 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
-import os
 import threading
 import time
 from collections import deque
@@ -42,6 +41,7 @@ from dataclasses import dataclass
 import serial
 
 from rx90tui.robots.vplus_protocol import Reply, normalise, split_reply
+from rx90tui.workers import Worker, call_soon_guarded, os_error_words
 
 log = logging.getLogger(__name__)
 
@@ -119,7 +119,7 @@ class VPlusLink:
         self._write_lock = threading.Lock()  # one writer on the port at a time
         self._taken: _Job | None = None  # taken by the thread, not yet written
         self._current: _Job | None = None  # written, its reply not finished
-        self._thread: threading.Thread | None = None
+        self._worker: Worker | None = None
         self._closed = False  # no job is taken any more (set under _lock, with the last drop)
         self._pending = ""  # text read but not yet part of a reply
         self.echo_seen = False  # this controller echoes: a prompt before the echo is stray
@@ -140,18 +140,18 @@ class VPlusLink:
         try:
             port.open()
         except (serial.SerialException, OSError) as exc:
-            raise LinkLost("", f"cannot open {self.device}: {_why(exc)}") from None
+            raise LinkLost("", f"cannot open {self.device}: {os_error_words(exc)}") from None
         self._serial = port
-        self._thread = threading.Thread(target=self._run, name=f"vplus {self.device}", daemon=True)
-        self._thread.start()
+        self._worker = Worker(f"vplus {self.device}", lambda worker: self._run())
+        self._worker.start()
 
     @property
     def is_open(self) -> bool:
         return (
             not self._closed
             and self._serial is not None
-            and self._thread is not None
-            and self._thread.is_alive()
+            and self._worker is not None
+            and self._worker.alive
         )
 
     @property
@@ -163,15 +163,14 @@ class VPlusLink:
     def close(self) -> None:
         """Stop the thread (after the command in flight) and close the port; queued commands
         fail with :class:`CommandDropped`. Blocking: call it off the loop."""
-        thread = self._thread
+        worker, self._worker = self._worker, None
         with self._lock:  # from now on a new command fails at once: none can be left waiting
             self._closed = True
-            if thread is not None and thread.is_alive():
+            if worker is not None and worker.alive:
                 self._jobs.appendleft(_Job(_CLOSE, 0.0, None, False, lambda r, e: None))
                 self._lock.notify()
-        if thread is not None and thread.is_alive():
-            thread.join(10.0)
-        self._thread = None
+        if worker is not None:
+            worker.stop_blocking(10.0)
         self._drop_all("the link closed")
         if self._serial is not None:
             with contextlib.suppress(serial.SerialException, OSError):
@@ -227,9 +226,7 @@ class VPlusLink:
                 else:
                     future.set_result(reply)  # type: ignore[arg-type]
 
-            # a closed loop (RuntimeError): nobody waits any more
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(settle)
+            call_soon_guarded(loop, settle)  # a closed loop: nobody waits any more
 
         job.done = done
         with self._lock:  # checked and queued at once: a closing link drops or refuses it
@@ -422,7 +419,9 @@ class VPlusLink:
             port.write(data)
             port.flush()
         except (serial.SerialException, OSError) as exc:
-            raise LinkLost(command, f"write to {self.device} failed: {_why(exc)}") from None
+            raise LinkLost(
+                command, f"write to {self.device} failed: {os_error_words(exc)}"
+            ) from None
         self.bytes_sent += len(data)
 
     def _read(self, port: serial.Serial, command: str) -> str:
@@ -430,7 +429,9 @@ class VPlusLink:
             waiting = port.in_waiting
             data = port.read(waiting or 1)
         except (serial.SerialException, OSError) as exc:
-            raise LinkLost(command, f"read from {self.device} failed: {_why(exc)}") from None
+            raise LinkLost(
+                command, f"read from {self.device} failed: {os_error_words(exc)}"
+            ) from None
         self.bytes_read += len(data)
         return data.decode("ascii", errors="replace")
 
@@ -440,7 +441,7 @@ class VPlusLink:
             waiting = port.in_waiting
             data = port.read(waiting) if waiting else b""
         except (serial.SerialException, OSError) as exc:
-            raise LinkLost("", f"read from {self.device} failed: {_why(exc)}") from None
+            raise LinkLost("", f"read from {self.device} failed: {os_error_words(exc)}") from None
         self.bytes_read += len(data)
         text = normalise(self._pending + data.decode("ascii", errors="replace"))
         self._pending = ""
@@ -448,12 +449,6 @@ class VPlusLink:
             line = line.strip()
             if line and line != "." and self._on_stray is not None:
                 self._on_stray(line)
-
-
-def _why(exc: BaseException) -> str:
-    """An OS error in words, once ("No such file or directory"; pyserial repeats it)."""
-    code = getattr(exc, "errno", None)
-    return os.strerror(code) if isinstance(code, int) and code > 0 else str(exc)
 
 
 def _no_done(reply: Reply | None, error: BaseException | None) -> None:
