@@ -8,6 +8,11 @@ import asyncio
 import pytest
 
 from rx90tui.clock import SimulatedClock, Tick, ticks
+from rx90tui.drivers.optotrak import BodyLayout
+from rx90tui.drivers.spacemouse import SpaceMouseDriver
+from rx90tui.drivers.stream import P1Stream
+from rx90tui.sim.optotrak_sim import SimulatedSource, default_simulator
+from rx90tui.sim.site_sim import SiteSimulator
 
 
 async def collect(
@@ -54,3 +59,41 @@ async def test_a_stall_skips_the_missed_ticks_and_counts_them() -> None:
 async def test_a_period_must_be_positive() -> None:
     with pytest.raises(ValueError):
         await ticks(SimulatedClock(), 0.0).__anext__()
+
+
+async def test_the_stand_ins_and_the_3d_mouse_run_on_the_injected_clock() -> None:
+    """The simulated site, the simulated Optotrak and the 3D mouse's stream tick on the clock
+    they are given: one simulated second is exactly one second of their rate, no wall time."""
+    clock = SimulatedClock(start=50.0)
+    frames: list[float] = []
+    source = SimulatedSource(default_simulator(BodyLayout(), seed=1), 100.0, clock=clock)
+
+    async def take() -> None:
+        async for frame in source.frames():
+            frames.append(frame.time_s)
+
+    sent: list[object] = []
+
+    class Counting(P1Stream):
+        def send(self, sample) -> None:  # type: ignore[override]
+            sent.append(sample)
+
+    mouse = SpaceMouseDriver(
+        Counting("spacemouse", "127.0.0.1", 0), spnav="/nonexistent", rate_hz=50.0, clock=clock
+    )
+    site = SiteSimulator("127.0.0.1", 0, rate_hz=100.0, clock=clock)
+    await site.start()
+    await mouse.start()
+    task = asyncio.ensure_future(take())
+    try:
+        await clock.advance(1.0)
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+        await mouse.stop()
+        await site.stop()
+    assert len(frames) == 100
+    assert frames[-1] == pytest.approx(1.0)  # body time follows the clock, not the wall
+    assert len(sent) == 50
+    assert [s.site_time for s in sent[-2:]] == pytest.approx([50.98, 51.0])
+    assert site.missed_ticks == source.missed_ticks == mouse.missed_ticks == 0

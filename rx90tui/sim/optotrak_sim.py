@@ -9,14 +9,13 @@ and now and then too many are hidden for a fit: the driver then says the body is
 
 from __future__ import annotations
 
-import asyncio
-import time
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from rx90tui.arm.rotations import rpy_to_matrix
+from rx90tui.clock import Clock, MonotonicClock
 from rx90tui.drivers.optotrak import BodyLayout, MarkerFrame, MarkerLineError
 from rx90tui.sim.site_sim import HandMotion
 
@@ -60,22 +59,18 @@ class SimulatedOptotrak:
 class SimulatedSource:
     """A :class:`~rx90tui.drivers.optotrak.MarkerSource`: the simulator at ``rate_hz``."""
 
-    def __init__(self, sim: SimulatedOptotrak, rate_hz: float) -> None:
+    def __init__(self, sim: SimulatedOptotrak, rate_hz: float, clock: Clock | None = None) -> None:
         self.sim = sim
         self.rate_hz = rate_hz
+        self.clock = clock if clock is not None else MonotonicClock()
+        #: frame periods skipped because the loop woke a whole period late or more
+        self.missed_ticks = 0
 
     async def frames(self) -> AsyncIterator[MarkerFrame | MarkerLineError]:
-        period = 1.0 / self.rate_hz
-        t0 = time.monotonic()
-        n = 0
-        while True:
-            n += 1
-            deadline = t0 + n * period
-            await asyncio.sleep(max(0.0, deadline - time.monotonic()))
-            now = time.monotonic()
-            if now - deadline > 1.0:  # we were suspended: skip ahead instead of bursting
-                n = int((now - t0) / period)
-            yield self.sim.frame(now - t0)
+        t0 = self.clock.now()
+        async for tick in self.clock.ticks(1.0 / self.rate_hz):
+            self.missed_ticks += tick.missed  # suspended: skip ahead instead of bursting
+            yield self.sim.frame(tick.now - t0)
 
 
 def default_simulator(layout: BodyLayout, seed: int | None = None) -> SimulatedOptotrak:

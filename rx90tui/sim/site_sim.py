@@ -12,9 +12,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-import time
 from dataclasses import dataclass
 
+from rx90tui.clock import Clock, MonotonicClock
 from rx90tui.net.broadcast import LineBroadcaster
 from rx90tui.net.outbox import Outbox
 from rx90tui.protocols.p1_site import PoseSample, format_pose_line
@@ -57,9 +57,17 @@ class SiteSimulator:
     """Serves :class:`HandMotion` at ``rate_hz`` to every client of ``host:port``."""
 
     def __init__(
-        self, host: str, port: int, rate_hz: float = 100.0, motion: HandMotion | None = None
+        self,
+        host: str,
+        port: int,
+        rate_hz: float = 100.0,
+        motion: HandMotion | None = None,
+        clock: Clock | None = None,
     ) -> None:
         self.host = host
+        self.clock = clock if clock is not None else MonotonicClock()
+        #: stream periods skipped because the loop woke a whole period late or more
+        self.missed_ticks = 0
         self.rate_hz = rate_hz
         self.motion = motion or HandMotion()
         self.server = LineBroadcaster("site-sim", host, port, log)
@@ -83,18 +91,11 @@ class SiteSimulator:
         )
 
     async def _stream(self) -> None:
-        period = 1.0 / self.rate_hz
-        t0 = time.monotonic()
-        n = 0
-        while True:
-            n += 1
-            deadline = t0 + n * period
-            await asyncio.sleep(max(0.0, deadline - time.monotonic()))
-            now = time.monotonic()
-            if now - deadline > 1.0:  # we were suspended: skip ahead instead of bursting
-                n = int((now - t0) / period)
+        t0 = self.clock.now()
+        async for tick in self.clock.ticks(1.0 / self.rate_hz):
+            self.missed_ticks += tick.missed  # suspended: skip ahead instead of bursting
             if self.server.outbox.clients:
-                line = format_pose_line(self.motion.at(now - t0)).encode("ascii")
+                line = format_pose_line(self.motion.at(tick.now - t0)).encode("ascii")
                 self.sent += self.server.send(line)
 
     async def stop(self) -> None:
