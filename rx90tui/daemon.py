@@ -315,7 +315,8 @@ class Daemon:
         controller that does not answer."""
         bound_s = ROBOT_RELEASE_SLACK_S + 3.0 * self.robot.stop_settle_s
         try:
-            await asyncio.wait_for(self.robot.disconnect(), bound_s)
+            async with asyncio.timeout(bound_s):  # not wait_for: 3.11's can swallow a cancel
+                await self.robot.disconnect()
         except TimeoutError:
             log.error("the robot did not let go within %.1f s: closing without it", bound_s)
 

@@ -52,3 +52,17 @@ async def cancel_all(tasks: set[asyncio.Task]) -> None:
         task.cancel()
     if pending:
         await asyncio.gather(*pending, return_exceptions=True)
+
+
+async def wait_event(event: asyncio.Event, timeout_s: float) -> bool:
+    """Wait for ``event``, at most ``timeout_s``; True if it is set.
+
+    A cancellation always goes through: on Python 3.11, ``asyncio.wait_for`` can swallow a
+    cancel that lands just as the awaited wait completes, and a loop waiting on its wake event
+    that way could then never be stopped. ``asyncio.timeout`` has no such window."""
+    try:
+        async with asyncio.timeout(max(0.0, timeout_s)):
+            await event.wait()
+    except TimeoutError:
+        return event.is_set()
+    return True

@@ -46,6 +46,7 @@ from rx90tui.protocols.control import (
 )
 from rx90tui.protocols.errors import BadLine
 from rx90tui.protocols.p3_ihm import MoveOrder
+from rx90tui.tasks import wait_event
 
 
 class Session(Protocol):
@@ -434,8 +435,7 @@ class ControlServer:
     async def _stream(self) -> None:
         """Send what is new to every console: at each snapshot, and every STREAM_PERIOD_S."""
         while True:
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), STREAM_PERIOD_S)
+            await wait_event(self._wake, STREAM_PERIOD_S)
             self._wake.clear()
             if self.outbox.clients:
                 self._send_stream()

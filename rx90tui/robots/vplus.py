@@ -92,7 +92,7 @@ from rx90tui.robots.vplus_protocol import (
     stream_setpoint_line,
     tool_commands,
 )
-from rx90tui.tasks import spawn
+from rx90tui.tasks import spawn, wait_event
 
 log = logging.getLogger(__name__)
 
@@ -530,8 +530,7 @@ class VPlusRobot(RobotBase):
         next_poll = self._clock.now()
         while True:
             timeout = max(0.0, next_poll - self._clock.now())
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), timeout)
+            await wait_event(self._wake, timeout)
             self._wake.clear()
             try:
                 if self._order is not None:
