@@ -186,7 +186,7 @@ class RobotBase:
     _status_callbacks: list[Callable[[], None]]
     _status: RobotStatus = RobotStatus.OFF
     _fault: str | None = None
-    _measured: JointState  # set by every backend's constructor
+    _measured: JointState
 
     @property
     def status(self) -> RobotStatus:
@@ -222,11 +222,13 @@ class RobotBase:
     def stop_settle_s(self) -> float:
         return 0.0
 
+    def __init__(self, measured: JointState) -> None:
+        self._status_callbacks = []
+        self._measured = measured
+
     def on_status_change(self, callback: Callable[[], None]) -> None:
-        if not hasattr(self, "_status_callbacks"):
-            self._status_callbacks = []
         self._status_callbacks.append(callback)
 
     def _status_changed(self) -> None:
-        for callback in getattr(self, "_status_callbacks", ()):
+        for callback in self._status_callbacks:
             callback()

@@ -42,7 +42,7 @@ class SimulatedArm(RobotBase):
         self._status = RX90_STAT_OFF
         self._fault: str | None = None
         now = clock.now()
-        self._measured = JointState.at_rest(now, settings.start_pose_rad)
+        super().__init__(JointState.at_rest(now, settings.start_pose_rad))
         self._last_setpoint = self._measured
         self.commands_taken = 0
         self.commands_ignored = 0

@@ -98,7 +98,7 @@ class StreamRobot(RobotBase):
         self._limiter = SetpointLimiter(JointLimits.from_settings(arm))
         self._status = RX90_STAT_OFF
         self._fault: str | None = None
-        self._measured = JointState.at_rest(clock.now(), arm.start_pose_rad)
+        super().__init__(JointState.at_rest(clock.now(), arm.start_pose_rad))
         self._writer: asyncio.StreamWriter | None = None
         self._reader_task: asyncio.Task | None = None
         self._reconnect_task: asyncio.Task | None = None

@@ -141,7 +141,7 @@ class VPlusRobot(RobotBase):
         self._vmax = arm.vmax_rad_s
         self._status = RobotStatus.OFF
         self._fault: str | None = None
-        self._measured = JointState.at_rest(clock.now(), arm.start_pose_rad)
+        super().__init__(JointState.at_rest(clock.now(), arm.start_pose_rad))
         self._latest: JointState | None = None  # the latest setpoint taken
         self._sent_q: np.ndarray | None = None  # the last target sent to the controller
         self._last_stream_t = -math.inf
