@@ -25,6 +25,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+from rx90tui import gcpolicy
 from rx90tui.config import Config
 from rx90tui.control.feed import (
     JOINT_HISTORY_S,
@@ -66,10 +67,10 @@ __all__ = [  # what the panels import from here (the feed's types, re-exported)
     "validate_platform",
 ]
 
-#: The GIL switch interval while the console runs (s). CPython's default is 5 ms, longer than
-#: a control period: a thread woken from its sleep could wait that long for the GIL while the
-#: UI thread renders. 0.5 ms bounds that wait well inside the 4 ms period.
-SWITCH_INTERVAL_S = 0.0005
+#: The GIL switch interval while the console runs (s): the daemon's own
+#: (:data:`rx90tui.gcpolicy.SWITCH_INTERVAL_S`), set before the daemon's thread starts, so
+#: that the control thread gets the GIL back promptly while the UI thread renders.
+SWITCH_INTERVAL_S = gcpolicy.SWITCH_INTERVAL_S
 
 
 class BridgeError(RuntimeError):
