@@ -29,9 +29,13 @@ and runs only at a similar load.
 
 Figures: the motion controller's wake-up lateness (``MotionController.lateness_s``, 4 ms
 period) and teleoperation's sample-arrival → target latency (``Teleoperation.latency_s``),
-p50 / p99 / max in milliseconds. Target (issue 5): lateness p99 ≤ 2 ms with the console.
+p50 / p99 / max in milliseconds. Goal (issue 21): with the console hosting the daemon,
+lateness p99 ≤ 1.3× headless in the same run (issue 5 had asked ≤ 2 ms).
 
-    PYTHONPATH=. python bench/console_latency.py [--seconds 20] [--terminal]
+``--quick``: only headless and the hosting console, twice each, interleaved; with
+``--switch-ms 0.2 0.1`` also the console at those GIL switch intervals.
+
+    PYTHONPATH=. python bench/console_latency.py [--seconds 20] [--terminal] [--quick]
 """
 
 from __future__ import annotations
@@ -242,6 +246,18 @@ def main(argv: list[str] | None = None) -> int:
         "--seconds", type=float, default=20.0, help="length of each phase (default 20)"
     )
     parser.add_argument("--terminal", action="store_true", help="draw the console on this terminal")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="only the headless and the hosting-console phases (twice each, interleaved)",
+    )
+    parser.add_argument(
+        "--switch-ms",
+        type=float,
+        nargs="*",
+        default=[],
+        help="with --quick: also a console phase at each of these GIL switch intervals (ms)",
+    )
     args = parser.parse_args(argv)
 
     config = parse_config(
@@ -260,6 +276,9 @@ def main(argv: list[str] | None = None) -> int:
         deadline = time.monotonic() + 15
         while bridge.daemon.teleop.counters.applied < 50 and time.monotonic() < deadline:
             time.sleep(0.05)  # wait for teleoperation to engage on the simulated site
+        if args.quick:
+            results += quick_phases(bridge, args.seconds, args.switch_ms)
+            return _print(config, args, results)
         results.append(asyncio.run(idle(bridge, args.seconds, "headless (daemon thread, no UI)")))
         if args.terminal:
             results.append(console_phase_terminal(bridge, args.seconds, "console on the terminal"))
@@ -310,6 +329,32 @@ def main(argv: list[str] | None = None) -> int:
         )
     finally:
         bridge.stop("benchmark over")
+    return _print(config, args, results)
+
+
+def quick_phases(bridge: DaemonBridge, seconds: float, switch_ms: list[float]) -> list[Figures]:
+    """Headless and hosting console, twice each and interleaved (a load that changes during
+    the run shows as a difference between the two of a kind), then one console phase per
+    extra switch interval."""
+    out: list[Figures] = []
+    for round_ in (1, 2):
+        out.append(asyncio.run(idle(bridge, seconds, f"headless ({round_})")))
+        out.append(
+            asyncio.run(console_phase_headless(bridge, seconds, f"console 120x40 ({round_})"))
+        )
+    for ms in switch_ms:
+        previous = sys.getswitchinterval()
+        sys.setswitchinterval(ms / 1000)
+        try:
+            out.append(
+                asyncio.run(console_phase_headless(bridge, seconds, f"console, switch {ms:g} ms"))
+            )
+        finally:
+            sys.setswitchinterval(previous)
+    return out
+
+
+def _print(config, args, results: list[Figures]) -> int:
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     print(
         f"control period {config.arm.control_period_s * 1000:g} ms; console switch interval "
@@ -319,10 +364,12 @@ def main(argv: list[str] | None = None) -> int:
     print(HEADER)
     for figures in results:
         print(figures.row())
-    console = results[1]
-    verdict = "meets" if console.late_p99_ms <= 2.0 else "misses"
+    headless, console = results[0], results[1]
+    ratio = console.late_p99_ms / headless.late_p99_ms
+    verdict = "meets" if ratio <= 1.3 else "misses"
     print(
-        f"\nwith the console: lateness p99 {console.late_p99_ms:.3f} ms ({verdict} the 2 ms target)"
+        f"\nwith the console: lateness p99 {console.late_p99_ms:.3f} ms, {ratio:.2f}× headless "
+        f"({verdict} the 1.3× goal of issue 21)"
     )
     return 0
 
