@@ -283,7 +283,7 @@ class ControlServer:
         except (ConnectionError, asyncio.IncompleteReadError):
             pass
         except asyncio.CancelledError:
-            pass  # the server is closing: end quietly
+            raise  # the server is closing: the task ends cancelled (asyncio does not log that)
         finally:
             self._tasks.discard(task)
             self.consoles.pop(console.client_id, None)

@@ -96,7 +96,7 @@ class Listener:
         except (ConnectionError, asyncio.IncompleteReadError):
             pass
         except asyncio.CancelledError:
-            pass  # the daemon is closing this listener: end quietly (asyncio would log it)
+            raise  # the daemon is closing this listener: the task ends cancelled, unlogged
         finally:
             self._tasks.discard(task)
             writer.close()
