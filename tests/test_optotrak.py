@@ -3,6 +3,7 @@ wrong pose), the marker file, the layouts, and the command as an operator runs i
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -273,3 +274,136 @@ def test_a_body_that_jumps_faster_than_a_hand_is_rejected_and_counted(caplog) ->
         assert driver.handle(frame(3, 12.0))
     assert driver.counters.implausible == 1 and driver.counters.streamed == 3
     assert "frame rejected: moved 300 mm in 10 ms (over 3 m/s)" in caplog.text
+
+
+def read_until_closed(port: int, timeout_s: float = 30) -> list[str]:
+    """Every P1 line a real TCP client gets from the driver, until the driver closes."""
+    import socket
+
+    received = b""
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout_s) as client:
+        client.settimeout(timeout_s)
+        while chunk := client.recv(65536):
+            received += chunk
+    return received.decode("ascii").splitlines()
+
+
+def test_the_shipped_sample_replays_as_p1_with_the_body_hidden_then_seen_again() -> None:
+    """Issue 18 point 15: the package ships a marker file; ``--replay`` of it streams the
+    simulated hand's poses to a TCP client, says the body is lost while it is covered and
+    "body visible again" (not "device back") when it comes back."""
+    from rx90tui.drivers.optotrak import SAMPLE_MARKERS
+    from rx90tui.sim.optotrak_sim import BODY_CENTRE_M, SAMPLE_COVERED_S
+
+    header = [x for x in SAMPLE_MARKERS.read_text().splitlines() if x.startswith("#")]
+    assert any("simulator" in x for x in header), header
+    port = free_port()
+    prog = Program("optotrak", "--replay", str(SAMPLE_MARKERS), "--rate", "0", "--port", str(port))
+    try:
+        prog.wait_line(r"starts when the first client connects")
+        lines = read_until_closed(port)
+        prog.wait_line(r"body lost: 0 of 6 markers visible")
+        prog.wait_line(r"body visible again \(was: body lost: 0 of 6 markers visible")
+        ended = prog.wait_line(r"source ended: 400 frames, (\d+) streamed, (\d+) body lost")
+        assert prog.wait(20) == 0
+    finally:
+        prog.stop()
+    assert "device back" not in prog.text and "bad lines" in ended and ", 0 bad lines" in ended
+    samples = [parse_pose_line(x) for x in lines]
+    assert len(samples) == int(ended.split(" streamed")[0].rsplit(" ", 1)[1]) > 300
+    times = [s.site_time for s in samples]
+    assert times == sorted(times) and times[-1] > 3.9
+    start, end = SAMPLE_COVERED_S
+    assert not any(start <= t < end for t in times)  # nothing while covered
+    assert any(start - 0.1 < t < start for t in times) and any(end <= t < end + 0.1 for t in times)
+    centre = np.array(BODY_CENTRE_M)
+    for s in samples:  # the hand's motion about 1.5 m in front of the camera, never a jump
+        assert np.linalg.norm(np.array([s.x, s.y, s.z]) - centre) < 0.2, s
+
+
+def test_saved_markers_replay_to_the_same_poses(tmp_path: Path) -> None:
+    """Issue 18 point 15: ``--simulate --save-markers FILE`` writes the raw frames the driver
+    received (its hidden markers too) in the marker format; ``--replay FILE`` streams the very
+    poses the simulation streamed, line for line."""
+    live_port, replay_port = free_port(), free_port()
+    markers, live_p1, replay_p1 = tmp_path / "m.markers", tmp_path / "live.p1", tmp_path / "r.p1"
+    live = Program(
+        "optotrak", "--simulate", "--seed", "5", "--port", str(live_port),
+        "--save-markers", str(markers), "--save", str(live_p1),
+    )  # fmt: skip
+    try:
+        live.wait_line(r"serving P1 on")
+        import socket
+
+        with socket.create_connection(("127.0.0.1", live_port), timeout=10) as client:
+            client.settimeout(10)
+            got = b""
+            while got.count(b"\n") < 150:  # 1.5 s of the simulated body
+                chunk = client.recv(65536)
+                assert chunk, "the driver closed"
+                got += chunk
+        live.signal()
+        assert live.wait(20) == 0
+    finally:
+        live.stop()
+    saved = re.search(r"(\d+) marker frames saved to .*m\.markers", live.text)
+    assert saved, live.text
+    text = markers.read_text()
+    frames = [x for x in text.splitlines() if not x.startswith("#")]
+    assert text.startswith("# rx90tui optotrak --save-markers") and len(frames) == int(saved[1])
+    assert "-3.697314e+28" in text  # hidden markers kept as the camera reported them
+    replay = Program(
+        "optotrak", "--replay", str(markers), "--rate", "0", "--port", str(replay_port),
+        "--save", str(replay_p1),
+    )  # fmt: skip
+    try:
+        replay.wait_line(r"starts when the first client connects")
+        lines = read_until_closed(replay_port)
+        replay.wait_line(rf"source ended: {len(frames)} frames, .*0 bad lines")
+        assert replay.wait(20) == 0
+    finally:
+        replay.stop()
+    streamed = live_p1.read_text().splitlines()
+    assert len(streamed) >= 150
+    assert lines == streamed == replay_p1.read_text().splitlines()
+
+
+def test_save_markers_refuses_a_bad_path_and_an_existing_file(tmp_path: Path) -> None:
+    """A path that cannot be made, or a file already there (never overwritten): one line
+    naming the file, exit 1, before anything listens."""
+    for path in (tmp_path / "no" / "dir" / "m.markers", tmp_path):
+        out = rx90tui("optotrak", "--simulate", "--port", "0", "--save-markers", str(path))
+        assert out.returncode == 1, out
+        assert f"cannot save markers to {path}" in out.stderr and "Traceback" not in out.stderr
+    kept = tmp_path / "kept.markers"
+    kept.write_text("# an earlier recording\n")
+    out = rx90tui("optotrak", "--simulate", "--port", "0", "--save-markers", str(kept))
+    assert out.returncode == 1 and "File exists" in out.stderr
+    assert kept.read_text() == "# an earlier recording\n"
+
+
+def test_a_marker_recording_that_cannot_be_written_stops_once_and_streaming_goes_on(
+    caplog,
+) -> None:
+    """Disk full (``/dev/full``, ENOSPC) while saving markers: one error naming the file,
+    the recording stops, and the driver keeps streaming every pose."""
+    import logging
+
+    from rx90tui.drivers.optotrak import MarkerFrame, MarkerRecorder, OptotrakDriver
+    from rx90tui.drivers.stream import P1Stream
+
+    layout = BodyLayout()
+    model = np.asarray(layout.markers_mm)
+    stream = P1Stream("optotrak", "127.0.0.1", 0)
+    clock = iter(float(i) for i in range(1000))  # every frame 1 s later: each one flushes
+    full = open("/dev/full", "w", encoding="ascii")  # noqa: SIM115 (the recorder closes it)
+    saver = MarkerRecorder(full, "/dev/full", stream.log, now=lambda: next(clock))
+    driver = OptotrakDriver(layout, None, stream, save_markers=saver)  # type: ignore[arg-type]
+    with caplog.at_level(logging.INFO, logger="rx90tui.drivers.optotrak"):
+        for i in range(5):
+            assert driver.handle(MarkerFrame(i / 100, model + [float(i), 0.0, -1500.0]))
+        saver.close()
+    errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert len(errors) == 1, caplog.text
+    assert "cannot write marker frames to /dev/full: No space left on device" in errors[0].message
+    assert saver.failed and driver.counters.streamed == 5 and full.closed

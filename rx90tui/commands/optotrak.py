@@ -2,19 +2,23 @@
 ``OptoRepere``): a rigid body's frame, fitted on whichever markers are visible, served as P1.
 
 Exit status: 0 stopped (Ctrl-C / SIGTERM) or the replay ended; 1 it could not start (port in
-use, save file exists, replay file unreadable); 2 bad arguments or configuration.
+use, a save file exists or cannot be made, replay file unreadable); 2 bad arguments or
+configuration.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import datetime
 import signal
 import sys
 
 from rx90tui.commands.common import add_common_args, load, port_arg, setup_logging
 from rx90tui.drivers.optotrak import (
+    SAMPLE_MARKERS,
     BodyLayout,
+    MarkerRecorder,
     MarkerSource,
     OptotrakDriver,
     ReplaySource,
@@ -36,7 +40,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     add_common_args(p)
     source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--replay", metavar="MARKERS_FILE", help="replay a marker file")
+    source.add_argument(
+        "--replay",
+        metavar="MARKERS_FILE",
+        help=f"replay a marker file (one ships with rx90tui: {SAMPLE_MARKERS})",
+    )
     source.add_argument(
         "--simulate", action="store_true", help="a simulated body, with occlusions and noise"
     )
@@ -50,6 +58,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=port_arg, default=5001, help="port to listen on (default 5001)")
     p.add_argument("--save", metavar="FILE", help="also write every streamed line to FILE (new)")
+    p.add_argument(
+        "--save-markers",
+        metavar="FILE",
+        help="also write every marker frame received to FILE (new), as a marker file that "
+        "--replay replays to the same poses",
+    )
     p.add_argument("--seed", type=int, help=argparse.SUPPRESS)  # repeatable simulations (tests)
     p.set_defaults(func=cmd_optotrak)
 
@@ -78,10 +92,41 @@ def cmd_optotrak(args: argparse.Namespace) -> int:
     else:
         source = SimulatedSource(default_simulator(layout, args.seed), rate)
     stream = P1Stream("optotrak", args.host, args.port, save=args.save)
+    saver = None
+    if args.save_markers:
+        try:
+            saver = MarkerRecorder.create(
+                args.save_markers, _markers_header(args, layout), stream.log
+            )
+        except OSError as exc:
+            print(
+                f"rx90tui optotrak: cannot save markers to {args.save_markers}: "
+                f"{exc.strerror or exc}",
+                file=sys.stderr,
+            )
+            return 1
+    driver = OptotrakDriver(layout, source, stream, save_markers=saver)
     try:
-        return asyncio.run(_serve(stream, OptotrakDriver(layout, source, stream)))
+        return asyncio.run(_serve(stream, driver))
     except KeyboardInterrupt:
         return 0
+    finally:
+        if saver is not None:
+            saver.close()
+
+
+def _markers_header(args: argparse.Namespace, layout: BodyLayout) -> str:
+    """What a saved marker file says of itself (``#`` lines, skipped by ``--replay``)."""
+    source = f"--replay {args.replay}" if args.replay else "--simulate (rx90tui's simulator)"
+    started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    return (
+        f"rx90tui optotrak --save-markers: the marker frames received from {source}, "
+        f"{started}\n"
+        f"replay: rx90tui optotrak --replay FILE (a body of {layout.count} markers: the "
+        "layout it was recorded with)\n"
+        "one frame a line: time x1 y1 z1 ... xN yN zN (s, mm); a missing marker as the "
+        "source gave it (-3.697e28 or nan)"
+    )
 
 
 async def _run(stream: P1Stream, driver: OptotrakDriver) -> None:
@@ -115,12 +160,3 @@ async def _serve(stream: P1Stream, driver: OptotrakDriver) -> int:
     finally:
         await stream.stop()
     return 0
-
-
-async def _run(stream: P1Stream, driver: OptotrakDriver) -> None:
-    """A replay waits for its first client (a daemon gets the whole file, as ``rx90tui
-    replay`` does); a live source streams at once."""
-    if isinstance(driver.source, ReplaySource):
-        stream.log.info("the replay starts when the first client connects")
-        await stream.server.first_client.wait()
-    await driver.run()

@@ -15,7 +15,9 @@ the streamed pose in metres and radians (P1, SPEC §3), ``R = Rz(psi)·Ry(theta)
   ``min_width_mm``), and a residual RMS within ``max_rms_mm``; otherwise the body is *lost*
   with the reason, and nothing is streamed (never a wrong pose).
 - **Marker sources**: a replayed marker file (:func:`parse_marker_line`, format below) or the
-  simulator (:mod:`rx90tui.sim.optotrak_sim`). A driver for the real camera (NDI's closed API,
+  simulator (:mod:`rx90tui.sim.optotrak_sim`); :class:`MarkerRecorder` writes the frames a
+  driver receives as such a file (``--save-markers``), and :data:`SAMPLE_MARKERS` is one that
+  ships with the package. A driver for the real camera (NDI's closed API,
   ``OAPI``) implements one function, :meth:`MarkerSource.next_frame`, returning the next
   :class:`MarkerFrame` (a wrapper of ``DataGetNext3D``); :class:`OptotrakDriver` does the rest.
 
@@ -28,12 +30,14 @@ and lines starting with ``#`` are skipped.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import logging
 import math
 import time
 from collections.abc import AsyncIterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TextIO
 
 import numpy as np
 
@@ -46,6 +50,10 @@ from rx90tui.settings_util import check_unknown, real
 
 #: Any coordinate at or below this (mm) marks a missing marker (NDI writes about −3.697e28).
 MISSING_BELOW_MM = -1e28
+
+#: The marker file shipped with the package: 4 s of the simulated default body, with a stretch
+#: where it is covered (its header says how it was made).
+SAMPLE_MARKERS = Path(__file__).resolve().parent.parent / "data" / "optotrak_sample.markers"
 
 #: The default body: 6 markers (the original's OptoRepere), mm in the body frame — two
 #: non-parallel triangles, so that any 3 of them are not collinear.
@@ -182,6 +190,14 @@ def _is_float(text: str) -> bool:
     return True
 
 
+def format_marker_line(frame: MarkerFrame) -> str:
+    """A frame as a marker-file line (with its newline) that parses back to the very same
+    numbers: ``repr`` is the shortest text that reads back exactly, so a saved file replays
+    to the same poses. A missing marker keeps what the source gave (NDI's −3.697e28, NaN)."""
+    values = [frame.time_s, *frame.markers_mm.ravel().tolist()]
+    return " ".join(repr(float(v)) for v in values) + "\n"
+
+
 def visible_mask(markers_mm: np.ndarray) -> np.ndarray:
     """Which markers are seen: every coordinate finite and above :data:`MISSING_BELOW_MM`."""
     with np.errstate(invalid="ignore"):
@@ -253,6 +269,92 @@ def fit_body(layout: BodyLayout, markers_mm: np.ndarray) -> BodyFit:
     return BodyFit(n, rms, rotation, translation)
 
 
+# -- recording the frames ------------------------------------------------------------------------
+class MarkerRecorder:
+    """``--save-markers``: every frame the driver receives, written as a marker file.
+
+    Buffered (at most ``buffer_bytes`` in memory, written when full) and flushed every
+    ``flush_s`` of the ``now`` clock and on :meth:`close`, so a crash loses at most that much
+    and a 100 Hz camera does not cost a system call a frame. A write that fails (disk full,
+    the file's device gone) is logged once with the file's name, and the recording stops;
+    the driver keeps streaming (the operator's poses matter more than their copy).
+    """
+
+    def __init__(
+        self,
+        file: TextIO,
+        name: str,
+        log: logging.Logger,
+        *,
+        flush_s: float = 0.5,
+        now: Any = time.monotonic,
+    ) -> None:
+        self.name = name
+        self.log = log
+        self.flush_s = flush_s
+        self.now = now
+        self.frames = 0  # frames written
+        self.failed: str | None = None  # why the recording stopped (None: it goes on)
+        self._file: TextIO | None = file
+        self._flushed_at = now()
+
+    @classmethod
+    def create(
+        cls, path: str | Path, header: str, log: logging.Logger, *, buffer_bytes: int = 65536
+    ) -> MarkerRecorder:
+        """A new file (an existing one is refused: a recording is never overwritten) that
+        starts with ``header`` as ``#`` comment lines. Raises OSError."""
+        file = open(path, "x", encoding="ascii", buffering=buffer_bytes)  # noqa: SIM115 (close())
+        recorder = cls(file, str(path), log)
+        try:
+            file.write("".join(f"# {line}\n" for line in header.splitlines()))
+            file.flush()
+        except OSError:
+            file.close()
+            raise
+        return recorder
+
+    def write(self, frame: MarkerFrame) -> None:
+        if self._file is None:
+            return
+        try:
+            self._file.write(format_marker_line(frame))
+            self.frames += 1
+            now = self.now()
+            if now - self._flushed_at >= self.flush_s:
+                self._flushed_at = now
+                self._file.flush()
+        except OSError as exc:
+            self._fail(exc)
+
+    def close(self) -> None:
+        if self._file is None:
+            return
+        try:
+            self._file.flush()
+        except OSError as exc:
+            self._fail(exc)
+            return
+        self._file.close()
+        self._file = None
+        self.log.info("%d marker frames saved to %s", self.frames, self.name)
+
+    def _fail(self, exc: OSError) -> None:
+        self.failed = exc.strerror or str(exc)
+        self.log.error(
+            "cannot write marker frames to %s: %s; the recording stops after %d frames "
+            "(streaming goes on)",
+            self.name,
+            self.failed,
+            self.frames,
+        )
+        file, self._file = self._file, None
+        if file is not None:
+            # the buffer cannot be written: drop it rather than fail again on close
+            with contextlib.suppress(OSError):
+                file.close()
+
+
 # -- the driver ----------------------------------------------------------------------------------
 class MarkerSource(Protocol):
     """Where frames come from. A real-camera driver implements :meth:`frames` around NDI's
@@ -284,10 +386,12 @@ class OptotrakDriver:
         source: MarkerSource,
         stream: P1Stream,
         limits: HandLimits | None = None,
+        save_markers: MarkerRecorder | None = None,
     ) -> None:
         self.layout = layout
         self.source = source
         self.stream = stream
+        self.save_markers = save_markers
         self.counters = DriverCounters()
         self.log = stream.log
         # the camera's frame times are exact: only frames less than 1 ms apart are floored
@@ -303,6 +407,8 @@ class OptotrakDriver:
             self.log.warning("frame skipped: %s (%d so far)", frame, c.bad_lines)
             return False
         c.frames += 1
+        if self.save_markers is not None:
+            self.save_markers.write(frame)  # as received, before anything judges it
         fit = fit_body(self.layout, frame.markers_mm)
         c.visible_hist[fit.visible] = c.visible_hist.get(fit.visible, 0) + 1
         if fit.lost is not None:
@@ -374,10 +480,13 @@ __all__ = [
     "BodyLayout",
     "MarkerFrame",
     "MarkerLineError",
+    "MarkerRecorder",
     "MarkerSource",
     "OptotrakDriver",
     "ReplaySource",
+    "SAMPLE_MARKERS",
     "fit_body",
+    "format_marker_line",
     "load_layout_file",
     "marker_width_mm",
     "parse_marker_line",
