@@ -112,6 +112,7 @@ class Daemon:
         :mod:`rx90tui.gcpolicy`; process-wide, for the ``daemon`` command and the console)."""
         self.config = config
         self.quiet_gc = quiet_gc
+        self._gc_held = False  # this daemon's share of the gc policy (released by stop)
         self.clock: Clock = clock or MonotonicClock()
         self.bus = EventBus(self.clock)
         self.state = DaemonState(self.bus)
@@ -255,6 +256,7 @@ class Daemon:
         ]
         if self.quiet_gc:
             gcpolicy.install()
+            self._gc_held = True
             self._tasks.append(asyncio.ensure_future(self._collect_when_still()))
         for task in self._tasks:
             task.add_done_callback(self._task_ended)
@@ -304,10 +306,12 @@ class Daemon:
             await cancel_all(self._side_tasks)
             await self._disconnect_robot()
             self.state.set_state("RX90_Stat", int(self.robot.status))
-            if self.quiet_gc:
-                gcpolicy.uninstall()
             log.info("daemon stopped")
         finally:
+            # even after a step that failed: a policy left installed freezes the heap for good
+            if self._gc_held:
+                self._gc_held = False
+                gcpolicy.uninstall()
             self._stopped.set()
 
     async def _disconnect_robot(self) -> None:

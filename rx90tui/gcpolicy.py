@@ -9,20 +9,32 @@ collections (well under a millisecond) stay automatic.
 
 Process-wide, so opt-in (``Daemon(..., quiet_gc=True)``: the ``daemon`` command and the
 console); nested installs are counted, the last removal restores the thresholds.
+
+Frozen objects are never collected, not even by the interpreter's last collection at exit: a
+policy still installed then (a daemon whose stop did not finish, a test that failed before
+its stop) kept the frozen cycles alive past the end, and nanobind, Ruckig's binding, reported
+their motion generators and trajectories as "leaked N instances … N functions" (issue 18).
+So the policy is also removed at exit, before that last collection.
 """
 
 from __future__ import annotations
 
+import atexit
 import gc
 
 FULL_GC_PERIOD_S = 30.0
 
 _installed = 0
 _saved_threshold: tuple[int, int, int] | None = None
+_exit_hook = False
 
 
 def install() -> None:
-    global _installed, _saved_threshold
+    global _installed, _saved_threshold, _exit_hook
+    if not _exit_hook:
+        # atexit runs before the interpreter clears the modules and collects for the last time
+        atexit.register(release_at_exit)
+        _exit_hook = True
     if _installed == 0:
         _saved_threshold = gc.get_threshold()
         gen0, gen1, _ = _saved_threshold
@@ -39,3 +51,12 @@ def uninstall() -> None:
     if _installed == 0 and _saved_threshold is not None:
         gc.set_threshold(*_saved_threshold)
         gc.unfreeze()
+
+
+def release_at_exit() -> None:
+    """Whatever still holds the policy: the frozen heap goes back to the collector, so that the
+    interpreter's last collection frees it (see the module doc)."""
+    global _installed
+    if _installed:
+        _installed = 1
+        uninstall()

@@ -68,6 +68,19 @@ def test_signal_stops_the_daemon_cleanly(demo_daemon, sig) -> None:
         pass  # the port is closed
 
 
+def test_the_daemon_ends_without_nanobinds_leak_report(demo_daemon) -> None:
+    """Issue 18 point 18: Ruckig's objects frozen by the quiet gc policy outlived the
+    interpreter, and nanobind printed "leaked N instances … N functions" at exit. Engaged on
+    the demo's site (Ruckig streaming the arm), then SIGTERM: the stderr ends clean."""
+    daemon, cfg, _ = demo_daemon
+    assert rx90tui("ihm", "--config", str(cfg), "10 0 1 0 1 0 0 0 0 0 1 0").returncode == 0
+    daemon.wait_line(r"teleoperation engaged", timeout=30)
+    daemon.signal(signal.SIGTERM)
+    assert daemon.wait(30) == 0
+    assert "daemon stopped" in daemon.text
+    assert "leaked" not in daemon.text and "nanobind" not in daemon.text, daemon.text[-2000:]
+
+
 def test_the_daemon_log_names_each_source_once(tmp_path: Path) -> None:
     """Issue 9: ``rx90tui.ihm: ihm: listening`` and ``site site Opto …: connected``."""
     ports = {name: free_port() for name in ("ihm", "dreams", "opto")}
