@@ -201,3 +201,26 @@ def test_a_deflection_no_puck_can_make_is_rejected_not_driven(caplog) -> None:
     assert "event rejected: axis ry at 30000, beyond 2× the full scale" in caplog.text
     driver._apply(Motion((0, 0, 700, 0, 0, 0)))  # at twice the full scale: still a puck's
     assert driver.puck.deflection[2] == 700
+
+
+def test_the_stand_in_pushes_both_ways_and_the_pose_comes_back_inside_the_box() -> None:
+    """Issue 18 point 11: ``spnav-sim`` pushed only one way and the pose saturated at the box
+    edge (the arm at its reach limit). Driven by the stand-in's events at its rate, the
+    driver's pose stays well inside the box and is back at its start every 12 s."""
+    from rx90tui.drivers.spacemouse import PuckIntegrator, PuckSettings
+    from rx90tui.sim.spnav_sim import EVENT_RATE_HZ, stand_in_axes
+
+    settings = PuckSettings()
+    puck = PuckIntegrator(settings)
+    dt = 1 / EVENT_RATE_HZ
+    reach = [0.0] * 6
+    for n in range(1, round(36 / dt) + 1):  # three rounds both ways
+        axes = stand_in_axes(n * dt)
+        if axes is not None:
+            puck.motion(Motion(axes))
+        pose = puck.step(dt)
+        reach = [max(r, abs(v)) for r, v in zip(reach, pose, strict=True)]
+        if n % round(12 / dt) == 0:
+            assert max(abs(v) for v in pose) < 1e-3, (n * dt, pose)
+    assert 0.02 < max(reach[:3]) < 0.5 * settings.box_m and reach[2] == 0.0
+    assert 0.05 < reach[5] < 0.5 * settings.max_angle_rad

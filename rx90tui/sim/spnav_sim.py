@@ -63,26 +63,36 @@ class SpnavServer:
             Path(self.path).unlink()
 
 
+#: The stand-in's events per second (spacenavd sends about that while the puck moves).
+EVENT_RATE_HZ = 60.0
+
+
+def stand_in_axes(t: float) -> tuple[int, int, int, int, int, int] | None:
+    """What ``rx90tui spnav-sim`` sends at ``t`` s from its start (None: nothing, the puck at
+    rest): x, y, then a twist about z, each pushed for 1.5 s and released for 0.5 s; one
+    round of pushes one way, the next the other way, so the pose comes back to its start
+    every 12 s (pushed one way only, it saturated at the box edge: issue 18)."""
+    phase, within = divmod(t, 2.0)
+    axis = (0, 1, 5)[int(phase) % 3]
+    sign = 1 if int(phase) // 3 % 2 == 0 else -1
+    axes = [0] * 6
+    if within < 1.5:
+        axes[axis] = sign * round(200 * math.sin(math.pi * within / 1.5))
+    elif within >= 1.5 + 1 / EVENT_RATE_HZ:
+        return None  # released: one zero event, then quiet as spacenavd is
+    return tuple(axes)  # type: ignore[return-value]
+
+
 async def serve_forever(path: str) -> None:
-    """``rx90tui spnav-sim``: push the puck along x, y, then twist it, in turn, then the same
-    the other way, forever."""
+    """``rx90tui spnav-sim``: the pushes of :func:`stand_in_axes`, forever."""
     server = await SpnavServer(path).start()
     log.info("spnav-sim: spacenavd stand-in on %s", path)
     t0 = time.monotonic()
     try:
         while True:
-            await asyncio.sleep(1 / 60)
-            t = time.monotonic() - t0
-            phase, within = divmod(t, 2.0)
-            axis = (0, 1, 5)[int(phase) % 3]
-            # one round of pushes one way, the next the other way: the pose comes back to
-            # its start (pushed one way only, it saturated at the box edge: issue 18)
-            sign = 1 if int(phase) // 3 % 2 == 0 else -1
-            axes = [0] * 6
-            if within < 1.5:  # pushed for 1.5 s, released for 0.5 s
-                axes[axis] = sign * round(200 * math.sin(math.pi * within / 1.5))
-                server.send(Motion(tuple(axes)))  # type: ignore[arg-type]
-            elif within < 1.5 + 1 / 60:
-                server.send(Motion((0, 0, 0, 0, 0, 0)))
+            await asyncio.sleep(1 / EVENT_RATE_HZ)
+            axes = stand_in_axes(time.monotonic() - t0)
+            if axes is not None:
+                server.send(Motion(axes))
     finally:
         await server.close()
