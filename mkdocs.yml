@@ -30,6 +30,9 @@ validation:
   absolute_links: warn
   unrecognized_links: warn
   anchors: warn
+# A maintainers' page, built and checked, not a chapter of the manual.
+not_in_nav: |
+  /issue18-notes.md
 nav:
   - Home: index.md
   - Operating the cell: operator.md
