@@ -182,3 +182,24 @@ async def test_a_position_beyond_ten_metres_is_a_bad_line_not_a_traceback(
     assert "a position beyond ±10 m (no tracker measures that far)" in shown[0]
     assert "101 lines with a position beyond ±10 m in that burst (all rejected)" in shown[1]
     await site.stop()
+
+
+async def test_the_position_bound_is_the_configured_one(daemon_factory, caplog) -> None:
+    """Issue 18 point 4: the bound is ``[teleop] site_position_max_m``, not a constant: at
+    2 m, a line 2.5 m out is rejected and named with that bound; 1.9 m is followed."""
+    import logging
+
+    site = await SiteServer().start()
+    d = await daemon_factory(
+        params={"SiteM": 0, "RobotRX90": 1},
+        site_ports={"opto": site.port},
+        teleop={"site_position_max_m": 2.0},
+    )
+    await wait_for(lambda: site.writers and d.state["Opto_Stat"] == 1, what="site connected")
+    with caplog.at_level(logging.INFO):
+        site.send("1.0 0.1 0.2 2.5 0 0 0\n")
+        site.send("1.1 1.9 0.2 0.3 0 0 0\n")
+        await wait_for(lambda: d.stack.received == 1, what="the line within the bound")
+    assert d.state.rejected["p1"] == 1
+    assert any("beyond ±2 m" in r.getMessage() for r in caplog.records), caplog.text
+    await site.stop()
