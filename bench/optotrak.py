@@ -11,7 +11,8 @@ Reported:
   driver (parsed, fitted, formatted, sent) until a client on 127.0.0.1 has read its P1 line,
   at 100 Hz, p50/p99/max in µs (in one process, the client included);
 - the sustained rate of ``rx90tui optotrak --replay FILE --rate 0`` (the real program, as
-  fast as it goes) read by one client over loopback, in frames per second.
+  fast as it goes) read by one client over loopback, in frames per second; then the same
+  with ``--save-markers`` (every frame also written to a file), and the ratio of the two.
 """
 
 from __future__ import annotations
@@ -101,7 +102,7 @@ async def bench_latency(frames: int) -> None:
     print(f"added latency, marker line in -> P1 line read by a client: {percentiles(latencies)}")
 
 
-def bench_rate(frames: int) -> None:
+def bench_rate(frames: int, save_markers: bool = False) -> float:
     layout = load_layout_file(SPHERE)
     model = np.asarray(layout.markers_mm)
     rng = np.random.default_rng(3)
@@ -117,9 +118,10 @@ def bench_rate(frames: int) -> None:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
+        saving = ["--save-markers", str(Path(tmp) / "saved.markers")] if save_markers else []
         proc = subprocess.Popen(
             [sys.executable, "-m", "rx90tui", "optotrak", "--replay", str(path), "--rate", "0",
-             "--layout", str(SPHERE), "--port", str(port)],
+             "--layout", str(SPHERE), "--port", str(port), *saving],
             stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert proc.stderr is not None
@@ -136,9 +138,11 @@ def bench_rate(frames: int) -> None:
             elapsed = time.perf_counter() - t0
         proc.wait(30)
     print(
-        f"sustained rate, rx90tui optotrak --replay --rate 0 ({layout.count} markers): "
+        f"sustained rate, rx90tui optotrak --replay --rate 0 ({layout.count} markers)"
+        f"{' --save-markers' if save_markers else ''}: "
         f"{got} of {frames} frames in {elapsed:.2f} s = {got / elapsed:,.0f} frames/s"
     )
+    return got / elapsed
 
 
 def main() -> None:
@@ -147,7 +151,9 @@ def main() -> None:
     args = parser.parse_args()
     bench_fit(args.frames)
     asyncio.run(bench_latency(args.frames))
-    bench_rate(max(args.frames * 10, 10000))
+    plain = bench_rate(max(args.frames * 10, 10000))
+    saving = bench_rate(max(args.frames * 10, 10000), save_markers=True)
+    print(f"--save-markers / plain: {saving / plain:.2f} of the rate")
 
 
 if __name__ == "__main__":
