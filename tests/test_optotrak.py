@@ -380,6 +380,16 @@ def test_save_markers_refuses_a_bad_path_and_an_existing_file(tmp_path: Path) ->
     out = rx90tui("optotrak", "--simulate", "--port", "0", "--save-markers", str(kept))
     assert out.returncode == 1 and "File exists" in out.stderr
     assert kept.read_text() == "# an earlier recording\n"
+    # the port taken: it cannot start, and leaves no empty file to refuse the next try
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = str(taken.getsockname()[1])
+        new = tmp_path / "new.markers"
+        out = rx90tui("optotrak", "--simulate", "--port", port, "--save-markers", str(new))
+    assert out.returncode == 1 and "cannot start" in out.stderr and not new.exists()
 
 
 def test_a_marker_recording_that_cannot_be_written_stops_once_and_streaming_goes_on(

@@ -106,13 +106,17 @@ def cmd_optotrak(args: argparse.Namespace) -> int:
             )
             return 1
     driver = OptotrakDriver(layout, source, stream, save_markers=saver)
+    status = 0
     try:
-        return asyncio.run(_serve(stream, driver))
+        status = asyncio.run(_serve(stream, driver))
     except KeyboardInterrupt:
-        return 0
+        pass
     finally:
-        if saver is not None:
+        if saver is not None and status != 0 and saver.frames == 0:
+            saver.discard()  # it could not start: no empty file to refuse the next try
+        elif saver is not None:
             saver.close()
+    return status
 
 
 def _markers_header(args: argparse.Namespace, layout: BodyLayout) -> str:

@@ -339,6 +339,15 @@ class MarkerRecorder:
         self._file = None
         self.log.info("%d marker frames saved to %s", self.frames, self.name)
 
+    def discard(self) -> None:
+        """Close and remove the file (nothing was recorded: the driver could not start)."""
+        file, self._file = self._file, None
+        if file is not None:
+            with contextlib.suppress(OSError):
+                file.close()
+        with contextlib.suppress(OSError):
+            Path(self.name).unlink()
+
     def _fail(self, exc: OSError) -> None:
         self.failed = exc.strerror or str(exc)
         self.log.error(
