@@ -245,3 +245,52 @@ def test_dls_from_the_start_pose_and_its_failure() -> None:
     assert_reaches(DEFAULT, ik.solve_dls(DEFAULT, target, start), target)
     with pytest.raises(ik.Unreachable, match="did not converge"):
         ik.solve_dls(DEFAULT, Pose.from_xyz_rpy(1.5, 0.0, 0.0, 0.0, 0.0, 0.0), start, max_iter=30)
+
+
+@pytest.mark.parametrize("model", [DEFAULT, CUSTOM], ids=["vplus", "custom-convention-and-tool"])
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_the_fk_check_measures_the_errors_pinocchio_measures(
+    model: ArmModel, data: st.DataObject
+) -> None:
+    # solve_nearest verifies its answer with the chain written out in floats, not
+    # Pinocchio's FK (a quarter of the cost): it must see the same errors, on the answer
+    # (zero) and on joints off it (so that a wrong branch would fail the check).
+    geo = ik._geometry(model)
+    assert geo.hand_fk
+    target = model.fk(data.draw(joints_in_range(model)))
+    q = data.draw(joints_in_range(model))
+    m = ik._times_wrist_frame(target.rotation.ravel().tolist(), geo.to_wrist_flat)
+    q_model = model.to_model(q).tolist()
+    hand = ik._fk_errors(geo, q_model, m, target.position_m.tolist())
+    reference = ik._model_pose_errors(model, q_model, target)
+    assert hand == pytest.approx(reference, abs=1e-9)
+    same = model.fk(q)
+    m_same = ik._times_wrist_frame(same.rotation.ravel().tolist(), geo.to_wrist_flat)
+    assert max(ik._fk_errors(geo, q_model, m_same, same.position_m.tolist())) < 1e-12
+
+
+@pytest.mark.parametrize("model", [DEFAULT, CUSTOM], ids=["vplus", "custom-convention-and-tool"])
+@settings(max_examples=500, deadline=None)
+@given(
+    joint=st.integers(0, 5),
+    q_model=st.floats(-4 * math.pi, 4 * math.pi),
+    current=st.floats(-5.0, 5.0),
+    weight=st.sampled_from([0.0, 0.5, 1.0, 10.0]),
+)
+def test_each_joints_quick_fit_is_the_plain_one(
+    model: ArmModel, joint: int, q_model: float, current: float, weight: float
+) -> None:
+    # The solve fits each joint with a function specialised on its range; on and near the
+    # bounds too (the angles drawn include them, shifted by rounding-sized steps).
+    geo = ik._geometry(model)
+    assert geo.fitters[joint](q_model, current, weight) == ik._fit_nearest(
+        geo.joints[joint], q_model, current, weight
+    )
+    sign, offset, lo, hi, _ = geo.joints[joint]
+    for bound in (lo, hi):
+        for nudge in (-2e-10, -5e-11, 0.0, 5e-11, 2e-10):
+            at_bound = sign * (bound + nudge) + offset
+            assert geo.fitters[joint](at_bound, current, weight) == ik._fit_nearest(
+                geo.joints[joint], at_bound, current, weight
+            )

@@ -23,7 +23,7 @@ from __future__ import annotations
 import itertools
 import math
 import weakref
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -111,6 +111,10 @@ class _Candidate(NamedTuple):
 _Joint = tuple[float, float, float, float, int]
 
 
+#: A joint's nearest fit: (model angle, current user angle, weight) -> (value, term) or None
+_Fitter = Callable[[float, float, float], "tuple[float, float] | None"]
+
+
 class _Geometry(NamedTuple):
     """Per-model constants of the closed form (model angles, metres)."""
 
@@ -122,6 +126,15 @@ class _Geometry(NamedTuple):
     # rotation by R_03ᵀ leaves Ry(q4) · Rz(q5) · Ry(q6)
     to_wrist_frame: np.ndarray
     joints: tuple[_Joint, ...]
+    # the same matrix row-major as floats, for the scalar code
+    to_wrist_flat: tuple[float, ...]
+    # to_wrist_frameᵀ · wrist_in_tool: the tool point from the wrist centre, in the frame of
+    # R_03 · Ry(q4) Rz(q5) Ry(q6) (what _fk_errors composes)
+    tool_from_wrist: tuple[float, float, float]
+    # True once _fk_errors agrees with Pinocchio's FK on this model (checked when the
+    # geometry is built); otherwise verification goes through Pinocchio
+    hand_fk: bool
+    fitters: tuple[_Fitter, ...]  # per joint, _fitter's
 
 
 _geometries: weakref.WeakKeyDictionary[ArmModel, _Geometry] = weakref.WeakKeyDictionary()
@@ -141,15 +154,43 @@ def _geometry(model: ArmModel) -> _Geometry:
             (sign, offset, lo, hi, _turns(lo, hi))
             for sign, offset, lo, hi in model.joint_conventions
         )
+        to_wrist = tool_rot_t @ wrist_const.T
         geometry = _Geometry(
             model.upper_arm_m,
             model.forearm_m,
             tuple(wrist.tolist()),
-            tool_rot_t @ wrist_const.T,
+            to_wrist,
             joints,
+            tuple(to_wrist.ravel().tolist()),
+            tuple((to_wrist.T @ wrist).tolist()),
+            False,
+            tuple(_fitter(joint) for joint in joints),
         )
+        geometry = geometry._replace(hand_fk=_hand_fk_agrees(model, geometry))
         _geometries[model] = geometry
     return geometry
+
+
+# Configurations (model angles, rad) on which the hand-written FK is compared with
+# Pinocchio's when a model's geometry is built: generic ones, none singular.
+_FK_PROBES = (
+    (0.3, -0.7, 1.1, 0.4, 0.9, -1.3),
+    (-2.1, 0.5, -0.4, -2.6, -0.6, 2.9),
+    (1.4, 1.9, 0.2, 1.0, 1.7, 0.1),
+)
+
+
+def _hand_fk_agrees(model: ArmModel, geo: _Geometry) -> bool:
+    """Whether _fk_errors measures the same pose errors as Pinocchio on this model: it
+    assumes the chain the closed form assumes (a URDF of another arm would not fit it)."""
+    for q_model in _FK_PROBES:
+        target = Pose.from_se3(model.tool_placement_model(np.array(q_model)))
+        m = _times_wrist_frame(target.rotation.ravel().tolist(), geo.to_wrist_flat)
+        position = target.position_m.tolist()
+        position_error, rotation_error = _fk_errors(geo, list(q_model), m, position)
+        if position_error > 1e-12 or rotation_error > 1e-9:
+            return False
+    return True
 
 
 def _turns(lo_rad: float, hi_rad: float) -> int:
@@ -176,12 +217,14 @@ class _Arm(NamedTuple):
     # wrist centre, so that q2 = direction − that); two elbows, one at full stretch or fold.
     elbows: tuple[tuple[float, float], ...]
     m: list[float]  # R_tool · to_wrist_frame, row-major (9)
+    position: list[float]  # the tool point (m), World
 
 
 def _arm(geo: _Geometry, target: Pose, q1_free: float) -> _Arm:
     """The branch-independent part of the closed form; `q1_free` (model angle, rad) is J1
     when the wrist centre is exactly on the J1 axis. Unreachable if out of reach."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = target.rotation.ravel().tolist()
+    rotation = target.rotation.ravel().tolist()
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     px, py, pz = target.position_m.tolist()
     gx, gy, gz = geo.wrist_in_tool
     wx = px - (r00 * gx + r01 * gy + r02 * gz)
@@ -214,8 +257,24 @@ def _arm(geo: _Geometry, target: Pose, q1_free: float) -> _Arm:
             (_wrap_pi(q1_front + math.pi), -rho, math.atan2(-rho, wz), "lefty"),
         ),
         tuple(elbows),
-        (target.rotation @ geo.to_wrist_frame).ravel().tolist(),
+        _times_wrist_frame(rotation, geo.to_wrist_flat),
+        [px, py, pz],
     )
+
+
+def _times_wrist_frame(r: list[float], t: tuple[float, ...]) -> list[float]:
+    """R · to_wrist_frame, row-major (9), R row-major too: 27 products in floats cost less
+    than a numpy product of 3x3 matrices and its conversion back."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
+    t00, t01, t02, t10, t11, t12, t20, t21, t22 = t
+    return [
+        r00 * t00 + r01 * t10 + r02 * t20, r00 * t01 + r01 * t11 + r02 * t21,
+        r00 * t02 + r01 * t12 + r02 * t22,
+        r10 * t00 + r11 * t10 + r12 * t20, r10 * t01 + r11 * t11 + r12 * t21,
+        r10 * t02 + r11 * t12 + r12 * t22,
+        r20 * t00 + r21 * t10 + r22 * t20, r20 * t01 + r21 * t11 + r22 * t21,
+        r20 * t02 + r21 * t12 + r22 * t22,
+    ]  # fmt: skip
 
 
 def _elbow_name(q3: float, reach_r_m: float) -> str:
@@ -340,6 +399,70 @@ def _fit_nearest(
     return best, best_term
 
 
+def _fitter(joint: _Joint) -> _Fitter:
+    """_fit_nearest for one joint, its constants bound once: the solve calls it ~18 times,
+    and the common cases (the angle in range; out of it with no variant) then take a few
+    comparisons. The same values as _fit_nearest (tests/test_ik.py compares them)."""
+    sign, offset, lo, hi, turns = joint
+    two_pi = _TWO_PI
+    remainder = math.remainder
+    minus_pi = -math.pi
+    if turns == 0:
+        lo_reach, hi_reach = lo - _BOUND_ROUNDING, hi + _BOUND_ROUNDING
+
+        def fit(q_model: float, current: float, weight: float) -> tuple[float, float] | None:
+            angle = remainder(sign * (q_model - offset), two_pi)
+            if angle == minus_pi:
+                angle = math.pi
+            if not lo <= angle <= hi:
+                if not lo_reach <= angle <= hi_reach:
+                    return None
+                angle = lo if angle < lo else hi
+            delta = angle - current
+            return angle, weight * delta * delta
+
+        return fit
+    if turns == 2:
+        lo_below, hi_above = lo - _BOUND_ROUNDING, hi + _BOUND_ROUNDING
+
+        def fit(q_model: float, current: float, weight: float) -> tuple[float, float] | None:
+            angle = remainder(sign * (q_model - offset), two_pi)
+            if angle == minus_pi:
+                angle = math.pi
+            if not lo <= angle <= hi:
+                return _fit_nearest(joint, q_model, current, weight)
+            delta = angle - current
+            best, best_term = angle, weight * delta * delta
+            below = angle - two_pi
+            if below >= lo_below:
+                below = below if below > lo else lo
+                delta = below - current
+                term = weight * delta * delta
+                if term <= best_term:  # below comes first: it wins a tie
+                    best, best_term = below, term
+            above = angle + two_pi
+            if above <= hi_above:
+                above = above if above < hi else hi
+                delta = above - current
+                term = weight * delta * delta
+                if term < best_term:
+                    best, best_term = above, term
+            return best, best_term
+
+        return fit
+
+    def fit(q_model: float, current: float, weight: float) -> tuple[float, float] | None:
+        angle = remainder(sign * (q_model - offset), two_pi)
+        if angle == minus_pi:
+            angle = math.pi
+        if turns == 1 and lo <= angle <= hi:
+            delta = angle - current
+            return angle, weight * delta * delta
+        return _fit_nearest(joint, q_model, current, weight)
+
+    return fit
+
+
 def _closed_form(
     model: ArmModel,
     target: Pose,
@@ -397,19 +520,22 @@ def _closed_form_nearest(
     current_user: list[float],
     weights: list[float],
     wanted: Mapping[str, str],
-) -> _Candidate | None:
+) -> tuple[_Candidate | None, _Arm]:
     """The solution within the joint ranges, in the `wanted` configuration, nearest the
     current joints (rad, user convention) by Σ weights_i · (q_i − current_i)²; None if
-    there is none. Raises Unreachable when the wrist centre is out of reach.
+    there is none; and what the closed form read off the target (for the FK check). Raises
+    Unreachable when the wrist centre is out of reach.
 
-    The same solutions as _closed_form, in the same order, without building them all. The
+    The same solution as the nearest of _closed_form's, without building them all. The
     distance is a sum of one term per joint, so each joint takes its own nearest ±2π
-    variant; and since the terms are ≥ 0, a branch whose first joints already cost more
-    than the best solution so far is dropped before its wrist is solved. The first of equal
-    distances wins, as if all had been compared in _closed_form's order.
+    variant. The arm's (shoulder, elbow) branches are costed on J1–J3 first, cheap, and
+    their wrists solved cheapest first: since the terms are ≥ 0, once a branch's J1–J3 cost
+    more than the best whole solution so far, it and every branch after it are dropped
+    unsolved. Of equal distances the first in _closed_form's order wins, as there.
     """
     geo = _geometry(model)
-    joint1, joint2, joint3, joint4, joint5, joint6 = geo.joints
+    joint1, _, _, joint4, _, _ = geo.joints
+    fit1, fit2, fit3, fit4, fit5, fit6 = geo.fitters
     c1, c2, c3, c4, c5, c6 = current_user
     k1, k2, k3, k4, k5, k6 = weights
     # The free joints at exact singularities keep their current model angles.
@@ -418,44 +544,113 @@ def _closed_form_nearest(
     want_shoulder = wanted.get("shoulder")
     want_elbow = wanted.get("elbow")
     want_wrist = wanted.get("wrist")
-    fitted3 = [_fit_nearest(joint3, q3, c3, k3) for q3, _ in arm.elbows]
-    best: _Candidate | None = None
-    best_distance = math.inf
+    fitted3 = [fit3(q3, c3, k3) for q3, _ in arm.elbows]
+    # (J1–J3 cost, order in _closed_form, q1, q23 model; J1–J3 user; names)
+    branches = []
+    order = 0
     for q1, reach_r, to_wrist, shoulder in arm.shoulders:
-        if want_shoulder not in (None, shoulder):
+        if want_shoulder is not None and want_shoulder != shoulder:
+            order += 2
             continue
-        fitted1 = _fit_nearest(joint1, q1, c1, k1)
-        if fitted1 is None or fitted1[1] > best_distance:
+        fitted1 = fit1(q1, c1, k1)
+        if fitted1 is None:
+            order += 2
             continue
-        rows = _shoulder_rows(arm.m, q1)
         for (q3, at_shoulder), fitted3_e in zip(arm.elbows, fitted3, strict=True):
-            elbow = _elbow_name(q3, reach_r)
-            if fitted3_e is None or want_elbow not in (None, elbow):
+            order += 1
+            if fitted3_e is None:
+                continue
+            elbow = "up" if (q3 >= 0.0) == (reach_r >= 0.0) else "down"
+            if want_elbow is not None and want_elbow != elbow:
                 continue
             q2 = to_wrist - at_shoulder
-            fitted2 = _fit_nearest(joint2, q2, c2, k2)
+            fitted2 = fit2(q2, c2, k2)
             if fitted2 is None:
                 continue
             cost3 = fitted1[1] + fitted2[1] + fitted3_e[1]  # in joint order, as Σ would
-            if cost3 > best_distance:
+            branches.append(
+                (cost3, order, q1, q2 + q3, fitted1[0], fitted2[0], fitted3_e[0], shoulder, elbow)
+            )
+    if len(branches) > 1:
+        branches.sort()
+    best: _Candidate | None = None
+    best_distance = math.inf
+    best_order = (0, 0)
+    m = arm.m
+    for cost3, order, q1, q23, u1, u2, u3, shoulder, elbow in branches:
+        if cost3 > best_distance:
+            break  # sorted: every branch left costs more already
+        rows = _shoulder_rows(m, q1)
+        for index, (q4, q5, q6) in enumerate(_wrist_solutions(m, rows, q23, q4_free)):
+            wrist = "noflip" if q5 >= 0.0 else "flip"
+            if want_wrist is not None and want_wrist != wrist:
                 continue
-            for q4, q5, q6 in _wrist_solutions(arm.m, rows, q2 + q3, q4_free):
-                wrist = "noflip" if q5 >= 0.0 else "flip"
-                if want_wrist not in (None, wrist):
-                    continue
-                fitted4 = _fit_nearest(joint4, q4, c4, k4)
-                if fitted4 is None or cost3 + fitted4[1] > best_distance:
-                    continue
-                fitted5 = _fit_nearest(joint5, q5, c5, k5)
-                fitted6 = _fit_nearest(joint6, q6, c6, k6) if fitted5 is not None else None
-                if fitted6 is None:
-                    continue
-                distance = cost3 + fitted4[1] + fitted5[1] + fitted6[1]
-                if distance < best_distance:
-                    q_user = [fitted1[0], fitted2[0], fitted3_e[0], fitted4[0], fitted5[0]]
-                    q_user.append(fitted6[0])
-                    best, best_distance = _Candidate(q_user, shoulder, elbow, wrist), distance
-    return best
+            fitted4 = fit4(q4, c4, k4)
+            if fitted4 is None:
+                continue
+            cost4 = cost3 + fitted4[1]
+            if cost4 > best_distance:
+                continue
+            fitted5 = fit5(q5, c5, k5)
+            if fitted5 is None:
+                continue
+            fitted6 = fit6(q6, c6, k6)
+            if fitted6 is None:
+                continue
+            distance = cost4 + fitted5[1] + fitted6[1]
+            if distance < best_distance or (
+                distance == best_distance and (order, index) < best_order
+            ):
+                best = _Candidate(
+                    [u1, u2, u3, fitted4[0], fitted5[0], fitted6[0]], shoulder, elbow, wrist
+                )
+                best_distance, best_order = distance, (order, index)
+    return best, arm
+
+
+def _fk_errors(
+    geo: _Geometry, q_model: list[float], m: list[float], position: list[float]
+) -> tuple[float, float]:
+    """(position error m, orientation error rad) of the tool at q (model angles, rad)
+    against a target given as _arm reads it (`m`, `position`): the RX90's chain written out
+    in floats, R_03 = Rz(q1) Rx(−90°) Rz(q2 + q3 − π) times the wrist's Ry(q4) Rz(q5) Ry(q6),
+    compared with m; the wrist centre from the two arm lengths. A quarter of Pinocchio's
+    cost through its Python binding; _hand_fk_agrees checks it against Pinocchio."""
+    q1, q2, q3, q4, q5, q6 = q_model
+    upper, fore = geo.upper_arm_m, geo.forearm_m
+    c1, s1 = math.cos(q1), math.sin(q1)
+    q23 = q2 + q3
+    cb, sb = -math.cos(q23), -math.sin(q23)  # of q23 − π
+    c4, s4 = math.cos(q4), math.sin(q4)
+    c5, s5 = math.cos(q5), math.sin(q5)
+    c6, s6 = math.cos(q6), math.sin(q6)
+    # w = Ry(q4) Rz(q5) Ry(q6)
+    c5c6, c5s6 = c5 * c6, c5 * s6
+    w00, w01, w02 = c4 * c5c6 - s4 * s6, -c4 * s5, c4 * c5s6 + s4 * c6
+    w10, w11, w12 = s5 * c6, c5, s5 * s6
+    w20, w21, w22 = -s4 * c5c6 - c4 * s6, s4 * s5, c4 * c6 - s4 * c5s6
+    # R_03 = [[c1 cb, −c1 sb, −s1], [s1 cb, −s1 sb, c1], [−sb, −cb, 0]]; rows 0 and 1 share
+    # g = cb · w_0 − sb · w_1 (J1 turns it), row 2 is −sb · w_0 − cb · w_1.
+    g0, g1, g2 = cb * w00 - sb * w10, cb * w01 - sb * w11, cb * w02 - sb * w12
+    a00, a01, a02 = c1 * g0 - s1 * w20, c1 * g1 - s1 * w21, c1 * g2 - s1 * w22
+    a10, a11, a12 = s1 * g0 + c1 * w20, s1 * g1 + c1 * w21, s1 * g2 + c1 * w22
+    a20, a21, a22 = -sb * w00 - cb * w10, -sb * w01 - cb * w11, -sb * w02 - cb * w12
+    # the wrist centre: the upper arm at q2 and the forearm at q2 + q3 from the vertical
+    reach = upper * math.sin(q2) + fore * math.sin(q23)
+    hx, hy, hz = geo.tool_from_wrist
+    x = reach * c1 + a00 * hx + a01 * hy + a02 * hz
+    y = reach * s1 + a10 * hx + a11 * hy + a12 * hz
+    z = upper * math.cos(q2) + fore * math.cos(q23) + a20 * hx + a21 * hy + a22 * hz
+    px, py, pz = position
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = m
+    position_error = math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
+    # ‖A − R_tool·W‖ = ‖A·Wᵀ − R_tool‖ (W a rotation): the chord of the tool's rotations
+    chord = math.sqrt(
+        (a00 - b00) ** 2 + (a01 - b01) ** 2 + (a02 - b02) ** 2
+        + (a10 - b10) ** 2 + (a11 - b11) ** 2 + (a12 - b12) ** 2
+        + (a20 - b20) ** 2 + (a21 - b21) ** 2 + (a22 - b22) ** 2
+    )  # fmt: skip
+    return position_error, 2.0 * math.asin(min(1.0, chord / _CHORD_AT_HALF_TURN))
 
 
 def _model_pose_errors(
@@ -602,7 +797,7 @@ def solve_nearest(
         weight = w.tolist()
     wanted = _check_config(config)
 
-    best = _closed_form_nearest(model, target, current, weight, wanted)
+    best, arm = _closed_form_nearest(model, target, current, weight, wanted)
     conventions = model.joint_conventions
     if best is None:
         current_model = [
@@ -620,7 +815,11 @@ def solve_nearest(
             for q, (sign, offset, _, _) in zip(best.q_user, conventions, strict=True)
         ]
         if verify:
-            position_error, rotation_error = _model_pose_errors(model, q_model, target)
+            geo = _geometry(model)
+            if geo.hand_fk:
+                position_error, rotation_error = _fk_errors(geo, q_model, arm.m, arm.position)
+            else:
+                position_error, rotation_error = _model_pose_errors(model, q_model, target)
             if position_error > tol_m or rotation_error > tol_rad:
                 raise Unreachable(
                     f"the closed-form solution failed FK verification (position error "
