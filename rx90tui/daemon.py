@@ -13,6 +13,7 @@ Everything runs on one asyncio event loop; a front end in another thread (the co
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import gc
 import logging
 from collections.abc import Callable
@@ -46,6 +47,7 @@ from rx90tui.core.holds import OPERATOR_STOP, SHUTDOWN, TERMINAL_LOST
 from rx90tui.core.permission import why_not
 from rx90tui.core.platforms import DREAMS, IHM, PLATFORM_KEYS
 from rx90tui.core.state import DaemonState
+from rx90tui.errors import ConfigError
 from rx90tui.net.dreams_server import DreamsServer
 from rx90tui.net.igrip_client import IgripClient
 from rx90tui.net.ihm_server import IhmServer
@@ -59,6 +61,7 @@ from rx90tui.record.recorder import RecordingSource
 from rx90tui.robots.errors import describe
 from rx90tui.robots.sim import SimulatedArm
 from rx90tui.scene.settings import SceneSettings
+from rx90tui.scene.status import SceneStatus
 from rx90tui.tasks import cancel_all, spawn
 from rx90tui.teleop.pipeline import Teleoperation
 
@@ -96,6 +99,8 @@ class DaemonView:
     live_hand: tuple[float, ...] | None
     delayed_hand: tuple[float, ...] | None
     teleop_target: tuple[float, ...] | None
+    #: the scene in force and the last reload's outcome
+    scene: SceneStatus | None = None
 
 
 def _xyz_rpy(pose: Pose | None) -> tuple[float, ...] | None:
@@ -122,6 +127,7 @@ class Daemon:
         self.model = ArmModel(config.arm)
         self.robot = self._build_robot(config)
         self.collision = CollisionModel(self.model, config.scene or SceneSettings())
+        self.scene_status = _scene_status(self.collision, 1, config.source or "")
         self.motion = MotionController(
             config.arm, self.model, self.robot, self.clock, collision=self.collision
         )
@@ -649,6 +655,7 @@ class Daemon:
             live_hand=_xyz_rpy(self.teleop.live_pose),
             delayed_hand=_xyz_rpy(self.teleop.delayed_pose),
             teleop_target=_xyz_rpy(self.teleop.target_pose),
+            scene=self.scene_status,
         )
 
     def move_refusal(self) -> str | None:
@@ -677,6 +684,92 @@ class Daemon:
             self.robot.resume()
             self.motion.resync()  # the controller stopped where it was: continue from there
         return cleared
+
+    # -- the scene (issue 20) ------------------------------------------------------------
+    def reload_scene(self, source: str) -> SceneStatus:
+        """Read the ``--config`` file again and put its ``[scene]`` in force; the outcome.
+
+        The whole file is validated as at start (a syntax error anywhere, an unknown key, a
+        shape overlapping the arm at READY), then the new scene against the arm where it is
+        now: none of its shapes may overlap the arm there. Refused, the old scene stays, and
+        the reason names the key. Refused too while a move order runs: its path was checked
+        against the old scene (reload once it ended). Teleoperation goes on across a reload:
+        the next sample is checked against the new scene, and if that puts the arm within
+        the stop distance it holds there, free to back out. Only ``[scene]`` is reloaded; the
+        other sections are read at start. Logged, recorded (the log is), and in :meth:`view`.
+        """
+        old = self.scene_status
+        refused = self._scene_refusal()
+        new_collision: CollisionModel | None = None
+        if refused is None:
+            try:
+                new_collision = self._read_scene()
+            except ConfigError as exc:
+                refused = str(exc)
+        now = self.clock.wall()
+        if refused is not None or new_collision is None:
+            why = refused or "no scene"
+            self.scene_status = dataclasses.replace(
+                old, last="refused", reason=why, at_wall=now, by=source
+            )
+            log.warning("scene reload from %s refused (the scene in force stays): %s", source, why)
+            self.bus.publish(LogNoted("warning", f"scene reload refused: {why}"), source)
+            return self.scene_status
+        unchanged = new_collision.scene.to_mapping() == self.collision.scene.to_mapping()
+        if unchanged:
+            self.scene_status = dataclasses.replace(
+                old, last="unchanged", reason="", at_wall=now, by=source
+            )
+            log.info("scene reload from %s: unchanged (%s)", source, old.describe())
+            return self.scene_status
+        self._use_collision(new_collision)
+        status = _scene_status(new_collision, old.generation + 1, old.source)
+        self.scene_status = dataclasses.replace(status, last="loaded", at_wall=now, by=source)
+        message = f"scene reloaded: {status.describe()} (was {len(old.shapes)} shapes)"
+        log.warning("%s, asked by %s", message, source)
+        self.bus.publish(LogNoted("warning", message), source)
+        return self.scene_status
+
+    def _scene_refusal(self) -> str | None:
+        """Why the scene cannot be reloaded now (None: it can)."""
+        if not self.config.source:
+            return "no configuration file to read again (the daemon started without --config)"
+        if self.motion.mode is Mode.MOVE:
+            return (
+                "a move order is running (its path was checked against the scene in force): "
+                "reload the scene once it has ended"
+            )
+        return None
+
+    def _read_scene(self) -> CollisionModel:
+        """The ``[scene]`` of the configuration file, validated; ConfigError naming the key."""
+        from rx90tui.arm.collision import validate_scene
+        from rx90tui.config import load_config
+
+        path = str(self.config.source)
+        fresh = load_config(path)
+        scene = fresh.scene or SceneSettings()
+        validate_scene(self.model, scene, path)  # the running arm (its [arm] is not reloaded)
+        collision = CollisionModel(self.model, scene)
+        keys = {s.name: s.key for s in scene.shapes}
+        q_now = self.motion.commanded.q
+        for a, b, distance in collision.distances(q_now):
+            if distance > 0.0 or not (a.scene or b.scene):
+                continue
+            shape, other = (a, b) if a.scene else (b, a)
+            raise ConfigError(
+                keys.get(shape.name, "scene"),
+                f"{shape.name!r} overlaps the arm's {other.name} where the arm is now "
+                f"(by {-distance * 1e3:.1f} mm)",
+                path,
+            )
+        return collision
+
+    def _use_collision(self, collision: CollisionModel) -> None:
+        """Every check from now on uses ``collision`` (between two control cycles: one loop)."""
+        self.collision = collision
+        self.motion.use_collision(collision)
+        self.teleop.use_collision(collision)
 
     # -- outputs: telemetry (SPEC §3 P2) -------------------------------------------------
     async def _telemetry_loop(self) -> None:
@@ -712,6 +805,16 @@ class Daemon:
         state.set_state("IHM_Telem_Stat", 1 if delivered else 0)
         if state["IGRIP"] == 1:
             self.igrip.send(measured.q)
+
+
+def _scene_status(collision: CollisionModel, generation: int, source: str) -> SceneStatus:
+    return SceneStatus(
+        generation=generation,
+        source=source,
+        shapes=tuple(s.name for s in collision.scene.shapes),
+        bodies=len(collision.bodies),
+        table=collision.scene.to_mapping(),
+    )
 
 
 def _move_report(what: str, outcome: MoveOutcome, order: OrderedMove | None = None) -> MoveReported:

@@ -8,6 +8,7 @@ recording and the console's "who changed it"). Everything here runs on the daemo
 - :meth:`stop`, :meth:`clear_holds`: the latched operator stop and its explicit clear;
 - :meth:`set_platform`: as a legacy ``100 N Port AddIP`` line;
 - :meth:`move`: as a legacy ``10000`` line (the one refusal rule, then the plan);
+- :meth:`reload_scene`: the configuration file's ``[scene]`` read again (as SIGHUP does);
 - :meth:`start_recording`, :meth:`stop_recording`: the session's recorder (awaitables: the
   file is opened and closed on a worker thread; the loop never waits for the disk).
 """
@@ -22,6 +23,7 @@ from rx90tui.daemon import Daemon
 from rx90tui.protocols.ihm_param import FLAG_NAMES
 from rx90tui.protocols.p3_ihm import MoveOrder
 from rx90tui.record.recorder import Recorder, default_session_name
+from rx90tui.scene.status import SceneStatus
 
 
 class Recording(Protocol):
@@ -61,6 +63,11 @@ class Operations:
     def set_platform(self, number: int, host: str, port: int, source: str) -> bool:
         """A platform's address (ValueError if invalid: nothing changes); whether it changed."""
         return self.daemon.set_platform(number, host, port, source)
+
+    def reload_scene(self, source: str) -> SceneStatus:
+        """Read the configuration file's ``[scene]`` again and put it in force, unless it is
+        invalid or a move order runs (then the scene in force stays); the outcome."""
+        return self.daemon.reload_scene(source)
 
     def move(self, order: MoveOrder, source: str) -> None:
         """A move order (reported as accepted or refused on the bus)."""

@@ -292,6 +292,14 @@ class MotionController:
         return lambda: self._move_callbacks.remove(callback)
 
     # --- orders -----------------------------------------------------------------------
+    def use_collision(self, collision: CollisionModel | None) -> None:
+        """Check with ``collision`` from now on (a reloaded scene; None: no checks). Not
+        while a move order runs: its path was checked against the old shapes."""
+        if self._mode is Mode.MOVE:
+            raise RuntimeError("the collision model is not changed while a move order runs")
+        self.collision = collision
+        self.proximity = None if collision is None else collision.proximity(self._commanded.q)
+
     def start_move(
         self,
         q_target: np.ndarray | None = None,

@@ -121,6 +121,7 @@ def cmd_console(args: argparse.Namespace) -> int:
 async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
     """Run the headless daemon until SIGINT/SIGTERM or a fatal error, then stop in the
     session's stop order (:mod:`rx90tui.runtime`): the arm brakes to rest, everything closes.
+    SIGHUP reloads the scene from the ``--config`` file (:meth:`Daemon.reload_scene`).
 
     Returns the exit status: 0 after a signal, 1 if it could not start or failed.
     """
@@ -139,6 +140,8 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
         return 1
     try:
         daemon = session.daemon
+        # SIGHUP: read the --config file's [scene] again (the daemon says what came of it)
+        loop.add_signal_handler(signal.SIGHUP, daemon.reload_scene, "signal SIGHUP")
         ihm, dreams = daemon.ihm_listener, daemon.dreams_listener
         log.info(
             "daemon running: IHM on %s:%s, DREAMS on %s:%s",
@@ -159,7 +162,7 @@ async def run_daemon(config: Config, *, demo: bool, record: str | None) -> int:
         reason = await session.wait()
     finally:
         await session.stop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             loop.remove_signal_handler(sig)
     return 1 if reason.startswith("fatal") else 0
 

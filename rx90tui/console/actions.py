@@ -317,6 +317,15 @@ ACTIONS: tuple[Action, ...] = (
         "Register the tracker to the robot from the active (stopped first) or last recording",
     ),
     Action(
+        "reload-scene",
+        "arm",
+        "reload_scene",
+        ("l",),
+        "Reload scene",
+        "Reload the scene from the configuration file",
+        "Read [scene] again (kept if invalid, or while a move order runs; the reason is shown)",
+    ),
+    Action(
         "log-filter",
         "log",
         "edit_filter",
@@ -354,6 +363,7 @@ CHANGES_THE_CELL: frozenset[str] = frozenset(
         "go-joints",
         "go-cartesian",
         "calibrate",
+        "reload-scene",
     }
 )
 

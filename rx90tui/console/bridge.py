@@ -302,6 +302,11 @@ class DaemonBridge:
         rule: a bad address comes back as the future's ValueError, and changes nothing."""
         return self._do("set_platform", number, host, port)
 
+    def reload_scene(self) -> concurrent.futures.Future[Any]:
+        """Read the configuration file's ``[scene]`` again; the future holds the outcome (a
+        :class:`~rx90tui.scene.status.SceneStatus`: loaded, unchanged or refused, and why)."""
+        return self._do("reload_scene")
+
     def move(self, order: MoveOrder) -> concurrent.futures.Future[Any]:
         """Hand a MoveOrder (protocol units: rad, m, s) to the daemon, as a ``10000`` line."""
         return self._do("move", order)

@@ -323,6 +323,9 @@ class RemoteBridge:
     def set_platform(self, number: int, host: str, port: int) -> concurrent.futures.Future[Any]:
         return self._request("set_platform", {"number": number, "host": host, "port": port})
 
+    def reload_scene(self) -> concurrent.futures.Future[Any]:
+        return self._request("reload_scene", {})
+
     def move(self, order: MoveOrder) -> concurrent.futures.Future[Any]:
         return self._request("move", {"order": order})  # a typed value, rebuilt and checked there
 

@@ -40,6 +40,7 @@ from rx90tui.core.platforms import Platform
 from rx90tui.core.state import ClientInfo, TeleopStatus
 from rx90tui.daemon import Daemon
 from rx90tui.record.recorder import Recorder
+from rx90tui.scene.status import SceneStatus
 
 #: How often the snapshot is refreshed without a state event (s): the platform table's
 #: connected flags and the recording's size change without one.
@@ -133,6 +134,8 @@ class Snapshot:
     teleop_target: tuple[float, ...] | None = None
     #: why the measured joints are not live (the V+ terminal is busy with a move), else None
     measure_note: str | None = None
+    #: the scene in force and how its last reload went (None: no daemon view of it)
+    scene: SceneStatus | None = None
 
 
 @dataclass(frozen=True)
@@ -176,6 +179,7 @@ STREAM_TYPES: dict[str, type] = {
         ClientInfo,
         MoveReported,
         OrderedMove,
+        SceneStatus,
     )
 }
 
@@ -408,6 +412,7 @@ class Feed:
             live_hand=v.live_hand,
             delayed_hand=v.delayed_hand,
             teleop_target=v.teleop_target,
+            scene=v.scene,
         )
         for callback in self.on_snapshot:
             callback(snap)

@@ -406,6 +406,8 @@ class ControlServer:
                 if not isinstance(order, MoveOrder):
                     raise ValueError("a move needs its order (a MoveOrder value)")
                 return ops.move(order, source)
+            case "reload_scene":
+                return ops.reload_scene(source)
             case "start_recording":
                 path = args.get("path")
                 file = path if isinstance(path, str) and path else None

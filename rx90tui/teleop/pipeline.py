@@ -43,11 +43,11 @@ import asyncio
 import logging
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rx90tui.arm.collision import Proximity
+from rx90tui.arm.collision import CollisionModel, Proximity
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController
 from rx90tui.arm.trajectory import check_joint_margin
@@ -260,6 +260,12 @@ class Teleoperation:
                 self._disengage_for(WATCHDOG, f"{self._site_name()} disconnected")
             else:
                 self._refresh_idle_status()
+
+    def use_collision(self, collision: CollisionModel | None) -> None:
+        """Check streamed targets against ``collision`` from the next sample on (a reloaded
+        scene; None: no proximity rule). The arm's nearest pair is measured again then."""
+        self._rules = replace(self._rules, collision=collision)
+        self.proximity = None
 
     def on_move_started(self) -> None:
         """A move order started (``SiteM`` = 3): teleoperation is idle."""

@@ -23,6 +23,7 @@ from textual.widget import Widget
 from rx90tui.arm.collision import CollisionModel, Proximity
 from rx90tui.arm.model import ArmModel
 from rx90tui.arm.rotations import rpy_to_matrix
+from rx90tui.console.actions import bindings_for
 from rx90tui.console.armview import (
     LAYER_STYLES,
     Layer,
@@ -35,6 +36,8 @@ from rx90tui.console.armview import (
 from rx90tui.console.bridge import JointReading, Snapshot
 from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
+from rx90tui.scene.settings import SceneSettings
+from rx90tui.scene.status import SceneStatus
 
 _TITLE = Style(bold=True)
 _PLAIN = Style()
@@ -45,8 +48,8 @@ _OK = Style(color="green")
 #: Teleoperation statuses that colour the measured arm: held (red) or limited (yellow).
 _HELD_STATUS = frozenset({"holding", "halted"})
 _LIMITED_STATUS = frozenset({"slowed", "joint_bound"})
-#: The lines under the two views (key, hand, status, nearest pair).
-LEGEND_LINES = 4
+#: The lines under the two views (key, hand, status, nearest pair, scene).
+LEGEND_LINES = 5
 
 
 def _xyz(pose: tuple[float, ...] | None) -> tuple[float, float, float] | None:
@@ -166,19 +169,32 @@ class ArmView:
         self._box_min = tuple(float(v) for v in teleop.workspace_min_m)
         self._box_max = tuple(float(v) for v in teleop.workspace_max_m)
         self._floor_z = float(teleop.floor_z_m)
-        scene = getattr(bridge.config, "scene", None)
+        self._scene_generation = 0
+        self._use_scene(getattr(bridge.config, "scene", None))
+
+    def _use_scene(self, scene: SceneSettings | None) -> None:
+        """Draw and measure ``scene`` from now on."""
         self._obstacles = tuple(_scene_edges(scene))
         # The UI thread's own collision model (on its own ArmModel, as the figure's FK): the
         # nearest pair is of the joints drawn, not of a snapshot taken at another time.
-        self._collision = None if scene is None else CollisionModel(model, scene)
+        self._collision = None if scene is None else CollisionModel(self.model, scene)
         self._slowdown_m = scene.proximity_slowdown_m if scene is not None else 0.10
         self._stop_m = scene.proximity_stop_m if scene is not None else 0.02
+
+    def _follow_scene(self, status: SceneStatus | None) -> None:
+        """The daemon put another scene in force (a reload): draw that one."""
+        if status is None or status.generation == self._scene_generation:
+            return
+        if self._scene_generation:  # the first is the configuration's, already in use
+            self._use_scene(SceneSettings.from_mapping(_lists(status.table)))
+        self._scene_generation = status.generation
 
     def update(self, snap: Snapshot) -> None:
         """Redraw if the joints, the hand or the state changed since the last call."""
         reading = self.bridge.latest_joints()
         if reading is None:
             return
+        self._follow_scene(snap.scene)
         key = (
             tuple(round(v, 4) for v in reading.measured_rad),
             tuple(round(v, 4) for v in reading.commanded_rad),
@@ -187,6 +203,7 @@ class ArmView:
             snap.delayed_hand,
             snap.teleop_target,
             snap.running,
+            snap.scene,
         )
         if key == self._key:
             return
@@ -237,8 +254,25 @@ class ArmView:
             self._hand_line(snap, live, delayed),
             self._status_line(reading, snap, latched, transient, near),
             self._nearest_line(proximity),
+            self._scene_line(snap.scene),
         ]
         return scene, arm_style, legend
+
+    @staticmethod
+    def _scene_line(status: SceneStatus | None) -> list[Segment]:
+        """What scene is in force, from where, and how its last reload went."""
+        if status is None:
+            return [Segment("scene: not known", _DIM)]
+        out = [Segment(f"{status.describe()}  ", _PLAIN)]
+        if status.last == "refused":
+            out.append(Segment(f"reload refused, kept: {status.reason}", _HELD))
+        elif status.last == "loaded":
+            out.append(Segment(f"reloaded (by {status.by})", _OK))
+        elif status.last == "unchanged":
+            out.append(Segment("reloaded: unchanged", _DIM))
+        else:
+            out.append(Segment("loaded at start", _DIM))
+        return out
 
     def _proximity_style(self, distance_m: float) -> Style:
         """Green beyond the slowdown distance, yellow inside it (slowed), red at the stop."""
@@ -344,8 +378,19 @@ def _scene_edges(scene: Any) -> list[tuple[tuple[tuple[float, ...], tuple[float,
     return edges
 
 
+def _lists(value: Any) -> Any:
+    """A table from the control socket (its lists arrive as tuples) as the parser takes it."""
+    if isinstance(value, dict):
+        return {k: _lists(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_lists(v) for v in value]
+    return value
+
+
 class ArmPanel(Panel):
-    """Read-only: the arm, drawn; redrawn only while shown."""
+    """The arm, drawn; redrawn only while shown. Its one action reloads the scene."""
+
+    BINDINGS = bindings_for("arm")
 
     DEFAULT_CSS = """
     ArmPanel { overflow-y: hidden; }
@@ -361,3 +406,16 @@ class ArmPanel(Panel):
 
     def update_view(self, snap: Snapshot) -> None:
         self.view.update(snap)
+
+    def action_reload_scene(self) -> None:
+        """Read the configuration file's [scene] again; say what came of it."""
+
+        def reloaded(status: SceneStatus) -> None:
+            if status.last == "refused":
+                self.notify(status.reason, title="scene reload refused", severity="error")
+            elif status.last == "unchanged":
+                self.notify(f"scene unchanged: {status.describe()}")
+            else:
+                self.notify(f"scene reloaded: {status.describe()}")
+
+        self.report(self.bridge.reload_scene(), "reload scene", on_result=reloaded)
