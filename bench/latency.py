@@ -30,6 +30,12 @@ subscriber to ``/joint_states``, ``/tf`` and ``/diagnostics`` in a third process
 domain of its own) instead of the live view: the goal is a lateness p99 within 10 % of the run
 without it. ``bench/ros2.py`` measures the node's own latency.
 
+``--collision``: each rate is run twice more, with the collision checks off and on (the
+default scene, the table under the arm: every sample's proximity now and at the target and
+the path check of the generator's preview, issue 20), alternating, ``--repeat`` times each;
+the sample → target p50/p99 of every run are printed with the ratio on / off. Goal: p99 < 1 ms
+with the checks on.
+
 ``measure(daemon_factory, rate_hz, duration_s)`` is the reusable part: the console's engineer
 adds ``--console`` by passing a factory that starts the console in the same process, and
 prints both runs side by side.
@@ -364,10 +370,50 @@ def report(f: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def daemon_without_collision(site_port: int) -> Daemon:
+    """The headless daemon as :func:`default_daemon`, with no collision check at all."""
+    daemon = default_daemon(site_port)
+    daemon.motion.use_collision(None)
+    daemon.teleop.use_collision(None)
+    return daemon
+
+
+async def compare_collision(rate: float, duration_s: float, repeat: int) -> None:
+    """Sample → target with the collision checks off and on, alternating runs."""
+    figures: dict[str, list[dict[str, float]]] = {"off": [], "on": []}
+    for _ in range(repeat):
+        for label, factory in (("off", daemon_without_collision), ("on", default_daemon)):
+            run = await measure(factory, rate, duration_s)
+            figures[label].append(run["sample_to_target_s"])
+            print(
+                f"  {rate:g} Hz, collision checks {label:>3}: sample → target "
+                f"{_ms(run['sample_to_target_s'])}; lost {run['lost']}",
+                flush=True,
+            )
+    for stat in ("p50", "p99"):
+        off = sorted(f[stat] for f in figures["off"])
+        on = sorted(f[stat] for f in figures["on"])
+        mid_off, mid_on = off[len(off) // 2], on[len(on) // 2]
+        print(
+            f"  {rate:g} Hz sample → target {stat}, median of {repeat} runs: off "
+            f"{mid_off * 1e3:.3f} ms, on {mid_on * 1e3:.3f} ms, on / off {mid_on / mid_off:.2f}"
+            + ("   goal: on < 1 ms" if stat == "p99" else ""),
+            flush=True,
+        )
+
+
 async def main(
-    rates: list[float], duration_s: float, foxglove: bool = False, ros2: bool = False
+    rates: list[float],
+    duration_s: float,
+    foxglove: bool = False,
+    ros2: bool = False,
+    collision: bool = False,
+    repeat: int = 3,
 ) -> None:
     for rate in rates:
+        if collision:
+            await compare_collision(rate, duration_s, repeat)
+            continue
         without = await measure(default_daemon, rate, duration_s)
         print(report(without), flush=True)
         if ros2:
@@ -408,7 +454,15 @@ if __name__ == "__main__":
         action="store_true",
         help="run each rate again with the ROS 2 node and a subscriber, side by side",
     )
+    parser.add_argument(
+        "--collision",
+        action="store_true",
+        help="compare sample → target with the collision checks off and on (alternating runs)",
+    )
+    parser.add_argument("--repeat", type=int, default=3, help="--collision: runs of each")
     args = parser.parse_args()
-    if args.duration <= 0 or any(r <= 0 for r in args.rates):
-        parser.error("duration and rates must be positive")
-    asyncio.run(main(args.rates, args.duration, args.foxglove, args.ros2))
+    if args.duration <= 0 or any(r <= 0 for r in args.rates) or args.repeat <= 0:
+        parser.error("duration, rates and repeat must be positive")
+    asyncio.run(
+        main(args.rates, args.duration, args.foxglove, args.ros2, args.collision, args.repeat)
+    )

@@ -373,3 +373,35 @@ def test_property_no_pair_closes_by_more_than_twice_the_sweep_bound(q0, q1, boxe
     for a, b, d in collision.distances(q1):
         # (Coal's GJK is accurate to about 1e-6 m: the same configuration twice differs that much)
         assert abs(d - before[(a.index, b.index)]) <= bound + 1e-5, (a.name, b.name)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    q0=joints,
+    q1=joints,
+    step=st.floats(0.0, 0.3),
+    floor=st.floats(0.0, 0.05),
+    boxes=st.lists(box, max_size=2),
+)
+def test_property_the_per_pair_sweep_bound_holds_and_clears_only_what_it_proves(
+    q0, q1, step, floor, boxes
+) -> None:
+    """Teleoperation clears a streamed path pair by pair (CollisionModel.pairs_clear: each
+    pair's distance less its bodies' own sweep bounds, in one Coal collision test with a
+    margin per pair). The bound holds on a configuration within the extent, and the test
+    says "clear" only where Coal's distances prove it."""
+    collision = CollisionModel(MODEL, _scene(box=_named(boxes, "b")))
+    extent = np.full(6, step)
+    q_within = np.clip(q0 + np.clip(q1 - q0, -extent, extent), LIMITS.q_min, LIMITS.q_max)
+    bounds = collision._pair_reach_m @ extent
+    start = collision.pair_distances(q0)
+    later = collision.pair_distances(q_within)
+    assert np.all(later >= start - bounds - 1e-5)
+    slack = float(np.min(start - bounds - floor))
+    clear = collision.pairs_clear(q0, extent, floor)
+    if clear:
+        assert slack >= -1e-5
+    if slack >= 1e-4:
+        assert clear
+    if slack < -1e-4:
+        assert not clear

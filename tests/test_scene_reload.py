@@ -25,7 +25,9 @@ no_idle_wait = test_console.no_idle_wait
 FIXTURE = '[[scene.box]]\nname = "fixture"\nsize_m = [0.2, 0.2, 0.2]\ncenter_m = [0.6, 0.5, 0.0]\n'
 POST = '[[scene.cylinder]]\nname = "post"\nradius_m = 0.05\nlength_m = 0.6\ncenter_m = [-0.5, -0.5, 0.0]\n'
 #: a box with a negative size: the parser names scene.box[0].size_m
-BAD_SIZE = '[[scene.box]]\nname = "fixture"\nsize_m = [0.2, -0.2, 0.2]\ncenter_m = [0.6, 0.5, 0.0]\n'
+BAD_SIZE = (
+    '[[scene.box]]\nname = "fixture"\nsize_m = [0.2, -0.2, 0.2]\ncenter_m = [0.6, 0.5, 0.0]\n'
+)
 #: a box round the shoulder: it overlaps the arm at READY
 AT_THE_SHOULDER = '[[scene.box]]\nname = "crate"\nsize_m = [0.3, 0.3, 0.3]\ncenter_m = [0, 0, 0]\n'
 

@@ -88,6 +88,9 @@ _TOOL_NEIGHBOURS = frozenset({"link5", "link6"})
 #: Samples of a path check must be this much (m) beyond the path's floor: the step to the
 #: next sample is then never zero (see :meth:`CollisionModel.check_path`).
 PATH_TOLERANCE_M = 0.0005
+#: Added to pairs_clear's margins: more than Coal's distance tolerance (1e-6 m), so that its
+#: "clear" never rests on rounding.
+_COAL_SLACK_M = 1e-5
 #: A path check gives up (refuses the path) after this many samples: a path that grazes
 #: the stop distance along all its length, too close to prove clear in reasonable time.
 PATH_MAX_SAMPLES = 20_000
@@ -216,6 +219,18 @@ class CollisionModel:
             (self.bodies[p.first], self.bodies[p.second]) for p in geom.collisionPairs
         )
         self._reach_m = _reach_per_joint(pin_model, geom)
+        # Per checked pair, Σ of its two bodies' reach per joint (a fixed body's is 0): the
+        # pair's own sweep bound (see pairs_clear).
+        per_body = [_reach_of(pin_model, obj) for obj in geom.geometryObjects]
+        self._pair_reach_m = np.array(
+            [per_body[a.index] + per_body[b.index] for a, b in self._pairs]
+        ).reshape(len(self._pairs), len(self._reach_m))
+        # pairs_clear's own work area: Coal's collision test with a security margin per pair
+        # (reading every pair's distance back through the binding costs ~2.5 µs a pair).
+        self._margin_data = pin.GeometryData(geom)
+        self._margins = np.zeros((len(bodies), len(bodies)))
+        self._pair_first = np.array([p.first for p in geom.collisionPairs], dtype=int)
+        self._pair_second = np.array([p.second for p in geom.collisionPairs], dtype=int)
         self._vmax = np.asarray(model.settings.vmax_rad_s, dtype=float)
         self._amax = np.asarray(model.settings.amax_rad_s2, dtype=float)
         # Σ R_j·vmax_j: the fastest any point of any body can move (m/s), see check_path.
@@ -302,6 +317,52 @@ class CollisionModel:
         (the straight joint-space segment to any configuration reached moves each point at
         most that far, and the point's place depends on the configuration only)."""
         return float(self._reach_m @ np.abs(np.asarray(extent_rad, dtype=float)))
+
+    def pairs_clear(self, q_user_rad: np.ndarray, extent_rad: np.ndarray, floor_m: float) -> bool:
+        """True when no checked pair can come closer than ``floor_m`` along any motion whose
+        joints stay within ``extent_rad`` of ``q_user_rad`` (per joint, rad): pair by pair,
+        its distance at the start less the two bodies' own sweep bounds.
+
+        The bound of :meth:`sweep_bound_m` taken per body: a point of body a is at most
+        R_j(a) from joint j's axis (R_j(a) = 0 for the joints that do not move it), so it
+        moves at most Σ_j R_j(a)·e_j, and the pair's distance shrinks by at most that plus
+        the same for b. Tighter than the whole arm's bound where it matters: the shoulder
+        next to the table moves little whatever J1 does, the wrist far from it moves much.
+        One distance query (every pair's) and one small product."""
+        if not self._pairs:
+            return True
+        bounds = self._pair_reach_m @ np.abs(np.asarray(extent_rad, dtype=float))
+        # Coal's collision test with a security margin m says whether the distance is below
+        # m: with m = floor + the pair's bound (and Coal's tolerance), "no collision" is the
+        # inequality above for every pair, in one call.
+        margins = bounds + (floor_m + _COAL_SLACK_M)
+        if margins.min() <= 0.0:  # only an arm already overlapping: read the distances
+            distances = self.pair_distances(q_user_rad)
+            return bool(np.min(distances - bounds) >= floor_m)
+        matrix = self._margins
+        matrix[self._pair_first, self._pair_second] = margins
+        matrix[self._pair_second, self._pair_first] = margins
+        self._margin_data.setSecurityMargins(self.geometry_model, matrix, True, True)
+        return not pin.computeCollisions(
+            self._pin_model,
+            self._data,
+            self.geometry_model,
+            self._margin_data,
+            self.model.to_model(q_user_rad),
+            True,
+        )
+
+    def pair_distances(self, q_user_rad: np.ndarray) -> np.ndarray:
+        """Every checked pair's signed distance (m) at these joints, in :attr:`pairs` order."""
+        if self._pairs:
+            pin.computeDistances(
+                self._pin_model,
+                self._data,
+                self.geometry_model,
+                self._geom_data,
+                self.model.to_model(q_user_rad),
+            )
+        return np.array([r.min_distance for r in self._geom_data.distanceResults])
 
     def _step_for(self, v_rad_s: np.ndarray, budget_m: float) -> float:
         """The longest dt (s) whose displacement bound from this state is ≤ ``budget_m``."""
@@ -433,6 +494,22 @@ def _reach_per_joint(pin_model: pin.Model, geom: pin.GeometryModel) -> np.ndarra
         extent = float(np.linalg.norm(obj.placement.translation)) + _bounding_radius(obj.geometry)
         for j in range(1, k + 1):
             reach[j - 1] = max(reach[j - 1], sum(link_m[j + 1 : k + 1]) + extent)
+    return reach
+
+
+def _reach_of(pin_model: pin.Model, obj: pin.GeometryObject) -> np.ndarray:
+    """Per joint j (1..6), the farthest a point of this one shape can be from joint j's
+    axis, in every configuration (m; 0 for the joints that do not move it): as
+    :func:`_reach_per_joint`, for one shape."""
+    n = pin_model.njoints - 1
+    reach = np.zeros(n)
+    k = obj.parentJoint
+    if k == 0:
+        return reach
+    link_m = [float(np.linalg.norm(pin_model.jointPlacements[i].translation)) for i in range(n + 1)]
+    extent = float(np.linalg.norm(obj.placement.translation)) + _bounding_radius(obj.geometry)
+    for j in range(1, k + 1):
+        reach[j - 1] = sum(link_m[j + 1 : k + 1]) + extent
     return reach
 
 

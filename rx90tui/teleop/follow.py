@@ -274,8 +274,14 @@ def path_contact(
     floor = min(collision.stop_m, now.distance_m - PATH_TOLERANCE_M)
     # Far from everything (the common case) one bound clears the whole path: no body can
     # move more than the sweep bound from where it is, so no pair closes by more than twice
-    # that (Ruckig's exact position extrema give each joint's extent).
-    if now.distance_m - 2.0 * collision.sweep_bound_m(path.extent_rad()) >= floor:
+    # that (Ruckig's exact position extrema give each joint's extent). Near something, the
+    # same bound pair by pair (each pair's bodies' own reach) mostly still clears it: the
+    # nearest pair is then often a body that the path hardly moves (the shoulder over the
+    # table). Sampling is left for the paths neither bound clears.
+    extent = path.extent_rad()
+    if now.distance_m - 2.0 * collision.sweep_bound_m(extent) >= floor:
+        return None
+    if collision.pairs_clear(path.start_rad, extent, floor):
         return None
     contact, _ = collision.check_path(
         path.trajectory.at_time, path.duration, floor_m=floor, capped=False, start=now
