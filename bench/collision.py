@@ -13,7 +13,10 @@ Run from the repository root:  PYTHONPATH=. python bench/collision.py [--n 2000]
 - the path check of a typical move order (start pose → a pose 90° round J1, 1.5 s) and of a
   straight line, with the number of configurations checked;
 - the closed-form IK (nearest, verified by FK) against damped least squares from the start
-  pose, on the same poses, interleaved in blocks so a change of load falls on both alike.
+  pose, on the same poses, interleaved in blocks so a change of load falls on both alike;
+  each pose is solved ``--repeat`` times in a row by each and its least time kept (on a
+  shared machine a call preempted by a neighbour takes milliseconds: the least of a few is
+  the solver's own cost, the mean of all is mostly the neighbours').
 
 Percentiles are of wall-clock time (perf_counter_ns) per call; keep runs short (seconds).
 """
@@ -30,7 +33,7 @@ import numpy as np
 
 from rx90tui.arm import ik
 from rx90tui.arm.cartesian import plan_cartesian_move
-from rx90tui.arm.collision import CollisionModel, ready_pose_rad
+from rx90tui.arm.collision import PATH_TOLERANCE_M, CollisionModel, ready_pose_rad
 from rx90tui.arm.model import ArmModel
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import JointLimits, OnlineGenerator, plan_joint_move
@@ -103,9 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n", type=int, default=2000, help="configurations / poses")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--block", type=int, default=100, help="IK poses per turn")
+    parser.add_argument("--repeat", type=int, default=3, help="IK solves per pose (least kept)")
     args = parser.parse_args(argv)
-    if args.n <= 0 or args.block <= 0:
-        parser.error("--n and --block must be positive")
+    if args.n <= 0 or args.block <= 0 or args.repeat <= 0:
+        parser.error("--n, --block and --repeat must be positive")
     rng = np.random.default_rng(args.seed)
     settings = ArmSettings()
     model = ArmModel(settings)
@@ -128,19 +132,23 @@ def main(argv: list[str] | None = None) -> int:
     for k in range(min(args.n, 1000)):
         target = settings.start_pose_rad + 0.15 * math.sin(2 * math.pi * k / 400.0)
         start = time.perf_counter_ns()
-        now = default.proximity(gen.state()[0])
+        q_now = gen.state()[0]
+        now = default.proximity(q_now)
         default.proximity(target)
         path = gen.preview(target, np.zeros(6, dtype=bool))
         path_contact(default, path, now)  # the sweep bound first, then sampling if needed
         per_sample.append((time.perf_counter_ns() - start) / 1000.0)
-        swept = 2.0 * default.sweep_bound_m(path.extent_rad())
-        checked.append(int(now.distance_m - swept < default.stop_m))
+        extent = path.extent_rad()
+        floor = min(default.stop_m, now.distance_m - PATH_TOLERANCE_M)
+        cleared = now.distance_m - 2.0 * default.sweep_bound_m(extent) >= floor
+        checked.append(0 if cleared else 1 + int(not default.pairs_clear(q_now, extent, floor)))
         gen.set_target(target)
         for _ in range(2):  # 100 Hz samples, 250 Hz cycles
             gen.step()
     print(
         f"teleoperation, collision work per sample (default scene): {percentiles(per_sample)}"
-        f"  (paths needing samples: {sum(checked)} of {len(checked)})"
+        f"  (of {len(checked)} paths, {checked.count(1)} cleared pair by pair, "
+        f"{checked.count(2)} sampled; the rest by the one bound)"
     )
 
     # A typical move order and a straight line, default scene.
@@ -179,19 +187,25 @@ def main(argv: list[str] | None = None) -> int:
         block = poses[first : first + args.block]
         for name, out in (("closed", closed_us), ("dls", dls_us)):
             for pose in block:
-                start = time.perf_counter_ns()
-                try:
-                    if name == "closed":
-                        solution = ik.solve_nearest(model, pose, q0, check_singular=False)
-                    else:
-                        solution = ik.solve_dls(model, pose, q0)
-                except ik.IKError:
-                    failures[name] += 1
-                    solution = None
-                out.append((time.perf_counter_ns() - start) / 1000.0)
+                least = math.inf
+                for _ in range(args.repeat):
+                    start = time.perf_counter_ns()
+                    try:
+                        if name == "closed":
+                            solution = ik.solve_nearest(model, pose, q0, check_singular=False)
+                        else:
+                            solution = ik.solve_dls(model, pose, q0)
+                    except ik.IKError:
+                        solution = None
+                    least = min(least, (time.perf_counter_ns() - start) / 1000.0)
+                failures[name] += solution is None
+                out.append(least)
                 if name == "closed" and solution is not None:
                     worst = max(worst, ik.pose_errors(model, solution, pose)[0])
-    print(f"\nIK on {len(poses)} reachable poses, from the start pose:")
+    print(
+        f"\nIK on {len(poses)} reachable poses, from the start pose "
+        f"(per pose the least of {args.repeat} solves):"
+    )
     print(f"  closed form, nearest, verified by FK: {percentiles(closed_us)}")
     print(f"  damped least squares (baseline):      {percentiles(dls_us)}")
     print(

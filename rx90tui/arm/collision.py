@@ -219,6 +219,10 @@ class CollisionModel:
             (self.bodies[p.first], self.bodies[p.second]) for p in geom.collisionPairs
         )
         self._reach_m = _reach_per_joint(pin_model, geom)
+        # The last query (model joints as bytes) and its answer: the shapes never change, so
+        # the same joints give the same nearest pair.
+        self._last_key: bytes = b""
+        self._last = CLEAR
         # Per checked pair, Σ of its two bodies' reach per joint (a fixed body's is 0): the
         # pair's own sweep bound (see pairs_clear).
         per_body = [_reach_of(pin_model, obj) for obj in geom.geometryObjects]
@@ -251,6 +255,9 @@ class CollisionModel:
         if not self._pairs:
             return CLEAR
         q_model = self.model.to_model(q_user_rad)
+        key = q_model.tobytes()
+        if key == self._last_key:  # the control cycle's query, asked again by teleoperation
+            return self._last
         index = pin.computeDistances(
             self._pin_model, self._data, self.geometry_model, self._geom_data, q_model
         )
@@ -258,21 +265,20 @@ class CollisionModel:
         a, b = self._pairs[index]
         pa = result.getNearestPoint1()
         pb = result.getNearestPoint2()
-        return Proximity(
+        found = Proximity(
             float(result.min_distance),
             a.name,
             b.name,
             (float(pa[0]), float(pa[1]), float(pa[2])),
             (float(pb[0]), float(pb[1]), float(pb[2])),
         )
+        self._last_key, self._last = key, found
+        return found
 
     def distances(self, q_user_rad: np.ndarray) -> list[tuple[Body, Body, float]]:
         """Every checked pair's signed distance (m) at these joints (for tests and tools)."""
-        self.proximity(q_user_rad)
-        return [
-            (a, b, float(r.min_distance))
-            for (a, b), r in zip(self._pairs, self._geom_data.distanceResults, strict=True)
-        ]
+        distances = self.pair_distances(q_user_rad)
+        return [(a, b, float(d)) for (a, b), d in zip(self._pairs, distances, strict=True)]
 
     def contacts(self, q_user_rad: np.ndarray) -> list[tuple[Body, Body]]:
         """The pairs Coal's collision test (not the distance) finds in contact."""
