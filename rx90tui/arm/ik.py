@@ -577,10 +577,13 @@ def _closed_form_nearest(
     best_distance = math.inf
     best_order = (0, 0)
     m = arm.m
+    rows_of: dict[float, tuple[float, float, float, float, float, float]] = {}
     for cost3, order, q1, q23, u1, u2, u3, shoulder, elbow in branches:
         if cost3 > best_distance:
             break  # sorted: every branch left costs more already
-        rows = _shoulder_rows(m, q1)
+        rows = rows_of.get(q1)
+        if rows is None:  # one per shoulder, shared by its two elbows
+            rows = rows_of[q1] = _shoulder_rows(m, q1)
         for index, (q4, q5, q6) in enumerate(_wrist_solutions(m, rows, q23, q4_free)):
             wrist = "noflip" if q5 >= 0.0 else "flip"
             if want_wrist is not None and want_wrist != wrist:
@@ -810,12 +813,13 @@ def solve_nearest(
         raise OutOfRange(_out_of_range_reason(model, target, wanted, others_in_range))
 
     if verify or check_singular:
-        q_model = [
-            sign * q + offset
-            for q, (sign, offset, _, _) in zip(best.q_user, conventions, strict=True)
-        ]
+        geo = _geometry(model)
+        (s1, o1, _, _, _), (s2, o2, _, _, _), (s3, o3, _, _, _) = geo.joints[:3]
+        (s4, o4, _, _, _), (s5, o5, _, _, _), (s6, o6, _, _, _) = geo.joints[3:]
+        u1, u2, u3, u4, u5, u6 = best.q_user
+        q_model = [s1 * u1 + o1, s2 * u2 + o2, s3 * u3 + o3, s4 * u4 + o4, s5 * u5 + o5]
+        q_model.append(s6 * u6 + o6)
         if verify:
-            geo = _geometry(model)
             if geo.hand_fk:
                 position_error, rotation_error = _fk_errors(geo, q_model, arm.m, arm.position)
             else:
