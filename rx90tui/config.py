@@ -28,10 +28,15 @@ from __future__ import annotations
 
 import ipaddress
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rx90tui.arm.collision import validate_scene
+from rx90tui.arm.model import ArmModel
+from rx90tui.arm.settings import ArmSettings
+from rx90tui.control.settings import ControlSettings
 from rx90tui.core.holds import HOLD_SHOWS_AS
 from rx90tui.core.platforms import (
     PLATFORM_KEYS,
@@ -39,9 +44,16 @@ from rx90tui.core.platforms import (
     validate_host,
     validate_port,
 )
+from rx90tui.drivers.settings import BodyLayout
 from rx90tui.errors import ConfigError
 from rx90tui.protocols.ihm_param import DEFAULT_PARAMS, PARAM_NAMES, ParamValueError, validate_param
-from rx90tui.settings_util import boolean, check_unknown, integer, real
+from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
+from rx90tui.record.settings import LiveSettings, RecordSettings
+from rx90tui.robots.settings import RobotSettings
+from rx90tui.ros2.settings import Ros2Settings
+from rx90tui.scene.settings import SceneSettings
+from rx90tui.settings_util import check_unknown, parse_table, setting
+from rx90tui.teleop.settings import TeleopSettings
 
 DEFAULT_PLATFORMS: dict[str, tuple[str, int]] = {
     "opto": ("127.0.0.1", 5001),
@@ -70,38 +82,96 @@ KNOWN_SECTIONS = {
 }
 
 
+def _allow_list(key: str, value: Any, source: str | None) -> tuple[str, ...]:
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise ConfigError(key, "must be a list of IP addresses or networks (strings)", source)
+    for v in value:
+        try:
+            ipaddress.ip_network(v, strict=False)
+        except ValueError:
+            raise ConfigError(key, f"{v!r} is not an IP address or network", source) from None
+    return tuple(value)
+
+
+def _file_path(key: str, value: Any, source: str | None) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(key, f"must be a file path (a string), got {value!r}", source)
+    return value
+
+
 @dataclass(frozen=True)
 class DaemonSettings:
     """``[daemon]``: how the servers and loops behave."""
 
-    telemetry_rate_hz: float = 50.0
-    states_reply: str = "states"  # "states": the eight states; "all": all nineteen fields
-    max_clients: int = 16  # per listening port
-    client_buffer_bytes: int = 256 * 1024  # a telemetry client that lets more pile up is dropped
-    ihm_allow: tuple[str, ...] = ()  # allow-list of client addresses (empty: any)
-    dreams_allow: tuple[str, ...] = ()
-    site_backoff_initial_s: float = 0.1
-    site_backoff_max_s: float = 1.0  # a site that comes back is reconnected within 2 s
-    real_arm: bool = False  # SPEC §6: on a real arm RobotRX90 always starts at 0
-    log_file: str = ""  # also log to this file, rotated ("": no file; --log FILE overrides)
-    log_max_bytes: int = 10_000_000  # rotate the log file at this size
-    log_backups: int = 5  # rotated files kept (FILE.1 … FILE.5)
-    # a legacy ``100 3|4 …`` line may move a listener off loopback only when this is true
-    remote_listen: bool = False
-    # true: a connection's first ``10`` line never releases Susp nor changes SiteM
-    first_line_keeps_clutch: bool = False
-    # what RX90_Stat says to a legacy client while a latched hold is on (core.holds)
-    hold_shows_as: str = "fault"
+    telemetry_rate_hz: float = setting(50.0, lo=1.0, hi=1000.0, doc="P2 lines a second")
+    states_reply: str = setting(
+        "states",
+        choices=("states", "all"),
+        doc='the 1000 reply: "states", the eight states; "all", all nineteen fields',
+    )
+    max_clients: int = setting(16, lo=1, hi=1024, doc="clients per listening port")
+    client_buffer_bytes: int = setting(
+        256 * 1024,
+        lo=4096,
+        hi=64 * 1024 * 1024,
+        doc="a telemetry client that lets more pile up is dropped (bytes)",
+    )
+    ihm_allow: tuple[str, ...] = setting(
+        (), check=_allow_list, doc="IHM clients' allowed addresses or networks (empty: any)"
+    )
+    dreams_allow: tuple[str, ...] = setting(
+        (), check=_allow_list, doc="DREAMS clients' allowed addresses or networks (empty: any)"
+    )
+    site_backoff_initial_s: float = setting(
+        0.1, lo=0.01, hi=1.9, doc="the site client's first wait before reconnecting (s)"
+    )
+    site_backoff_max_s: float = setting(
+        1.0, lo=0.01, hi=1.9, doc="its longest: a site that comes back is reconnected within 2 s"
+    )
+    real_arm: bool = setting(False, doc="SPEC §6: on a real arm RobotRX90 always starts at 0")
+    log_file: str = setting(
+        "", check=_file_path, doc='also log to this file, rotated ("": none; --log overrides)'
+    )
+    log_max_bytes: int = setting(
+        10_000_000, lo=10_000, hi=1 << 40, doc="rotate the log file at this size (bytes)"
+    )
+    log_backups: int = setting(5, lo=0, hi=1000, doc="rotated files kept (FILE.1 … FILE.5)")
+    remote_listen: bool = setting(
+        False, doc="a legacy `100 3|4 …` line may move a listener off loopback"
+    )
+    first_line_keeps_clutch: bool = setting(
+        False, doc="a connection's first `10` line never releases Susp nor changes SiteM"
+    )
+    hold_shows_as: str = setting(
+        "fault",
+        choices=tuple(HOLD_SHOWS_AS),
+        doc="what RX90_Stat says to a legacy client while a latched hold is on (core.holds)",
+    )
+
+    @classmethod
+    def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> DaemonSettings:
+        settings = parse_table(cls, "daemon", table, source)
+        if settings.site_backoff_initial_s > settings.site_backoff_max_s:
+            raise ConfigError(
+                "daemon.site_backoff_initial_s", "must not exceed site_backoff_max_s", source
+            )
+        return settings
 
 
 @dataclass(frozen=True)
 class DemoSettings:
     """``[demo]``: the simulated master site started in-process by ``--demo``."""
 
-    site: str = "opto"  # which platform's address the simulated site serves
-    rate_hz: float = 100.0
-    amplitude_m: float = 0.08
-    period_s: float = 8.0
+    site: str = setting(
+        "opto", choices=("opto", "fob", "souris"), doc="the platform the simulated site serves"
+    )
+    rate_hz: float = setting(100.0, lo=1.0, hi=2000.0, doc="samples a second")
+    amplitude_m: float = setting(0.08, lo=0.0, hi=0.5, doc="the hand's circle's radius (m)")
+    period_s: float = setting(8.0, lo=0.5, hi=600.0, doc="one turn of the circle (s)")
+
+    @classmethod
+    def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> DemoSettings:
+        return parse_table(cls, "demo", table, source)
 
 
 @dataclass(frozen=True)
@@ -111,19 +181,19 @@ class Config:
     daemon: DaemonSettings = field(default_factory=DaemonSettings)
     params: dict[str, int | float] = field(default_factory=lambda: dict(DEFAULT_PARAMS))
     platforms: dict[str, tuple[str, int]] = field(default_factory=lambda: dict(DEFAULT_PLATFORMS))
-    telemetry: Any = None  # TelemetryFormat
+    telemetry: TelemetryFormat = field(default_factory=TelemetryFormat)
     igrip_address: tuple[str, int] = ("127.0.0.1", 7040)
-    igrip: Any = None  # IgripFormat
-    arm: Any = None  # ArmSettings
-    teleop: Any = None  # TeleopSettings
-    record: Any = None  # RecordSettings
+    igrip: IgripFormat = field(default_factory=IgripFormat)
+    arm: ArmSettings = field(default_factory=ArmSettings)
+    teleop: TeleopSettings = field(default_factory=TeleopSettings)
+    record: RecordSettings = field(default_factory=RecordSettings)
     demo: DemoSettings = field(default_factory=DemoSettings)
-    optotrak: Any = None  # BodyLayout
-    robot: Any = None  # RobotSettings (the [robot] table: which backend drives the arm)
-    foxglove: Any = None  # LiveSettings
-    control: Any = None  # ControlSettings (the [control] table: the local control socket)
-    ros2: Any = None  # Ros2Settings (the [ros2] table: the cell on ROS 2)
-    scene: Any = None  # SceneSettings (the [scene] table: obstacles, proximity distances)
+    optotrak: BodyLayout = field(default_factory=BodyLayout)
+    robot: RobotSettings = field(default_factory=RobotSettings)  # which backend drives the arm
+    foxglove: LiveSettings = field(default_factory=LiveSettings)
+    control: ControlSettings = field(default_factory=ControlSettings)  # the control socket
+    ros2: Ros2Settings = field(default_factory=Ros2Settings)  # the cell on ROS 2
+    scene: SceneSettings = field(default_factory=SceneSettings)  # obstacles, proximity
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -188,61 +258,6 @@ def _check_table(key: str, value: Any, source: str | None) -> dict[str, Any]:
     return value
 
 
-def _allow_list(key: str, value: Any, source: str | None) -> tuple[str, ...]:
-    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise ConfigError(key, "must be a list of IP addresses or networks (strings)", source)
-    for v in value:
-        try:
-            ipaddress.ip_network(v, strict=False)
-        except ValueError:
-            raise ConfigError(key, f"{v!r} is not an IP address or network", source) from None
-    return tuple(value)
-
-
-def _parse_daemon(table: dict[str, Any], source: str | None) -> DaemonSettings:
-    d = DaemonSettings()
-    known = set(DaemonSettings.__dataclass_fields__)
-    check_unknown("daemon", table, known, source)
-    kw: dict[str, Any] = {}
-    for key, value in table.items():
-        k = f"daemon.{key}"
-        if key == "telemetry_rate_hz":
-            kw[key] = real(k, value, source, 1.0, 1000.0)
-        elif key == "states_reply":
-            if value not in ("states", "all"):
-                raise ConfigError(k, f'must be "states" or "all", got {value!r}', source)
-            kw[key] = value
-        elif key == "max_clients":
-            kw[key] = integer(k, value, source, 1, 1024)
-        elif key == "client_buffer_bytes":
-            kw[key] = integer(k, value, source, 4096, 64 * 1024 * 1024)
-        elif key in ("ihm_allow", "dreams_allow"):
-            kw[key] = _allow_list(k, value, source)
-        elif key in ("site_backoff_initial_s", "site_backoff_max_s"):
-            kw[key] = real(k, value, source, 0.01, 1.9)
-        elif key in ("real_arm", "remote_listen", "first_line_keeps_clutch"):
-            kw[key] = boolean(k, value, source)
-        elif key == "hold_shows_as":
-            if value not in HOLD_SHOWS_AS:
-                choices = ", ".join(f'"{c}"' for c in HOLD_SHOWS_AS)
-                raise ConfigError(k, f"must be one of {choices}, got {value!r}", source)
-            kw[key] = value
-        elif key == "log_file":
-            if not isinstance(value, str):
-                raise ConfigError(k, "must be a file path (a string)", source)
-            kw[key] = value
-        elif key == "log_max_bytes":
-            kw[key] = integer(k, value, source, 10_000, 1 << 40)
-        elif key == "log_backups":
-            kw[key] = integer(k, value, source, 0, 1000)
-    d = DaemonSettings(**{**d.__dict__, **kw})
-    if d.site_backoff_initial_s > d.site_backoff_max_s:
-        raise ConfigError(
-            "daemon.site_backoff_initial_s", "must not exceed site_backoff_max_s", source
-        )
-    return d
-
-
 def _parse_params(table: dict[str, Any], source: str | None) -> dict[str, int | float]:
     params = dict(DEFAULT_PARAMS)
     check_unknown("params", table, set(PARAM_NAMES), source)
@@ -286,38 +301,8 @@ def _parse_platforms(table: dict[str, Any], source: str | None) -> dict[str, tup
     return platforms
 
 
-def _parse_demo(table: dict[str, Any], source: str | None) -> DemoSettings:
-    check_unknown("demo", table, set(DemoSettings.__dataclass_fields__), source)
-    kw: dict[str, Any] = {}
-    for key, value in table.items():
-        k = f"demo.{key}"
-        if key == "site":
-            if value not in ("opto", "fob", "souris"):
-                raise ConfigError(k, f'must be "opto", "fob" or "souris", got {value!r}', source)
-            kw[key] = value
-        elif key == "rate_hz":
-            kw[key] = real(k, value, source, 1.0, 2000.0)
-        elif key == "amplitude_m":
-            kw[key] = real(k, value, source, 0.0, 0.5)
-        elif key == "period_s":
-            kw[key] = real(k, value, source, 0.5, 600.0)
-    return DemoSettings(**kw)
-
-
 def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     """Validate a parsed TOML document into a :class:`Config`, or raise ConfigError."""
-    from rx90tui.arm.collision import validate_scene
-    from rx90tui.arm.model import ArmModel
-    from rx90tui.arm.settings import ArmSettings
-    from rx90tui.control.settings import ControlSettings
-    from rx90tui.drivers.optotrak import BodyLayout
-    from rx90tui.protocols.p2_telemetry import IgripFormat, TelemetryFormat
-    from rx90tui.record.settings import LiveSettings, RecordSettings
-    from rx90tui.robots.settings import RobotSettings
-    from rx90tui.ros2.settings import Ros2Settings
-    from rx90tui.scene.settings import SceneSettings
-    from rx90tui.teleop.settings import TeleopSettings
-
     for key in data:
         if key not in KNOWN_SECTIONS:
             raise ConfigError(
@@ -332,7 +317,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
     scene = SceneSettings.from_mapping(sections["scene"], source, floor_z_m=teleop.floor_z_m)
     validate_scene(ArmModel(arm), scene, source)
     return Config(
-        daemon=_parse_daemon(sections["daemon"], source),
+        daemon=DaemonSettings.from_mapping(sections["daemon"], source),
         params=_parse_params(sections["params"], source),
         platforms=_parse_platforms(sections["platforms"], source),
         telemetry=TelemetryFormat.from_mapping(sections["telemetry"], source),
@@ -341,7 +326,7 @@ def parse_config(data: dict[str, Any], source: str | None = None) -> Config:
         arm=arm,
         teleop=teleop,
         record=RecordSettings.from_mapping(sections["record"], source),
-        demo=_parse_demo(sections["demo"], source),
+        demo=DemoSettings.from_mapping(sections["demo"], source),
         optotrak=BodyLayout.from_mapping(sections["optotrak"], source),
         robot=RobotSettings.from_mapping(sections["robot"], source),
         foxglove=LiveSettings.from_mapping(sections["foxglove"], source),

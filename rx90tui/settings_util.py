@@ -49,7 +49,7 @@ def boolean(key: str, value: Any, source: str | None) -> bool:
 
 def vector(key: str, value: Any, source: str | None, n: int) -> tuple[float, ...]:
     if not isinstance(value, list | tuple) or len(value) != n:
-        raise ConfigError(key, f"must be a list of {n} numbers", source)
+        raise ConfigError(key, f"must be a list of {n} numbers, got {value!r}", source)
     return tuple(real(f"{key}[{i}]", v, source) for i, v in enumerate(value))
 
 
@@ -95,15 +95,23 @@ def parse_table(cls: type[T], section: str, table: Mapping[str, Any], source: st
     """``table`` (a TOML table) as a ``cls`` (a frozen dataclass of :func:`setting` fields):
     unknown keys refused, each value checked against its declaration; raises ConfigError
     naming the key."""
-    check_unknown(section, table, {f.name for f in dataclasses.fields(cls)}, source)  # type: ignore[arg-type]
+    return cls(**parse_values(cls, section, table, source))
+
+
+def parse_values(
+    cls: type, section: str, table: Mapping[str, Any], source: str | None
+) -> dict[str, Any]:
+    """The keys ``table`` gives, each parsed by its declaration in ``cls`` (what
+    :func:`parse_table` builds ``cls`` from, for a table that adjusts a value first)."""
+    check_unknown(section, table, {f.name for f in dataclasses.fields(cls)}, source)
     hints = typing.get_type_hints(cls)
-    values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-        if f.name in table:
-            values[f.name] = _parse_value(
-                f"{section}.{f.name}", table[f.name], hints[f.name], f.metadata, source
-            )
-    return cls(**values)
+    return {
+        f.name: _parse_value(
+            f"{section}.{f.name}", table[f.name], hints[f.name], f.metadata, source
+        )
+        for f in dataclasses.fields(cls)
+        if f.name in table
+    }
 
 
 def _parse_value(

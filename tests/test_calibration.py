@@ -14,16 +14,11 @@ from hypothesis import strategies as st
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.rotations import matrix_to_rpy, rotation_angle_between, rpy_to_matrix
 from rx90tui.arm.settings import ArmSettings
+from rx90tui.calibration.config_file import CalibrationWriteError, write_calibration
+from rx90tui.calibration.registration import DegenerateSet, register_hand_eye, register_points
 from rx90tui.config import load_config
 from rx90tui.core.events import Event, JointsSampled, SampleReceived
 from rx90tui.record.format import encode_event, encode_header
-from rx90tui.teleop.calibration import (
-    CalibrationWriteError,
-    DegenerateSet,
-    register_hand_eye,
-    register_points,
-    write_calibration,
-)
 from rx90tui.teleop.mapping import calibration_pose
 from tests.procs import rx90tui
 

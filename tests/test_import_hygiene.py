@@ -25,8 +25,24 @@ TEXTUAL_ALLOWED = ("rx90tui.console",)
 #: Modules never imported by a check: ``python -m rx90tui`` runs the program when imported.
 NOT_IMPORTED = ("rx90tui.__main__",)
 
-#: The layers, lowest first. A module may import its own layer and the layers below it.
-LAYERS = ("base", "codecs", "state", "services", "front ends", "commands")
+#: The floors, lowest first. A module may import its own floor and the floors below it.
+#: Above the services sits the assembly, itself three floors (config → daemon → runtime):
+#: the configuration reads every service's settings, the daemon runs the services on that
+#: configuration, and the runtime hosts the daemon with the front ends that serve it (the
+#: control socket), so a front end sits between the daemon and the runtime. The console,
+#: which may host a runtime, and the commands are on top.
+LAYERS = (
+    "base",
+    "codecs",
+    "state",
+    "services",
+    "config",
+    "daemon",
+    "front ends",
+    "runtime",
+    "console",
+    "commands",
+)
 #: The allowed edges, spelled out: layer -> the layers its modules may import.
 ALLOWED: dict[str, set[str]] = {layer: set(LAYERS[: i + 1]) for i, layer in enumerate(LAYERS)}
 #: Where each module sits: the longest matching prefix wins (``rx90tui`` itself only exactly).
@@ -35,7 +51,6 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.errors": "base",
     "rx90tui.clock": "base",
     "rx90tui.tasks": "base",  # the one way to start a background task (kept, named, logged)
-    "rx90tui.operations": "services",  # the one command facade the front ends call
     "rx90tui.settings_util": "base",
     "rx90tui.protocols": "codecs",  # pure parse / format of the wire lines
     "rx90tui.core": "state",  # platforms, holds, the shared state, events
@@ -44,18 +59,23 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.teleop": "services",
     "rx90tui.scene": "services",  # the cell's obstacles ([scene]); the arm checks them
     "rx90tui.record": "services",
-    "rx90tui.sim": "services",
+    "rx90tui.sim": "services",  # the stand-ins: simulated sites, trackers and controllers
     "rx90tui.drivers": "services",  # master-site drivers: tracker in, P1 lines out
     "rx90tui.robots": "services",  # the robot backends: the simulated arm, V+ serial, stream
-    "rx90tui.control": "services",  # the local control socket attached consoles use
     "rx90tui.ros2": "services",  # the cell on ROS 2 over DDS (node, commands, rosbag2)
-    "rx90tui.daemon": "services",
-    "rx90tui.config": "services",  # it assembles the services' own settings
     "rx90tui.gcpolicy": "services",
-    "rx90tui.demo": "services",
-    "rx90tui.runtime": "services",  # the session runtime that hosts the daemon
-    "rx90tui.console": "front ends",
+    # a front end's settings are a configuration type like the services' own: config reads it
+    "rx90tui.control.settings": "services",
+    "rx90tui.config": "config",  # it assembles the services' own settings
+    "rx90tui.daemon": "daemon",
+    "rx90tui.operations": "daemon",  # the one command facade the front ends call
+    "rx90tui.demo": "daemon",  # the simulated master site of --demo, on the configuration
+    "rx90tui.control": "front ends",  # the local control socket attached consoles use
     "rx90tui.tools": "front ends",  # the legacy line clients (rx90tui ihm / dreams)
+    # the offline calibration: reads recorded sessions, rewrites the configuration file
+    "rx90tui.calibration": "front ends",
+    "rx90tui.runtime": "runtime",  # the session runtime that hosts the daemon and front ends
+    "rx90tui.console": "console",  # a front end that may host the runtime itself
     "rx90tui.commands": "commands",
     "rx90tui.__main__": "commands",
 }
@@ -192,7 +212,8 @@ def test_every_module_has_a_layer() -> None:
 
 
 def test_no_module_imports_one_above_it_in_the_layering() -> None:
-    """codecs → state → services → front ends → commands: imports only point down (or across).
+    """codecs → state → services → config → daemon → front ends → runtime → console →
+    commands: imports only point down (or across).
 
     Imports inside functions count too: a lazy import upward is still a dependency upward.
     """

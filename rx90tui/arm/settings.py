@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import pathlib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from importlib import resources
 from typing import Any
 
@@ -24,6 +24,7 @@ import numpy as np
 
 from rx90tui.arm.trajectory import RUCKIG_MAX_DURATION_S
 from rx90tui.errors import ConfigError
+from rx90tui.settings_util import parse_values, setting, vector
 
 N_JOINTS = 6
 
@@ -43,34 +44,94 @@ _DEFAULT_AMAX_DEG_S2 = tuple(v / 0.5 for v in _DEFAULT_VMAX_DEG_S)
 _DEFAULT_JMAX_DEG_S3 = tuple(a / 0.2 for a in _DEFAULT_AMAX_DEG_S2)
 
 
+def _urdf_path(key: str, value: Any, source: str | None) -> pathlib.Path:
+    if not isinstance(value, str | pathlib.Path) or str(value) == "":
+        raise ConfigError(key, f"must be a file path, got {value!r}", source)
+    return pathlib.Path(value)
+
+
+def _joint_signs(key: str, value: Any, source: str | None) -> tuple[int, ...]:
+    if not isinstance(value, list | tuple) or len(value) != N_JOINTS:
+        raise ConfigError(key, f"must be a list of 6 signs (1 or -1), got {value!r}", source)
+    for item in value:
+        if isinstance(item, bool) or item not in (1, -1):
+            raise ConfigError(key, f"each sign must be 1 or -1, got {item!r}", source)
+    return tuple(int(item) for item in value)
+
+
+def _six(key: str, value: Any, source: str | None) -> tuple[float, ...]:
+    """One number per joint."""
+    return vector(key, value, source, N_JOINTS)
+
+
 @dataclass(frozen=True)
 class ArmSettings:
-    """The arm's configuration (the `[arm]` table). Angles in the user joint convention."""
+    """The arm's configuration (the `[arm]` table). Angles in the user joint convention.
 
-    urdf_path: pathlib.Path = field(default_factory=packaged_urdf_path)
-    joint_offset_deg: tuple[float, ...] = (0.0, 90.0, -90.0, 0.0, 0.0, 0.0)
-    joint_sign: tuple[int, ...] = (1, 1, 1, 1, 1, 1)
+    Each key is declared once with its unit and doc; the bounds that depend on other keys
+    (min below max, the start pose in range, halt above slow) are checked by :func:`_validate`,
+    also for settings built in code."""
+
+    urdf_path: pathlib.Path = setting(
+        default_factory=packaged_urdf_path,
+        check=_urdf_path,
+        doc="the arm's URDF (relative: to the configuration file's directory)",
+    )
+    joint_offset_deg: tuple[float, ...] = setting(
+        (0.0, 90.0, -90.0, 0.0, 0.0, 0.0),
+        check=_six,
+        doc="q_model = joint_sign · q_user + joint_offset (deg)",
+    )
+    joint_sign: tuple[int, ...] = setting(
+        (1, 1, 1, 1, 1, 1), check=_joint_signs, doc="each joint's sign, 1 or -1"
+    )
     # The RX90B ranges J2 ±137.5°, J3 ±142.5° are about the straight-up arm (the catalogue's
     # model zero), not about V+ zero: a real V+ reading shows J3 = 143.465° (docs/motion.md, "The arm").
-    joint_min_deg: tuple[float, ...] = (-160.0, -227.5, -52.5, -270.0, -105.0, -270.0)
-    joint_max_deg: tuple[float, ...] = (160.0, 47.5, 232.5, 270.0, 120.0, 270.0)
-    vmax_deg_s: tuple[float, ...] = _DEFAULT_VMAX_DEG_S
-    amax_deg_s2: tuple[float, ...] = _DEFAULT_AMAX_DEG_S2
-    jmax_deg_s3: tuple[float, ...] = _DEFAULT_JMAX_DEG_S3
-    start_pose_deg: tuple[float, ...] = (0.0, -60.0, 135.0, 0.0, 60.0, 0.0)
-    tool_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    tool_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    control_period_s: float = 0.004
-    singular_slow_cond: float = 17.0
-    singular_halt_cond: float = 30.0
-    wrist_singular_deg: float = 1.0
+    joint_min_deg: tuple[float, ...] = setting(
+        (-160.0, -227.5, -52.5, -270.0, -105.0, -270.0), check=_six, doc="joint ranges' low (deg)"
+    )
+    joint_max_deg: tuple[float, ...] = setting(
+        (160.0, 47.5, 232.5, 270.0, 120.0, 270.0), check=_six, doc="joint ranges' high (deg)"
+    )
+    vmax_deg_s: tuple[float, ...] = setting(
+        _DEFAULT_VMAX_DEG_S, check=_six, doc="joint speed limits, positive (deg/s)"
+    )
+    amax_deg_s2: tuple[float, ...] = setting(
+        _DEFAULT_AMAX_DEG_S2, check=_six, doc="joint acceleration limits, positive (deg/s²)"
+    )
+    jmax_deg_s3: tuple[float, ...] = setting(
+        _DEFAULT_JMAX_DEG_S3, check=_six, doc="joint jerk limits, positive (deg/s³)"
+    )
+    start_pose_deg: tuple[float, ...] = setting(
+        (0.0, -60.0, 135.0, 0.0, 60.0, 0.0),
+        check=_six,
+        doc="the simulated arm's start pose, within the ranges (deg)",
+    )
+    tool_xyz_m: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), doc="the tool point in the flange frame (m)"
+    )
+    tool_rpy_rad: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), doc="the tool frame's roll, pitch, yaw in the flange frame (rad)"
+    )
+    control_period_s: float = setting(0.004, doc="the control cycle, in (0, 1] s")
+    singular_slow_cond: float = setting(
+        17.0, doc="slow down above this Jacobian condition number (>= 1)"
+    )
+    singular_halt_cond: float = setting(
+        30.0, doc="halt above this condition number (above singular_slow_cond)"
+    )
+    wrist_singular_deg: float = setting(
+        1.0, doc="J5 this near 0 is the wrist singularity, in [0, 90) deg"
+    )
     # The longest move order accepted, s: a `tps` above it, or a move that would take longer
     # (a line slowed by the limits), is refused. The slowest joint move with the default
     # limits — every joint across its whole range — takes 3.3 s, so 120 s leaves room for
     # deliberately slow moves and narrowed limits, while a `tps` typed in milliseconds (1000
     # for one second) is refused instead of tying the arm up for a quarter of an hour. At most
     # Ruckig's own limit, 7600 s.
-    max_move_duration_s: float = 120.0
+    max_move_duration_s: float = setting(
+        120.0, doc="the longest move order accepted, in (0, 7600] s (Ruckig's limit)"
+    )
 
     def __post_init__(self) -> None:
         _validate(self, source=None)
@@ -121,14 +182,7 @@ class ArmSettings:
         """
         if not isinstance(table, Mapping):
             raise ConfigError("arm", "must be a table", source)
-        known = {f.name for f in fields(cls)}
-        values: dict[str, Any] = {}
-        for key, raw in table.items():
-            if key not in known:
-                raise ConfigError(
-                    f"arm.{key}", f"unknown key (known: {', '.join(sorted(known))})", source
-                )
-            values[key] = _parse_value(key, raw, source)
+        values = parse_values(cls, "arm", table, source)
         if "urdf_path" in values and source is not None and not values["urdf_path"].is_absolute():
             values["urdf_path"] = pathlib.Path(source).parent / values["urdf_path"]
         try:
@@ -150,65 +204,9 @@ class ArmSettings:
         return out
 
 
-# Which keys hold what, for parsing.
-_VECTOR6 = {
-    "joint_offset_deg",
-    "joint_min_deg",
-    "joint_max_deg",
-    "vmax_deg_s",
-    "amax_deg_s2",
-    "jmax_deg_s3",
-    "start_pose_deg",
-}
-_VECTOR3 = {"tool_xyz_m", "tool_rpy_rad"}
-_SCALARS = {
-    "control_period_s",
-    "singular_slow_cond",
-    "singular_halt_cond",
-    "wrist_singular_deg",
-    "max_move_duration_s",
-}
-
-
-def _number(key: str, raw: Any, source: str | None) -> float:
-    # bool is an int in Python; `true` is not a number in a config file.
-    if isinstance(raw, bool) or not isinstance(raw, int | float):
-        raise ConfigError(f"arm.{key}", f"must be a number, got {raw!r}", source)
-    value = float(raw)
-    if not math.isfinite(value):
-        raise ConfigError(f"arm.{key}", f"must be finite, got {raw!r}", source)
-    return value
-
-
-def _vector(key: str, raw: Any, length: int, source: str | None) -> tuple[float, ...]:
-    if not isinstance(raw, list | tuple) or len(raw) != length:
-        raise ConfigError(f"arm.{key}", f"must be a list of {length} numbers, got {raw!r}", source)
-    return tuple(_number(key, item, source) for item in raw)
-
-
-def _parse_value(key: str, raw: Any, source: str | None) -> Any:
-    if key == "urdf_path":
-        if not isinstance(raw, str | pathlib.Path) or str(raw) == "":
-            raise ConfigError(f"arm.{key}", f"must be a file path, got {raw!r}", source)
-        return pathlib.Path(raw)
-    if key == "joint_sign":
-        if not isinstance(raw, list | tuple) or len(raw) != N_JOINTS:
-            raise ConfigError(
-                f"arm.{key}", f"must be a list of 6 signs (1 or -1), got {raw!r}", source
-            )
-        signs = []
-        for item in raw:
-            if isinstance(item, bool) or item not in (1, -1):
-                raise ConfigError(f"arm.{key}", f"each sign must be 1 or -1, got {item!r}", source)
-            signs.append(int(item))
-        return tuple(signs)
-    if key in _VECTOR6:
-        return _vector(key, raw, N_JOINTS, source)
-    if key in _VECTOR3:
-        return _vector(key, raw, 3, source)
-    if key in _SCALARS:
-        return _number(key, raw, source)
-    raise ConfigError(f"arm.{key}", "unknown key", source)  # unreachable: keys checked first
+#: The per-joint and 3D vectors, for the checks of settings built in code.
+_VECTOR6 = tuple(f.name for f in fields(ArmSettings) if f.metadata.get("check") is _six)
+_VECTOR3 = ("tool_xyz_m", "tool_rpy_rad")
 
 
 def _validate(s: ArmSettings, source: str | None) -> None:

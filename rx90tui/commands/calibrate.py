@@ -18,12 +18,9 @@ import argparse
 import sys
 import time
 
+from rx90tui.calibration.config_file import CalibrationWriteError, write_calibration
+from rx90tui.calibration.session import calibrate_session
 from rx90tui.commands.common import SITE_NUMBERS, add_common_args, load
-from rx90tui.teleop.calibration import (
-    CalibrationWriteError,
-    calibrate_session,
-    write_calibration,
-)
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:

@@ -25,15 +25,11 @@ from textual.widgets import Static
 from textual.worker import Worker, WorkerState
 
 from rx90tui.arm.settings import ArmSettings
+from rx90tui.calibration.config_file import CalibrationWriteError, write_calibration
+from rx90tui.calibration.registration import TRACKER_SITES
+from rx90tui.calibration.session import SessionCalibration, calibrate_session
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.link import ConsoleBridge
-from rx90tui.teleop.calibration import (
-    TRACKER_SITES,
-    CalibrationWriteError,
-    SessionCalibration,
-    calibrate_session,
-    write_calibration,
-)
 
 #: What the modal says about when the new calibration takes effect.
 RESTART_NOTE = (

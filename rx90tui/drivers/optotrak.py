@@ -30,113 +30,26 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from collections.abc import AsyncIterator, Mapping
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from rx90tui.arm.rotations import matrix_to_rpy
 from rx90tui.drivers.plausible import HandLimits, RejectionReport, StepCheck
+from rx90tui.drivers.settings import (
+    DEFAULT_MARKERS_MM,
+    BodyLayout,
+    load_layout_file,
+    marker_width_mm,
+)
 from rx90tui.drivers.stream import P1Stream
-from rx90tui.errors import ConfigError
 from rx90tui.protocols.p1_site import PoseSample
-from rx90tui.settings_util import check_unknown, real
 
 #: Any coordinate at or below this (mm) marks a missing marker (NDI writes about −3.697e28).
 MISSING_BELOW_MM = -1e28
-
-#: The default body: 6 markers (the original's OptoRepere), mm in the body frame — two
-#: non-parallel triangles, so that any 3 of them are not collinear.
-DEFAULT_MARKERS_MM: tuple[tuple[float, float, float], ...] = (
-    (0.0, 0.0, 0.0),
-    (60.0, 0.0, 0.0),
-    (0.0, 60.0, 0.0),
-    (0.0, 0.0, 60.0),
-    (45.0, 45.0, 0.0),
-    (0.0, 45.0, 45.0),
-)
-
-
-@dataclass(frozen=True)
-class BodyLayout:
-    """``[optotrak]``: the body's markers (mm, body frame) and the fit's acceptance rules.
-
-    - ``markers_mm``: each marker's position in the body frame, in the order of the source;
-    - ``max_rms_mm``: a fit whose residual RMS is larger is rejected (a marker seen at the
-      wrong place, a reflection, another body);
-    - ``min_width_mm``: the visible markers' RMS distance off their best-fit line must be at
-      least this, else they count as collinear (the rotation about that line is unknown).
-    """
-
-    markers_mm: tuple[tuple[float, float, float], ...] = DEFAULT_MARKERS_MM
-    max_rms_mm: float = 1.0
-    min_width_mm: float = 5.0
-
-    @classmethod
-    def from_mapping(
-        cls, table: Mapping[str, Any], source: str | None = None, section: str = "optotrak"
-    ) -> BodyLayout:
-        """Parse ``[optotrak]`` (or a layout file's top level); ConfigError naming the key."""
-        check_unknown(section, table, set(cls.__dataclass_fields__), source)
-        kw: dict[str, Any] = {}
-        if "markers_mm" in table:
-            key = f"{section}.markers_mm"
-            value = table["markers_mm"]
-            if not isinstance(value, list) or not 3 <= len(value) <= 256:
-                raise ConfigError(key, "must be a list of 3 to 256 markers [x, y, z] (mm)", source)
-            markers = []
-            for i, m in enumerate(value):
-                if not isinstance(m, list) or len(m) != 3:
-                    raise ConfigError(f"{key}[{i}]", "must be [x, y, z] (mm)", source)
-                markers.append(tuple(real(f"{key}[{i}][{j}]", v, source) for j, v in enumerate(m)))
-            kw["markers_mm"] = tuple(markers)
-        if "max_rms_mm" in table:
-            kw["max_rms_mm"] = real(f"{section}.max_rms_mm", table["max_rms_mm"], source, 0.01, 50)
-        if "min_width_mm" in table:
-            kw["min_width_mm"] = real(
-                f"{section}.min_width_mm", table["min_width_mm"], source, 0.1, 1000
-            )
-        layout = cls(**kw)
-        width = marker_width_mm(np.array(layout.markers_mm))
-        if width < layout.min_width_mm:
-            raise ConfigError(
-                f"{section}.markers_mm",
-                f"the markers are collinear (width {width:.3g} mm < min_width_mm "
-                f"{layout.min_width_mm:g}): no orientation can be fitted",
-                source,
-            )
-        return layout
-
-    @property
-    def count(self) -> int:
-        return len(self.markers_mm)
-
-    def to_mapping(self) -> dict[str, Any]:
-        return {
-            "markers_mm": [list(m) for m in self.markers_mm],
-            "max_rms_mm": self.max_rms_mm,
-            "min_width_mm": self.min_width_mm,
-        }
-
-
-def load_layout_file(path: str | Path) -> BodyLayout:
-    """A layout file (``config/optotrak_cube.toml``…): the ``[optotrak]`` keys at its top level
-    or in an ``[optotrak]`` table. ConfigError naming the file and the key."""
-    import tomllib
-
-    source = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError("(file)", f"cannot read: {exc.strerror or exc}", source) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("(syntax)", f"not valid TOML: {exc}", source) from None
-    if set(data) == {"optotrak"} and isinstance(data["optotrak"], dict):
-        return BodyLayout.from_mapping(data["optotrak"], source)
-    return BodyLayout.from_mapping(data, source, section="layout")
-
 
 # -- one frame -----------------------------------------------------------------------------------
 class MarkerLineError(ValueError):
@@ -186,15 +99,6 @@ def visible_mask(markers_mm: np.ndarray) -> np.ndarray:
     """Which markers are seen: every coordinate finite and above :data:`MISSING_BELOW_MM`."""
     with np.errstate(invalid="ignore"):
         return np.all(np.isfinite(markers_mm) & (markers_mm > MISSING_BELOW_MM), axis=1)
-
-
-def marker_width_mm(points_mm: np.ndarray) -> float:
-    """RMS distance (mm) of the points from their best-fit line (0 for collinear points)."""
-    if len(points_mm) < 2:
-        return 0.0
-    centred = points_mm - points_mm.mean(axis=0)
-    s = np.linalg.svd(centred, compute_uv=False)
-    return float(s[1] / math.sqrt(len(points_mm))) if len(s) > 1 else 0.0
 
 
 def rigid_fit(model: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

@@ -238,6 +238,12 @@ class SessionReader:
         self.problems: list[Problem] = []
         self.header = self._read_header(self.parts[0])
 
+    @property
+    def start_t(self) -> float:
+        """When the recording started, on its events' clock (the header's ``t``): every time
+        shown to a user is ``event.t - start_t``, seconds since the recording started."""
+        return float(self.header.get("t", 0.0))
+
     def _read_header(self, file: Path) -> dict[str, Any]:
         problems: list[Problem] = []
         try:

@@ -101,7 +101,7 @@ def export_mcap(
     foxglove = import_foxglove()
     reader = SessionReader(path)
     header = reader.header
-    anchor_t, anchor_wall = float(header.get("t", 0.0)), float(header.get("wall", 0.0))
+    anchor_t, anchor_wall = reader.start_t, float(header.get("wall", 0.0))
     settings, note = recorded_arm(header, arm)
     frames = ArmFrames(ArmModel(settings))
     report = McapReport(arm_note=note)
@@ -160,7 +160,9 @@ def export_mcap(
                     write(TF_TOPIC, FRAME_TRANSFORMS_SCHEMA, frames.message(q, ns), ns)
         for at, sample in delayed.rest():
             # still waiting when the recording stopped: never applied, so not on the topic
-            log.debug("sample at %.3f s never applied (due %.3f s)", sample.t, at)
+            log.debug(
+                "sample at %.3f s never applied (due %.3f s)", sample.t - anchor_t, at - anchor_t
+            )
     finally:
         writer.close()
     report.problems = reader.problems

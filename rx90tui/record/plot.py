@@ -67,7 +67,7 @@ def load_joint_series(path: str | Path) -> JointSeries:
     its safety marks and its master-site hand positions, live and delayed."""
     reader = SessionReader(path)
     header = reader.header
-    start_t = float(header.get("t", 0.0))
+    start_t = reader.start_t
     t: list[float] = []
     commanded: list[list[float]] = []
     measured: list[list[float]] = []

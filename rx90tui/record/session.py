@@ -117,7 +117,7 @@ def summarize(path: str | Path) -> SessionSummary:
     """Read a session once and gather its summary (see :class:`SessionSummary`)."""
     reader = SessionReader(path)
     header = reader.header
-    start_t = float(header.get("t", 0.0))
+    start_t = reader.start_t
     summary = SessionSummary(
         path=Path(path),
         parts=reader.parts,
@@ -250,7 +250,7 @@ def csv_row(event: Event, start_t: float) -> list[str] | None:
 def export_csv(path: str | Path, out: TextIO) -> tuple[int, list[Problem]]:
     """Write the joints and poses of session ``path`` to ``out`` as CSV; (rows, problems)."""
     reader = SessionReader(path)
-    start_t = float(reader.header.get("t", 0.0))
+    start_t = reader.start_t
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(CSV_COLUMNS)
     rows = 0

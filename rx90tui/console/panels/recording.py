@@ -11,12 +11,12 @@ from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Static
 
+from rx90tui.calibration.registration import TRACKER_SITES
 from rx90tui.console.actions import bindings_for, hint
 from rx90tui.console.bridge import RecordingStatus, Snapshot
 from rx90tui.console.calibrate import CalibrateModal
 from rx90tui.console.format import human_bytes
 from rx90tui.console.panels.base import Panel
-from rx90tui.teleop.calibration import TRACKER_SITES
 
 
 def recording_text(status: RecordingStatus | None) -> Text:
