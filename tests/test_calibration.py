@@ -4,6 +4,7 @@ recovered within the noise, by both methods; degenerate sets are refused with th
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -135,12 +136,15 @@ def test_a_degenerate_set_is_refused_with_the_reason() -> None:
 
 
 # -- the command, from a recorded session to the configuration file ------------------------------
-def write_session(path: Path, truth: Pose, offset: Pose, joints_deg, seed: int = 5) -> Path:
+def write_session(
+    path: Path, truth: Pose, offset: Pose, joints_deg, seed: int = 5, start_t: float = 0.0
+) -> Path:
     """A session as the recorder writes it: at each position the arm stands still 1.5 s
-    (joints at 50 Hz, the site's noisy samples at 100 Hz), and moves 0.5 s between."""
+    (joints at 50 Hz, the site's noisy samples at 100 Hz), and moves 0.5 s between. The
+    recording starts at ``start_t`` on the daemon's clock (its header's ``t``)."""
     rng = np.random.default_rng(seed)
-    out = [encode_header(part=0, t=0.0, wall=1.7e9, config={}, project_version="test")]
-    t = 0.0
+    out = [encode_header(part=0, t=start_t, wall=1.7e9, config={}, project_version="test")]
+    t = start_t
 
     def event(payload, source: str) -> None:
         out.append(encode_event(Event(t, 1.7e9 + t, source, payload)))
@@ -193,6 +197,34 @@ def test_calibrate_solves_from_a_session_and_writes_the_configuration(tmp_path: 
     assert len(cfg.read_text().splitlines()) == len(before) + 1
     got = calibration_pose(load_config(cfg).teleop.calibration["opto"])
     assert np.linalg.norm(got.position_m - truth.position_m) < 0.01
+
+
+def test_calibrate_gives_times_since_the_recording_started_as_session_info_does(
+    tmp_path: Path,
+) -> None:
+    """Issue 18 point 17: calibrate printed the daemon's monotonic clock ("still at
+    t=1542.90 s") where ``session info`` gives seconds since the recording started."""
+    truth = Pose(np.array([1.2, -0.4, 0.3]), rpy_to_matrix(0.1, -0.2, 2.5))
+    offset = Pose(np.array([0.02, -0.01, 0.08]), rpy_to_matrix(0.3, 0.0, -0.4))
+    session = write_session(tmp_path / "cal.jsonl", truth, offset, SPREAD_DEG, start_t=1540.0)
+    # then the arm stands still 1.2 s more with no site sample: a still instant skipped
+    end = 1540.0 + 2.0 * len(SPREAD_DEG)
+    q = tuple(np.radians(SPREAD_DEG[0]).tolist())
+    with session.open("ab") as f:
+        for k in range(61):
+            t = end + 0.02 * k
+            f.write(encode_event(Event(t, 1.7e9 + t, "arm", JointsSampled(t, q, q))))
+    info = rx90tui("session", "info", str(session))
+    n = len(SPREAD_DEG)
+    assert info.returncode == 0 and f"duration: {2 * n + 1.2:.3f} s" in info.stdout, info
+    out = rx90tui("calibrate", "opto", "--session", str(session))
+    assert out.returncode == 0, out.stderr
+    times = [float(t) for t in re.findall(r"t=\s*([0-9.]+) s", out.stdout)]
+    # the skipped still instant first, then each position's: the first from the first joints
+    # (the arm starts there), the others after 0.5 s of moving, 2 s apart
+    expected = [2.0 * n, 0.02] + [0.5 + 2.0 * k for k in range(1, n)]
+    assert times == pytest.approx(expected, abs=0.011), out.stdout
+    assert f"skipped: still at t={2.0 * n:.2f} s for 1.2 s: 0 site samples" in out.stdout
 
 
 def test_calibrate_refuses_a_degenerate_session_and_leaves_the_file_alone(tmp_path: Path) -> None:
