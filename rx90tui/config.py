@@ -52,7 +52,7 @@ from rx90tui.record.settings import LiveSettings, RecordSettings
 from rx90tui.robots.settings import RobotSettings
 from rx90tui.ros2.settings import Ros2Settings
 from rx90tui.scene.settings import SceneSettings
-from rx90tui.settings_util import check_unknown, parse_table, setting
+from rx90tui.settings_util import check_unknown, parse_table, setting, text
 from rx90tui.teleop.settings import TeleopSettings
 
 DEFAULT_PLATFORMS: dict[str, tuple[str, int]] = {
@@ -93,12 +93,6 @@ def _allow_list(key: str, value: Any, source: str | None) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _file_path(key: str, value: Any, source: str | None) -> str:
-    if not isinstance(value, str):
-        raise ConfigError(key, f"must be a file path (a string), got {value!r}", source)
-    return value
-
-
 @dataclass(frozen=True)
 class DaemonSettings:
     """``[daemon]``: how the servers and loops behave."""
@@ -130,7 +124,9 @@ class DaemonSettings:
     )
     real_arm: bool = setting(False, doc="SPEC §6: on a real arm RobotRX90 always starts at 0")
     log_file: str = setting(
-        "", check=_file_path, doc='also log to this file, rotated ("": none; --log overrides)'
+        "",
+        check=text("a file path"),
+        doc='also log to this file, rotated ("": none; --log overrides)',
     )
     log_max_bytes: int = setting(
         10_000_000, lo=10_000, hi=1 << 40, doc="rotate the log file at this size (bytes)"

@@ -64,6 +64,17 @@ def vector(key: str, value: Any, source: str | None, n: int) -> tuple[float, ...
 Check = Callable[[str, Any, "str | None"], Any]
 
 
+def text(what: str) -> Check:
+    """The check of a string setting that says what the string is (``"a file path"``)."""
+
+    def check(key: str, value: Any, source: str | None) -> str:
+        if not isinstance(value, str):
+            raise ConfigError(key, f"must be {what} (a string), got {value!r}", source)
+        return value
+
+    return check
+
+
 def setting(
     default: Any = dataclasses.MISSING,
     *,
@@ -72,16 +83,19 @@ def setting(
     hi: float | None = None,
     choices: Sequence[Any] | None = None,
     check: Check | None = None,
+    key: bool = True,
     doc: str = "",
 ) -> Any:
     """A declared setting: its default, its bounds (``lo``/``hi`` for numbers), the values it
     may take (``choices``), a ``check(key, value, source)`` returning the parsed value for
-    anything else, and one line of ``doc`` (with its unit)."""
+    anything else, and one line of ``doc`` (with its unit). ``key=False``: a value derived
+    from other keys, never a key of the table itself."""
     meta = {
         "lo": lo,
         "hi": hi,
         "choices": tuple(choices) if choices else None,
         "check": check,
+        "key": key,
         "doc": doc,
     }
     if isinstance(default, list | dict | set):
@@ -99,17 +113,23 @@ def parse_table(cls: type[T], section: str, table: Mapping[str, Any], source: st
 
 
 def parse_values(
-    cls: type, section: str, table: Mapping[str, Any], source: str | None
+    cls: type,
+    section: str,
+    table: Mapping[str, Any],
+    source: str | None,
+    also: Sequence[str] = (),
 ) -> dict[str, Any]:
     """The keys ``table`` gives, each parsed by its declaration in ``cls`` (what
-    :func:`parse_table` builds ``cls`` from, for a table that adjusts a value first)."""
-    check_unknown(section, table, {f.name for f in dataclasses.fields(cls)}, source)
+    :func:`parse_table` builds ``cls`` from, for a table that adjusts a value first).
+    ``also``: keys the caller parses itself (allowed here, not returned)."""
+    declared = [f for f in dataclasses.fields(cls) if f.metadata.get("key", True)]
+    check_unknown(section, table, {f.name for f in declared} | set(also), source)
     hints = typing.get_type_hints(cls)
     return {
         f.name: _parse_value(
             f"{section}.{f.name}", table[f.name], hints[f.name], f.metadata, source
         )
-        for f in dataclasses.fields(cls)
+        for f in declared
         if f.name in table
     }
 

@@ -11,7 +11,7 @@ from typing import Any
 
 from rx90tui.core.platforms import validate_host, validate_port
 from rx90tui.errors import ConfigError
-from rx90tui.settings_util import parse_table, setting
+from rx90tui.settings_util import parse_table, setting, text
 
 
 def default_sessions_dir() -> Path:
@@ -23,12 +23,6 @@ def default_sessions_dir() -> Path:
         return Path(state).absolute()
     data = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
     return Path(data).absolute() / "rx90tui" / "sessions"
-
-
-def _directory(key: str, value: Any, source: str | None) -> str:
-    if not isinstance(value, str):
-        raise ConfigError(key, f"must be a string (a directory), got {value!r}", source)
-    return value
 
 
 @dataclass(frozen=True)
@@ -54,7 +48,7 @@ class RecordSettings:
     )
     compress_rotated: bool = setting(True, doc="gzip the closed parts")
     directory: str = setting(
-        "", check=_directory, doc='where a console\'s recording goes ("": the XDG default)'
+        "", check=text("a directory"), doc='where a console\'s recording goes ("": the XDG default)'
     )
 
     def sessions_dir(self) -> Path:

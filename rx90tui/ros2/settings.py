@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 from rx90tui.errors import ConfigError
-from rx90tui.settings_util import boolean, check_unknown, integer, real
+from rx90tui.settings_util import parse_table, setting
 
 #: DDS domain ids a ROS 2 participant may use (ROS 2 "The ROS_DOMAIN_ID": 0..232 on Linux).
 MAX_DOMAIN_ID = 232
@@ -50,24 +50,63 @@ def _name(key: str, value: Any, source: str | None, what: str) -> str:
     return value
 
 
+def _namespace(key: str, value: Any, source: str | None) -> str:
+    name = _name(key, value, source, "a ROS namespace").strip("/")
+    return f"/{name}" if name else ""
+
+
+def _frame_prefix(key: str, value: Any, source: str | None) -> str:
+    return _name(key, value, source, "a frame prefix")
+
+
+def _names(key: str, value: Any, source: str | None) -> tuple[str, ...]:
+    if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
+        raise ConfigError(key, "must be a list of names or addresses (strings)", source)
+    return tuple(v.strip() for v in value)
+
+
+def _interfaces(key: str, value: Any, source: str | None) -> tuple[str, ...]:
+    names = _names(key, value, source)
+    if not names:
+        raise ConfigError(key, 'must name at least one interface (e.g. ["lo"])', source)
+    return names
+
+
+def _master_site(key: str, value: Any, source: str | None) -> str:
+    if value not in ("", *MASTER_SITES):
+        raise ConfigError(key, f'must be "", "opto", "fob" or "souris", got {value!r}', source)
+    return value
+
+
 @dataclass(frozen=True)
 class Ros2Settings:
     """The ``[ros2]`` table (module docstring)."""
 
-    enabled: bool = False
-    domain_id: int = field(default_factory=default_domain_id)
-    namespace: str = ""
-    frame_prefix: str = ""
-    joint_rate_hz: float = 100.0
-    tf_rate_hz: float = 30.0
-    diagnostics_rate_hz: float = 1.0
-    interfaces: tuple[str, ...] = ("lo",)
-    allow_remote: bool = False
-    peers: tuple[str, ...] = ()
-    accept_commands: bool = False
-    master_site: str = ""
-    incoming_command_timeout_s: float = 0.1
-    servo_rate_hz: float = 100.0
+    enabled: bool = setting(False, doc="--ros2 turns it on")
+    domain_id: int = setting(
+        default_factory=default_domain_id,
+        lo=0,
+        hi=MAX_DOMAIN_ID,
+        doc="the DDS domain (default: ROS_DOMAIN_ID, else 0)",
+    )
+    namespace: str = setting("", check=_namespace, doc='"": topics at the root; "/cell1"')
+    frame_prefix: str = setting("", check=_frame_prefix, doc="before every frame id of /tf")
+    joint_rate_hz: float = setting(100.0, lo=1.0, hi=1000.0, doc="joint_states a second")
+    tf_rate_hz: float = setting(30.0, lo=1.0, hi=1000.0, doc="/tf a second (RViz's rate)")
+    diagnostics_rate_hz: float = setting(1.0, lo=0.1, hi=10.0, doc="/diagnostics a second")
+    interfaces: tuple[str, ...] = setting(
+        ("lo",), check=_interfaces, doc="where DDS runs (lo: this machine only)"
+    )
+    allow_remote: bool = setting(False, doc="false: an interface but loopback is refused")
+    peers: tuple[str, ...] = setting((), check=_names, doc="unicast discovery peers")
+    accept_commands: bool = setting(False, doc="false: every command topic is ignored")
+    master_site: str = setting(
+        "", check=_master_site, doc='the slot whose samples come from ROS 2 ("": none)'
+    )
+    incoming_command_timeout_s: float = setting(
+        0.1, lo=0.01, hi=10.0, doc="as MoveIt Servo's parameter (s)"
+    )
+    servo_rate_hz: float = setting(100.0, lo=1.0, hi=1000.0, doc="servo twists a second")
 
     @property
     def remote(self) -> bool:
@@ -76,40 +115,7 @@ class Ros2Settings:
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> Ros2Settings:
-        check_unknown("ros2", table, set(cls.__dataclass_fields__), source)
-        kw: dict[str, Any] = {}
-        for key, value in table.items():
-            k = f"ros2.{key}"
-            if key in ("enabled", "allow_remote", "accept_commands"):
-                kw[key] = boolean(k, value, source)
-            elif key == "domain_id":
-                kw[key] = integer(k, value, source, 0, MAX_DOMAIN_ID)
-            elif key == "namespace":
-                name = _name(k, value, source, "a ROS namespace").strip("/")
-                kw[key] = f"/{name}" if name else ""
-            elif key == "frame_prefix":
-                kw[key] = _name(k, value, source, "a frame prefix")
-            elif key in ("joint_rate_hz", "tf_rate_hz", "servo_rate_hz"):
-                kw[key] = real(k, value, source, 1.0, 1000.0)
-            elif key == "diagnostics_rate_hz":
-                kw[key] = real(k, value, source, 0.1, 10.0)
-            elif key == "incoming_command_timeout_s":
-                kw[key] = real(k, value, source, 0.01, 10.0)
-            elif key in ("interfaces", "peers"):
-                if not isinstance(value, list) or not all(
-                    isinstance(v, str) and v.strip() for v in value
-                ):
-                    raise ConfigError(k, "must be a list of names or addresses (strings)", source)
-                if key == "interfaces" and not value:
-                    raise ConfigError(k, 'must name at least one interface (e.g. ["lo"])', source)
-                kw[key] = tuple(v.strip() for v in value)
-            elif key == "master_site":
-                if value not in ("", *MASTER_SITES):
-                    raise ConfigError(
-                        k, f'must be "", "opto", "fob" or "souris", got {value!r}', source
-                    )
-                kw[key] = value
-        settings = cls(**kw)
+        settings = parse_table(cls, "ros2", table, source)
         if settings.remote and not settings.allow_remote:
             others = ", ".join(i for i in settings.interfaces if i not in LOOPBACK_INTERFACES)
             raise ConfigError(

@@ -39,11 +39,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 from rx90tui.errors import ConfigError
-from rx90tui.settings_util import check_unknown, real, vector
+from rx90tui.settings_util import check_unknown, parse_values, real, setting, vector
 
 ShapeKind = Literal["box", "cylinder", "plane"]
 SHAPE_KINDS: tuple[ShapeKind, ...] = ("box", "cylinder", "plane")
@@ -106,10 +106,10 @@ class SceneShape:
 class SceneSettings:
     """The ``[scene]`` table: the obstacles and the proximity rules (see the module docstring)."""
 
-    shapes: tuple[SceneShape, ...] = field(default_factory=tuple)
-    proximity_slowdown_m: float = 0.10
-    proximity_stop_m: float = 0.02
-    tool_radius_m: float = 0.03
+    shapes: tuple[SceneShape, ...] = setting((), key=False, doc="[[scene.box]] … entries")
+    proximity_slowdown_m: float = setting(0.10, lo=0.001, hi=1.0, doc="slow down below (m)")
+    proximity_stop_m: float = setting(0.02, lo=0.001, hi=1.0, doc="… to a stop at (m)")
+    tool_radius_m: float = setting(0.03, lo=0.0, hi=0.5, doc="the tool as a capsule (m)")
 
     @classmethod
     def from_mapping(
@@ -122,16 +122,7 @@ class SceneSettings:
         """
         if not isinstance(table, Mapping):
             raise ConfigError("scene", "must be a table", source)
-        known = {*SHAPE_KINDS, "proximity_slowdown_m", "proximity_stop_m", "tool_radius_m"}
-        check_unknown("scene", table, known, source)
-        kw: dict[str, Any] = {}
-        for key in ("proximity_slowdown_m", "proximity_stop_m"):
-            if key in table:
-                kw[key] = real(f"scene.{key}", table[key], source, 0.001, 1.0)
-        if "tool_radius_m" in table:
-            kw["tool_radius_m"] = real(
-                "scene.tool_radius_m", table["tool_radius_m"], source, 0.0, 0.5
-            )
+        kw = parse_values(cls, "scene", table, source, also=SHAPE_KINDS)
         slowdown = kw.get("proximity_slowdown_m", cls.proximity_slowdown_m)
         stop = kw.get("proximity_stop_m", cls.proximity_stop_m)
         if slowdown <= stop:
