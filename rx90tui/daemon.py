@@ -211,19 +211,18 @@ class Daemon:
             hold_shows_as=config.daemon.hold_shows_as,
         )
         self.dreams = DreamsServer(self.state, buffer_limit=limit)
-        self.ihm_listener = Listener(
-            "ihm",
-            self.ihm.handle,
-            allow=config.daemon.ihm_allow,
-            max_clients=config.daemon.max_clients,
-            log=logging.getLogger("rx90tui.ihm"),
-        )
-        self.dreams_listener = Listener(
-            "dreams",
-            self.dreams.handle,
-            allow=config.daemon.dreams_allow,
-            max_clients=config.daemon.max_clients,
-            log=logging.getLogger("rx90tui.dreams"),
+        self.ihm_listener, self.dreams_listener = (
+            Listener(
+                name,
+                handle,
+                allow=allow,
+                max_clients=config.daemon.max_clients,
+                log=logging.getLogger(f"rx90tui.{name}"),
+            )
+            for name, handle, allow in (
+                ("ihm", self.ihm.handle, config.daemon.ihm_allow),
+                ("dreams", self.dreams.handle, config.daemon.dreams_allow),
+            )
         )
         self.site_client: SiteClient | None = None
         #: master-site slots fed by another source (the ROS 2 node): no TCP client for them

@@ -64,6 +64,11 @@ def _six(key: str, value: Any, source: str | None) -> tuple[float, ...]:
     return vector(key, value, source, N_JOINTS)
 
 
+def _radians(name: str, doc: str) -> Any:
+    """A read-only view of the degrees field ``name`` in radians, a fresh numpy array."""
+    return property(lambda self: np.radians(getattr(self, name)), doc=doc)
+
+
 @dataclass(frozen=True)
 class ArmSettings:
     """The arm's configuration (the `[arm]` table). Angles in the user joint convention.
@@ -137,40 +142,18 @@ class ArmSettings:
         _validate(self, source=None)
 
     # Radian views, as numpy arrays (fresh copies: callers may modify them).
-    @property
-    def q_min_rad(self) -> np.ndarray:
-        """Lower joint bounds, rad, user convention."""
-        return np.radians(self.joint_min_deg)
-
-    @property
-    def q_max_rad(self) -> np.ndarray:
-        """Upper joint bounds, rad, user convention."""
-        return np.radians(self.joint_max_deg)
-
-    @property
-    def vmax_rad_s(self) -> np.ndarray:
-        """Joint speed limits, rad/s."""
-        return np.radians(self.vmax_deg_s)
-
-    @property
-    def amax_rad_s2(self) -> np.ndarray:
-        """Joint acceleration limits, rad/s²."""
-        return np.radians(self.amax_deg_s2)
-
-    @property
-    def jmax_rad_s3(self) -> np.ndarray:
-        """Joint jerk limits, rad/s³."""
-        return np.radians(self.jmax_deg_s3)
-
-    @property
-    def start_pose_rad(self) -> np.ndarray:
-        """Start pose of the simulated arm, rad, user convention."""
-        return np.radians(self.start_pose_deg)
-
-    @property
-    def joint_offset_rad(self) -> np.ndarray:
-        """Per-joint offset of the convention (q_model = sign * q_user + offset), rad."""
-        return np.radians(self.joint_offset_deg)
+    q_min_rad = _radians("joint_min_deg", "Lower joint bounds, rad, user convention.")
+    q_max_rad = _radians("joint_max_deg", "Upper joint bounds, rad, user convention.")
+    vmax_rad_s = _radians("vmax_deg_s", "Joint speed limits, rad/s.")
+    amax_rad_s2 = _radians("amax_deg_s2", "Joint acceleration limits, rad/s².")
+    jmax_rad_s3 = _radians("jmax_deg_s3", "Joint jerk limits, rad/s³.")
+    start_pose_rad = _radians(
+        "start_pose_deg", "Start pose of the simulated arm, rad, user convention."
+    )
+    joint_offset_rad = _radians(
+        "joint_offset_deg",
+        "Per-joint offset of the convention (q_model = sign * q_user + offset), rad.",
+    )
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], source: str | None = None) -> ArmSettings:

@@ -17,17 +17,11 @@ import logging
 import os
 import sys
 
-from rx90tui.commands.common import add_common_args, load, port_arg, setup_logging
+from rx90tui.commands.common import listen_args, load, number_arg, setup_logging, subcommand
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "attach",
-        help="the console on a running daemon's control socket (the daemon keeps running)",
-        description="The console, attached to a running daemon through its local control "
-        "socket. Quitting it leaves the daemon running.",
-    )
-    add_common_args(p)
+    p = subcommand(sub, cmd_attach)
     p.add_argument(
         "--socket",
         metavar="PATH",
@@ -53,24 +47,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="how the daemon's log names this console (default USER@HOST)",
     )
-    p.set_defaults(func=cmd_attach)
 
-    s = sub.add_parser(
-        "serve",
+    s = subcommand(
+        sub,
+        cmd_serve,
         help="a read-only console in a browser (textual-serve: pip install 'rx90tui[web]')",
         description="Publish 'rx90tui attach --read-only' in a web browser with textual-serve "
         "(the optional extra 'web'). Each browser tab is a read-only console of the running "
         "daemon: it shows everything and refuses every action. Loopback only by default; "
         "reach it from elsewhere through an SSH tunnel (ssh -L 8000:127.0.0.1:8000 HOST).",
     )
-    add_common_args(s)
-    s.add_argument("--port", type=port_arg, default=8000, help="HTTP port (default 8000)")
-    s.add_argument(
-        "--host",
-        default="127.0.0.1",
-        help="address to listen on (default 127.0.0.1, loopback: nothing outside this "
-        "machine can connect)",
-    )
+    listen_args(s, "HTTP port (default 8000)", port=8000)
     s.add_argument(
         "--socket", metavar="PATH", default=None, help="the daemon's control socket (as attach)"
     )
@@ -82,7 +69,6 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help=f"browser tabs at once (default {MAX_VIEWERS}); one more gets 503. The daemon "
         "also bounds its read-only consoles ([control] max_observers)",
     )
-    s.set_defaults(func=cmd_serve)
 
 
 #: The default of ``serve --max-viewers`` (:data:`rx90tui.console.web.MAX_VIEWERS`, which is
@@ -90,14 +76,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 MAX_VIEWERS = 4
 
 
-def _viewers_arg(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 1 <= value <= 64:
-        raise argparse.ArgumentTypeError(f"1..64 viewers, got {value}")
-    return value
+#: ``serve --max-viewers``: browser tabs at once.
+_viewers_arg = number_arg(int, lo=1, hi=64, unit=" viewers")
 
 
 #: How much an attached console lowers its CPU priority (``nice``). On the lab's two-core
@@ -124,6 +104,10 @@ def lower_priority(nice: int) -> None:
 
 
 def cmd_attach(args: argparse.Namespace) -> int:
+    """The console on a running daemon's control socket (the daemon keeps running).
+
+    The console, attached to a running daemon through its local control socket. Quitting
+    it leaves the daemon running."""
     from rx90tui.console.app import run_attached
 
     nice = args.nice if args.nice is not None else OBSERVER_NICE if args.read_only else ATTACH_NICE

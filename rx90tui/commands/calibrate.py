@@ -20,20 +20,11 @@ import time
 
 from rx90tui.calibration.config_file import CalibrationWriteError, write_calibration
 from rx90tui.calibration.session import calibrate_session
-from rx90tui.commands.common import SITE_NUMBERS, add_common_args, load
+from rx90tui.commands.common import SITE_NUMBERS, load, subcommand
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "calibrate",
-        help="register a tracker to the robot from a recorded session ([teleop.calibration])",
-        description="Solve the tracker frame's pose in World from the still instants of a "
-        "recorded session (the site's samples and the arm's measured joints): by point "
-        "registration when the sensor's offset on the flange is known (--offset), else as the "
-        "hand-eye problem A·Y = X·B. Prints the residual per still instant and overall; "
-        "--write puts the result into the --config file (the previous one kept as FILE.bak).",
-    )
-    add_common_args(p)
+    p = subcommand(sub, cmd_calibrate)
     p.add_argument("site", choices=sorted(SITE_NUMBERS), help="the tracker to register")
     p.add_argument("--session", required=True, metavar="FILE", help="the recorded session")
     p.add_argument(
@@ -58,7 +49,6 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="refuse a solution whose position residual RMS is larger (default 5 mm)",
     )
     p.add_argument("--write", action="store_true", help="write the result into the --config file")
-    p.set_defaults(func=cmd_calibrate)
 
 
 def _fail(message: str, code: int = 1) -> int:
@@ -67,6 +57,13 @@ def _fail(message: str, code: int = 1) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Register a tracker to the robot from a recorded session ([teleop.calibration]).
+
+    Solve the tracker frame's pose in World from the still instants of a recorded
+    session (the site's samples and the arm's measured joints): by point registration
+    when the sensor's offset on the flange is known (--offset), else as the hand-eye
+    problem A·Y = X·B. Prints the residual per still instant and overall; --write puts
+    the result into the --config file (the previous one kept as FILE.bak)."""
     config = load(args)
     config_path = getattr(args, "config", None)
     if args.write and not config_path:

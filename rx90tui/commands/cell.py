@@ -11,11 +11,11 @@ import shlex
 import signal
 
 from rx90tui.commands.common import (
-    add_common_args,
     load,
     log_to_file_only,
     port_arg,
     setup_logging_for,
+    subcommand,
 )
 from rx90tui.config import Config, parse_config
 from rx90tui.core.platforms import PLATFORM_KEYS, validate_port
@@ -99,10 +99,13 @@ def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction
     """The console on the top-level parser, ``daemon`` as a subcommand."""
     add_session_args(parser)
     parser.set_defaults(func=cmd_console)
-    p = sub.add_parser("daemon", help="headless daemon (teleoperation without the console)")
-    add_common_args(p, log_file=True)
+    p = subcommand(
+        sub,
+        cmd_daemon,
+        "headless daemon (teleoperation without the console)",
+        log_file=True,
+    )
     add_session_args(p)
-    p.set_defaults(func=cmd_daemon)
 
 
 def cmd_console(args: argparse.Namespace) -> int:

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import inspect
 import logging
 import logging.handlers
+import math
 import queue
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO
 
@@ -61,6 +64,78 @@ def port_arg(text: str) -> int:
     if not 0 <= port <= 65535:
         raise argparse.ArgumentTypeError(f"a port is 0..65535, got {port}")
     return port
+
+
+def subcommand(
+    sub: argparse._SubParsersAction,
+    func: Callable[[argparse.Namespace], int],
+    help: str | None = None,
+    description: str | None = None,
+    *,
+    log_file: bool = False,
+) -> argparse.ArgumentParser:
+    """The subcommand ``func`` runs, with the options every command takes
+    (:func:`add_common_args`), named after it (``cmd_vplus_sim``: ``vplus-sim``). What it does
+    is said once, in ``func``'s docstring: its first paragraph is the help line (unless
+    ``help`` is given), the rest the description (unless ``description`` is)."""
+    summary, _, rest = (inspect.getdoc(func) or "").partition("\n\n")
+    if help is None:
+        help = summary[:1].lower() + summary[1:].rstrip(".")
+    elif not rest:
+        rest = summary
+    name = func.__name__.removeprefix("cmd_").replace("_", "-")
+    p = sub.add_parser(name, help=help, description=description or rest or None)
+    add_common_args(p, log_file=log_file)
+    p.set_defaults(func=func)
+    return p
+
+
+def listen_args(
+    p: argparse.ArgumentParser, port_help: str, *, port: int | None = None, required: bool = False
+) -> None:
+    """``--host`` (default 127.0.0.1: nothing outside this machine can connect) and ``--port``
+    of a command that serves on a TCP port."""
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        metavar="H",
+        help="address to listen on (default 127.0.0.1, loopback: nothing outside this machine "
+        "can connect)",
+    )
+    p.add_argument(
+        "--port", type=port_arg, default=port, required=required, metavar="P", help=port_help
+    )
+
+
+def number_arg(
+    kind: Callable[[str], float] = float,
+    *,
+    above: float | None = None,
+    lo: float | None = None,
+    hi: float | None = None,
+    unit: str = "",
+) -> Callable[[str], float]:
+    """An argparse type for a finite number, above ``above`` (or at least ``lo``) and at most
+    ``hi``: argparse's one-line message names the allowed range otherwise."""
+    low = f"({above:g}" if above is not None else f"[{lo:g}" if lo is not None else "(-inf"
+    interval = f"{low}, {hi:g}]" if hi is not None else f"{low}, inf)"
+
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+        if (
+            (above is not None and value <= above)
+            or (lo is not None and value < lo)
+            or (hi is not None and value > hi)
+        ):
+            raise argparse.ArgumentTypeError(f"must be within {interval}{unit}, got {text}")
+        return value
+
+    return parse
 
 
 def load(args: argparse.Namespace) -> Config:

@@ -26,7 +26,7 @@ import numpy as np
 from rx90tui.arm import ik
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.commands.common import add_common_args
+from rx90tui.commands.common import add_common_args, number_arg
 from rx90tui.errors import ConfigError
 
 EXIT_OK = 0
@@ -34,14 +34,7 @@ EXIT_NO_SOLUTION = 1
 EXIT_USAGE = 2
 
 
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
+_finite_float = number_arg()
 
 
 def _add_common(parser: argparse.ArgumentParser) -> None:

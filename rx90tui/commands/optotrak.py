@@ -12,7 +12,7 @@ import asyncio
 import signal
 import sys
 
-from rx90tui.commands.common import add_common_args, load, port_arg, setup_logging
+from rx90tui.commands.common import listen_args, load, setup_logging, subcommand
 from rx90tui.drivers.optotrak import (
     BodyLayout,
     MarkerSource,
@@ -25,16 +25,7 @@ from rx90tui.sim.optotrak_sim import SimulatedSource, default_simulator
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "optotrak",
-        help="the Optotrak driver: a rigid body's frame from its visible markers, as a P1 site",
-        description="Fit the configured rigid body ([optotrak] markers_mm, or --layout FILE) on the "
-        "visible markers of each frame and stream its pose as P1 lines (s, m, rad) to every "
-        "client. A frame with fewer than 3 usable markers, or a poor fit, streams nothing and "
-        "is reported. Marker source: --replay FILE (the marker-file format: docs/trackers.md, "
-        '"Optotrak") or --simulate.',
-    )
-    add_common_args(p)
+    p = subcommand(sub, cmd_optotrak)
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--replay", metavar="MARKERS_FILE", help="replay a marker file")
     source.add_argument(
@@ -47,14 +38,19 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="frames per second (default 100; with --replay, 0: as fast as possible)",
     )
     p.add_argument("--layout", metavar="FILE", help="body layout file (config/optotrak_*.toml)")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=port_arg, default=5001, help="port to listen on (default 5001)")
+    listen_args(p, "port to listen on (default 5001)", port=5001)
     p.add_argument("--save", metavar="FILE", help="also write every streamed line to FILE (new)")
     p.add_argument("--seed", type=int, help=argparse.SUPPRESS)  # repeatable simulations (tests)
-    p.set_defaults(func=cmd_optotrak)
 
 
 def cmd_optotrak(args: argparse.Namespace) -> int:
+    """The Optotrak driver: a rigid body's frame from its visible markers, as a P1 site.
+
+    Fit the configured rigid body ([optotrak] markers_mm, or --layout FILE) on the
+    visible markers of each frame and stream its pose as P1 lines (s, m, rad) to every
+    client. A frame with fewer than 3 usable markers, or a poor fit, streams nothing and
+    is reported. Marker source: --replay FILE (the marker-file format: docs/trackers.md,
+    "Optotrak") or --simulate."""
     setup_logging(getattr(args, "verbose", False))
     layout: BodyLayout = load_layout_file(args.layout) if args.layout else load(args).optotrak
     rate = 100.0 if args.rate is None else args.rate
@@ -115,12 +111,3 @@ async def _serve(stream: P1Stream, driver: OptotrakDriver) -> int:
     finally:
         await stream.stop()
     return 0
-
-
-async def _run(stream: P1Stream, driver: OptotrakDriver) -> None:
-    """A replay waits for its first client (a daemon gets the whole file, as ``rx90tui
-    replay`` does); a live source streams at once."""
-    if isinstance(driver.source, ReplaySource):
-        stream.log.info("the replay starts when the first client connects")
-        await stream.server.first_client.wait()
-    await driver.run()

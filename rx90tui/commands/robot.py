@@ -12,7 +12,7 @@ import signal
 import sys
 import threading
 
-from rx90tui.commands.common import add_common_args, port_arg, setup_logging
+from rx90tui.commands.common import listen_args, setup_logging, subcommand
 
 log = logging.getLogger("rx90tui")
 
@@ -21,16 +21,7 @@ BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "vplus-sim",
-        help="an emulated V+ controller on a pseudo-terminal (stand-in for --robot vplus)",
-        description="Create a pseudo-terminal, print its path, and answer on it as a Stäubli "
-        "V+ controller's monitor terminal does (echo, '.' prompt, '*' errors, en po / dis po, "
-        "calibrate, speed, where, tool / listl, do move / do moves blocking until the motion "
-        "is done, Ctrl-C aborting it, abort, ex rx90stream) until Ctrl-C or SIGTERM. Point "
-        "the cell at it: rx90tui daemon --robot vplus --device PATH.",
-    )
-    add_common_args(p)
+    p = subcommand(sub, cmd_vplus_sim)
     p.add_argument(
         "--baud",
         type=int,
@@ -64,26 +55,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="seconds until the emulated HIGH POWER button is pressed after 'en po' (default 1)",
     )
-    p.set_defaults(func=cmd_vplus_sim)
 
-    p = sub.add_parser(
-        "stream-sim",
-        help="a real-time controller's setpoint server (stand-in for --robot stream)",
-        description="Listen for the cell's setpoint lines (time and six joints), move an "
-        "emulated arm toward them within VMAX, and send its measured joints back the same "
-        "way at --rate Hz, until Ctrl-C or SIGTERM. Point the cell at it: "
-        "rx90tui daemon --robot stream --host H --port P.",
-    )
-    add_common_args(p)
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=port_arg, required=True, help="port to listen on (0: any free)")
+    p = subcommand(sub, cmd_stream_sim)
+    listen_args(p, "port to listen on (0: any free)", required=True)
     p.add_argument(
         "--rate", type=float, default=250.0, metavar="HZ", help="measured lines a second (250)"
     )
     p.add_argument(
         "--units", choices=("rad", "deg"), default="rad", help="joints on the wire (rad)"
     )
-    p.set_defaults(func=cmd_stream_sim)
 
 
 class _Signals:
@@ -113,6 +93,13 @@ class _Signals:
 
 
 def cmd_vplus_sim(args: argparse.Namespace) -> int:
+    """An emulated V+ controller on a pseudo-terminal (stand-in for --robot vplus).
+
+    Create a pseudo-terminal, print its path, and answer on it as a Stäubli V+
+    controller's monitor terminal does (echo, '.' prompt, '*' errors, en po / dis po,
+    calibrate, speed, where, tool / listl, do move / do moves blocking until the motion
+    is done, Ctrl-C aborting it, abort, ex rx90stream) until Ctrl-C or SIGTERM. Point
+    the cell at it: rx90tui daemon --robot vplus --device PATH."""
     from rx90tui.sim.vplus_sim import VPlusEmulator
 
     setup_logging(getattr(args, "verbose", False))
@@ -188,6 +175,12 @@ async def _serve_stream(args: argparse.Namespace) -> str:
 
 
 def cmd_stream_sim(args: argparse.Namespace) -> int:
+    """A real-time controller's setpoint server (stand-in for --robot stream).
+
+    Listen for the cell's setpoint lines (time and six joints), move an emulated arm
+    toward them within VMAX, and send its measured joints back the same way at --rate
+    Hz, until Ctrl-C or SIGTERM. Point the cell at it: rx90tui daemon --robot stream
+    --host H --port P."""
     setup_logging(getattr(args, "verbose", False))
     if not 0 < args.rate <= 5000:
         print("rx90tui stream-sim: --rate must be within (0, 5000] Hz", file=sys.stderr)

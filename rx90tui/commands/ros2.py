@@ -9,20 +9,13 @@ import signal
 import sys
 import threading
 
-from rx90tui.commands.common import add_common_args, load, setup_logging
+from rx90tui.commands.common import load, setup_logging, subcommand
 
 log = logging.getLogger("rx90tui.ros2")
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "ros2-sim",
-        help="a ROS 2 user on DDS: echo joint_states, send master poses or servo twists",
-        description="A DDS participant on the [ros2] network (domain, interfaces, namespace of "
-        "--config) that echoes joint_states and, with --send, sends a circle of master_pose "
-        "PoseStamped or servo/delta_twist_cmds TwistStamped. Needs pip install 'rx90tui[ros2]'.",
-    )
-    add_common_args(p)
+    p = subcommand(sub, cmd_ros2_sim)
     p.add_argument("--send", choices=("none", "pose", "twist"), default="none")
     p.add_argument(
         "--rate", type=float, default=100.0, metavar="HZ", help="messages a second (100)"
@@ -32,10 +25,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="then stop (0: never)")
     p.add_argument("--echo-hz", type=float, default=2.0, metavar="HZ", help="echo lines a second")
     p.add_argument("--domain", type=int, metavar="N", help="DDS domain ([ros2] domain_id)")
-    p.set_defaults(func=cmd_ros2_sim)
 
 
 def cmd_ros2_sim(args: argparse.Namespace) -> int:
+    """A ROS 2 user on DDS: echo joint_states, send master poses or servo twists.
+
+    A DDS participant on the [ros2] network (domain, interfaces, namespace of --config)
+    that echoes joint_states and, with --send, sends a circle of master_pose PoseStamped
+    or servo/delta_twist_cmds TwistStamped. Needs pip install 'rx90tui[ros2]'."""
     from rx90tui.record.extras import MissingExtraError
 
     setup_logging(getattr(args, "verbose", False))

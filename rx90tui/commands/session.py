@@ -12,7 +12,7 @@ import logging
 import sys
 from pathlib import Path
 
-from rx90tui.commands.common import SITE_NUMBERS, add_common_args, load, port_arg, setup_logging
+from rx90tui.commands.common import SITE_NUMBERS, listen_args, load, setup_logging, subcommand
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.record.extras import FOXGLOVE_EXTRA, PLOT_EXTRA
 from rx90tui.record.format import SessionFormatError
@@ -21,16 +21,8 @@ from rx90tui.record.replay import MAX_SPEED
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     """Register ``replay`` and ``session`` (with ``info``, ``export``, ``plot``)."""
-    p = subparsers.add_parser(
-        "replay",
-        help="serve a recorded session's master-site samples as a P1 master site",
-        description="Serve the master-site sample lines of a recorded session, as received, at their "
-        "recorded timing (divided by --speed), as a P1 master site: point the daemon's site platform "
-        "at --host/--port and select that site. Streaming starts when the first client connects; the "
-        "command ends when every line is sent.",
-    )
-    add_common_args(p)
-    p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
+    p = subcommand(subparsers, cmd_replay)
+    _session_file(p)
     p.add_argument(
         "--speed",
         type=float,
@@ -38,21 +30,16 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
         metavar="X",
         help="time scale: 2 twice as fast (default 1)",
     )
-    p.add_argument(
-        "--port",
-        type=port_arg,
-        metavar="P",
-        help="port to listen on (default: the recorded site's port in --config, else in the session's header)",
-    )
-    p.add_argument(
-        "--host", default="127.0.0.1", metavar="H", help="address to listen on (default 127.0.0.1)"
+    listen_args(
+        p,
+        "port to listen on (default: the recorded site's port in --config, else in the "
+        "session's header)",
     )
     p.add_argument(
         "--site",
         choices=sorted(SITE_NUMBERS),
         help="replay only this site's samples (default: all, in order)",
     )
-    p.set_defaults(func=cmd_replay)
 
     session = subparsers.add_parser(
         "session",
@@ -61,18 +48,12 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     )
     sub = session.add_subparsers(dest="session_command", metavar="ACTION", required=True)
 
-    p = sub.add_parser(
-        "info",
-        help="duration, counts by event kind, parameter timeline, safety events",
-        description="Summarise a session: duration, events by kind, the parameters at start and every "
-        "change with its source, platform changes, move outcomes, rejected lines, safety events.",
-    )
-    add_common_args(p)
-    p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
-    p.set_defaults(func=cmd_info)
+    p = subcommand(sub, cmd_info)
+    _session_file(p)
 
-    p = sub.add_parser(
-        "export",
+    p = subcommand(
+        sub,
+        cmd_export,
         help="joints and poses as CSV columns (PlotJuggler, spreadsheets); every event as MCAP "
         "(Foxglove); the cell's ROS 2 topics as rosbag2",
         description="--csv: one CSV row per joints or sample event, time first: t_s, wall_s, kind, "
@@ -83,8 +64,7 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
         "--rosbag2: a rosbag2 directory for ros2 bag play (docs/ros2.md); needs "
         "pip install 'rx90tui[ros2]'.",
     )
-    add_common_args(p)
-    p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
+    _session_file(p)
     p.add_argument("--csv", metavar="OUT", help="CSV file to write ('-': standard output)")
     p.add_argument("--mcap", metavar="OUT", help="MCAP file to write (overwritten)")
     p.add_argument(
@@ -94,22 +74,24 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
         "/joint_states, /tf, /tf_static, /robot_description, /diagnostics, /rx90/master_pose, "
         "for ros2 bag play; needs pip install 'rx90tui[ros2]'",
     )
-    p.set_defaults(func=cmd_export)
 
-    p = sub.add_parser(
-        "plot",
+    p = subcommand(
+        sub,
+        cmd_plot,
         help="joints versus time, to an SVG or PNG file (matplotlib)",
         description="Plot the measured (solid) and commanded (dashed) joints, in degrees, versus time, "
         "and the master site's hand position live (solid) and delayed by Retard (dashed) when the "
         "session has samples; safety events are marked in red. The output's extension (.svg or .png) "
         f"picks the format. Drawn by matplotlib: {PLOT_EXTRA}.",
     )
-    add_common_args(p)
-    p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
+    _session_file(p)
     p.add_argument(
         "--out", required=True, metavar="PNG_OR_SVG", help="image file to write (.svg or .png)"
     )
-    p.set_defaults(func=cmd_plot)
+
+
+def _session_file(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", help="session file (as given to --record)")
 
 
 def _fail(command: str, message: str, code: int = 1) -> int:
@@ -123,6 +105,11 @@ def _report_problems(command: str, problems: list) -> None:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    """Duration, counts by event kind, parameter timeline, safety events.
+
+    Summarise a session: duration, events by kind, the parameters at start and every
+    change with its source, platform changes, move outcomes, rejected lines, safety
+    events."""
     from rx90tui.record.session import format_summary, summarize
 
     try:
@@ -150,23 +137,32 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def _export_rosbag2(args: argparse.Namespace) -> int:
-    from rx90tui.record.extras import MissingExtraError
     from rx90tui.ros2.rosbag import export_rosbag2
 
+    return _export_messages(
+        args.rosbag2,
+        f"the rosbag2 directory {args.rosbag2}",
+        lambda: export_rosbag2(args.file, args.rosbag2, load(args).arm),
+    )
+
+
+def _export_messages(out: str, where: str, export, sdk_error: type[Exception] = OSError) -> int:
+    """Run ``export`` (MCAP or rosbag2), then say how many messages went ``where``; a missing
+    extra, a bad session, an existing output or a write error is one line, exit 1."""
+    from rx90tui.record.extras import MissingExtraError
+
     try:
-        report = export_rosbag2(args.file, args.rosbag2, load(args).arm)
-    except MissingExtraError as exc:
-        return _fail("session export", str(exc))
-    except SessionFormatError as exc:
-        return _fail("session export", str(exc))
-    except FileExistsError as exc:
+        report = export()
+    except (MissingExtraError, SessionFormatError, FileExistsError) as exc:
         return _fail("session export", str(exc))
     except OSError as exc:
-        return _fail("session export", f"cannot write {args.rosbag2}: {exc.strerror or exc}")
+        return _fail("session export", f"cannot write {out}: {exc.strerror or exc}")
+    except sdk_error as exc:  # the MCAP SDK's writer reports I/O failures as RuntimeError
+        return _fail("session export", f"cannot write {out}: {exc}")
     _report_problems("session export", report.problems)
     print(
-        f"{report.messages} messages on {len(report.counts)} topics written to the rosbag2 "
-        f"directory {args.rosbag2} (frames from {report.arm_note})",
+        f"{report.messages} messages on {len(report.counts)} topics written to {where} "
+        f"(frames from {report.arm_note})",
         file=sys.stderr,
     )
     return 0
@@ -192,29 +188,16 @@ def _export_csv(args: argparse.Namespace) -> int:
 
 
 def _export_mcap(args: argparse.Namespace) -> int:
-    from rx90tui.record.extras import MissingExtraError
     from rx90tui.record.mcap_export import export_mcap
 
     if args.mcap == "-":
         return _fail("session export", "--mcap needs a file (MCAP is written with seeks)", 2)
-    try:
+
+    def export():
         config = load(args)
-        report = export_mcap(args.file, args.mcap, config.arm, config.scene)
-    except MissingExtraError as exc:
-        return _fail("session export", str(exc))
-    except SessionFormatError as exc:
-        return _fail("session export", str(exc))
-    except OSError as exc:
-        return _fail("session export", f"cannot write {args.mcap}: {exc.strerror or exc}")
-    except RuntimeError as exc:  # the SDK's writer reports I/O failures as RuntimeError
-        return _fail("session export", f"cannot write {args.mcap}: {exc}")
-    _report_problems("session export", report.problems)
-    print(
-        f"{report.messages} messages on {len(report.counts)} topics written to {args.mcap} "
-        f"(frames from {report.arm_note})",
-        file=sys.stderr,
-    )
-    return 0
+        return export_mcap(args.file, args.mcap, config.arm, config.scene)
+
+    return _export_messages(args.mcap, args.mcap, export, RuntimeError)
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -253,6 +236,12 @@ def _replay_port(
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    """Serve a recorded session's master-site samples as a P1 master site.
+
+    Serve the master-site sample lines of a recorded session, as received, at their
+    recorded timing (divided by --speed), as a P1 master site: point the daemon's site
+    platform at --host/--port and select that site. Streaming starts when the first
+    client connects; the command ends when every line is sent."""
     from rx90tui.record.replay import load_samples, run_replay
 
     setup_logging(getattr(args, "verbose", False))

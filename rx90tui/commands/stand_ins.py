@@ -6,15 +6,13 @@ import argparse
 import asyncio
 import sys
 
-from rx90tui.commands.common import SITE_NUMBERS, add_common_args, port_arg, setup_logging
+from rx90tui.commands.common import SITE_NUMBERS, listen_args, setup_logging, subcommand
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("site-sim", help="a stand-alone simulated master site (P1 server)")
-    add_common_args(p)
+    p = subcommand(sub, cmd_site_sim, help="a stand-alone simulated master site (P1 server)")
     p.add_argument("site", choices=sorted(SITE_NUMBERS), help="which tracker it stands for")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=port_arg, required=True, help="port to listen on")
+    listen_args(p, "port to listen on", required=True)
     p.add_argument(
         "--rate",
         type=float,
@@ -22,7 +20,6 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         metavar="HZ",
         help="pose lines per second (default 100)",
     )
-    p.set_defaults(func=cmd_site_sim)
 
 
 def cmd_site_sim(args: argparse.Namespace) -> int:

@@ -16,12 +16,11 @@ import os
 import signal
 import sys
 
-from rx90tui.commands.common import add_common_args, load, port_arg, setup_logging_for
+from rx90tui.commands.common import listen_args, load, setup_logging_for, subcommand
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("fob", help="Flock of Birds driver: a Bird on a serial port, served as P1")
-    _common(p, "fob")
+    p = _driver(sub, cmd_fob, "Flock of Birds driver: a Bird on a serial port, served as P1", "fob")
     p.add_argument("--device", required=True, help="serial port of the Bird (e.g. /dev/ttyS0)")
     p.add_argument("--baud", type=int, default=115200, help="as the Bird's DIP switches (115200)")
     p.add_argument(
@@ -61,10 +60,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="the Bird's measurement rate (default 100): the time between two records, "
         "for the speed check",
     )
-    p.set_defaults(func=cmd_fob)
 
-    p = sub.add_parser("spacemouse", help="3D mouse driver: spacenavd or evdev, served as P1")
-    _common(p, "souris")
+    p = _driver(sub, cmd_spacemouse, "3D mouse driver: spacenavd or evdev, served as P1", "souris")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--spnav", metavar="SOCKET", help="spacenavd's socket (the default source)")
     src.add_argument("--evdev", metavar="DEVICE", help="the puck's /dev/input/eventN")
@@ -85,10 +82,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--recentre-button", type=int, default=0, metavar="N", help="(0)")
     p.add_argument("--mode-button", type=int, default=1, metavar="N",
                    help="cycles both / translation only / rotation only (1)")  # fmt: skip
-    p.set_defaults(func=cmd_spacemouse)
 
-    p = sub.add_parser("fob-sim", help="an emulated Flock of Birds on a pseudo-terminal")
-    add_common_args(p)
+    p = subcommand(sub, cmd_fob_sim, help="an emulated Flock of Birds on a pseudo-terminal")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="records/s (100)")
     p.add_argument("--range", type=int, choices=(36, 72, 144), default=36)
     p.add_argument("--link", metavar="PATH", help="also a symlink PATH to the pty")
@@ -100,22 +95,20 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="line noise: about one record in N gets a burst of 20 random bytes before or "
         "inside it (default 0: none)",
     )
-    p.set_defaults(func=cmd_fob_sim)
 
-    p = sub.add_parser("spnav-sim", help="a spacenavd stand-in on a UNIX socket")
-    add_common_args(p)
+    p = subcommand(sub, cmd_spnav_sim, help="a spacenavd stand-in on a UNIX socket")
     p.add_argument("--socket", required=True, metavar="PATH", help="the socket to create")
-    p.set_defaults(func=cmd_spnav_sim)
 
 
-def _common(p: argparse.ArgumentParser, platform: str) -> None:
-    add_common_args(p, log_file=True)
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
-    p.add_argument(
-        "--port", type=port_arg, help=f"port to listen on (default: [platforms.{platform}] port)"
-    )
+def _driver(
+    sub: argparse._SubParsersAction, func, help: str, platform: str
+) -> argparse.ArgumentParser:
+    """A tracker's driver: it serves the ``platform`` slot's P1 lines."""
+    p = subcommand(sub, func, help, log_file=True)
+    listen_args(p, f"port to listen on (default: [platforms.{platform}] port)")
     p.add_argument("--save", metavar="FILE", help="also write every line streamed to FILE")
     p.set_defaults(platform=platform)
+    return p
 
 
 async def _serve(name: str, args: argparse.Namespace, make_driver) -> int:

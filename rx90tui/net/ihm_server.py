@@ -21,17 +21,17 @@ Three rules of ``[daemon]`` configuration apply here:
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 from collections.abc import Callable
 
 from rx90tui.core.holds import HOLD_SHOWS_AS
 from rx90tui.core.platforms import DREAMS, IHM, PLATFORM_NAMES, is_loopback_host
 from rx90tui.core.state import DaemonState, changed_since_previous
-from rx90tui.net.linereader import TOO_LONG, read_lines
+from rx90tui.net.linereader import parsed_lines
 from rx90tui.net.outbox import Outbox
-from rx90tui.protocols.errors import BadLine
 from rx90tui.protocols.ihm_param import ParamValueError
-from rx90tui.protocols.lines import MAX_LINE_BYTES, decode_line
+from rx90tui.protocols.lines import MAX_LINE_BYTES
 from rx90tui.protocols.p3_ihm import (
     AskStates,
     MoveOrder,
@@ -116,18 +116,8 @@ class IhmServer:
         self.telemetry.add(client_id, peer, writer)
         previous: tuple | None = None
         try:
-            async for raw in read_lines(reader, MAX_LINE_BYTES):
-                if raw is TOO_LONG:
-                    self.state.reject(
-                        "ihm", source, f"line longer than {MAX_LINE_BYTES} bytes", b""
-                    )
-                    continue
-                assert isinstance(raw, bytes)
-                try:
-                    cmd = parse_ihm_line(decode_line(raw))
-                except BadLine as exc:
-                    self.state.reject("ihm", source, exc.reason, raw)
-                    continue
+            reject = functools.partial(self.state.reject, "ihm", source)
+            async for raw, cmd in parsed_lines(reader, parse_ihm_line, reject, MAX_LINE_BYTES):
                 if isinstance(cmd, AskStates):
                     if writer.transport.get_write_buffer_size() > self.telemetry.limit_bytes:
                         # it asks and never reads the replies: bounded memory, drop it

@@ -8,7 +8,13 @@ as too long; the connection stays up and the next line is read normally.
 from __future__ import annotations
 
 import asyncio
-from collections.abc import AsyncGenerator
+from collections.abc import AsyncGenerator, AsyncIterator, Callable
+from typing import TypeVar
+
+from rx90tui.protocols.errors import BadLine
+from rx90tui.protocols.lines import decode_line
+
+T = TypeVar("T")
 
 TOO_LONG = object()  # marker yielded for a line longer than the limit
 YIELD_EVERY = 32  # lines handled before letting the event loop run other tasks
@@ -65,3 +71,25 @@ async def read_lines(
                     yield bytes(buffer)
                 buffer.clear()
             start = nl + 1
+
+
+async def parsed_lines(
+    reader: asyncio.StreamReader,
+    parse: Callable[[str], T],
+    reject: Callable[[str, bytes], None],
+    max_bytes: int,
+) -> AsyncIterator[tuple[bytes, T]]:
+    """Each line of ``reader`` with what ``parse`` made of its text. A line too long, not
+    ASCII, or refused by ``parse`` (:class:`BadLine`) goes to ``reject(reason, raw)`` and is
+    skipped: bad input is reported, the connection kept."""
+    async for raw in read_lines(reader, max_bytes):
+        if raw is TOO_LONG:
+            reject(f"line longer than {max_bytes} bytes", b"")
+            continue
+        assert isinstance(raw, bytes)
+        try:
+            value = parse(decode_line(raw))
+        except BadLine as exc:
+            reject(exc.reason, raw)
+            continue
+        yield raw, value

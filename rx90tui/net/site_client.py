@@ -11,16 +11,16 @@ this listening task runs) true to what is happening.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 from collections.abc import Callable
 
 from rx90tui.clock import Clock
 from rx90tui.core.platforms import PLATFORM_NAMES, SITE_STATE
 from rx90tui.core.state import DaemonState
-from rx90tui.net.linereader import TOO_LONG, read_lines
+from rx90tui.net.linereader import parsed_lines
 from rx90tui.net.reconnect import Opener, ReconnectingClient
-from rx90tui.protocols.errors import BadLine
-from rx90tui.protocols.lines import MAX_LINE_BYTES, decode_line
+from rx90tui.protocols.lines import MAX_LINE_BYTES
 from rx90tui.protocols.p1_site import PoseSample, parse_pose_line
 
 log = logging.getLogger("rx90tui.site")
@@ -102,16 +102,8 @@ class SiteClient(ReconnectingClient):
     ) -> str:
         """Read pose lines until the site closes; a bad line is rejected, the link kept."""
         self._far_in_burst = 0
-        async for raw in read_lines(reader, MAX_LINE_BYTES):
-            if raw is TOO_LONG:
-                self.state.reject("p1", source, f"line longer than {MAX_LINE_BYTES} bytes", b"")
-                continue
-            assert isinstance(raw, bytes)
-            try:
-                sample = parse_pose_line(decode_line(raw))
-            except BadLine as exc:
-                self.state.reject("p1", source, exc.reason, raw)
-                continue
+        reject = functools.partial(self.state.reject, "p1", source)
+        async for raw, sample in parsed_lines(reader, parse_pose_line, reject, MAX_LINE_BYTES):
             if self._too_far(sample, source, raw):
                 continue
             self.lines += 1

@@ -32,19 +32,17 @@ from rx90tui.core.events import Event, EventBus, JointsSampled, SampleReceived
 from rx90tui.record.extras import FOXGLOVE_EXTRA, MissingExtraError, import_extra
 from rx90tui.record.settings import LiveSettings
 from rx90tui.record.topics import (
-    DELAYED_TOPIC,
     FRAME_TRANSFORMS_SCHEMA,
     TF_TOPIC,
     URDF_SCHEMA,
     URDF_TOPIC,
     ArmFrames,
     DelayLine,
-    event_message,
-    event_schema,
+    delayed_record,
+    event_record,
     known_topics,
-    measured_joints,
     stamp_ns,
-    topic_of,
+    tf_record,
 )
 
 log = logging.getLogger("rx90tui.foxglove")
@@ -220,25 +218,21 @@ class LivePublisher:
             if type(event.payload) is SampleReceived:
                 newest_sample = event  # decimated: the newest of the period
                 continue
-            topic = topic_of(event.kind)
-            schema = known.get(topic) or event_schema(type(event.payload))
-            self._log(topic, schema, event_message(event), self._ns(event.t))
+            self._log(*event_record(event, known), self._ns(event.t))
         if newest_sample is not None:
-            topic = topic_of(newest_sample.kind)
-            self._log(topic, known[topic], event_message(newest_sample), self._ns(newest_sample.t))
+            self._log(*event_record(newest_sample, known), self._ns(newest_sample.t))
         due = delayed.due(now)
         if due:
             at, sample = due[-1]
-            self._log(DELAYED_TOPIC, known[DELAYED_TOPIC], event_message(sample), self._ns(at))
+            self._log(*delayed_record(sample, known), self._ns(at))
         joints, self._latest_joints = self._latest_joints, None
         if joints is not None:
             ns = self._ns(joints.t)
-            topic = topic_of(joints.kind)
-            self._log(topic, known[topic], event_message(joints), ns)
+            self._log(*event_record(joints, known), ns)
             assert isinstance(joints.payload, JointsSampled)
-            q = measured_joints(joints.payload)
-            if q is not None:
-                self._log(TF_TOPIC, FRAME_TRANSFORMS_SCHEMA, frames.message(q, ns), ns)
+            tf = tf_record(frames, joints.payload, ns)
+            if tf is not None:
+                self._log(*tf, ns)
 
 
 __all__ = ["LivePublisher", "LiveSettings", "LiveStartError"]

@@ -18,27 +18,23 @@ from typing import Any
 from rx90tui.arm.collision import CollisionModel
 from rx90tui.arm.model import ArmModel
 from rx90tui.arm.settings import ArmSettings
-from rx90tui.core.events import KINDS, JointsSampled, UnknownEvent
+from rx90tui.core.events import JointsSampled
 from rx90tui.errors import ConfigError
 from rx90tui.record.extras import FOXGLOVE_EXTRA, MissingExtraError, import_extra
 from rx90tui.record.format import Problem, SessionReader
 from rx90tui.record.topics import (
-    DELAYED_TOPIC,
-    FRAME_TRANSFORMS_SCHEMA,
     SCENE_TOPIC,
     SCENE_UPDATE_SCHEMA,
-    TF_TOPIC,
     URDF_SCHEMA,
     URDF_TOPIC,
     ArmFrames,
     DelayLine,
-    event_message,
-    event_schema,
+    delayed_record,
+    event_record,
     known_topics,
-    measured_joints,
     scene_update_message,
     stamp_ns,
-    topic_of,
+    tf_record,
 )
 from rx90tui.scene.settings import SceneSettings
 
@@ -68,8 +64,9 @@ def recorded_arm(header: dict[str, Any], fallback: ArmSettings) -> tuple[ArmSett
 
 
 @dataclass
-class McapReport:
-    """What an export wrote: messages per topic, the frames' note, damaged lines skipped."""
+class ExportReport:
+    """What an export (MCAP, rosbag2) wrote: messages per topic, the frames' note, damaged
+    lines skipped."""
 
     counts: dict[str, int] = field(default_factory=dict)
     arm_note: str = ""
@@ -93,7 +90,7 @@ def recorded_scene(header: dict[str, Any], fallback: SceneSettings) -> SceneSett
 
 def export_mcap(
     path: str | Path, out: str | Path, arm: ArmSettings, scene: SceneSettings | None = None
-) -> McapReport:
+) -> ExportReport:
     """Write session ``path`` to ``out`` (MCAP, overwritten); ``arm`` and ``scene``: the
     settings used when the session's header has none usable (no scene: none). Raises
     :class:`MissingExtraError`, :class:`~rx90tui.record.format.SessionFormatError`,
@@ -104,7 +101,7 @@ def export_mcap(
     anchor_t, anchor_wall = reader.start_t, float(header.get("wall", 0.0))
     settings, note = recorded_arm(header, arm)
     frames = ArmFrames(ArmModel(settings))
-    report = McapReport(arm_note=note)
+    report = ExportReport(arm_note=note)
     context = foxglove.Context()  # its own: never mixed with a live server's channels
     channels: dict[str, Any] = {}
 
@@ -141,23 +138,14 @@ def export_mcap(
         for event in reader:
             ns = stamp_ns(event.t, anchor_t, anchor_wall)
             for at, sample in delayed.due(event.t):  # in time order with the others
-                write(
-                    DELAYED_TOPIC,
-                    known[DELAYED_TOPIC],
-                    event_message(sample),
-                    stamp_ns(at, anchor_t, anchor_wall),
-                )
+                write(*delayed_record(sample, known), stamp_ns(at, anchor_t, anchor_wall))
             delayed.push(event)
             payload = event.payload
-            topic = topic_of(event.kind)
-            schema = known.get(topic) or event_schema(
-                UnknownEvent if isinstance(payload, UnknownEvent) else KINDS[event.kind]
-            )
-            write(topic, schema, event_message(event), ns)
+            write(*event_record(event, known), ns)
             if isinstance(payload, JointsSampled):
-                q = measured_joints(payload)
-                if q is not None:
-                    write(TF_TOPIC, FRAME_TRANSFORMS_SCHEMA, frames.message(q, ns), ns)
+                tf = tf_record(frames, payload, ns)
+                if tf is not None:
+                    write(*tf, ns)
         for at, sample in delayed.rest():
             # still waiting when the recording stopped: never applied, so not on the topic
             log.debug(
@@ -169,4 +157,4 @@ def export_mcap(
     return report
 
 
-__all__ = ["McapReport", "MissingExtraError", "export_mcap", "import_foxglove", "recorded_arm"]
+__all__ = ["ExportReport", "MissingExtraError", "export_mcap", "import_foxglove", "recorded_arm"]

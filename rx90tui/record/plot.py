@@ -159,21 +159,14 @@ def draw(series: JointSeries, title: str) -> Any:
     fig.suptitle(title)
     for joint in range(6):
         ax = axes[joint]
-        ax.plot(
-            series.t_s,
-            series.measured_deg[:, joint],
-            color=MEASURED_COLOR,
-            linewidth=1.5,
-            label="measured",
-        )
-        ax.plot(
-            series.t_s,
-            series.commanded_deg[:, joint],
-            color=COMMANDED_COLOR,
-            linewidth=1.0,
-            linestyle="--",
-            label="commanded",
-        )
+        for values, color, width, style, label in (
+            (series.measured_deg, MEASURED_COLOR, 1.5, "-", "measured"),
+            (series.commanded_deg, COMMANDED_COLOR, 1.0, "--", "commanded"),
+        ):
+            ax.plot(
+                series.t_s, values[:, joint], color=color, linewidth=width, linestyle=style,
+                label=label,
+            )  # fmt: skip
         ax.set_ylabel(f"J{joint + 1} (deg)")
     if has_hand:
         ax = axes[6]

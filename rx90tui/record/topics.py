@@ -133,6 +133,15 @@ def event_message(event: Event) -> dict[str, Any]:
     return {"source": event.source, **_finite(payload_data(event.payload))}
 
 
+def event_record(
+    event: Event, known: dict[str, dict[str, Any]]
+) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """One event's topic, schema (``known``'s, else its payload's) and message: what the
+    live view publishes and an MCAP export writes for it."""
+    topic = topic_of(event.kind)
+    return topic, known.get(topic) or event_schema(type(event.payload)), event_message(event)
+
+
 def _finite(value: Any) -> Any:
     """JSON cannot carry NaN/inf: None instead (as the session file does)."""
     if isinstance(value, float):
@@ -456,7 +465,25 @@ class DelayLine:
         return out
 
 
+Record = tuple[str, dict[str, Any], dict[str, Any]]  # a topic, its schema, one message
+
+
+def delayed_record(sample: Event, known: dict[str, dict[str, Any]]) -> Record:
+    """A site sample as teleoperation applied it, ``Retard`` later: the delayed topic's."""
+    return DELAYED_TOPIC, known[DELAYED_TOPIC], event_message(sample)
+
+
+def tf_record(frames: ArmFrames, payload: JointsSampled, ns: int) -> Record | None:
+    """The arm's frames at a joints sample's measured joints (None without all six)."""
+    q = measured_joints(payload)
+    return None if q is None else (TF_TOPIC, FRAME_TRANSFORMS_SCHEMA, frames.message(q, ns))
+
+
 __all__ = [
+    "Record",
+    "delayed_record",
+    "event_record",
+    "tf_record",
     "DELAYED_TOPIC",
     "FRAME_TRANSFORMS_SCHEMA",
     "SCENE_TOPIC",

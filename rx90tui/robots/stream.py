@@ -185,13 +185,19 @@ class StreamRobot(RobotBase):
             raw = await reader.readline()
             if not raw:
                 raise ValueError("the controller closed the connection")
-            try:
-                _, q = parse_measured(raw.decode("ascii"), self.settings.stream_units)
-            except (ValueError, UnicodeDecodeError) as exc:
-                self._bad_line(str(exc))
-                continue
-            self.lines_received += 1
-            return q
+            q = self._joints_of(raw)
+            if q is not None:
+                return q
+
+    def _joints_of(self, raw: bytes) -> np.ndarray | None:
+        """The joints of one measured line, counted; None for a bad line (reported)."""
+        try:
+            _, q = parse_measured(raw.decode("ascii"), self.settings.stream_units)
+        except (ValueError, UnicodeDecodeError) as exc:
+            self._bad_line(str(exc))
+            return None
+        self.lines_received += 1
+        return q
 
     async def _read(self, reader: asyncio.StreamReader) -> None:
         """Measured lines until the connection ends or falls silent (checked on the clock)."""
@@ -206,12 +212,9 @@ class StreamRobot(RobotBase):
                 if not raw:
                     self._failed("the controller closed the connection")
                     return
-                try:
-                    _, q = parse_measured(raw.decode("ascii"), self.settings.stream_units)
-                except (ValueError, UnicodeDecodeError) as exc:
-                    self._bad_line(str(exc))
+                q = self._joints_of(raw)
+                if q is None:
                     continue
-                self.lines_received += 1
                 self._last_rx = self._clock.now()
                 self._set_measured(q)
         finally:

@@ -180,14 +180,20 @@ def _header_index(rows: list[list[str]], names: list[str]) -> int | None:
 def _numbers(rows: list[list[str]], at: int, what: str) -> list[float]:
     if at >= len(rows):
         raise VPlusReplyError(f"'where': no {what} values after the header")
+    return _finite_numbers(rows[at], f"'where': {what} value ")
+
+
+def _finite_numbers(cells: list[str], context: str) -> list[float]:
+    """Each cell as a finite number; :class:`VPlusReplyError` naming the first that is not
+    (after ``context``: which reply, which value)."""
     values: list[float] = []
-    for cell in rows[at]:
+    for cell in cells:
         try:
             value = float(cell)
         except ValueError:
-            raise VPlusReplyError(f"'where': {what} value {cell!r} is not a number") from None
+            raise VPlusReplyError(f"{context}{cell!r} is not a number") from None
         if not math.isfinite(value):
-            raise VPlusReplyError(f"'where': {what} value {cell!r} is not finite")
+            raise VPlusReplyError(f"{context}{cell!r} is not finite")
         values.append(value)
     return values
 
@@ -310,16 +316,7 @@ def parse_stream_joints(line: str) -> tuple[float, ...]:
     cells = line.split()
     if len(cells) != 7 or cells[0] != STREAM_JOINTS:
         raise VPlusReplyError(f"streaming program: expected 'J j1 … j6', got {line!r}")
-    values = []
-    for cell in cells[1:]:
-        try:
-            value = float(cell)
-        except ValueError:
-            raise VPlusReplyError(f"streaming program: {cell!r} is not a number") from None
-        if not math.isfinite(value):
-            raise VPlusReplyError(f"streaming program: {cell!r} is not finite")
-        values.append(value)
-    return tuple(values)
+    return tuple(_finite_numbers(cells[1:], "streaming program: "))
 
 
 #: The program's hold (brake to rest, stay in the program).

@@ -23,7 +23,6 @@ Stamps and log times are the recording's (Unix epoch ns; :func:`rx90tui.record.t
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -42,8 +41,8 @@ from rx90tui.core.events import (
 )
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.record.extras import MissingExtraError, import_extra
-from rx90tui.record.format import Problem, SessionReader
-from rx90tui.record.mcap_export import recorded_arm
+from rx90tui.record.format import SessionReader
+from rx90tui.record.mcap_export import ExportReport, recorded_arm
 from rx90tui.record.topics import ArmFrames, measured_joints, stamp_ns
 from rx90tui.ros2 import diagnostics as d
 from rx90tui.ros2.dds import ROS2_EXTRA
@@ -55,19 +54,6 @@ URDF = "/robot_description"
 DIAGNOSTICS = "/diagnostics"
 MASTER_POSE = "/rx90/master_pose"
 SITE_FRAMES = {number: key for key, number in PLATFORM_KEYS.items()}
-
-
-@dataclass
-class BagReport:
-    """What an export wrote: messages per topic, the frames' note, damaged lines skipped."""
-
-    counts: dict[str, int] = field(default_factory=dict)
-    arm_note: str = ""
-    problems: list[Problem] = field(default_factory=list)
-
-    @property
-    def messages(self) -> int:
-        return sum(self.counts.values())
 
 
 def _qos(latched: bool) -> Any:
@@ -104,7 +90,7 @@ def _quaternion_xyzw(rotation: np.ndarray) -> tuple[float, float, float, float]:
 class _Bag:
     """The writer, its connections and messages, with rosbags' type store."""
 
-    def __init__(self, out: Path, frames: ArmFrames, report: BagReport) -> None:
+    def __init__(self, out: Path, frames: ArmFrames, report: ExportReport) -> None:
         rosbags = import_extra("rosbags", "rosbags (the rosbag2 library)", ROS2_EXTRA)
         del rosbags
         from rosbags.rosbag2 import StoragePlugin, Writer
@@ -218,7 +204,7 @@ class _Bag:
         )
 
 
-def export_rosbag2(path: str | Path, out: str | Path, arm: ArmSettings) -> BagReport:
+def export_rosbag2(path: str | Path, out: str | Path, arm: ArmSettings) -> ExportReport:
     """Write session ``path`` as the rosbag2 directory ``out`` (which must not exist);
     ``arm``: the settings used when the session's header has none usable. Raises
     :class:`MissingExtraError`, :class:`~rx90tui.record.format.SessionFormatError`,
@@ -231,7 +217,7 @@ def export_rosbag2(path: str | Path, out: str | Path, arm: ArmSettings) -> BagRe
     anchor_t, anchor_wall = float(header.get("t", 0.0)), float(header.get("wall", 0.0))
     settings, note = recorded_arm(header, arm)
     frames = ArmFrames(ArmModel(settings))
-    report = BagReport(arm_note=note)
+    report = ExportReport(arm_note=note)
     bag = _Bag(out, frames, report)
     initial = header.get("initial") or {}
     fields: dict[str, Any] = dict(initial.get("fields") or {})
@@ -287,4 +273,4 @@ def export_rosbag2(path: str | Path, out: str | Path, arm: ArmSettings) -> BagRe
     return report
 
 
-__all__ = ["BagReport", "MissingExtraError", "export_rosbag2"]
+__all__ = ["MissingExtraError", "export_rosbag2"]
