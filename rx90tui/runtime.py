@@ -87,12 +87,12 @@ class Session:
         self.ros2: Any = None
         self._initial_record = record
         control = config.control
-        if feed is None and control is not None and control.enabled:
+        if feed is None and control.enabled:
             feed = Feed()
         self.feed = feed
         if feed is not None:
             feed.bind(self.daemon, lambda: self.recorder, config.demo.site if demo else None)
-        enabled = control is not None and control.enabled and feed is not None
+        enabled = control.enabled and feed is not None
         self.control: ControlServer | None = ControlServer(self, feed, control) if enabled else None
         self._stop_requested = asyncio.Event()
         self._stopped = asyncio.Event()
@@ -104,7 +104,7 @@ class Session:
     async def start(self) -> None:
         """Recorder, demo site, daemon. On a failure everything started is stopped again and
         the error is raised (an ``OSError`` for a port in use, for instance)."""
-        if getattr(self.config.ros2, "enabled", False):
+        if self.config.ros2.enabled:
             from rx90tui.ros2.node import check_extra
 
             check_extra()  # Ros2StartError (an OSError), before anything starts
@@ -114,7 +114,7 @@ class Session:
             if self.simulator is not None:
                 await self.simulator.start()
             await self.daemon.start()
-            if getattr(self.config.foxglove, "enabled", False):
+            if self.config.foxglove.enabled:
                 live = LivePublisher(
                     self.daemon.bus,
                     self.daemon.clock,
@@ -124,7 +124,7 @@ class Session:
                 )
                 live.start()  # LiveStartError (an OSError) when it cannot
                 self.live = live
-            if getattr(self.config.ros2, "enabled", False):
+            if self.config.ros2.enabled:
                 from rx90tui.ros2.node import Ros2Node
 
                 node = Ros2Node(self.daemon, self.config.ros2)

@@ -34,8 +34,6 @@ from rx90tui.record.settings import LiveSettings
 from rx90tui.record.topics import (
     FRAME_TRANSFORMS_SCHEMA,
     TF_TOPIC,
-    URDF_SCHEMA,
-    URDF_TOPIC,
     ArmFrames,
     DelayLine,
     delayed_record,
@@ -43,6 +41,7 @@ from rx90tui.record.topics import (
     known_topics,
     stamp_ns,
     tf_record,
+    urdf_record,
 )
 
 log = logging.getLogger("rx90tui.foxglove")
@@ -144,8 +143,9 @@ class LivePublisher:
         self._channel(TF_TOPIC, FRAME_TRANSFORMS_SCHEMA)
         # the server sends a subscriber only messages logged after it subscribed: the URDF
         # (3 KB) is republished every second so that a client connecting later gets it
-        self._urdf = {"data": frames.urdf_text}
-        self._channel(URDF_TOPIC, URDF_SCHEMA)
+        self._urdf = urdf_record(frames)
+        topic, schema, _ = self._urdf
+        self._channel(topic, schema)
         self._anchor = (self.clock.now(), self.clock.wall())
         self._stop.clear()
         self._thread = threading.Thread(
@@ -199,7 +199,7 @@ class LivePublisher:
             try:
                 now = self.clock.now()
                 if now >= next_urdf:
-                    self._log(URDF_TOPIC, URDF_SCHEMA, self._urdf, self._ns(now))
+                    self._log(*self._urdf, self._ns(now))
                     next_urdf = now + 1.0
                 self._publish(frames, delayed, known, now)
             except Exception:  # a publishing bug must not end the view, nor touch the daemon

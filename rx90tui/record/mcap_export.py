@@ -25,8 +25,6 @@ from rx90tui.record.format import Problem, SessionReader
 from rx90tui.record.topics import (
     SCENE_TOPIC,
     SCENE_UPDATE_SCHEMA,
-    URDF_SCHEMA,
-    URDF_TOPIC,
     ArmFrames,
     DelayLine,
     delayed_record,
@@ -35,6 +33,7 @@ from rx90tui.record.topics import (
     scene_update_message,
     stamp_ns,
     tf_record,
+    urdf_record,
 )
 from rx90tui.scene.settings import SceneSettings
 
@@ -132,7 +131,7 @@ def export_mcap(
             media_type="application/xml",
             data=frames.urdf_text.encode("utf-8"),
         )
-        write(URDF_TOPIC, URDF_SCHEMA, {"data": frames.urdf_text}, start_ns)
+        write(*urdf_record(frames), start_ns)
         bodies = CollisionModel(frames.model, recorded_scene(header, scene or SceneSettings()))
         write(SCENE_TOPIC, SCENE_UPDATE_SCHEMA, scene_update_message(bodies, start_ns), start_ns)
         for event in reader:

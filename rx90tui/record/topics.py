@@ -468,6 +468,11 @@ class DelayLine:
 Record = tuple[str, dict[str, Any], dict[str, Any]]  # a topic, its schema, one message
 
 
+def urdf_record(frames: ArmFrames) -> Record:
+    """The arm's URDF on ``/robot_description``, for a viewer to draw the arm from."""
+    return URDF_TOPIC, URDF_SCHEMA, {"data": frames.urdf_text}
+
+
 def delayed_record(sample: Event, known: dict[str, dict[str, Any]]) -> Record:
     """A site sample as teleoperation applied it, ``Retard`` later: the delayed topic's."""
     return DELAYED_TOPIC, known[DELAYED_TOPIC], event_message(sample)
@@ -484,6 +489,7 @@ __all__ = [
     "delayed_record",
     "event_record",
     "tf_record",
+    "urdf_record",
     "DELAYED_TOPIC",
     "FRAME_TRANSFORMS_SCHEMA",
     "SCENE_TOPIC",
