@@ -78,9 +78,7 @@ def stationary_pairs(
             return
         rotation = project_rotation(sum(rpy_to_matrix(*v[4:7]) for v in values))
         pose = Pose(positions.mean(axis=0), rotation)
-        pairs.append(
-            StillPair(start[0] - start_t, tuple(start[1].tolist()), pose, len(samples))
-        )
+        pairs.append(StillPair(start[0] - start_t, tuple(start[1].tolist()), pose, len(samples)))
 
     for event in events:
         payload = event.payload

@@ -51,6 +51,7 @@ from rx90tui.protocols.p1_site import PoseSample
 #: Any coordinate at or below this (mm) marks a missing marker (NDI writes about −3.697e28).
 MISSING_BELOW_MM = -1e28
 
+
 # -- one frame -----------------------------------------------------------------------------------
 class MarkerLineError(ValueError):
     """A marker-file line that is not a frame (the reason says why)."""
