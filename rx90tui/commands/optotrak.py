@@ -14,7 +14,7 @@ import datetime
 import signal
 import sys
 
-from rx90tui.commands.common import add_common_args, load, port_arg, setup_logging
+from rx90tui.commands.common import listen_args, load, setup_logging, subcommand
 from rx90tui.drivers.optotrak import (
     SAMPLE_MARKERS,
     BodyLayout,
@@ -29,16 +29,7 @@ from rx90tui.sim.optotrak_sim import SimulatedSource, default_simulator
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "optotrak",
-        help="the Optotrak driver: a rigid body's frame from its visible markers, as a P1 site",
-        description="Fit the configured rigid body ([optotrak] markers_mm, or --layout FILE) on the "
-        "visible markers of each frame and stream its pose as P1 lines (s, m, rad) to every "
-        "client. A frame with fewer than 3 usable markers, or a poor fit, streams nothing and "
-        "is reported. Marker source: --replay FILE (the marker-file format: docs/trackers.md, "
-        '"Optotrak") or --simulate.',
-    )
-    add_common_args(p)
+    p = subcommand(sub, cmd_optotrak)
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument(
         "--replay",
@@ -55,8 +46,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="frames per second (default 100; with --replay, 0: as fast as possible)",
     )
     p.add_argument("--layout", metavar="FILE", help="body layout file (config/optotrak_*.toml)")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=port_arg, default=5001, help="port to listen on (default 5001)")
+    listen_args(p, "port to listen on (default 5001)", port=5001)
     p.add_argument("--save", metavar="FILE", help="also write every streamed line to FILE (new)")
     p.add_argument(
         "--save-markers",
@@ -65,10 +55,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "--replay replays to the same poses",
     )
     p.add_argument("--seed", type=int, help=argparse.SUPPRESS)  # repeatable simulations (tests)
-    p.set_defaults(func=cmd_optotrak)
 
 
 def cmd_optotrak(args: argparse.Namespace) -> int:
+    """The Optotrak driver: a rigid body's frame from its visible markers, as a P1 site.
+
+    Fit the configured rigid body ([optotrak] markers_mm, or --layout FILE) on the
+    visible markers of each frame and stream its pose as P1 lines (s, m, rad) to every
+    client. A frame with fewer than 3 usable markers, or a poor fit, streams nothing and
+    is reported. Marker source: --replay FILE (the marker-file format: docs/trackers.md,
+    "Optotrak") or --simulate."""
     setup_logging(getattr(args, "verbose", False))
     layout: BodyLayout = load_layout_file(args.layout) if args.layout else load(args).optotrak
     rate = 100.0 if args.rate is None else args.rate
