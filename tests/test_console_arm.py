@@ -202,3 +202,24 @@ async def test_an_80x24_terminal_keeps_the_tabbed_panels(started) -> None:
         tabs = list(app.query(Tab))
         assert len(tabs) == 8 and all(t.region.right <= NARROW[0] for t in tabs)
         assert all(t.region.width > len(str(t.label)) for t in tabs)
+
+
+async def test_the_overview_follows_the_terminal_size_both_ways(started) -> None:
+    """Issue 18 point 13: the overview was chosen at start-up only (80×24 → 120×40 kept the
+    tabs). It follows the size: shown once the terminal is big enough, hidden again at 80×24,
+    and drawn (the arm picture) when it comes back."""
+    bridge = await started(make_config(), demo=True)
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        overview = app.query_one("#overview")
+        params = app.panel("parameters")
+        await until(lambda: params.region.width == NARROW[0], what="the tabs at 80×24")
+        assert not overview.display
+        await pilot.resize_terminal(*WIDE)
+        await until(lambda: overview.display and overview.region.width >= 38, what="overview")
+        assert overview.region.x >= params.region.right
+        picture = app.query_one("#overview-arm", ArmPicture)
+        await until(lambda: braille_cells(picture.text) > 20, what="the arm in the overview")
+        await pilot.resize_terminal(*NARROW)
+        await until(lambda: not overview.display, what="the overview hidden again")
+        await until(lambda: params.region.width == NARROW[0], what="the panels' full width")

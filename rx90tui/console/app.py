@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rich.text import Text
+from textual import events
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
@@ -287,9 +288,18 @@ class ConsoleApp(App[int]):
             loop.remove_signal_handler(signal.SIGHUP)
             loop.remove_signal_handler(signal.SIGTERM)
 
-    def on_resize(self) -> None:
-        self.screen.set_class(self.size.width >= WIDE_COLUMNS, "-wide")
-        self.screen.set_class(self.overview_shown, "-overview")
+    def on_resize(self, event: events.Resize) -> None:
+        # The event's size: this handler runs before Textual's own stores it in ``self.size``
+        # (reading that here chose the layout from the previous size, so an 80×24 start kept
+        # its tabs at 120×40, issue 18).
+        self._layout_for(event.size.width, event.size.height)
+
+    def _layout_for(self, width: int, height: int) -> None:
+        """The layout follows the terminal's size, both ways: more columns, the overview."""
+        self.screen.set_class(width >= WIDE_COLUMNS, "-wide")
+        self.screen.set_class(
+            self.overview_enabled and wants_overview(width, height), "-overview"
+        )
 
     @property
     def overview_shown(self) -> bool:
