@@ -429,6 +429,85 @@ async def test_a_read_only_console_says_so_and_greys_what_it_cannot_do(started, 
         assert enabled["f9"] is True
 
 
+def counting_refreshes(app: ConsoleApp) -> Callable[[], int]:
+    """Count the console's UI refreshes (its 10 Hz redraw); returns the counter's reader.
+    Set before the app runs: its timer takes the method then."""
+    count = 0
+    refresh = app.refresh_view
+
+    def counted() -> None:
+        nonlocal count
+        refresh()
+        count += 1
+
+    app.refresh_view = counted  # type: ignore[method-assign]
+    return lambda: count
+
+
+async def shown_after_the_next_refresh(
+    app: ConsoleApp, bridge: RemoteBridge, version: int, refreshes: Callable[[], int]
+) -> str:
+    """The status line once the console holds a snapshot of at least ``version`` and has
+    redrawn once since: what the operator sees "within one refresh" of that change."""
+    await until(lambda: bridge.snapshot().version >= version, what="the snapshot arrived")
+    seen = refreshes()
+    await until(lambda: refreshes() > seen, what="one refresh")
+    return text_of(app, "#status-line")
+
+
+async def test_held_never_outlives_the_hold_on_an_attached_console(started, sock: Path) -> None:
+    """Issue 18 point 6: with the demo engaged, ``s``, ``x``, ``s`` within a second, then
+    ``x``, on an attached console: the status line kept "HELD ×2 latched hold
+    (operator_stop…)" for about 3 s while the arm was already following. It leaves HELD and
+    the hold within one refresh of the clear. The same with STOP during recurring holds (the
+    jump rule at CoefDem 100 trips on nearly every sample): the count ends at the STOP."""
+    host = await started(DaemonBridge(make_config(sock), demo=True))
+    state = host.daemon.state
+    bridge = await started(RemoteBridge(host.config, sock, name="operator"))
+    app = create_app(bridge, handle_signals=False)
+    refreshes = counting_refreshes(app)
+    async with app.run_test(size=NARROW) as pilot:
+        await until(
+            lambda: text_of(app, "#status-line").startswith(" ENGAGED "), timeout=20,
+            what="the demo engaged",
+        )
+        await pilot.press("s")
+        await until(lambda: state.holds.get(OPERATOR_STOP), what="the first STOP")
+        await pilot.press("x")
+        await until(lambda: not state.holds.get(OPERATOR_STOP), what="the first clear")
+        await pilot.press("s")
+        await until(lambda: state.holds.get(OPERATOR_STOP), what="the second STOP")
+        await until(lambda: "HOLD operator_stop" in text_of(app, "#status-line"), what="HOLD")
+        await pilot.press("x")
+        await until(lambda: not state.holds.get(OPERATOR_STOP), what="the second clear")
+        await until(lambda: not host.snapshot().holds, what="the clear's snapshot")
+        line = await shown_after_the_next_refresh(
+            app, bridge, host.snapshot().version, refreshes
+        )
+        assert "HELD" not in line and "HOLD" not in line, line
+        await until(lambda: state.teleop.status == "engaged", what="following again")
+        # recurring holds (HELD ×N), then STOP: the line is the STOP's at once
+        await asyncio.to_thread(lambda: bridge.set_param("CoefDem", 100).result(5))
+        await until(
+            lambda: "HELD ×" in text_of(app, "#status-line"), timeout=15, what="HELD ×N"
+        )
+        await pilot.press("s")
+        await until(lambda: state.holds.get(OPERATOR_STOP), what="STOP while HELD")
+        await until(lambda: host.snapshot().holds, what="the STOP's snapshot")
+        line = await shown_after_the_next_refresh(
+            app, bridge, host.snapshot().version, refreshes
+        )
+        assert "HELD" not in line and "HOLD operator_stop" in line, line
+        await asyncio.to_thread(lambda: bridge.set_param("CoefDem", 1).result(5))
+        await pilot.press("x")
+        await until(lambda: not state.holds.get(OPERATOR_STOP), what="the clear")
+        await until(lambda: not host.snapshot().holds, what="the clear's snapshot")
+        line = await shown_after_the_next_refresh(
+            app, bridge, host.snapshot().version, refreshes
+        )
+        assert "HELD" not in line and "HOLD" not in line, line
+
+
 async def test_an_attached_consoles_quit_and_hangup_leave_the_daemon_running(
     started, sock: Path
 ) -> None:
