@@ -468,7 +468,8 @@ async def test_held_never_outlives_the_hold_on_an_attached_console(started, sock
     refreshes = counting_refreshes(app)
     async with app.run_test(size=NARROW) as pilot:
         await until(
-            lambda: text_of(app, "#status-line").startswith(" ENGAGED "), timeout=20,
+            lambda: text_of(app, "#status-line").startswith(" ENGAGED "),
+            timeout=20,
             what="the demo engaged",
         )
         await pilot.press("s")
@@ -481,30 +482,22 @@ async def test_held_never_outlives_the_hold_on_an_attached_console(started, sock
         await pilot.press("x")
         await until(lambda: not state.holds.get(OPERATOR_STOP), what="the second clear")
         await until(lambda: not host.snapshot().holds, what="the clear's snapshot")
-        line = await shown_after_the_next_refresh(
-            app, bridge, host.snapshot().version, refreshes
-        )
+        line = await shown_after_the_next_refresh(app, bridge, host.snapshot().version, refreshes)
         assert "HELD" not in line and "HOLD" not in line, line
         await until(lambda: state.teleop.status == "engaged", what="following again")
         # recurring holds (HELD ×N), then STOP: the line is the STOP's at once
         await asyncio.to_thread(lambda: bridge.set_param("CoefDem", 100).result(5))
-        await until(
-            lambda: "HELD ×" in text_of(app, "#status-line"), timeout=15, what="HELD ×N"
-        )
+        await until(lambda: "HELD ×" in text_of(app, "#status-line"), timeout=15, what="HELD ×N")
         await pilot.press("s")
         await until(lambda: state.holds.get(OPERATOR_STOP), what="STOP while HELD")
         await until(lambda: host.snapshot().holds, what="the STOP's snapshot")
-        line = await shown_after_the_next_refresh(
-            app, bridge, host.snapshot().version, refreshes
-        )
+        line = await shown_after_the_next_refresh(app, bridge, host.snapshot().version, refreshes)
         assert "HELD" not in line and "HOLD operator_stop" in line, line
         await asyncio.to_thread(lambda: bridge.set_param("CoefDem", 1).result(5))
         await pilot.press("x")
         await until(lambda: not state.holds.get(OPERATOR_STOP), what="the clear")
         await until(lambda: not host.snapshot().holds, what="the clear's snapshot")
-        line = await shown_after_the_next_refresh(
-            app, bridge, host.snapshot().version, refreshes
-        )
+        line = await shown_after_the_next_refresh(app, bridge, host.snapshot().version, refreshes)
         assert "HELD" not in line and "HOLD" not in line, line
 
 

@@ -297,9 +297,7 @@ class ConsoleApp(App[int]):
     def _layout_for(self, width: int, height: int) -> None:
         """The layout follows the terminal's size, both ways: more columns, the overview."""
         self.screen.set_class(width >= WIDE_COLUMNS, "-wide")
-        self.screen.set_class(
-            self.overview_enabled and wants_overview(width, height), "-overview"
-        )
+        self.screen.set_class(self.overview_enabled and wants_overview(width, height), "-overview")
 
     @property
     def overview_shown(self) -> bool:
