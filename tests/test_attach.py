@@ -526,6 +526,55 @@ async def test_an_attached_consoles_quit_and_hangup_leave_the_daemon_running(
     assert not host.daemon.state.holds.active and host.running
 
 
+async def test_an_attached_console_says_the_daemon_is_gone_and_attaches_again(
+    started, sock: Path
+) -> None:
+    """Issue 18 point 12: attached consoles kept saying "the daemon keeps running" after it
+    stopped, and did not attach again when a daemon came back. The console says so in the
+    status line, the title, an action's outcome and the quit dialog, waits, and attaches
+    again by itself (on a backoff) once a daemon answers on the same socket."""
+    config = make_config(sock)
+    first = DaemonBridge(config)
+    await asyncio.to_thread(first.start)
+    bridge = await started(RemoteBridge(config, sock, name="operator"))
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await until(lambda: "clutch" in text_of(app, "#status-line"), what="attached")
+        await asyncio.to_thread(first.stop, "maintenance")
+        await until(lambda: bridge.gone, what="the console knows")
+        assert "the daemon stopped (" in bridge.gone and "waiting" in bridge.gone
+        await until(lambda: "DAEMON GONE" in text_of(app, "#status-line"), what="the line")
+        assert "waiting to attach again" in text_of(app, "#status-line")
+        assert "DAEMON GONE" in app.sub_title
+        await pilot.press("f8")  # an action's outcome says why nothing happened
+        await until(lambda: app._notifications, what="the refusal")
+        assert "waiting to attach again" in list(app._notifications)[-1].message
+        await pilot.press("q")
+        await until(lambda: isinstance(app.screen, ConfirmQuit), what="the quit dialog")
+        dialog = str(app.screen.query_one(Static).render())
+        assert "The daemon is gone" in dialog and "keeps running" not in dialog
+        await pilot.press("n")  # stay: wait for it
+        await until(lambda: not isinstance(app.screen, ConfirmQuit), what="dialog closed")
+        # a daemon again on the same socket: the console attaches by itself, live
+        second = await started(DaemonBridge(config))
+        await until(lambda: bridge.running and bridge.gone is None, timeout=10, what="back")
+        await until(lambda: "clutch closed" in text_of(app, "#status-line"), what="live line")
+        assert app.sub_title == "attached"
+        await asyncio.to_thread(lambda: bridge.set_param("Susp", 1).result(5))
+        assert second.daemon.state["Susp"] == 1
+        await until(lambda: "OPEN" in text_of(app, "#status-line"), what="live data")
+    assert 1 <= bridge.reattach_attempts < 20  # a backoff, no busy loop
+    assert any("attached again" in line.message for line in bridge.log_since(0))
+
+
+def test_attaching_again_backs_off_to_a_few_seconds() -> None:
+    from rx90tui.console.remote import REATTACH_MAX_S, reattach_delays
+
+    delays = reattach_delays()
+    waits = [next(delays) for _ in range(10)]
+    assert waits[0] <= 0.5 and waits == sorted(waits) and waits[-1] == REATTACH_MAX_S <= 5
+
+
 async def test_rx90tui_attach_quits_and_the_headless_daemon_runs_on(tmp_path: Path) -> None:
     """The real program: ``rx90tui daemon`` serves the socket; an attached console (here
     its bridge with the app via Pilot) quits; the daemon still answers the legacy port."""

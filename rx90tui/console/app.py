@@ -110,6 +110,7 @@ def status_line(
     repeated: tuple[int, str] | None = None,
     *,
     read_only: bool = False,
+    gone: str | None = None,
 ) -> Text:
     """The one line shown above every panel: teleoperation, clutch, site, holds, recording.
 
@@ -119,7 +120,12 @@ def status_line(
     ``repeated`` (count, reason), from :func:`repeated_holds`: teleoperation holds that keep
     recurring, shown as one steady ``HELD ×N`` instead of the flickering status.
     ``read_only``: an observer's console; the line starts with ``READ-ONLY``, never dropped.
+    ``gone``: an attached console's daemon went away (why); it waits to attach again.
     """
+    if gone is not None:
+        text = Text(" DAEMON GONE ", style="bold white on red")
+        text.append(f" waiting to attach again ({hint('quit')} quits)", style="bold red")
+        return text
     if snap is None:
         return Text("starting…")
     if not snap.running:
@@ -194,15 +200,21 @@ class ConfirmQuit(ModalScreen[bool]):
         Binding("n,escape", "answer(False)", "No"),
     ]
 
-    def __init__(self, hosts_daemon: bool = True) -> None:
+    def __init__(self, hosts_daemon: bool = True, gone: str | None = None) -> None:
         super().__init__()
         self.hosts_daemon = hosts_daemon
+        self.gone = gone
 
     def compose(self) -> ComposeResult:
         if self.hosts_daemon:
             what = (
                 "The daemon stops with it: the arm holds, IHM and DREAMS clients are "
                 "disconnected, the recording is closed."
+            )
+        elif self.gone is not None:
+            what = (
+                f"The daemon is gone: {self.gone}. This console waits for it and attaches "
+                "again by itself when its socket answers. Quit to stop waiting."
             )
         else:
             what = (
@@ -230,8 +242,10 @@ class ConsoleApp(App[int]):
     def __init__(self, bridge: ConsoleBridge, *, handle_signals: bool = True) -> None:
         super().__init__()
         self.bridge = bridge
+        self._attached_title = ""
         if not bridge.hosts_daemon:
-            self.sub_title = "attached, READ-ONLY" if bridge.read_only else "attached"
+            self._attached_title = "attached, READ-ONLY" if bridge.read_only else "attached"
+            self.sub_title = self._attached_title
         if bridge.read_only:
             self.title = "rx90tui READ-ONLY"  # the terminal's (and the browser tab's) title
         self.config: Config = bridge.config
@@ -315,8 +329,15 @@ class ConsoleApp(App[int]):
     def refresh_view(self) -> None:
         """Read the bridge's buffers and redraw what changed: the status line, the shown panel."""
         snap = self.bridge.snapshot()
+        gone = self.bridge.gone
         repeated = repeated_holds(snap) if snap is not None else None
-        line = status_line(snap, self.size.width, repeated, read_only=self.bridge.read_only)
+        line = status_line(
+            snap, self.size.width, repeated, read_only=self.bridge.read_only, gone=gone
+        )
+        if not self.bridge.hosts_daemon:  # the terminal's title says it too
+            self.sub_title = (
+                "DAEMON GONE, waiting to attach again" if gone else self._attached_title
+            )
         if not self._drawable or self._status_widget is None or not self._status_widget.is_attached:
             return  # not composed yet, or shutting down
         if line.markup != self._status_shown:
@@ -400,7 +421,7 @@ class ConsoleApp(App[int]):
 
         if isinstance(self.screen, ConfirmQuit):
             return
-        self.push_screen(ConfirmQuit(self.bridge.hosts_daemon), answered)
+        self.push_screen(ConfirmQuit(self.bridge.hosts_daemon, self.bridge.gone), answered)
 
     # -- losing the terminal ----------------------------------------------------------------
     def terminal_lost(self, why: str) -> None:
@@ -483,11 +504,12 @@ def run_attached(
     bridge = RemoteBridge(config, socket_path, read_only=read_only, name=name)
 
     def ended(reason: str | None) -> None:
+        gone = bridge.gone  # before the stop, which ends the wait
         bridge.stop(reason or "the console ended")
+        after = f"the daemon was gone ({gone})" if gone else "the daemon keeps running"
         with contextlib.suppress(OSError):  # the terminal is gone (hang-up)
             print(
-                f"rx90tui attach: detached ({reason or 'the console ended'}); "
-                "the daemon keeps running",
+                f"rx90tui attach: detached ({reason or 'the console ended'}); {after}",
                 file=sys.stderr,
             )
 

@@ -92,6 +92,8 @@ class DaemonBridge:
 
     #: This console hosts the daemon: quitting it, or losing its terminal, stops the cell.
     hosts_daemon = True
+    #: Never waits for a daemon: it is the daemon (see ``ConsoleBridge.gone``).
+    gone: str | None = None
     read_only = False
 
     def __init__(

@@ -24,6 +24,7 @@ import socket
 import threading
 import time
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,22 @@ log = logging.getLogger("rx90tui.console")
 
 #: How long a connection waits for the daemon's ``welcome`` (s).
 WELCOME_TIMEOUT_S = 5.0
+
+
+#: Waits between attempts to attach again once the daemon went (s): quick at first (a
+#: restart takes a second or two), then every few seconds, never a busy loop.
+REATTACH_FIRST_S = 0.25
+REATTACH_MAX_S = 3.0
+
+
+def reattach_delays(
+    first_s: float = REATTACH_FIRST_S, max_s: float = REATTACH_MAX_S
+) -> Iterator[float]:
+    """The waits before each attempt to attach again: doubling from ``first_s`` to ``max_s``."""
+    delay = first_s
+    while True:
+        yield delay
+        delay = min(max_s, delay * 2)
 
 
 class RemoteError(ValueError):
@@ -91,6 +108,12 @@ class RemoteBridge:
         self._pending: dict[int, concurrent.futures.Future[Any]] = {}
         self._pending_lock = threading.Lock()
         self._next_id = 0
+        self._welcomed = False  # on the current connection
+        self._refusal: str | None = None
+        self._gone_why: str | None = None  # the daemon's "closing" reason
+        self._gone: str | None = None
+        #: Attempts to attach again since the start (each after a backoff delay).
+        self.reattach_attempts = 0
 
     # -- life cycle ----------------------------------------------------------------------
     def start(self, timeout_s: float = 30.0) -> None:
@@ -124,6 +147,11 @@ class RemoteBridge:
     def running(self) -> bool:
         return self._connected
 
+    @property
+    def gone(self) -> str | None:
+        """Why the daemon is gone while this console waits to re-attach (None: attached)."""
+        return self._gone
+
     def _thread_main(self) -> None:
         try:
             asyncio.run(self._main())
@@ -134,25 +162,49 @@ class RemoteBridge:
             else:
                 log.exception("the connection to the daemon failed")
         finally:
+            self._gone = None  # no longer waiting: this console is closing
             self._lost("the connection to the daemon is closed")
 
     async def _main(self) -> None:
+        """The first attach (its failure is start()'s error), then, each time the daemon
+        goes, a wait for it on a backoff and a new attach: the console comes back by itself
+        when a daemon answers on the socket again (issue 18)."""
         self._loop = asyncio.get_running_loop()
         self._closing = asyncio.Event()
+        why = await self._attach_once()
+        if why is not None:
+            self._fail(why)
+            return
+        while not self._closing.is_set():
+            delays = reattach_delays()
+            while not self._closing.is_set():
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._closing.wait(), next(delays))
+                if self._closing.is_set():
+                    return
+                self.reattach_attempts += 1
+                if await self._attach_once() is None:
+                    break  # attached, then gone again: wait for it anew
+
+    async def _attach_once(self) -> str | None:
+        """Connect, say hello and follow the stream until it ends; None once welcomed (the
+        connection has ended since), else why there was no welcome."""
         try:
             reader, writer = await asyncio.open_unix_connection(
                 str(self.socket_path), limit=MAX_STREAM_BYTES
             )
         except FileNotFoundError:
-            self._fail(f"no daemon at {self.socket_path} (is it running? see --socket)")
-            return
+            return f"no daemon at {self.socket_path} (is it running? see --socket)"
         except ConnectionRefusedError:
-            self._fail(f"no daemon listens at {self.socket_path} (a stale socket?)")
-            return
+            return f"no daemon listens at {self.socket_path} (a stale socket?)"
         except PermissionError:
-            self._fail(f"{self.socket_path}: permission denied (the daemon's user or group only)")
-            return
+            return f"{self.socket_path}: permission denied (the daemon's user or group only)"
+        except OSError as exc:
+            return f"cannot connect to {self.socket_path}: {exc.strerror or exc}"
         self._writer = writer
+        self._welcomed = False
+        self._refusal = None
+        assert self._closing is not None
         writer.write(encode({"t": "hello", "name": self.name, "read_only": self.read_only}))
         reading = asyncio.ensure_future(self._read(reader))
         closing = asyncio.ensure_future(self._closing.wait())
@@ -162,11 +214,15 @@ class RemoteBridge:
             reading.cancel()
             closing.cancel()
             await asyncio.gather(reading, closing, return_exceptions=True)
+            self._writer = None
             writer.close()
             with contextlib.suppress(Exception):
                 await writer.wait_closed()
-        if not self._ready.is_set():
-            self._fail(f"the daemon at {self.socket_path} closed the connection")
+        if self._welcomed:
+            if not self._closing.is_set():
+                self._lost(self._gone_why or "the daemon closed the connection", waiting=True)
+            return None
+        return self._refusal or f"the daemon at {self.socket_path} closed the connection"
 
     def _fail(self, why: str) -> None:
         self._start_error = why
@@ -179,9 +235,11 @@ class RemoteBridge:
     async def _read(self, reader: asyncio.StreamReader) -> None:
         welcome = asyncio.get_running_loop().time() + WELCOME_TIMEOUT_S
         while True:
-            timeout = None if self._ready.is_set() else welcome - asyncio.get_running_loop().time()
+            timeout = None if self._welcomed else welcome - asyncio.get_running_loop().time()
             try:
                 line = await asyncio.wait_for(reader.readline(), timeout)
+            except TimeoutError:  # no welcome: not our daemon, or a stuck one
+                return
             except ValueError:  # longer than MAX_STREAM_BYTES: not our daemon's stream
                 log.warning("attach: an overlong line from the daemon, skipped")
                 continue
@@ -198,10 +256,19 @@ class RemoteBridge:
         match message["t"]:
             case "welcome":
                 self.attached_as = str(message.get("name"))
+                self._welcomed = True
+                self._gone_why = None
+                with self._joints_lock:  # another daemon, maybe: its clock, its readings
+                    self._joints.clear()
+                if self._gone is not None:
+                    back = f"attached again to the daemon at {self.socket_path}"
+                    log.warning("attach: %s", back)
+                    self._log.add(time.time(), logging.WARNING, "rx90tui.console", back)
+                self._gone = None
                 self._connected = True
                 self._ready.set()
             case "refused":
-                self._fail(f"the daemon refused this console: {message.get('error')}")
+                self._refusal = f"the daemon refused this console: {message.get('error')}"
             case "snapshot":
                 snap = message.get("snapshot")
                 if isinstance(snap, Snapshot):
@@ -217,7 +284,7 @@ class RemoteBridge:
             case "error":
                 log.warning("attach: the daemon refused a line: %s", message.get("error"))
             case "closing":
-                self._lost(f"the daemon stopped ({message.get('reason')})")
+                self._gone_why = f"the daemon stopped ({message.get('reason')})"
 
     def _add_joints(self, rows: Any) -> None:
         with self._joints_lock:
@@ -241,8 +308,12 @@ class RemoteBridge:
         else:
             future.set_exception(RemoteError(str(message.get("error"))))
 
-    def _lost(self, why: str) -> None:
-        """The connection ended: the console says so; pending actions fail with why."""
+    def _lost(self, why: str, *, waiting: bool = False) -> None:
+        """The connection ended: the console says so; pending actions fail with why.
+        ``waiting``: the daemon went (not our own detach) and this console waits for it."""
+        if waiting:
+            why = f"{why}; waiting to attach again"
+            self._gone = why
         if self._connected and self.stop_reason is None:  # not our own detach
             log.warning("attach: %s", why)
             self._log.add(time.time(), logging.WARNING, "rx90tui.console", why)
@@ -291,7 +362,8 @@ class RemoteBridge:
             return future
         loop, writer = self._loop, self._writer
         if not self._connected or loop is None or writer is None:
-            future.set_exception(RemoteError("not attached to the daemon"))
+            gone = self._gone
+            future.set_exception(RemoteError(gone or "not attached to the daemon"))
             return future
         with self._pending_lock:
             self._next_id += 1
