@@ -44,7 +44,7 @@ from rx90tui.core.events import (
 )
 from rx90tui.core.holds import OPERATOR_STOP, SHUTDOWN, TERMINAL_LOST
 from rx90tui.core.permission import why_not
-from rx90tui.core.platforms import DREAMS, IHM, PLATFORM_KEYS
+from rx90tui.core.platforms import DREAMS, IHM, PLATFORM_KEYS, PLATFORM_NAMES, SITE_STATE
 from rx90tui.core.state import DaemonState
 from rx90tui.net.dreams_server import DreamsServer
 from rx90tui.net.igrip_client import IgripClient
@@ -71,6 +71,8 @@ BRAKING_TIME_SLACK_S = 0.5
 #: Letting go of the robot at a stop (power off, the link closed) takes at most this plus three
 #: times its settle time (s); past it the daemon stops without it, and says so.
 ROBOT_RELEASE_SLACK_S = 10.0
+#: How often the selected master site's silence is checked against its timeout (s).
+SITE_WATCH_PERIOD_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,10 @@ class DaemonView:
     live_hand: tuple[float, ...] | None
     delayed_hand: tuple[float, ...] | None
     teleop_target: tuple[float, ...] | None
+    #: the selected master site: the age of its last sample (or of its connection, before
+    #: one), and how long its pose has not changed (s, the daemon's clock); None without one
+    site_age_s: float | None = None
+    site_still_s: float | None = None
 
 
 def _xyz_rpy(pose: Pose | None) -> tuple[float, ...] | None:
@@ -150,6 +156,12 @@ class Daemon:
         self.telemetry_lines = 0
         self.telemetry_errors = 0
         self.telemetry_missed = 0  # telemetry periods skipped because the loop woke late
+        # The master sites' liveness (issue 18), on the daemon's clock: each site's last
+        # sample, the last change of its pose, its connection; the sites shown off (silent).
+        self._site_seen: dict[int, float] = {}
+        self._site_moved: dict[int, tuple[float, tuple[float, ...]]] = {}
+        self._site_up: dict[int, float] = {}
+        self._site_silent: set[int] = set()
         self.started = asyncio.Event()
         self._stopping = False
         self._stop_running = False
@@ -252,6 +264,7 @@ class Daemon:
             self._teleop_task,
             asyncio.ensure_future(self._telemetry_loop()),
             asyncio.ensure_future(self._supervise()),
+            asyncio.ensure_future(self._watch_sites()),
         ]
         if self.quiet_gc:
             gcpolicy.install()
@@ -488,7 +501,7 @@ class Daemon:
                 self.clock,
                 site,
                 on_sample=self.handle_sample,
-                on_connection=self.teleop.on_connection,
+                on_connection=self._site_connection,
                 backoff_initial_s=self.config.daemon.site_backoff_initial_s,
                 backoff_max_s=self.config.daemon.site_backoff_max_s,
                 max_position_m=self.config.teleop.site_position_max_m,
@@ -593,10 +606,66 @@ class Daemon:
             sample.psi,
         )
         self.bus.publish(SampleReceived(site, raw, values), source or f"site {site}")
+        self._site_seen[site] = now
+        moved = self._site_moved.get(site)
+        if moved is None or moved[1] != values[1:]:
+            self._site_moved[site] = (now, values[1:])
+        if site in self._site_silent:
+            self._site_heard(site, now)
         try:
             self.teleop.on_sample(site, sample, now)
         except Exception:  # never let a pipeline bug end the site connection
             self.teleop.fail_safe("teleoperation failed on a sample")
+
+    # -- the master sites' liveness (issue 18) ----------------------------------------------
+    def _site_connection(self, site: int, up: bool) -> None:
+        """The site client connected or lost ``site``: its age counts from now."""
+        now = self.clock.now()
+        self._site_up[site] = now
+        self._site_seen.pop(site, None)
+        self._site_moved.pop(site, None)
+        self._site_silent.discard(site)
+        self.teleop.on_connection(site, up)
+
+    def site_age(self, site: int, now: float) -> float | None:
+        """Seconds since ``site``'s last sample (since its connection before one), or None."""
+        last = self._site_seen.get(site, self._site_up.get(site))
+        return None if last is None else max(0.0, now - last)
+
+    async def _watch_sites(self) -> None:
+        async for tick in self.clock.ticks(SITE_WATCH_PERIOD_S):  # missed ticks skipped
+            self.watch_sites(tick.now)
+
+    def watch_sites(self, now: float) -> None:
+        """The selected site, connected but silent for ``[teleop] site_timeout_s``, is shown
+        off (its ``*_Stat`` 0) until its next sample: the tracker is unplugged, or its
+        driver lost it, behind a live connection."""
+        site = int(self.state["SiteM"])
+        stat = SITE_STATE.get(site)
+        if stat is None or site in self._site_silent or self.state[stat] != 1:
+            return
+        age = self.site_age(site, now)
+        timeout = self.config.teleop.site_timeout_s
+        if age is None or age <= timeout:
+            return
+        self._site_silent.add(site)
+        name = PLATFORM_NAMES[site]
+        log.warning(
+            "site %s: connected, but no sample for %.1f s (site timeout %g s): %s 0 until "
+            "it sends again",
+            name,
+            age,
+            timeout,
+            stat,
+        )
+        self.state.set_state(stat, 0, f"site {name}")
+
+    def _site_heard(self, site: int, now: float) -> None:
+        self._site_silent.discard(site)
+        stat = SITE_STATE[site]
+        live = self.state.platforms[site].connected or site in self.external_sites
+        if live and self.state[stat] == 0:  # still as the watch left it
+            self.state.set_state(stat, 1, f"site {PLATFORM_NAMES[site]}")
 
     def handle_move_order(self, order: MoveOrder, source: str) -> None:
         """SPEC §4: a move order runs only while SiteM = 3 and no hold is latched."""
@@ -632,11 +701,14 @@ class Daemon:
         """The read model: one immutable copy of what the front ends show (call on the loop)."""
         st = self.state
         site = self.site_client
+        now = self.clock.now()
+        selected = int(st["SiteM"])
+        moved = self._site_moved.get(selected)
         return DaemonView(
             fields=dict(st.fields),
             platforms=tuple(st.platforms.named()),
-            holds=tuple(st.holds.active),
-            teleop=st.teleop,
+            holds=self.teleop.holds_at(now),
+            teleop=self.teleop.status_at(now),
             clients=tuple(st.clients.values()),
             rejected=dict(st.rejected),
             move_refusal=self.move_refusal(),
@@ -649,6 +721,8 @@ class Daemon:
             live_hand=_xyz_rpy(self.teleop.live_pose),
             delayed_hand=_xyz_rpy(self.teleop.delayed_pose),
             teleop_target=_xyz_rpy(self.teleop.target_pose),
+            site_age_s=self.site_age(selected, now) if selected in SITE_STATE else None,
+            site_still_s=None if moved is None else max(0.0, now - moved[0]),
         )
 
     def move_refusal(self) -> str | None:

@@ -1010,3 +1010,78 @@ async def test_enter_submits_and_leaves_the_input_so_a_digit_is_a_panels_again(s
         await pilot.press("1")
         await until(lambda: app.active_panel_id == "parameters", what="the Parameters panel")
         assert port.value == "25011"
+
+
+def screen_text(app: ConsoleApp) -> str:
+    """What the terminal shows now, as plain text: the compositor's full frame, rendered as
+    ``export_screenshot`` does, one line per row (cut text is cut here too)."""
+    import io
+
+    from rich.console import Console
+
+    width, height = app.size
+    console = Console(
+        width=width, height=height, file=io.StringIO(), force_terminal=True, record=True
+    )
+    frame = app.screen._compositor.render_update(full=True, screen_stack=app._background_screens)
+    console.print(frame)
+    return console.export_text(styles=False)
+
+
+def flowing(text: str) -> str:
+    """``text`` with its line breaks and runs of spaces as single spaces: a string wrapped
+    onto the next line reads whole."""
+    return " ".join(text.split())
+
+
+async def test_nothing_is_cut_at_80x24(started) -> None:
+    """Issue 18 point 18: at 80×24 the Parameters key bar read ``tdogpai Toggl``, the SiteM
+    row's description and the Cartesian row (``yaw -150.0``) were cut, the Recording
+    placeholder read "(named when recording", the HELD reason "operator_stop: st…", and
+    Platforms gave a site's last message as just ``site``. Each reads whole on the screen."""
+    from rx90tui.protocols.ihm_param import FIELD_BY_NAME
+
+    bridge = await started(make_config(), demo=True)
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await until(lambda: "ENGAGED" in text_of(app, "#status-line"), timeout=20, what="demo")
+        # Parameters: the key bar's words whole; SiteM's description whole (wrapped)
+        doc = FIELD_BY_NAME["SiteM"].doc
+        await until(lambda: "▼ demo " in screen_text(app), what="who set SiteM")
+        await until(lambda: doc in flowing(screen_text(app)), what=f"{doc!r} whole")
+        screen = screen_text(app)
+        assert "tdogpai Toggle " in screen and "Toggl " not in screen, screen
+        # Move: six Cartesian values of seven characters each, every digit shown
+        await pilot.press("4")
+        await until(lambda: app.active_panel_id == "move", what="the Move panel")
+        values = {"x": "-900.00", "y": "-900.00", "z": "-300.00"}
+        values |= {"roll": "-180.00", "pitch": "-150.00", "yaw": "-150.00"}
+        for name, value in values.items():
+            app.query_one(f"#move-{name}", Input).value = value
+        shown = " ".join(f"{name} {value}" for name, value in values.items())
+        await until(lambda: shown in flowing(screen_text(app)), what=f"{shown!r}")
+        # Recording: the placeholder and the naming rule whole
+        await pilot.press("7")
+        await until(lambda: app.active_panel_id == "recording", what="the Recording panel")
+        for whole in (
+            "file empty: session-YYYYmmdd-HHMMSS.jsonl",
+            "A file name left empty is named when the recording starts.",
+        ):
+            await until(lambda w=whole: w in flowing(screen_text(app)), what=f"{whole!r}")
+        # Platforms: a site's state in words, the selected one's last sample's age
+        await pilot.press("2")
+        await until(lambda: app.active_panel_id == "platforms", what="the Platforms panel")
+        await until(lambda: "last sample" in screen_text(app), what="the age")
+        rows = {line.split()[1]: line for line in screen_text(app).splitlines()[3:8]}
+        assert "connected; last sample" in rows["Opto"], rows
+        assert rows["FoB"].rstrip().endswith("not selected"), rows
+        assert rows["Ihm"].rstrip().endswith("0 clients"), rows
+        # recurring holds (the jump rule at CoefDem 100): HELD ×N with its whole reason
+        await asyncio.to_thread(lambda: bridge.set_param("CoefDem", 100).result(5))
+        await until(lambda: "HELD ×" in text_of(app, "#status-line"), timeout=15, what="HELD")
+        reason = bridge.snapshot().teleop.repeat_reason
+        assert reason and len(reason) > 32  # longer than the former cut
+        top = lambda: flowing("\n".join(screen_text(app).splitlines()[:2]))  # noqa: E731
+        await until(lambda: reason in top(), what=f"{reason!r} whole: {top()!r}")
+        assert app.query_one("#status-line").region.height == 2  # wrapped, not cut
+        assert "1 Parameters" in screen_text(app).splitlines()[2]  # the tabs below it

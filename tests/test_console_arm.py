@@ -220,6 +220,10 @@ async def test_the_overview_follows_the_terminal_size_both_ways(started) -> None
         assert overview.region.x >= params.region.right
         picture = app.query_one("#overview-arm", ArmPicture)
         await until(lambda: braille_cells(picture.text) > 20, what="the arm in the overview")
+        # its legend reads whole in its 40 columns (issue 18: "the arm follows the live")
+        follows = "Retard 0 s: the arm follows the live hand"
+        await until(lambda: follows in " ".join(picture.text.split()), what=follows)
+        assert all(len(line) <= picture.size.width for line in picture.text.splitlines())
         await pilot.resize_terminal(*NARROW)
         await until(lambda: not overview.display, what="the overview hidden again")
         await until(lambda: params.region.width == NARROW[0], what="the panels' full width")

@@ -239,7 +239,7 @@ ACTIONS: tuple[Action, ...] = (
         "platforms",
         "next_platform",
         ("n",),
-        "Next platform",
+        "Next",
         "Next platform to edit",
         "Choose the platform the editor changes",
     ),

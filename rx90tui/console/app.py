@@ -30,6 +30,7 @@ from textual import events
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
+from textual.css.scalar import Scalar
 from textual.screen import ModalScreen, Screen
 from textual.widgets import Static, TabbedContent, TabPane
 
@@ -37,7 +38,7 @@ from rx90tui.arm.model import ArmModel
 from rx90tui.config import Config
 from rx90tui.console.actions import ACTIONS, GLOBAL, TABS, Action, bindings_for, hint, hints
 from rx90tui.console.bridge import BridgeError, DaemonBridge, Snapshot
-from rx90tui.console.format import human_bytes
+from rx90tui.console.format import human_bytes, site_silence
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.arm import ArmPanel
@@ -101,7 +102,8 @@ def repeated_holds(snap: Snapshot) -> tuple[int, str] | None:
 
 #: Status line parts dropped first when the line is too narrow (higher first); 0 is never
 #: dropped: the arm's state (MOVING / teleoperation), a hold and how to clear it, REC.
-_KEEP, _CLUTCH, _SITE, _ROBOT = 0, 1, 2, 3
+#: ``_REASON`` (why HELD) is never dropped nor cut: a line still too long takes two rows.
+_REASON, _KEEP, _CLUTCH, _SITE, _ROBOT = -1, 0, 1, 2, 3
 
 
 def status_line(
@@ -141,8 +143,7 @@ def status_line(
     elif repeated is not None:
         count, reason = repeated
         parts.append((_KEEP, Text(f" HELD ×{count} ", style="reverse bold red")))
-        short = reason if len(reason) <= 32 else reason[:31] + "…"  # never pushes REC off
-        parts.append((_CLUTCH, Text(f" {short}", style="bold red")))
+        parts.append((_REASON, Text(f" {reason}", style="bold red")))
     else:
         style = f"reverse {TELEOP_STYLES.get(t.status, '')}".strip()
         parts.append((_KEEP, Text(f" {t.status.upper()} ", style=style)))
@@ -152,7 +153,11 @@ def status_line(
     # an open clutch is why the arm does not follow: kept like a hold
     parts.append((_KEEP if susp else _CLUTCH, clutch))
     site = int(snap.fields["SiteM"])
-    parts.append((_SITE, Text(f"  site {SITE_NAMES.get(site, '?')}")))
+    silent = site_silence(snap)
+    if silent is None:
+        parts.append((_SITE, Text(f"  site {SITE_NAMES.get(site, '?')}")))
+    else:  # an unplugged tracker: its age, rising, kept as long as the clutch
+        parts.append((_CLUTCH, Text(f"  site {silent}", style="bold yellow")))
     robot_on = snap.fields["RobotRX90"] == 1
     robot = Text("  robot ")
     robot.append("on" if robot_on else "off", style="green" if robot_on else "dim")
@@ -342,7 +347,13 @@ class ConsoleApp(App[int]):
             return  # not composed yet, or shutting down
         if line.markup != self._status_shown:
             self._status_shown = line.markup
-            self._status_widget.update(line, layout=False)  # one line, always
+            # One row; two when even the shortest form does not fit (a long HELD reason):
+            # wrapped, never cut. Only a change of rows costs a layout pass.
+            rows = 1 if line.cell_len <= self.size.width else 2
+            relayout = self._status_widget.styles.height != Scalar.parse(str(rows))
+            if relayout:
+                self._status_widget.styles.height = rows
+            self._status_widget.update(line, layout=relayout)
         try:
             self._panels["log"].poll()  # log lines accumulate even while another panel is shown
             if snap is not None:

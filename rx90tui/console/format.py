@@ -5,8 +5,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
+from rx90tui.core.platforms import age_text
 from rx90tui.protocols.errors import BadLine
+from rx90tui.protocols.ihm_param import SITE_NAMES
+
+if TYPE_CHECKING:
+    from rx90tui.control.feed import Snapshot
 from rx90tui.protocols.numbers import parse_real
 
 #: Block characters for the joint plot, lowest first.
@@ -20,6 +26,34 @@ def state_glyph(value: int | float) -> tuple[str, str]:
     if value == -1:
         return "✖ fault", "bold red"
     return "○ off", "dim"
+
+
+#: A selected site whose last sample is older than this (s) is shown silent, with its age:
+#: ten times the default watchdog, well past a network hiccup.
+SILENT_AFTER_S = 1.0
+
+
+def site_silence(snap: Snapshot) -> str | None:
+    """``FoB: no sample 12.3 s``: the selected site's silence, once its last sample (or its
+    connection, before one) is older than :data:`SILENT_AFTER_S`, else None."""
+    age = snap.site_age_s
+    if age is None or age < SILENT_AFTER_S:
+        return None
+    site = SITE_NAMES.get(int(snap.fields["SiteM"]), "?")
+    return f"{site}: no sample {age_text(age)}"
+
+
+def sample_age(snap: Snapshot) -> str | None:
+    """``last sample 40 ms ago``, and how long the pose has not changed when that is long
+    (a 3D mouse streams its held pose even unplugged: its samples stay fresh), or None."""
+    age = snap.site_age_s
+    if age is None:
+        return None
+    text = f"last sample {age_text(age)} ago"
+    still = snap.site_still_s
+    if still is not None and still >= SILENT_AFTER_S and age < SILENT_AFTER_S:
+        text += f", pose unchanged {age_text(still)}"
+    return text
 
 
 def clock_time(wall: float) -> str:

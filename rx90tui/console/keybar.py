@@ -28,8 +28,11 @@ from rx90tui.console.actions import CHANGES_THE_CELL, SAFETY_FKEYS
 #: the right end of the bar whatever else is cut.
 PINNED_KEYS = SAFETY_FKEYS
 #: Abbreviation levels of the bar: full; without the palette's word and the panels' digits
-#: (the tabs show them); descriptions cut to 5 letters; only keys (and group names).
+#: (the tabs show them); only the short descriptions (and the groups' names); only keys (and
+#: the groups' names). A description is shown whole or not at all.
 LEVELS = 4
+#: The longest description kept at the third level (``Site``, ``Rec``, ``Quit``, ``Toggle``).
+SHORT_WORD = 6
 
 
 class KeyBar(Widget):
@@ -158,9 +161,9 @@ class KeyBar(Widget):
                     continue  # the panels' digits: the tabs show them already
                 if not (grouped and previous_grouped):
                     line.append(" ")
-                if level == 2 or (level == 3 and grouped):
-                    description = description[:5]
-                elif level >= 3:
+                # Shorter by whole words only: a cut word ("Toggl") reads as a typo (issue 18).
+                shorter = level >= 3 or (level == 2 and len(description) > SHORT_WORD)
+                if shorter and not grouped:
                     description = ""
             previous_grouped = grouped and not description and key not in PINNED_KEYS
             start = line.cell_len

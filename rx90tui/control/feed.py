@@ -133,6 +133,11 @@ class Snapshot:
     teleop_target: tuple[float, ...] | None = None
     #: why the measured joints are not live (the V+ terminal is busy with a move), else None
     measure_note: str | None = None
+    #: The selected master site, on the daemon's clock at ``taken_wall``: the age of its
+    #: last sample (of its connection before one) and how long its pose has not changed
+    #: (s); None when the IHM is the master site (``DaemonView.site_age_s``).
+    site_age_s: float | None = None
+    site_still_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -408,6 +413,8 @@ class Feed:
             live_hand=v.live_hand,
             delayed_hand=v.delayed_hand,
             teleop_target=v.teleop_target,
+            site_age_s=v.site_age_s,
+            site_still_s=v.site_still_s,
         )
         for callback in self.on_snapshot:
             callback(snap)

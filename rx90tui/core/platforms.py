@@ -47,6 +47,12 @@ PLATFORM_KEYS: dict[str, int] = {
 SITE_STATE: dict[int, str] = {OPTO: "Opto_Stat", FOB: "FoB_Stat", SOURIS: "Souris_Stat"}
 
 
+def age_text(seconds: float) -> str:
+    """A site's silence (or a sample's age) as read at a glance: ``100 ms`` under a second,
+    ``12.3 s`` after (the daemon's reasons and the consoles say it the same way)."""
+    return f"{seconds * 1e3:.0f} ms" if seconds < 1.0 else f"{seconds:.1f} s"
+
+
 @dataclass(frozen=True)
 class Platform:
     """One entry: address (IP or host name), port, connected flag, last message."""
@@ -105,6 +111,7 @@ __all__ = [
     "PLATFORM_NAMES",
     "PLATFORM_NUMBERS",
     "SITE_STATE",
+    "age_text",
     "SOURIS",
     "TABLE_SIZE",
     "Platform",

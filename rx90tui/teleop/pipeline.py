@@ -43,7 +43,7 @@ import asyncio
 import logging
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -53,9 +53,10 @@ from rx90tui.arm.motion import Mode, MotionController
 from rx90tui.arm.trajectory import check_joint_margin
 from rx90tui.clock import Clock
 from rx90tui.core.events import Event, HoldChanged, LogNoted, ParamChanged, SafetyActed
-from rx90tui.core.holds import COLLISION, JUMP, SINGULARITY, WATCHDOG, WORKSPACE
+from rx90tui.core.holds import COLLISION, JUMP, SINGULARITY, WATCHDOG, WORKSPACE, Hold
 from rx90tui.core.permission import why_not
-from rx90tui.core.state import DaemonState
+from rx90tui.core.platforms import age_text
+from rx90tui.core.state import DaemonState, TeleopStatus
 from rx90tui.protocols.ihm_param import SITE_IHM, SITE_NAMES
 from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.teleop import safety
@@ -172,6 +173,9 @@ class Teleoperation:
         self._verdict: tuple[str, str] | None = None  # singularity status, when not "ok"
         self.errors = 0  # unexpected pipeline errors (each held the arm)
         self._workspace_detail = ""
+        #: the watchdog's hold for a silent site: (site name, its last sample's time, the
+        #: detail said then); the view says the silence's age now from it (issue 18)
+        self._silence: tuple[str, float, str] | None = None
         self._refresh_idle_status()
         state.bus.subscribe(self._on_event, {ParamChanged, HoldChanged})
 
@@ -217,12 +221,10 @@ class Teleoperation:
         if self.engaged and safety.watchdog_expired(
             self._last_arrival, now, self.settings.watchdog_s
         ):
-            silent_ms = (now - (self._last_arrival or now)) * 1e3
-            self._disengage_for(
-                WATCHDOG,
-                f"no sample from {self._site_name()} for {silent_ms:.0f} ms "
-                f"(watchdog {self.settings.watchdog_s * 1e3:.0f} ms)",
-            )
+            last = self._last_arrival if self._last_arrival is not None else now
+            detail = self._silence_text(self._site_name(), now - last)
+            self._silence = (self._site_name(), last, detail)
+            self._disengage_for(WATCHDOG, detail)
         if self.engaged:
             self._refresh_engaged_status()
 
@@ -237,6 +239,7 @@ class Teleoperation:
         self.stack.push(now, site, sample, hand)
         if site == self.state["SiteM"]:
             self._last_arrival = now
+            self._silence = None
             self.live_pose = hand
         if self.state["Retard"] == 0.0:
             # The newest due sample is this one; older ones still stacked (Retard was just
@@ -633,6 +636,32 @@ class Teleoperation:
         pos = "absolute" if mapping.abs_pos else "relative"
         ori = "absolute" if mapping.abs_ori else "relative"
         return f"position {pos}, orientation {ori}, CoefDem {mapping.coef_dem:g}"
+
+    def _silence_text(self, site: str, silent_s: float) -> str:
+        return (
+            f"no sample from {site} for {age_text(silent_s)} "
+            f"(watchdog {self.settings.watchdog_s * 1e3:.0f} ms)"
+        )
+
+    def status_at(self, now: float) -> TeleopStatus:
+        """The status, a silent site's watchdog hold saying how long it has been silent at
+        ``now``: the hold's event (and the log) said it once, at 100 ms; what the front ends
+        show follows the real age (issue 18)."""
+        status, silence = self.state.teleop, self._silence
+        if silence is None or status.detail != silence[2]:
+            return status
+        return replace(status, detail=self._silence_text(silence[0], now - silence[1]))
+
+    def holds_at(self, now: float) -> tuple[Hold, ...]:
+        """The active holds, the watchdog's reason as :meth:`status_at` says it."""
+        holds, silence = tuple(self.state.holds.active), self._silence
+        if silence is None:
+            return holds
+        live = self._silence_text(silence[0], now - silence[1])
+        return tuple(
+            replace(h, reason=live) if h.name == WATCHDOG and h.reason == silence[2] else h
+            for h in holds
+        )
 
     def _site_name(self) -> str:
         return SITE_NAMES.get(int(self.state["SiteM"]), str(self.state["SiteM"]))

@@ -66,6 +66,11 @@ def _calibration(key: str, value: Any, source: str | None) -> dict[str, Calibrat
 @dataclass(frozen=True)
 class TeleopSettings:
     watchdog_s: float = setting(0.1, lo=0.005, hi=10.0, doc="no sample this long: hold (s)")
+    #: A connected master site silent this long is shown as off (its ``*_Stat`` 0) until its
+    #: next sample: an unplugged tracker behind a live connection (issue 18).
+    site_timeout_s: float = setting(
+        1.0, lo=0.05, hi=60.0, doc="a connected site silent this long: its *_Stat goes 0 (s)"
+    )
     jump_max_m: float = setting(0.05, lo=0.0001, hi=2.0, doc="a larger tool jump is not followed")
     jump_max_deg: float = setting(30.0, lo=0.1, hi=180.0, doc="a larger tool turn: not followed")
     joint_jump_max_deg: float = setting(

@@ -10,6 +10,7 @@ at most at the UI's refresh rate, and only when something it shows changed. The 
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
@@ -33,8 +34,10 @@ from rx90tui.console.armview import (
     shape_edges,
 )
 from rx90tui.console.bridge import JointReading, Snapshot
+from rx90tui.console.format import SILENT_AFTER_S
 from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
+from rx90tui.protocols.ihm_param import SITE_NAMES
 
 _TITLE = Style(bold=True)
 _PLAIN = Style()
@@ -55,16 +58,23 @@ def _xyz(pose: tuple[float, ...] | None) -> tuple[float, float, float] | None:
 
 def wrap_segments(line: list[Segment], width: int) -> list[list[Segment]]:
     """``line`` as rows of at most ``width`` cells, broken between segments (each segment of a
-    legend is one item: a narrow overview shows every item, on more rows)."""
+    legend is one item: a narrow overview shows every item, on more rows); a segment longer
+    than a whole row is broken between its words (it was cut, issue 18)."""
     rows: list[list[Segment]] = [[]]
     used = 0
-    for seg in line:
-        n = seg.cell_length
-        if used and used + n > width:
-            rows.append([])
-            used = 0
-        rows[-1].append(seg)
-        used += n
+    for item in line:
+        pieces = [item]
+        if item.cell_length > width:
+            pieces = [Segment(w, item.style) for w in re.findall(r"\s*\S+", item.text)]
+        for seg in pieces:
+            n = seg.cell_length
+            if used and used + n > width:
+                rows.append([])
+                used = 0
+                seg = Segment(seg.text.lstrip(), seg.style) if len(pieces) > 1 else seg
+                n = seg.cell_length
+            rows[-1].append(seg)
+            used += n
     return rows
 
 
@@ -156,6 +166,12 @@ class ArmPicture(Widget):
         self._strips = None  # made again for the new width at the next paint
 
 
+def _silent_seconds(snap: Snapshot) -> int | None:
+    """The selected site's silence in whole seconds, once it is shown silent, else None."""
+    age = snap.site_age_s
+    return None if age is None or age < SILENT_AFTER_S else int(age)
+
+
 class ArmView:
     """Builds the picture's scene from a bridge, for one :class:`ArmPicture`."""
 
@@ -187,6 +203,7 @@ class ArmView:
             snap.delayed_hand,
             snap.teleop_target,
             snap.running,
+            _silent_seconds(snap),  # an unplugged tracker's age: redrawn once a second
         )
         if key == self._key:
             return
@@ -280,6 +297,10 @@ class ArmView:
         live: tuple[float, float, float] | None,
         delayed: tuple[float, float, float] | None,
     ) -> list[Segment]:
+        silent = _silent_seconds(snap)
+        if silent is not None:
+            site = SITE_NAMES.get(int(snap.fields["SiteM"]), "?")
+            return [Segment(f"✚ hand: no sample from {site} for {silent} s", _WARN)]
         if live is None:
             return [Segment("hand: no master site sending", _DIM)]
         retard = float(snap.fields.get("Retard", 0.0))

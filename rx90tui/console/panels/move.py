@@ -87,6 +87,8 @@ class MovePanel(Panel):
     DEFAULT_CSS = """
     MovePanel Input { width: 9; }
     MovePanel .label { width: auto; padding: 0 1 0 1; }
+    /* the Cartesian row's six fields fit 80 columns with a -180.00 in each (issue 18) */
+    MovePanel .fields .label { padding: 0 1 0 0; }
     MovePanel .form-title { width: 24; text-style: bold; }
     MovePanel Button { margin-right: 1; min-width: 0; width: auto; }
     MovePanel #move-buttons { height: 1; margin-top: 1; }
@@ -104,12 +106,12 @@ class MovePanel(Panel):
 
     def compose(self) -> ComposeResult:
         yield Static("Joint move (degrees, V+ convention)", classes="heading")
-        with Horizontal(classes="row"):
+        with Horizontal(classes="row fields"):
             for name in JOINT_FIELDS:
                 yield Static(name, classes="label")
                 yield Input(compact=True, id=f"move-{name}", select_on_focus=True)
         yield Static("Cartesian move (tool in World: mm, roll pitch yaw °)", classes="heading")
-        with Horizontal(classes="row"):
+        with Horizontal(classes="row fields"):
             for name in CART_FIELDS:
                 yield Static(name, classes="label")
                 yield Input(compact=True, id=f"move-{name}", select_on_focus=True)

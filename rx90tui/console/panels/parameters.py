@@ -77,7 +77,9 @@ class ParametersPanel(Panel):
     ParametersPanel .param-label { width: 22; }
     ParametersPanel .real-input { width: 14; }
     ParametersPanel Select { width: 26; }
-    ParametersPanel .source { width: 1fr; color: $text-muted; }
+    /* who changed it, when, and what it is: wrapped on a second line, never cut (issue 18) */
+    ParametersPanel .row { height: auto; }
+    ParametersPanel .source { width: 1fr; height: auto; color: $text-muted; }
     ParametersPanel #param-message { margin-top: 1; }
     """
 
@@ -219,7 +221,7 @@ class ParametersPanel(Panel):
         for name in (*TOGGLE_KEYS, "SiteM", *REAL_PARAM_KEYS):
             change = snap.last_change.get(name)
             doc = FIELD_BY_NAME[name].doc
-            # who and when first: the description is what a narrow column cuts
+            # who and when first, then what it is (wrapped when the column is narrow)
             src = f"{change.source} {clock_time(change.wall)} · {doc}" if change else doc
             self.show(f"src-{name}", src)
             pending = self._pending.get(name)

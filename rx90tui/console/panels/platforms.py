@@ -18,9 +18,10 @@ from textual.widgets import Button, Input, Select, Static
 from rx90tui.arm.model import ArmModel
 from rx90tui.console.actions import bindings_for
 from rx90tui.console.bridge import Snapshot, validate_platform
+from rx90tui.console.format import sample_age
 from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
-from rx90tui.core.platforms import IHM, PLATFORM_NAMES, SITE_STATE
+from rx90tui.core.platforms import IHM, PLATFORM_NAMES, SITE_STATE, Platform
 
 
 class PlatformsPanel(Panel):
@@ -129,36 +130,58 @@ class PlatformsPanel(Panel):
 
     # -- redraw ----------------------------------------------------------------------------
     def update_view(self, snap: Snapshot) -> None:
-        # Rebuilt every refresh (five rows): the connected flags change without a state event;
-        # show() redraws only when the text differs.
+        # Rebuilt every refresh (five rows): the connected flags and the selected site's age
+        # change without a state event; show() redraws only when the text differs.
         self._snap = snap
-        table = Text()
-        table.append(
-            f"{'N':<2} {'name':<7} {'address':<36} {'state':<10} last message\n", style="bold"
-        )
-        for p in snap.platforms:
-            if p.number in SITE_STATE:
-                stat = snap.fields[SITE_STATE[p.number]]
-                selected = snap.fields["SiteM"] == p.number
-                state, style = (
-                    ("connected", "green")
-                    if p.connected
-                    else ("fault", "red")
-                    if stat == -1
-                    else ("idle", "dim")
-                )
-                if selected and not p.connected:
-                    state += "…"
-                role = "site"
+        self.show("platform-table", platform_table(snap, self.size.width or 80))
+
+
+def platform_rows(snap: Snapshot) -> list[tuple[Platform, str, str, str]]:
+    """Each platform with its state (and its style) and what it last said, in words."""
+    rows = []
+    for p in snap.platforms:
+        if p.number in SITE_STATE:
+            stat = snap.fields[SITE_STATE[p.number]]
+            selected = snap.fields["SiteM"] == p.number
+            if p.connected and stat == 0:  # connected, but silent past the site timeout
+                state, style = "silent", "bold yellow"
+            elif p.connected:
+                state, style = "connected", "green"
             else:
-                port = snap.ihm_port if p.number == IHM else snap.dreams_port
-                n = sum(
-                    1 for c in snap.clients if c.role == ("ihm" if p.number == IHM else "dreams")
-                )
-                state, style = (f"listen:{port}", "green") if port else ("closed", "red")
-                role = f"{n} client{'s' if n != 1 else ''}"
-            table.append(f"{p.number:<2} {p.name:<7} {p.address:<36} ")
-            table.append(f"{state:<10}", style=style)
-            table.append(f" {role}: {p.last_message}" if p.last_message else f" {role}")
-            table.append("\n")
-        self.show("platform-table", table)
+                state, style = ("fault", "red") if stat == -1 else ("idle", "dim")
+            if selected and not p.connected:
+                state += "…"
+            message = p.last_message or ("not connected yet" if selected else "not selected")
+            age = sample_age(snap) if selected else None
+            if age is not None:
+                message = f"{message}; {age}"
+        else:
+            port = snap.ihm_port if p.number == IHM else snap.dreams_port
+            role = "ihm" if p.number == IHM else "dreams"
+            n = sum(1 for c in snap.clients if c.role == role)
+            state, style = (f"listen:{port}", "green") if port else ("closed", "red")
+            message = f"{n} client{'s' if n != 1 else ''}"
+            if p.last_message:
+                message = f"{message}; {p.last_message}"
+        rows.append((p, state, style, message))
+    return rows
+
+
+def platform_table(snap: Snapshot, width: int) -> Text:
+    """The table, its columns as wide as their contents; a last message too long for its
+    row goes on the next line, indented, whole (it was cut at 80 columns, issue 18)."""
+    rows = platform_rows(snap)
+    address_w = max([7, *(len(p.address) for p, *_ in rows)])
+    state_w = max([5, *(len(state) for _, state, _, _ in rows)])
+    lead = 2 + 1 + 7 + 1 + address_w + 1 + state_w + 1
+    table = Text()
+    header = f"{'N':<2} {'name':<7} {'address':<{address_w}} {'state':<{state_w}} last message"
+    table.append(header + "\n", style="bold")
+    for p, state, style, message in rows:
+        table.append(f"{p.number:<2} {p.name:<7} {p.address:<{address_w}} ")
+        table.append(f"{state:<{state_w}}", style=style)
+        if lead + len(message) <= width:
+            table.append(f" {message}\n")
+        else:
+            table.append(f"\n    {message}\n")
+    return table

@@ -53,12 +53,13 @@ class RecordingPanel(Panel):
             yield Static("file", classes="label")
             # empty: the file is named when the recording starts, not when the console did
             yield Input(
-                placeholder="session-YYYYmmdd-HHMMSS.jsonl (named when recording starts)",
+                placeholder="empty: session-YYYYmmdd-HHMMSS.jsonl",
                 compact=True,
                 id="record-path",
             )
             yield Button(f"Start/stop ({hint('record')})", compact=True, id="record-toggle")
         yield Static(
+            "A file name left empty is named when the recording starts. "
             "Records what came in, what was decided and what the arm did (JSON Lines); "
             "a session file is never overwritten. Replay with `rx90tui replay FILE`. "
             f"{hint('calibrate')}: register a tracker to the robot from this recording.",

@@ -8,7 +8,7 @@ from textual.widgets import Static
 
 from rx90tui.console.actions import hints
 from rx90tui.console.bridge import Snapshot
-from rx90tui.console.format import state_glyph
+from rx90tui.console.format import site_silence, state_glyph
 from rx90tui.console.panels.base import Panel
 from rx90tui.protocols.ihm_param import SITE_NAMES, STATE_NAMES
 
@@ -61,6 +61,9 @@ def teleop_text(snap: Snapshot) -> Text:
         text.append(f"\nwhat to do: {advice}", style="bold")
     site = int(snap.fields["SiteM"])
     text.append(f"\nmaster site {site} {SITE_NAMES.get(site, '?')}; site lines {snap.site_lines}")
+    silent = site_silence(snap)  # the age is live on Platforms; here once it is a silence
+    if silent is not None:
+        text.append(f"; {silent}", style="bold yellow")
     text.append(f"; moves: {'refused — ' + snap.move_refusal if snap.move_refusal else 'accepted'}")
     return text
 
