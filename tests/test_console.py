@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import re
 import signal
 import socket
 import time
@@ -1085,3 +1086,77 @@ async def test_nothing_is_cut_at_80x24(started) -> None:
         await until(lambda: reason in top(), what=f"{reason!r} whole: {top()!r}")
         assert app.query_one("#status-line").region.height == 2  # wrapped, not cut
         assert "1 Parameters" in screen_text(app).splitlines()[2]  # the tabs below it
+
+
+async def test_an_unplugged_tracker_is_shown_silent_with_its_age_rising(started) -> None:
+    """Issue 18 point 14, through a real site client: a FoB site on loopback streams a pose
+    that does not change (as a 3D mouse streams its held pose, unplugged or not): Platforms
+    says how long the pose has not changed. The site then goes silent, its connection kept
+    (the Bird unplugged behind its driver): the last sample's age rises on Platforms and in
+    the status line, and ``FoB_Stat`` goes off after the site timeout. The site then closes:
+    the age keeps rising, the site shows its fault."""
+    from rx90tui.protocols.p1_site import PoseSample, format_pose_line
+    from tests.conftest import SiteServer
+
+    site = await SiteServer().start()
+    ports = {name: {"port": free_port()} for name in ("ihm", "dreams", "opto", "souris")}
+    config = parse_config(
+        {
+            "platforms": {**ports, "fob": {"port": site.port}},
+            "igrip": {"port": free_port()},
+            "params": {"SiteM": 1},
+        }
+    )
+    bridge = await started(config)
+    stop = asyncio.Event()
+
+    async def stream() -> None:
+        t = 0.0
+        while not stop.is_set():
+            t += 0.01
+            site.send(format_pose_line(PoseSample(t, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0)))
+            await asyncio.sleep(0.01)
+
+    streaming = asyncio.ensure_future(stream())
+    app = create_app(bridge, handle_signals=False)
+    try:
+        async with app.run_test(size=NARROW) as pilot:
+            await pilot.press("2")
+            await until(lambda: app.active_panel_id == "platforms", what="Platforms")
+
+            def fob_row() -> str:  # its line, and the next one if its message went there
+                lines = text_of(app, "#platform-table").splitlines() + [""]
+                i = next(i for i, line in enumerate(lines) if " FoB " in line)
+                more = lines[i + 1] if lines[i + 1].startswith("    ") else ""
+                return flowing(lines[i] + " " + more)
+
+            unchanged = r"last sample \d+ ms ago, pose unchanged \d+\.\d s"
+            await until(lambda: re.search(unchanged, fob_row()), timeout=10, what="unchanged")
+            assert "connected" in fob_row() and bridge.snapshot().fields["FoB_Stat"] == 1
+            stop.set()
+            await streaming
+            await until(lambda: "silent" in fob_row(), timeout=10, what=f"silent: {fob_row()}")
+            assert bridge.snapshot().fields["FoB_Stat"] == 0
+            first = bridge.snapshot().site_age_s
+            assert first > bridge.config.teleop.site_timeout_s
+            await until(lambda: bridge.snapshot().site_age_s > first + 0.3, what="rising")
+            line = lambda: text_of(app, "#status-line")  # noqa: E731
+            await until(lambda: "site Flock of Birds: no sample" in line(), what=line())
+            assert "HELD" not in line()  # one long silence: its live age, not a count
+            await pilot.press("3")
+            await until(lambda: app.active_panel_id == "status", what="Status")
+            await until(
+                lambda: re.search(r"FoB_Stat\s+○ off", text_of(app, "#status-states")),
+                what="FoB_Stat off",
+            )
+            # the site closes: its age keeps rising, the state says the fault
+            await site.stop()
+            await pilot.press("2")
+            await until(lambda: "fault" in fob_row(), timeout=10, what=f"fault: {fob_row()}")
+            age = bridge.snapshot().site_age_s
+            await until(lambda: bridge.snapshot().site_age_s > age + 0.3, what="still rising")
+            assert "last sample" in fob_row()
+    finally:
+        stop.set()
+        await asyncio.gather(streaming, return_exceptions=True)
+        await site.stop()

@@ -190,6 +190,57 @@ async def test_a_silent_site_trips_the_watchdog() -> None:
         await site.close()
 
 
+async def test_an_unplugged_tracker_shows_its_age_and_goes_off_after_the_site_timeout(
+    caplog,
+) -> None:
+    """Issue 18 point 14: after the FoB emulator was killed (the connection to its driver
+    kept), ``FoB_Stat`` stayed on and the watchdog's reason said "no sample … for 100 ms"
+    after 10 s. The view gives the last sample's age, rising; the site's state goes 0 after
+    ``[teleop] site_timeout_s`` and back to 1 with the next sample; the reason says the real
+    age (the log said the hold once)."""
+    import logging
+
+    from rx90tui.core.platforms import age_text
+
+    clock = SimulatedClock()
+    site = await SiteServer().start()
+    d = make_daemon(clock, {"fob": site.port}, SiteM=1)
+    timeout = d.config.teleop.site_timeout_s
+    await d.start()
+    try:
+        await until(lambda: d.state["FoB_Stat"] == 1)
+        await stream(clock, d, site, lambda t: (0.0, 0.0, 0.0), 0.3)
+        assert d.teleop.engaged and d.view().site_age_s < 0.02
+        t_last = clock.now() - 1.0 / RATE_HZ
+        with caplog.at_level(logging.INFO):
+            await clock.advance(0.5)  # silent: the watchdog holds, the site is still on
+            view = d.view()
+            assert view.site_age_s == clock.now() - t_last
+            assert d.state["FoB_Stat"] == 1 and view.teleop.status == "holding"
+            assert f"for {age_text(view.site_age_s)} (watchdog 100 ms)" in view.teleop.detail
+            assert await clock.run_until(lambda: d.state["FoB_Stat"] == 0, timeout)
+            assert timeout < clock.now() - t_last <= timeout + 0.1 + 1e-9
+            await clock.advance(10.0)
+            view = d.view()
+            assert 10.0 < view.site_age_s == clock.now() - t_last
+            said = f"no sample from Flock of Birds for {age_text(view.site_age_s)}"
+            assert said in view.teleop.detail and "100 ms" not in view.teleop.detail.split("(")[0]
+            watchdog = next(h for h in view.holds if h.name == WATCHDOG)
+            assert said in watchdog.reason
+            assert d.state["FoB_Stat"] == 0 and d.state.platforms[1].connected
+        held = [r.getMessage() for r in caplog.records if "safety watchdog" in r.getMessage()]
+        assert len(held) == 1 and "for 10" in held[0], held  # the event, once, at ~100 ms
+        off = [r.getMessage() for r in caplog.records if "site timeout" in r.getMessage()]
+        assert len(off) == 1 and "FoB_Stat 0" in off[0], off
+        # it sends again: on at once, the age fresh, teleoperation engages again
+        await stream(clock, d, site, lambda t: (0.0, 0.0, 0.0), 0.3)
+        assert d.state["FoB_Stat"] == 1 and d.view().site_age_s < 0.02
+        assert d.teleop.engaged
+    finally:
+        await conftest.stop_daemon(d)
+        await site.close()
+
+
 async def test_sitem_switch_over_the_legacy_port_changes_site_and_reengages() -> None:
     clock = SimulatedClock()
     opto, fob = await SiteServer().start(), await SiteServer().start()

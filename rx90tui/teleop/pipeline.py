@@ -650,7 +650,11 @@ class Teleoperation:
         status, silence = self.state.teleop, self._silence
         if silence is None or status.detail != silence[2]:
             return status
-        return replace(status, detail=self._silence_text(silence[0], now - silence[1]))
+        silent_s = now - silence[1]
+        live = replace(status, detail=self._silence_text(silence[0], silent_s))
+        if silent_s >= self.settings.site_timeout_s:  # one long silence, no longer recurring
+            live = replace(live, repeats=0, repeat_reason="")
+        return live
 
     def holds_at(self, now: float) -> tuple[Hold, ...]:
         """The active holds, the watchdog's reason as :meth:`status_at` says it."""
