@@ -508,8 +508,9 @@ def run_attached(
     config: Config, socket_path: str, *, read_only: bool, verbose: bool, name: str | None = None
 ) -> int:
     """``rx90tui attach``: the console over a running daemon's control socket, until quit or
-    hang-up; the daemon keeps running either way. Returns 0 after a quit, 1 if it could not
-    attach, or the terminal or the daemon went away."""
+    hang-up; the daemon keeps running either way. When the daemon goes, the console waits for
+    it and attaches again (``RemoteBridge``). Returns 0 after a quit, 1 if it could not
+    attach, or the terminal went away."""
     from rx90tui.console.remote import RemoteBridge  # only this command needs it
 
     bridge = RemoteBridge(config, socket_path, read_only=read_only, name=name)

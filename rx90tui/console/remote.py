@@ -283,8 +283,9 @@ class RemoteBridge:
                 self._settle(message)
             case "error":
                 log.warning("attach: the daemon refused a line: %s", message.get("error"))
-            case "closing":
+            case "closing":  # said at once; the connection ends once the daemon has stopped
                 self._gone_why = f"the daemon stopped ({message.get('reason')})"
+                self._lost(self._gone_why, waiting=True)
 
     def _add_joints(self, rows: Any) -> None:
         with self._joints_lock:
