@@ -10,10 +10,10 @@ from typing import TYPE_CHECKING
 from rx90tui.core.platforms import age_text
 from rx90tui.protocols.errors import BadLine
 from rx90tui.protocols.ihm_param import SITE_NAMES
+from rx90tui.protocols.numbers import parse_real
 
 if TYPE_CHECKING:
     from rx90tui.control.feed import Snapshot
-from rx90tui.protocols.numbers import parse_real
 
 #: Block characters for the joint plot, lowest first.
 BLOCKS = "▁▂▃▄▅▆▇█"
