@@ -429,6 +429,78 @@ async def test_a_read_only_console_says_so_and_greys_what_it_cannot_do(started, 
         assert enabled["f9"] is True
 
 
+def counting_refreshes(app: ConsoleApp) -> Callable[[], int]:
+    """Count the console's UI refreshes (its 10 Hz redraw); returns the counter's reader.
+    Set before the app runs: its timer takes the method then."""
+    count = 0
+    refresh = app.refresh_view
+
+    def counted() -> None:
+        nonlocal count
+        refresh()
+        count += 1
+
+    app.refresh_view = counted  # type: ignore[method-assign]
+    return lambda: count
+
+
+async def shown_after_the_next_refresh(
+    app: ConsoleApp, bridge: RemoteBridge, version: int, refreshes: Callable[[], int]
+) -> str:
+    """The status line once the console holds a snapshot of at least ``version`` and has
+    redrawn once since: what the operator sees "within one refresh" of that change."""
+    await until(lambda: bridge.snapshot().version >= version, what="the snapshot arrived")
+    seen = refreshes()
+    await until(lambda: refreshes() > seen, what="one refresh")
+    return text_of(app, "#status-line")
+
+
+async def test_held_never_outlives_the_hold_on_an_attached_console(started, sock: Path) -> None:
+    """Issue 18 point 6: with the demo engaged, ``s``, ``x``, ``s`` within a second, then
+    ``x``, on an attached console: the status line kept "HELD ×2 latched hold
+    (operator_stop…)" for about 3 s while the arm was already following. It leaves HELD and
+    the hold within one refresh of the clear. The same with STOP during recurring holds (the
+    jump rule at CoefDem 100 trips on nearly every sample): the count ends at the STOP."""
+    host = await started(DaemonBridge(make_config(sock), demo=True))
+    state = host.daemon.state
+    bridge = await started(RemoteBridge(host.config, sock, name="operator"))
+    app = create_app(bridge, handle_signals=False)
+    refreshes = counting_refreshes(app)
+    async with app.run_test(size=NARROW) as pilot:
+        await until(
+            lambda: text_of(app, "#status-line").startswith(" ENGAGED "),
+            timeout=20,
+            what="the demo engaged",
+        )
+        await pilot.press("s")
+        await until(lambda: state.holds.get(OPERATOR_STOP), what="the first STOP")
+        await pilot.press("x")
+        await until(lambda: not state.holds.get(OPERATOR_STOP), what="the first clear")
+        await pilot.press("s")
+        await until(lambda: state.holds.get(OPERATOR_STOP), what="the second STOP")
+        await until(lambda: "HOLD operator_stop" in text_of(app, "#status-line"), what="HOLD")
+        await pilot.press("x")
+        await until(lambda: not state.holds.get(OPERATOR_STOP), what="the second clear")
+        await until(lambda: not host.snapshot().holds, what="the clear's snapshot")
+        line = await shown_after_the_next_refresh(app, bridge, host.snapshot().version, refreshes)
+        assert "HELD" not in line and "HOLD" not in line, line
+        await until(lambda: state.teleop.status == "engaged", what="following again")
+        # recurring holds (HELD ×N), then STOP: the line is the STOP's at once
+        await asyncio.to_thread(lambda: bridge.set_param("CoefDem", 100).result(5))
+        await until(lambda: "HELD ×" in text_of(app, "#status-line"), timeout=15, what="HELD ×N")
+        await pilot.press("s")
+        await until(lambda: state.holds.get(OPERATOR_STOP), what="STOP while HELD")
+        await until(lambda: host.snapshot().holds, what="the STOP's snapshot")
+        line = await shown_after_the_next_refresh(app, bridge, host.snapshot().version, refreshes)
+        assert "HELD" not in line and "HOLD operator_stop" in line, line
+        await asyncio.to_thread(lambda: bridge.set_param("CoefDem", 1).result(5))
+        await pilot.press("x")
+        await until(lambda: not state.holds.get(OPERATOR_STOP), what="the clear")
+        await until(lambda: not host.snapshot().holds, what="the clear's snapshot")
+        line = await shown_after_the_next_refresh(app, bridge, host.snapshot().version, refreshes)
+        assert "HELD" not in line and "HOLD" not in line, line
+
+
 async def test_an_attached_consoles_quit_and_hangup_leave_the_daemon_running(
     started, sock: Path
 ) -> None:
@@ -452,6 +524,55 @@ async def test_an_attached_consoles_quit_and_hangup_leave_the_daemon_running(
     await until(lambda: not host.session.control.consoles, what="detached")
     assert host.daemon.state.holds.get(TERMINAL_LOST) is None
     assert not host.daemon.state.holds.active and host.running
+
+
+async def test_an_attached_console_says_the_daemon_is_gone_and_attaches_again(
+    started, sock: Path
+) -> None:
+    """Issue 18 point 12: attached consoles kept saying "the daemon keeps running" after it
+    stopped, and did not attach again when a daemon came back. The console says so in the
+    status line, the title, an action's outcome and the quit dialog, waits, and attaches
+    again by itself (on a backoff) once a daemon answers on the same socket."""
+    config = make_config(sock)
+    first = DaemonBridge(config)
+    await asyncio.to_thread(first.start)
+    bridge = await started(RemoteBridge(config, sock, name="operator"))
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await until(lambda: "clutch" in text_of(app, "#status-line"), what="attached")
+        await asyncio.to_thread(first.stop, "maintenance")
+        await until(lambda: bridge.gone, what="the console knows")
+        assert "the daemon stopped (" in bridge.gone and "waiting" in bridge.gone
+        await until(lambda: "DAEMON GONE" in text_of(app, "#status-line"), what="the line")
+        assert "waiting to attach again" in text_of(app, "#status-line")
+        assert "DAEMON GONE" in app.sub_title
+        await pilot.press("f8")  # an action's outcome says why nothing happened
+        await until(lambda: app._notifications, what="the refusal")
+        assert "waiting to attach again" in list(app._notifications)[-1].message
+        await pilot.press("q")
+        await until(lambda: isinstance(app.screen, ConfirmQuit), what="the quit dialog")
+        dialog = str(app.screen.query_one(Static).render())
+        assert "The daemon is gone" in dialog and "keeps running" not in dialog
+        await pilot.press("n")  # stay: wait for it
+        await until(lambda: not isinstance(app.screen, ConfirmQuit), what="dialog closed")
+        # a daemon again on the same socket: the console attaches by itself, live
+        second = await started(DaemonBridge(config))
+        await until(lambda: bridge.running and bridge.gone is None, timeout=10, what="back")
+        await until(lambda: "clutch closed" in text_of(app, "#status-line"), what="live line")
+        assert app.sub_title == "attached"
+        await asyncio.to_thread(lambda: bridge.set_param("Susp", 1).result(5))
+        assert second.daemon.state["Susp"] == 1
+        await until(lambda: "OPEN" in text_of(app, "#status-line"), what="live data")
+    assert 1 <= bridge.reattach_attempts < 20  # a backoff, no busy loop
+    assert any("attached again" in line.message for line in bridge.log_since(0))
+
+
+def test_attaching_again_backs_off_to_a_few_seconds() -> None:
+    from rx90tui.console.remote import REATTACH_MAX_S, reattach_delays
+
+    delays = reattach_delays()
+    waits = [next(delays) for _ in range(10)]
+    assert waits[0] <= 0.5 and waits == sorted(waits) and waits[-1] == REATTACH_MAX_S <= 5
 
 
 async def test_rx90tui_attach_quits_and_the_headless_daemon_runs_on(tmp_path: Path) -> None:

@@ -26,9 +26,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from rich.text import Text
+from textual import events
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
+from textual.css.scalar import Scalar
 from textual.screen import ModalScreen, Screen
 from textual.widgets import Static, TabbedContent, TabPane
 
@@ -36,7 +38,7 @@ from rx90tui.arm.model import ArmModel
 from rx90tui.config import Config
 from rx90tui.console.actions import ACTIONS, GLOBAL, TABS, Action, bindings_for, hint, hints
 from rx90tui.console.bridge import BridgeError, DaemonBridge, Snapshot
-from rx90tui.console.format import human_bytes
+from rx90tui.console.format import human_bytes, site_silence
 from rx90tui.console.keybar import KeyBar
 from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.arm import ArmPanel
@@ -100,7 +102,8 @@ def repeated_holds(snap: Snapshot) -> tuple[int, str] | None:
 
 #: Status line parts dropped first when the line is too narrow (higher first); 0 is never
 #: dropped: the arm's state (MOVING / teleoperation), a hold and how to clear it, REC.
-_KEEP, _CLUTCH, _SITE, _ROBOT = 0, 1, 2, 3
+#: ``_REASON`` (why HELD) is never dropped nor cut: a line still too long takes two rows.
+_REASON, _KEEP, _CLUTCH, _SITE, _ROBOT = -1, 0, 1, 2, 3
 
 
 def status_line(
@@ -109,6 +112,7 @@ def status_line(
     repeated: tuple[int, str] | None = None,
     *,
     read_only: bool = False,
+    gone: str | None = None,
 ) -> Text:
     """The one line shown above every panel: teleoperation, clutch, site, holds, recording.
 
@@ -118,7 +122,12 @@ def status_line(
     ``repeated`` (count, reason), from :func:`repeated_holds`: teleoperation holds that keep
     recurring, shown as one steady ``HELD ×N`` instead of the flickering status.
     ``read_only``: an observer's console; the line starts with ``READ-ONLY``, never dropped.
+    ``gone``: an attached console's daemon went away (why); it waits to attach again.
     """
+    if gone is not None:
+        text = Text(" DAEMON GONE ", style="bold white on red")
+        text.append(f" waiting to attach again ({hint('quit')} quits)", style="bold red")
+        return text
     if snap is None:
         return Text("starting…")
     if not snap.running:
@@ -134,8 +143,7 @@ def status_line(
     elif repeated is not None:
         count, reason = repeated
         parts.append((_KEEP, Text(f" HELD ×{count} ", style="reverse bold red")))
-        short = reason if len(reason) <= 32 else reason[:31] + "…"  # never pushes REC off
-        parts.append((_CLUTCH, Text(f" {short}", style="bold red")))
+        parts.append((_REASON, Text(f" {reason}", style="bold red")))
     else:
         style = f"reverse {TELEOP_STYLES.get(t.status, '')}".strip()
         parts.append((_KEEP, Text(f" {t.status.upper()} ", style=style)))
@@ -145,7 +153,11 @@ def status_line(
     # an open clutch is why the arm does not follow: kept like a hold
     parts.append((_KEEP if susp else _CLUTCH, clutch))
     site = int(snap.fields["SiteM"])
-    parts.append((_SITE, Text(f"  site {SITE_NAMES.get(site, '?')}")))
+    silent = site_silence(snap)
+    if silent is None:
+        parts.append((_SITE, Text(f"  site {SITE_NAMES.get(site, '?')}")))
+    else:  # an unplugged tracker: its age, rising, kept as long as the clutch
+        parts.append((_CLUTCH, Text(f"  site {silent}", style="bold yellow")))
     robot_on = snap.fields["RobotRX90"] == 1
     robot = Text("  robot ")
     robot.append("on" if robot_on else "off", style="green" if robot_on else "dim")
@@ -193,15 +205,21 @@ class ConfirmQuit(ModalScreen[bool]):
         Binding("n,escape", "answer(False)", "No"),
     ]
 
-    def __init__(self, hosts_daemon: bool = True) -> None:
+    def __init__(self, hosts_daemon: bool = True, gone: str | None = None) -> None:
         super().__init__()
         self.hosts_daemon = hosts_daemon
+        self.gone = gone
 
     def compose(self) -> ComposeResult:
         if self.hosts_daemon:
             what = (
                 "The daemon stops with it: the arm holds, IHM and DREAMS clients are "
                 "disconnected, the recording is closed."
+            )
+        elif self.gone is not None:
+            what = (
+                f"The daemon is gone: {self.gone}. This console waits for it and attaches "
+                "again by itself when its socket answers. Quit to stop waiting."
             )
         else:
             what = (
@@ -229,8 +247,10 @@ class ConsoleApp(App[int]):
     def __init__(self, bridge: ConsoleBridge, *, handle_signals: bool = True) -> None:
         super().__init__()
         self.bridge = bridge
+        self._attached_title = ""
         if not bridge.hosts_daemon:
-            self.sub_title = "attached, READ-ONLY" if bridge.read_only else "attached"
+            self._attached_title = "attached, READ-ONLY" if bridge.read_only else "attached"
+            self.sub_title = self._attached_title
         if bridge.read_only:
             self.title = "rx90tui READ-ONLY"  # the terminal's (and the browser tab's) title
         self.config: Config = bridge.config
@@ -287,9 +307,16 @@ class ConsoleApp(App[int]):
             loop.remove_signal_handler(signal.SIGHUP)
             loop.remove_signal_handler(signal.SIGTERM)
 
-    def on_resize(self) -> None:
-        self.screen.set_class(self.size.width >= WIDE_COLUMNS, "-wide")
-        self.screen.set_class(self.overview_shown, "-overview")
+    def on_resize(self, event: events.Resize) -> None:
+        # The event's size: this handler runs before Textual's own stores it in ``self.size``
+        # (reading that here chose the layout from the previous size, so an 80×24 start kept
+        # its tabs at 120×40, issue 18).
+        self._layout_for(event.size.width, event.size.height)
+
+    def _layout_for(self, width: int, height: int) -> None:
+        """The layout follows the terminal's size, both ways: more columns, the overview."""
+        self.screen.set_class(width >= WIDE_COLUMNS, "-wide")
+        self.screen.set_class(self.overview_enabled and wants_overview(width, height), "-overview")
 
     @property
     def overview_shown(self) -> bool:
@@ -307,13 +334,26 @@ class ConsoleApp(App[int]):
     def refresh_view(self) -> None:
         """Read the bridge's buffers and redraw what changed: the status line, the shown panel."""
         snap = self.bridge.snapshot()
+        gone = self.bridge.gone
         repeated = repeated_holds(snap) if snap is not None else None
-        line = status_line(snap, self.size.width, repeated, read_only=self.bridge.read_only)
+        line = status_line(
+            snap, self.size.width, repeated, read_only=self.bridge.read_only, gone=gone
+        )
+        if not self.bridge.hosts_daemon:  # the terminal's title says it too
+            self.sub_title = (
+                "DAEMON GONE, waiting to attach again" if gone else self._attached_title
+            )
         if not self._drawable or self._status_widget is None or not self._status_widget.is_attached:
             return  # not composed yet, or shutting down
         if line.markup != self._status_shown:
             self._status_shown = line.markup
-            self._status_widget.update(line, layout=False)  # one line, always
+            # One row; two when even the shortest form does not fit (a long HELD reason):
+            # wrapped, never cut. Only a change of rows costs a layout pass.
+            rows = 1 if line.cell_len <= self.size.width else 2
+            relayout = self._status_widget.styles.height != Scalar.parse(str(rows))
+            if relayout:
+                self._status_widget.styles.height = rows
+            self._status_widget.update(line, layout=relayout)
         try:
             self._panels["log"].poll()  # log lines accumulate even while another panel is shown
             if snap is not None:
@@ -392,7 +432,7 @@ class ConsoleApp(App[int]):
 
         if isinstance(self.screen, ConfirmQuit):
             return
-        self.push_screen(ConfirmQuit(self.bridge.hosts_daemon), answered)
+        self.push_screen(ConfirmQuit(self.bridge.hosts_daemon, self.bridge.gone), answered)
 
     # -- losing the terminal ----------------------------------------------------------------
     def terminal_lost(self, why: str) -> None:
@@ -468,18 +508,20 @@ def run_attached(
     config: Config, socket_path: str, *, read_only: bool, verbose: bool, name: str | None = None
 ) -> int:
     """``rx90tui attach``: the console over a running daemon's control socket, until quit or
-    hang-up; the daemon keeps running either way. Returns 0 after a quit, 1 if it could not
-    attach, or the terminal or the daemon went away."""
+    hang-up; the daemon keeps running either way. When the daemon goes, the console waits for
+    it and attaches again (``RemoteBridge``). Returns 0 after a quit, 1 if it could not
+    attach, or the terminal went away."""
     from rx90tui.console.remote import RemoteBridge  # only this command needs it
 
     bridge = RemoteBridge(config, socket_path, read_only=read_only, name=name)
 
     def ended(reason: str | None) -> None:
+        gone = bridge.gone  # before the stop, which ends the wait
         bridge.stop(reason or "the console ended")
+        after = f"the daemon was gone ({gone})" if gone else "the daemon keeps running"
         with contextlib.suppress(OSError):  # the terminal is gone (hang-up)
             print(
-                f"rx90tui attach: detached ({reason or 'the console ended'}); "
-                "the daemon keeps running",
+                f"rx90tui attach: detached ({reason or 'the console ended'}); {after}",
                 file=sys.stderr,
             )
 

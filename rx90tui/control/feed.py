@@ -136,6 +136,11 @@ class Snapshot:
     measure_note: str | None = None
     #: the scene in force and how its last reload went (None: no daemon view of it)
     scene: SceneStatus | None = None
+    #: The selected master site, on the daemon's clock at ``taken_wall``: the age of its
+    #: last sample (of its connection before one) and how long its pose has not changed
+    #: (s); None when the IHM is the master site (``DaemonView.site_age_s``).
+    site_age_s: float | None = None
+    site_still_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -413,6 +418,8 @@ class Feed:
             delayed_hand=v.delayed_hand,
             teleop_target=v.teleop_target,
             scene=v.scene,
+            site_age_s=v.site_age_s,
+            site_still_s=v.site_still_s,
         )
         for callback in self.on_snapshot:
             callback(snap)
