@@ -38,9 +38,9 @@ from rx90tui.console.bridge import JointReading, Snapshot
 from rx90tui.console.format import SILENT_AFTER_S
 from rx90tui.console.link import ConsoleBridge
 from rx90tui.console.panels.base import Panel
+from rx90tui.protocols.ihm_param import SITE_NAMES
 from rx90tui.scene.settings import SceneSettings
 from rx90tui.scene.status import SceneStatus
-from rx90tui.protocols.ihm_param import SITE_NAMES
 
 _TITLE = Style(bold=True)
 _PLAIN = Style()
