@@ -1,7 +1,7 @@
 """Benchmark: the ROS 2 node (issue 19) — daemon → subscriber latency of ``/joint_states``, and
 the control loop's lateness with and without the node.
 
-Run from the repository root:  PYTHONPATH=. python bench/ros2.py [--duration 8]
+Run from the repository root:  PYTHONPATH=. python bench/ros2.py [--duration 8] [--runs 3]
 
 The daemon runs in this process (real clock, simulated arm, move orders back and forth so the
 joints change); a DDS subscriber in a child process (in both runs, so that it loads the machine
@@ -14,7 +14,11 @@ the figure is control cycle → subscriber: the wait for the node's next publish
 
 Reported: that latency p50/p99/max; messages received; the control cycle's lateness
 (``MotionController.lateness_s``) p50/p99 of a run without the node and of a run with it and the
-subscriber (goal: p99 within 10 % of the run without, or within noise on a loaded machine).
+subscriber (goal: p99 within 10 % of the run without, or within noise on a loaded machine);
+the CPU time of the node's thread per published message (``Ros2Node.cpu_s``: building and
+writing the streams, the figure a loaded machine disturbs least) and of the whole process.
+``--runs N`` alternates N pairs of runs (without, with) and prints each pair's ratio and
+their median: on a machine shared with others one pair is noise.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ from rx90tui.config import parse_config
 from rx90tui.daemon import Daemon
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 
+#: the topics whose building and writing ``Ros2Node.cpu_s`` counts
+STREAMS = ("/joint_states", "/rx90/commanded_joint_states", "/tf")
 A_DEG = [0.0, -60.0, 135.0, 0.0, 60.0, 0.0]
 B_DEG = [20.0, -45.0, 120.0, 20.0, 45.0, 30.0]
 
@@ -110,7 +116,9 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
         node.start()
     await asyncio.sleep(1.0)  # the start's own stall (participant, discovery) is not the figure
     daemon.motion.lateness_s.clear()
-    t0 = time.monotonic()
+    if node is not None:
+        node.cpu_s, node.published = 0.0, {}
+    t0, cpu0 = time.monotonic(), time.process_time()
     target = B_DEG
     while time.monotonic() - t0 < duration_s:
         order = MoveOrder(MOVE_JOINTS, tuple(np.radians(target).tolist()), 1.0)
@@ -118,12 +126,15 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
         target = A_DEG if target is B_DEG else B_DEG
         await asyncio.sleep(1.5)
     lateness = list(daemon.motion.lateness_s)
-    result: dict[str, Any] = {"lateness": lateness}
+    cpu = (time.process_time() - cpu0) / (time.monotonic() - t0)
+    result: dict[str, Any] = {"lateness": lateness, "process_cpu": cpu}
     parent.send("stop")
     result.update(await loop.run_in_executor(None, parent.recv))
     child.join(10)
     if node is not None:
         result["published"] = dict(node.published)
+        streams = sum(node.published.get(t, 0) for t in STREAMS)
+        result["cpu_per_message_s"] = node.cpu_s / max(1, streams)
         node.stop()
     await daemon.stop()
     return result
@@ -139,23 +150,39 @@ def _ms(values: list[float]) -> str:
     )
 
 
-async def main(duration_s: float) -> None:
-    without = await run(duration_s, with_node=False)
-    with_node = await run(duration_s, with_node=True)
-    print(f"== ROS 2 node, {duration_s:g} s per run ==")
-    print(f"  /joint_states control cycle → subscriber  {_ms(with_node['latencies'])}")
-    print(f"  received by the subscriber: {with_node['counts']}")
-    print(f"  published by the node:      {with_node['published']}")
-    print(f"  control cycle lateness without the node   {_ms(without['lateness'])}")
-    print(f"  control cycle lateness with the node      {_ms(with_node['lateness'])}")
-    p99 = [float(np.percentile(r["lateness"], 99)) for r in (without, with_node)]
-    print(f"  lateness p99 with / without: {p99[1] / p99[0]:.2f}")
+async def main(duration_s: float, runs: int) -> None:
+    ratios = []
+    for i in range(1, runs + 1):
+        without = await run(duration_s, with_node=False)
+        with_node = await run(duration_s, with_node=True)
+        print(f"== ROS 2 node, {duration_s:g} s per run, pair {i} of {runs} ==")
+        print(f"  /joint_states control cycle → subscriber  {_ms(with_node['latencies'])}")
+        print(f"  received by the subscriber: {with_node['counts']}")
+        print(f"  published by the node:      {with_node['published']}")
+        print(
+            f"  node thread CPU per stream message: {with_node['cpu_per_message_s'] * 1e6:.1f} µs"
+        )
+        print(
+            f"  process CPU without / with the node: {without['process_cpu'] * 100:.1f} / "
+            f"{with_node['process_cpu'] * 100:.1f} % of one core"
+        )
+        print(f"  control cycle lateness without the node   {_ms(without['lateness'])}")
+        print(f"  control cycle lateness with the node      {_ms(with_node['lateness'])}")
+        p99 = [float(np.percentile(r["lateness"], 99)) for r in (without, with_node)]
+        ratios.append(p99[1] / p99[0])
+        print(f"  lateness p99 with / without: {ratios[-1]:.2f}", flush=True)
+    if runs > 1:
+        print(
+            f"== lateness p99 ratios {[round(r, 2) for r in ratios]}, median "
+            f"{float(np.median(ratios)):.2f} (goal: within 1.10) =="
+        )
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=8.0, help="seconds per run")
+    parser.add_argument("--runs", type=int, default=1, help="pairs of runs (without, with)")
     args = parser.parse_args()
-    if args.duration <= 0:
-        parser.error("--duration must be positive")
-    asyncio.run(main(args.duration))
+    if args.duration <= 0 or args.runs < 1:
+        parser.error("--duration must be positive, --runs at least 1")
+    asyncio.run(main(args.duration, args.runs))

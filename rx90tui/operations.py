@@ -8,6 +8,11 @@ recording and the console's "who changed it"). Everything here runs on the daemo
 - :meth:`stop`, :meth:`clear_holds`: the latched operator stop and its explicit clear;
 - :meth:`set_platform`: as a legacy ``100 N Port AddIP`` line;
 - :meth:`move`: as a legacy ``10000`` line (the one refusal rule, then the plan);
+  :meth:`move_refusal`: that rule's answer beforehand (a ROS 2 trajectory checks it once);
+- :meth:`site_sample`, :meth:`site_connected`, :meth:`reject_input`, :meth:`teleop_fail_safe`:
+  what a master site's intake does other than the TCP site client (ROS 2's ``master_pose``
+  and MoveIt Servo streams, :mod:`rx90tui.ros2.commands`): a sample, its connection, a bad
+  message, an intake's failure;
 - :meth:`start_recording`, :meth:`stop_recording`: the session's recorder (awaitables: the
   file is opened and closed on a worker thread; the loop never waits for the disk).
 """
@@ -18,14 +23,42 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Protocol
 
+from rx90tui.core.permission import why_not
 from rx90tui.daemon import Daemon
 from rx90tui.protocols.ihm_param import FLAG_NAMES
+from rx90tui.protocols.p1_site import PoseSample
 from rx90tui.protocols.p3_ihm import MoveOrder
 from rx90tui.record.recorder import Recorder, default_session_name
 
 
 class Recording(Protocol):
     """What records a session (:class:`rx90tui.runtime.Session`)."""
+
+    def move_refusal(self) -> str | None:
+        """Why a move order would be refused now (None: it would run), by the one rule
+        (:func:`rx90tui.core.permission.why_not`)."""
+        refused = why_not(self.daemon.state, by="order", stopping=self.daemon.stopping)
+        return None if refused is None else refused[1]
+
+    def site_sample(self, site: int, sample: PoseSample, raw: str, source: str) -> None:
+        """A master site's pose sample from an intake other than its TCP client: recorded
+        with ``source``, then teleoperation, exactly as a P1 line."""
+        self.daemon.handle_sample(site, sample, raw, source)
+
+    def site_connected(self, site: int, connected: bool, why: str, source: str) -> None:
+        """That intake's site connected or went silent: the platform's state (shown, on
+        /diagnostics) and teleoperation (engagement starts over, the watchdog)."""
+        self.daemon.state.set_platform_connected(site, connected, why)
+        self.daemon.teleop.on_connection(site, connected)
+
+    def reject_input(self, protocol: str, source: str, reason: str, raw: str) -> None:
+        """A bad message of an intake: counted, logged with its source, shown, recorded."""
+        self.daemon.state.reject(protocol, source, reason, raw)
+
+    def teleop_fail_safe(self, why: str, source: str) -> None:
+        """An intake's own failure while it feeds teleoperation: the arm stops and holds,
+        teleoperation disengages (re-engages on the next good sample)."""
+        self.daemon.teleop.fail_safe(f"{why} ({source})")
 
     async def start_recording(self, path: str | Path) -> Recorder: ...
 
@@ -67,6 +100,32 @@ class Operations:
         if not isinstance(order, MoveOrder):
             raise TypeError(f"a move order is a MoveOrder, got {type(order).__name__}")
         self.daemon.handle_move_order(order, source)
+
+    def move_refusal(self) -> str | None:
+        """Why a move order would be refused now (None: it would run), by the one rule
+        (:func:`rx90tui.core.permission.why_not`)."""
+        refused = why_not(self.daemon.state, by="order", stopping=self.daemon.stopping)
+        return None if refused is None else refused[1]
+
+    def site_sample(self, site: int, sample: PoseSample, raw: str, source: str) -> None:
+        """A master site's pose sample from an intake other than its TCP client: recorded
+        with ``source``, then teleoperation, exactly as a P1 line."""
+        self.daemon.handle_sample(site, sample, raw, source)
+
+    def site_connected(self, site: int, connected: bool, why: str, source: str) -> None:
+        """That intake's site connected or went silent: the platform's state (shown, on
+        /diagnostics) and teleoperation (engagement starts over, the watchdog)."""
+        self.daemon.state.set_platform_connected(site, connected, why)
+        self.daemon.teleop.on_connection(site, connected)
+
+    def reject_input(self, protocol: str, source: str, reason: str, raw: str) -> None:
+        """A bad message of an intake: counted, logged with its source, shown, recorded."""
+        self.daemon.state.reject(protocol, source, reason, raw)
+
+    def teleop_fail_safe(self, why: str, source: str) -> None:
+        """An intake's own failure while it feeds teleoperation: the arm stops and holds,
+        teleoperation disengages (re-engages on the next good sample)."""
+        self.daemon.teleop.fail_safe(f"{why} ({source})")
 
     async def start_recording(self, path: str | None, source: str) -> str:
         """Record from now on (to ``path``, else a name from the recording's start time; a

@@ -127,7 +127,7 @@ class Session:
             if getattr(self.config.ros2, "enabled", False):
                 from rx90tui.ros2.node import Ros2Node
 
-                node = Ros2Node(self.daemon, self.config.ros2)
+                node = Ros2Node(self.daemon, self.config.ros2, self.operations)
                 node.start()  # Ros2StartError (an OSError) when it cannot
                 self.ros2 = node
             if self.feed is not None:

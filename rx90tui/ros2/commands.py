@@ -27,7 +27,10 @@ with ``call_soon_threadsafe`` (:mod:`rx90tui.ros2.node`). Topics are relative, u
   refusal stops the trajectory, is logged with its reason and shows on ``/diagnostics``; a new
   trajectory replaces a running one.
 
-Every command is logged and recorded with its source ``ros2:<topic>``; a command that is not
+Every command goes through the one command facade, :class:`rx90tui.operations.Operations`, as
+the consoles' and the control socket's do (samples, the site's connection, move orders, bad
+messages; a trajectory is checked by the one rule of :mod:`rx90tui.core.permission` first),
+and is logged and recorded with its source ``ros2:<topic>``; a command that is not
 for the selected source is ignored and counted (one line per episode); a bad one (not finite,
 unknown joint, not a quaternion) is rejected like a bad line: counted, logged, shown.
 """
@@ -107,12 +110,16 @@ class ServoCommand:
 class Ros2Commands:
     """The command topics' handlers, on the daemon's loop (module docstring).
 
-    ``daemon``: the :class:`~rx90tui.daemon.Daemon`; ``joint_names``: the URDF's six joint
-    names, in order.
+    ``daemon``: the :class:`~rx90tui.daemon.Daemon` (read: its state, model, clock, motion);
+    ``operations``: its command facade, through which every command goes; ``joint_names``:
+    the URDF's six joint names, in order.
     """
 
-    def __init__(self, daemon: Any, settings: Ros2Settings, joint_names: list[str]) -> None:
+    def __init__(
+        self, daemon: Any, settings: Ros2Settings, joint_names: list[str], operations: Any
+    ) -> None:
         self.daemon = daemon
+        self.operations = operations
         self.state = daemon.state
         self.bus = daemon.bus
         self.clock = daemon.clock
@@ -180,7 +187,7 @@ class Ros2Commands:
         except Exception:  # a bug here must not reach the node's thread nor the loop
             log.exception("ros2: handling a %s message failed", topic)
             if topic != TRAJECTORY:
-                self.daemon.teleop.fail_safe(f"ros2 {topic} failed")
+                self.operations.teleop_fail_safe(f"ros2 {topic} failed", source_of(topic))
 
     # -- selection ----------------------------------------------------------------------------
     def _selected(self, topic: str) -> bool:
@@ -208,7 +215,7 @@ class Ros2Commands:
 
     def _reject(self, topic: str, reason: str, raw: str) -> None:
         log.warning("ros2: %s rejected: %s", topic, reason)
-        self.state.reject("ros2", source_of(topic), reason, raw)
+        self.operations.reject_input("ros2", source_of(topic), reason, raw)
 
     # -- the master site ----------------------------------------------------------------------
     def on_master_pose(self, message: Any) -> None:
@@ -238,13 +245,12 @@ class Ros2Commands:
         assert self.site is not None
         site = self.site
         now = self.clock.now()
-        teleop = self.daemon.teleop
+        ops = self.operations
         if not self._connected:
             self._connected = True
-            self.state.set_platform_connected(site, True, f"ROS 2 ({topic})")
-            teleop.on_connection(site, True)
+            ops.site_connected(site, True, f"ROS 2 ({topic})", source_of(topic))
         self._last_sample = now
-        self.daemon.handle_sample(site, sample, raw, source_of(topic))  # as a P1 line is
+        ops.site_sample(site, sample, raw, source_of(topic))  # as a P1 line is
 
     # -- MoveIt Servo -------------------------------------------------------------------------
     def on_twist(self, message: Any) -> None:
@@ -318,8 +324,10 @@ class Ros2Commands:
             try:
                 self.servo_tick(now, period)
             except Exception:  # hold the arm, keep the integrator alive
-                self._servo_topic = None
-                self.daemon.teleop.fail_safe("the ROS 2 servo integrator failed")
+                topic, self._servo_topic = self._servo_topic, None
+                self.operations.teleop_fail_safe(
+                    "the ROS 2 servo integrator failed", source_of(topic or TWIST)
+                )
 
     def servo_tick(self, now: float, dt: float) -> None:
         """One servo period: integrate the newest fresh command into the next sample."""
@@ -330,7 +338,9 @@ class Ros2Commands:
         ):
             self._connected = False
             if self.site is not None:
-                self.state.set_platform_connected(self.site, False, "ROS 2: no message for 1 s")
+                self.operations.site_connected(
+                    self.site, False, "ROS 2: no message for 1 s", source_of(MASTER_POSE)
+                )
         command = self._servo
         if command is None:
             return
@@ -400,7 +410,7 @@ class Ros2Commands:
         except ValueError as exc:
             self._refuse(str(exc))
             return
-        refusal = self.daemon.move_refusal()
+        refusal = self.operations.move_refusal()  # the one rule, before any point runs
         if refusal:
             self._refuse(refusal)
             return
@@ -449,7 +459,7 @@ class Ros2Commands:
         for i, order in enumerate(orders, 1):
             self._move_rejection = None
             before = motion.current_move
-            self.daemon.handle_move_order(order, source)
+            self.operations.move(order, source)
             move = motion.current_move
             if self._move_rejection is not None or move is None or move is before:
                 # the daemon reported the order's refusal already (a "move" event)

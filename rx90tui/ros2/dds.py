@@ -147,6 +147,18 @@ class Participant:
             domain.__del__()  # the domain id may be opened again in this process
 
 
+def write_cdr(writer: Any, sample: bytes) -> None:
+    """Write a sample already in CDR (encapsulation header included, a multiple of 4 bytes;
+    :class:`rx90tui.ros2.messages.JointStateEncoder`) to ``writer``, skipping cyclonedds'
+    generic serializer. ``DataWriter.write`` does the same call after serializing."""
+    from cyclonedds._clayer import ddspy_write
+    from cyclonedds.core import DDSException
+
+    ret = ddspy_write(writer._ref, sample)
+    if ret < 0:
+        raise DDSException(ret, f"Occurred while writing a CDR sample in {writer!r}")
+
+
 def qos(*, latched: bool = False, depth: int = 10, best_effort: bool = False) -> Any:
     """ROS 2 style QoS (module docstring), XCDR1."""
     from cyclonedds.core import Policy, Qos
@@ -173,4 +185,5 @@ __all__ = [
     "network_description",
     "qos",
     "require_cyclonedds",
+    "write_cdr",
 ]

@@ -18,6 +18,8 @@ Topic ``X`` is DDS topic ``rt/X`` (:func:`dds_topic`).
 """
 
 # no ``from __future__ import annotations``: cyclonedds reads the field types at run time
+import struct
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
@@ -234,6 +236,127 @@ class JointTrajectory(IdlStruct, typename="trajectory_msgs::msg::dds_::JointTraj
     points: sequence[JointTrajectoryPoint] = field(default_factory=list)
 
 
+# -- the streams' encoders ---------------------------------------------------------------------
+#: The encapsulation header of classic CDR, little endian (XCDR1 ``CDR_LE``, options 0).
+CDR_LE_HEADER = b"\x00\x01\x00\x00"
+_TIME = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+
+
+class _Cdr:
+    """Classic CDR (XCDR1) bytes of a message body, built once: each primitive aligned to
+    its size (8-byte types to 8) from the body's start, as :meth:`IdlStruct.serialize` does."""
+
+    def __init__(self, offset: int = 0) -> None:
+        self.data = bytearray()
+        self.offset = offset
+
+    def align(self, size: int) -> None:
+        pad = -(self.offset + len(self.data)) % size
+        self.data += b"\0" * pad
+
+    def u32(self, value: int) -> None:
+        self.align(4)
+        self.data += _U32.pack(value)
+
+    def string(self, text: str) -> None:
+        raw = text.encode("utf-8") + b"\0"
+        self.u32(len(raw))
+        self.data += raw
+
+    def take(self) -> bytes:
+        out, self.offset = bytes(self.data), self.offset + len(self.data)
+        self.data = bytearray()
+        return out
+
+
+def cdr(message: IdlStruct) -> bytes:
+    """A message's sample as ``DataWriter.write`` sends it: XCDR1, zeros to a multiple of 4."""
+    data = message.serialize(use_version_2=False)
+    return data + b"\0" * (-len(data) % 4)
+
+
+class JointStateEncoder:
+    """``sensor_msgs/JointState`` samples of fixed joint names, in a few microseconds.
+
+    The node writes ``/joint_states`` at 100 Hz from a thread that shares the GIL with the
+    control loop; cyclonedds' generic serializer holds it ~0.1 ms per message. The names and
+    the frame id never change, so every byte but the stamp and the 2 × n doubles is built once
+    here. Same bytes as ``JointState(...).serialize(use_version_2=False)`` (the tests compare).
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = "") -> None:
+        n = self.n = len(names)
+        cdr = _Cdr(offset=_TIME.size)  # after the stamp
+        cdr.string(frame_id)
+        cdr.u32(n)
+        for name in names:
+            cdr.string(name)
+        cdr.u32(n)  # position
+        cdr.align(8)
+        self._names = cdr.take()
+        cdr.offset += 8 * n
+        cdr.u32(n)  # velocity
+        cdr.align(8)
+        self._velocity = cdr.take()
+        cdr.offset += 8 * n
+        cdr.u32(0)  # effort: empty
+        self._tail = cdr.take()
+        self._doubles = struct.Struct(f"<{n}d")
+        self._pad = b"\0" * (-cdr.offset % 4)
+
+    def encode(self, stamp_ns: int, position: Sequence[float], velocity: Sequence[float]) -> bytes:
+        """The sample (header included) of a stamp (ns since the Unix epoch) and n + n values."""
+        sec, nanosec = divmod(max(0, int(stamp_ns)), 1_000_000_000)
+        return b"".join(
+            (
+                CDR_LE_HEADER,
+                _TIME.pack(sec, nanosec),
+                self._names,
+                self._doubles.pack(*position),
+                self._velocity,
+                self._doubles.pack(*velocity),
+                self._tail,
+                self._pad,
+            )
+        )
+
+
+class TFMessageEncoder:
+    """``tf2_msgs/TFMessage`` samples of fixed (parent, child) frame pairs: as
+    :class:`JointStateEncoder`, only the stamp and 7 doubles per transform change.
+
+    ``encode`` takes one ``(x, y, z, qx, qy, qz, qw)`` per pair, in order.
+    """
+
+    _POSE = struct.Struct("<7d")
+
+    def __init__(self, pairs: Sequence[tuple[str, str]]) -> None:
+        cdr = _Cdr()
+        cdr.u32(len(pairs))
+        self._head = cdr.take()
+        self._frames: list[bytes] = []
+        for parent, child in pairs:  # each starts 4-aligned: after a u32 or 8-aligned doubles
+            cdr.offset += _TIME.size
+            cdr.string(parent)
+            cdr.string(child)
+            cdr.align(8)
+            self._frames.append(cdr.take())
+            cdr.offset += self._POSE.size
+        self._pad = b"\0" * (-cdr.offset % 4)
+
+    def encode(self, stamp_ns: int, poses: Sequence[Sequence[float]]) -> bytes:
+        """The sample (header included) of a stamp (ns since the Unix epoch) and the poses."""
+        sec, nanosec = divmod(max(0, int(stamp_ns)), 1_000_000_000)
+        stamp = _TIME.pack(sec, nanosec)
+        pack = self._POSE.pack
+        parts = [CDR_LE_HEADER, self._head]
+        for frames, pose in zip(self._frames, poses, strict=True):
+            parts += (stamp, frames, pack(*pose))
+        parts.append(self._pad)
+        return b"".join(parts)
+
+
 # -- stamps ------------------------------------------------------------------------------------
 def ros_time(ns: int) -> Time:
     """A ROS time from nanoseconds since the Unix epoch (never negative)."""
@@ -255,8 +378,10 @@ __all__ = [
     "DiagnosticStatus",
     "Duration",
     "Header",
+    "CDR_LE_HEADER",
     "JointJog",
     "JointState",
+    "JointStateEncoder",
     "JointTrajectory",
     "JointTrajectoryPoint",
     "KeyValue",
@@ -266,12 +391,14 @@ __all__ = [
     "Quaternion",
     "String",
     "TFMessage",
+    "TFMessageEncoder",
     "Time",
     "Transform",
     "TransformStamped",
     "Twist",
     "TwistStamped",
     "Vector3",
+    "cdr",
     "dds_topic",
     "ros_time",
     "ros_type_name",

@@ -55,14 +55,15 @@ from rx90tui.protocols.ihm_param import SITE_IHM, SITE_NAMES
 from rx90tui.record.extras import MissingExtraError
 from rx90tui.record.topics import ArmFrames, stamp_ns
 from rx90tui.ros2 import diagnostics as d
-from rx90tui.ros2.dds import Participant, network_description, require_cyclonedds
+from rx90tui.ros2.bridge import Bridge, BridgeError
+from rx90tui.ros2.dds import network_description, require_cyclonedds
 from rx90tui.ros2.settings import Ros2Settings
 from rx90tui.tasks import spawn
 
 log = logging.getLogger("rx90tui.ros2")
 
-#: the command intake polls this often (s) when commands are accepted
-COMMAND_POLL_S = 0.005
+#: the DDS process is restarted this many times after it died, then the bridge is down
+BRIDGE_RESTARTS = 3
 #: this thread blocks this long after each message, so the daemon's thread gets the GIL (s)
 YIELD_S = 0.0002
 #: the diagnostics snapshot is re-taken at most this often on a change (s)
@@ -134,18 +135,30 @@ def diagnostics_snapshot(daemon: Any, commands: Any, site_rate_hz: float) -> lis
 class Ros2Node:
     """The ROS 2 node of one daemon (module docstring). Start and stop on the daemon's loop."""
 
-    def __init__(self, daemon: Any, settings: Ros2Settings) -> None:
+    def __init__(self, daemon: Any, settings: Ros2Settings, operations: Any = None) -> None:
+        """``operations``: the session's command facade (:class:`rx90tui.operations.Operations`;
+        by default one of its own on ``daemon``), through which every ROS 2 command goes."""
         self.daemon = daemon
+        if operations is None:
+            from rx90tui.operations import Operations
+
+            operations = Operations(daemon)
+        self.operations = operations
         self.settings = settings
         self.clock = daemon.clock
         #: messages published, by topic; commands handed to the daemon, by topic
         self.published: dict[str, int] = {}
         self.commands: Any = None
+        #: CPU time of the node's thread building and writing the streams (s), for the bench
+        self.cpu_s = 0.0
         self._slot: tuple[Any, Any] | None = None  # newest (commanded, measured) JointState
         self._diagnostics: list[dict[str, Any]] | None = None  # newest snapshot, not yet sent
         self._changed = True
         self._samples = 0
-        self._participant: Participant | None = None
+        self._bridge: Bridge | None = None
+        self._bridge_down = False
+        #: times the DDS process died and was restarted
+        self.restarts = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._unsubscribe: list[Callable[[], None]] = []
@@ -187,73 +200,80 @@ class Ros2Node:
 
     # -- start / stop -----------------------------------------------------------------------
     def start(self) -> None:
-        """Open the participant, the writers (and readers), the thread; then subscribe.
+        """Start the DDS process (its participant, writers, readers), the thread; then
+        subscribe.
 
         Raises :class:`Ros2StartError` when the extra is missing or DDS cannot start.
         """
         s = self.settings
         check_extra()
-        from rx90tui.ros2 import messages as m
-
         daemon = self.daemon
         frames = ArmFrames(ArmModel(daemon.config.arm))
         self._joint_names = list(daemon.model.pinocchio_model.names)[1:7]
-        try:
-            self._participant = p = Participant(s)
-            ns = s.namespace
-            self._topics = {
-                "joints": topic_name(ns, "joint_states"),
-                "commanded": topic_name(ns, "rx90/commanded_joint_states"),
-                "urdf": topic_name(ns, "robot_description"),
-                "tf": "/tf",
-                "tf_static": "/tf_static",
-                "diagnostics": "/diagnostics",
-            }
-            t = self._topics
-            self._writers = {
-                "joints": p.writer(t["joints"], m.JointState),
-                "commanded": p.writer(t["commanded"], m.JointState),
-                "tf": p.writer(t["tf"], m.TFMessage, depth=100),
-                "tf_static": p.writer(t["tf_static"], m.TFMessage, latched=True),
-                "urdf": p.writer(t["urdf"], m.String, latched=True),
-                "diagnostics": p.writer(t["diagnostics"], m.DiagnosticArray),
-            }
-            self._readers: dict[str, Any] = {}
-            if s.accept_commands:
-                from rx90tui.ros2.commands import (
-                    JOINT_JOG,
-                    MASTER_POSE,
-                    TRAJECTORY,
-                    TWIST,
-                    Ros2Commands,
-                )
+        ns = s.namespace
+        self._topics = {
+            "joints": topic_name(ns, "joint_states"),
+            "commanded": topic_name(ns, "rx90/commanded_joint_states"),
+            "urdf": topic_name(ns, "robot_description"),
+            "tf": "/tf",
+            "tf_static": "/tf_static",
+            "diagnostics": "/diagnostics",
+        }
+        t = self._topics
+        # (key, ROS topic, type, latched, depth): the bridge's writers
+        self._writer_specs = [
+            ("joints", t["joints"], "JointState", False, 10),
+            ("commanded", t["commanded"], "JointState", False, 10),
+            ("tf", t["tf"], "TFMessage", False, 100),
+            ("tf_static", t["tf_static"], "TFMessage", True, 1),
+            ("urdf", t["urdf"], "String", True, 1),
+            ("diagnostics", t["diagnostics"], "DiagnosticArray", False, 10),
+        ]
+        self._reader_specs: list[tuple[str, str, str, bool]] = []
+        if s.accept_commands:
+            from rx90tui.ros2.commands import (
+                JOINT_JOG,
+                MASTER_POSE,
+                TRAJECTORY,
+                TWIST,
+                Ros2Commands,
+            )
 
-                self.commands = Ros2Commands(daemon, s, self._joint_names)
-                kinds = {
-                    MASTER_POSE: m.PoseStamped,
-                    TWIST: m.TwistStamped,
-                    JOINT_JOG: m.JointJog,
-                    TRAJECTORY: m.JointTrajectory,
-                }
-                for name, kind in kinds.items():
-                    self._readers[name] = p.reader(
-                        topic_name(ns, name), kind, best_effort=name != TRAJECTORY
-                    )
-        except Exception as exc:  # DDS reports its failures as DDSException
-            self._close_participant()
-            raise Ros2StartError(f"ros2: DDS could not start: {exc}") from None
+            self.commands = Ros2Commands(daemon, s, self._joint_names, self.operations)
+            kinds = {
+                MASTER_POSE: "PoseStamped",
+                TWIST: "TwistStamped",
+                JOINT_JOG: "JointJog",
+                TRAJECTORY: "JointTrajectory",
+            }
+            self._reader_specs = [
+                (name, topic_name(ns, name), kind, name != TRAJECTORY)
+                for name, kind in kinds.items()
+            ]
+        self._anchor = (self.clock.now(), self.clock.wall())
+        self._latched = self._latched_samples(frames)
+        self._bridge = Bridge()
+        try:
+            self._open_bridge()
+        except BridgeError as exc:
+            raise Ros2StartError(f"ros2: {exc}") from None
         try:
             self._start_publishing(frames)
         except BaseException:
             self.stop()  # never a half-started node
             raise
 
+    def _open_bridge(self) -> None:
+        """Start the DDS process and write the latched topics (BridgeError when it fails)."""
+        self._bridge.start(self.settings, self._writer_specs, self._reader_specs)
+        for key, sample in self._latched:
+            self._write_cdr(key, sample)
+        log.info("ros2: DDS process pid %s", self._bridge.pid)
+
     def _start_publishing(self, frames: ArmFrames) -> None:
         """The latched topics, the thread, the subscriptions, the tasks, the start line."""
         s, daemon = self.settings, self.daemon
-        self._anchor = (self.clock.now(), self.clock.wall())
         self._loop = asyncio.get_running_loop()
-        self._write_latched(frames)
         if s.master_site:
             daemon.external_sites[_site(s)] = "ROS 2"
             # a TCP client the start may have opened for that slot closes now
@@ -329,23 +349,21 @@ class Ros2Node:
             if self._thread.is_alive():
                 log.error("the ros2 publisher did not end within 5 s")
             self._thread = None
-        if self._participant is not None:
-            self._close_participant()
+        if self._bridge is not None:
+            self._bridge.close()
+            self._bridge = None
             log.info("ros2 node stopped (%d messages published)", sum(self.published.values()))
-
-    def _close_participant(self) -> None:
-        participant, self._participant = self._participant, None
-        self._writers = {}
-        self._readers = {}
-        if participant is not None:
-            participant.close()
 
     # -- the node's thread ------------------------------------------------------------------
     def _ns(self, t: float) -> int:
         return stamp_ns(t, *self._anchor)
 
-    def _write(self, key: str, message: Any) -> None:
-        self._writers[key].write(message)
+    def _write_cdr(self, key: str, sample: bytes) -> None:
+        self._send(key, ("w", key, sample))
+
+    def _send(self, key: str, message: tuple) -> None:
+        assert self._bridge is not None
+        self._bridge.send(message)  # an os.write: the GIL is released for it
         topic = self._topics[key]
         self.published[topic] = self.published.get(topic, 0) + 1
         # hand the GIL to the daemon's thread between messages: a waiting thread otherwise
@@ -353,7 +371,8 @@ class Ros2Node:
         # does not block (sleep(0)) is taken back before it wakes
         time.sleep(YIELD_S)
 
-    def _write_latched(self, frames: ArmFrames) -> None:
+    def _latched_samples(self, frames: ArmFrames) -> list[tuple[str, bytes]]:
+        """The latched topics' samples (built once, in CDR), and the encoders of the streams."""
         from rx90tui.ros2 import messages as m
 
         self._movable = {
@@ -363,11 +382,20 @@ class Ros2Node:
             and j.find("parent") is not None
             and j.find("child") is not None
         }
+        prefix = self.settings.frame_prefix
+        # /tf's transforms, in the order of frames.edges: built once, FK per message only
+        pm = frames.model.pinocchio_model
+        movable = [edge for edge in frames.edges if edge in self._movable]
+        self._tf_edges = [(pm.getFrameId(p), pm.getFrameId(c)) for p, c in movable]
+        self._tf_encoder = m.TFMessageEncoder([(prefix + p, prefix + c) for p, c in movable])
+        self._joint_encoder = m.JointStateEncoder(self._joint_names)
         stamp = m.ros_time(self._ns(self.clock.now()))
         q = self.daemon.motion.measured.q
         static = [tf for tf in frames.transforms(q) if (tf.parent, tf.child) not in self._movable]
-        self._write("tf_static", m.TFMessage([self._transform(tf, stamp) for tf in static]))
-        self._write("urdf", m.String(frames.urdf_text))
+        return [
+            ("tf_static", m.cdr(m.TFMessage([self._transform(tf, stamp) for tf in static]))),
+            ("urdf", m.cdr(m.String(frames.urdf_text))),
+        ]
 
     def _transform(self, tf: Any, stamp: Any) -> Any:
         from rx90tui.ros2 import messages as m
@@ -385,10 +413,13 @@ class Ros2Node:
         next_joints = next_tf = self.clock.now()
         while True:
             stopping = self._stop.is_set()
+            if self._bridge_down:
+                if stopping:
+                    return
+                self._stop.wait(0.1)
+                continue
             try:
                 now = self.clock.now()
-                if self._readers:
-                    self._take_commands()
                 if now >= next_joints or stopping:
                     next_joints = max(next_joints + joint_period, now)
                     tf_due = now >= next_tf
@@ -397,87 +428,114 @@ class Ros2Node:
                     self._publish_joints(frames, tf_due or stopping)
                 diagnostics, self._diagnostics = self._diagnostics, None
                 if diagnostics is not None:
-                    self._publish_diagnostics(diagnostics)
+                    self._send(
+                        "diagnostics",
+                        ("diag", "diagnostics", self._ns(self.clock.now()), diagnostics),
+                    )
+                if stopping:
+                    return
+                wait = min(next_joints, next_tf) - self.clock.now()
+                self._take_commands(max(0.0, wait))
+            except (EOFError, OSError):  # the DDS process is gone
+                if stopping:
+                    return
+                self._bridge_died()
             except Exception:  # a publishing bug must not end the node, nor touch the daemon
                 log.exception("ros2: publishing failed")
-            if stopping:
-                return
-            wait = min(next_joints, next_tf) - self.clock.now()
-            if self._readers:
-                wait = min(wait, COMMAND_POLL_S)
-            self._stop.wait(max(0.0, wait))
+                if stopping:
+                    return
+
+    def _bridge_died(self) -> None:
+        """The DDS process died: reported, restarted (after 1, 2, 4 … s), at most
+        :data:`BRIDGE_RESTARTS` times; then the bridge is marked down."""
+        assert self._bridge is not None
+        how = self._bridge.exit_text()
+        self._bridge.close()
+        self.restarts += 1
+        if self.restarts > BRIDGE_RESTARTS:
+            self._bridge_down = True
+            self._report(
+                "error",
+                f"ros2 bridge DOWN: the DDS process died ({how}) and was restarted "
+                f"{BRIDGE_RESTARTS} times already; nothing is published or taken any more "
+                "(restart the daemon)",
+            )
+            return
+        delay = 2.0 ** (self.restarts - 1)
+        self._report(
+            "error",
+            f"ros2: the DDS process died ({how}); restarting it in {delay:g} s "
+            f"(restart {self.restarts} of {BRIDGE_RESTARTS})",
+        )
+        if self._stop.wait(delay):
+            return
+        try:
+            self._open_bridge()
+        except BridgeError as exc:
+            self._report("error", f"ros2: the DDS process did not restart: {exc}")
+            self._bridge_died()
+            return
+        self._report("info", f"ros2: the DDS process is back (pid {self._bridge.pid})")
+
+    def _report(self, level: str, line: str) -> None:
+        """A line on the log and, from the daemon's loop, on its bus (the consoles)."""
+        log.log(logging.ERROR if level == "error" else logging.INFO, "%s", line)
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self.daemon.bus.publish, LogNoted(level, line), "ros2")
 
     def _publish_joints(self, frames: ArmFrames, with_tf: bool) -> None:
-        from rx90tui.ros2 import messages as m
-
+        """``joint_states``, ``rx90/commanded_joint_states`` and (``with_tf``) ``/tf`` of the
+        newest control cycle, by the pre-built encoders: a few µs each, FK ~0.1 ms."""
         slot = self._slot
         if slot is None:
             return
+        started = time.thread_time()
         commanded, measured = slot
         model = frames.model
-        stamp = m.ros_time(self._ns(measured.t))
+        ns = self._ns(measured.t)
         zero = model.to_model([0.0] * 6)
         for key, joints in (("joints", measured), ("commanded", commanded)):
             position = model.to_model(joints.q)
             velocity = model.to_model(joints.v) - zero  # the signs only
-            self._write(
-                key,
-                m.JointState(
-                    m.Header(stamp, ""), self._joint_names, position.tolist(), velocity.tolist(), []
-                ),
+            self._write_cdr(
+                key, self._joint_encoder.encode(ns, position.tolist(), velocity.tolist())
             )
         if with_tf:
-            transforms = [
-                self._transform(tf, stamp)
-                for tf in frames.transforms(measured.q)
-                if (tf.parent, tf.child) in self._movable
-            ]
-            self._write("tf", m.TFMessage(transforms))
+            self._write_cdr("tf", self._tf_encoder.encode(ns, self._tf_poses(frames, measured.q)))
+        self.cpu_s += time.thread_time() - started
 
-    def _publish_diagnostics(self, statuses: list[dict[str, Any]]) -> None:
-        from rx90tui.ros2 import messages as m
+    def _tf_poses(self, frames: ArmFrames, q: Any) -> list[tuple[float, ...]]:
+        """(x, y, z, qx, qy, qz, qw) of each movable joint's parent → child link."""
+        import pinocchio as pin
 
-        stamp = m.ros_time(self._ns(self.clock.now()))
-        self._write(
-            "diagnostics",
-            m.DiagnosticArray(
-                m.Header(stamp, ""),
-                [
-                    m.DiagnosticStatus(
-                        st["level"],
-                        st["name"],
-                        st["message"],
-                        "rx90",
-                        [m.KeyValue(k, v) for k, v in st["values"]],
-                    )
-                    for st in statuses
-                ],
-            ),
-        )
+        model = frames.model
+        pm, data = model.pinocchio_model, model.pinocchio_data
+        pin.forwardKinematics(pm, data, model.to_model(q))
+        pin.updateFramePlacements(pm, data)
+        placements = data.oMf
+        poses = []
+        for parent, child in self._tf_edges:
+            rel = placements[parent].actInv(placements[child])
+            quat = pin.Quaternion(rel.rotation).coeffs()  # x, y, z, w
+            poses.append((*rel.translation.tolist(), *quat.tolist()))
+        return poses
 
-    def _take_commands(self) -> None:
-        """Every reader's new messages to the daemon's loop (streams: the newest only)."""
-        from rx90tui.ros2.commands import TRAJECTORY
-
-        loop, commands = self._loop, self.commands
-        if loop is None or commands is None or commands.closed:
+    def _take_commands(self, wait_s: float) -> None:
+        """Wait up to ``wait_s`` for the DDS process; hand its commands to the daemon's loop."""
+        bridge = self._bridge
+        assert bridge is not None and bridge.conn is not None
+        conn = bridge.conn
+        if not conn.poll(wait_s):  # the GIL is released while it waits
             return
-        for topic, reader in self._readers.items():
-            messages = reader.take(64)
-            if not messages:
-                continue
-            valid = [msg for msg in messages if not _invalid(msg)]
-            if topic != TRAJECTORY:
-                valid = valid[-1:]
-            for msg in valid:
-                loop.call_soon_threadsafe(commands.handle, topic, msg)
-
-
-def _invalid(sample: Any) -> bool:
-    """A DDS "invalid sample" (an instance's state change, no data)."""
-    from cyclonedds.internal import InvalidSample
-
-    return isinstance(sample, InvalidSample)
+        while True:
+            message = conn.recv()
+            loop, commands = self._loop, self.commands
+            ready = loop is not None and commands is not None and not commands.closed
+            if message[0] == "cmd" and ready:
+                loop.call_soon_threadsafe(commands.handle, message[1], message[2])  # type: ignore[union-attr]
+            if not conn.poll(0):
+                return
 
 
 def _site(settings: Ros2Settings) -> int:
