@@ -16,7 +16,8 @@ Reported: that latency p50/p99/max; messages received; the control cycle's laten
 (``MotionController.lateness_s``) p50/p99 of a run without the node and of a run with it and the
 subscriber (goal: p99 within 10 % of the run without, or within noise on a loaded machine);
 the CPU time of the node's thread per published message (``Ros2Node.cpu_s``: building and
-writing the streams, the figure a loaded machine disturbs least) and of the whole process.
+handing over the streams, the figure a loaded machine disturbs least), of the node's DDS
+process per message (from /proc), and of the daemon's whole process.
 ``--runs N`` alternates N pairs of runs (without, with) and prints each pair's ratio and
 their median: on a machine shared with others one pair is noise.
 """
@@ -26,6 +27,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import multiprocessing as mp
+import os
 import random
 import time
 from typing import Any
@@ -118,7 +120,8 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
     daemon.motion.lateness_s.clear()
     if node is not None:
         node.cpu_s, node.published = 0.0, {}
-    t0, cpu0 = time.monotonic(), time.process_time()
+    dds_pid = _dds_pid(node)
+    t0, cpu0, dds0 = time.monotonic(), time.process_time(), _cpu_of(dds_pid)
     target = B_DEG
     while time.monotonic() - t0 < duration_s:
         order = MoveOrder(MOVE_JOINTS, tuple(np.radians(target).tolist()), 1.0)
@@ -126,8 +129,10 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
         target = A_DEG if target is B_DEG else B_DEG
         await asyncio.sleep(1.5)
     lateness = list(daemon.motion.lateness_s)
-    cpu = (time.process_time() - cpu0) / (time.monotonic() - t0)
-    result: dict[str, Any] = {"lateness": lateness, "process_cpu": cpu}
+    wall = time.monotonic() - t0
+    cpu = (time.process_time() - cpu0) / wall
+    dds_cpu = _cpu_of(dds_pid) - dds0
+    result: dict[str, Any] = {"lateness": lateness, "process_cpu": cpu, "dds_cpu_s": dds_cpu}
     parent.send("stop")
     result.update(await loop.run_in_executor(None, parent.recv))
     child.join(10)
@@ -135,9 +140,28 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
         result["published"] = dict(node.published)
         streams = sum(node.published.get(t, 0) for t in STREAMS)
         result["cpu_per_message_s"] = node.cpu_s / max(1, streams)
+        result["dds_cpu_per_message_s"] = dds_cpu / max(1, sum(node.published.values()))
         node.stop()
     await daemon.stop()
     return result
+
+
+def _dds_pid(node: Any) -> int | None:
+    """The node's DDS process (none: the node writes DDS in the daemon's process)."""
+    bridge = getattr(node, "_bridge", None)
+    return None if bridge is None else bridge.pid
+
+
+def _cpu_of(pid: int | None) -> float:
+    """CPU time (s) process ``pid`` used so far (Linux /proc; 0 without a pid)."""
+    if pid is None:
+        return 0.0
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _ms(values: list[float]) -> str:
@@ -162,10 +186,13 @@ async def main(duration_s: float, runs: int) -> None:
         print(
             f"  node thread CPU per stream message: {with_node['cpu_per_message_s'] * 1e6:.1f} µs"
         )
+        print(f"  DDS process CPU per message: {with_node['dds_cpu_per_message_s'] * 1e6:.1f} µs")
         print(
-            f"  process CPU without / with the node: {without['process_cpu'] * 100:.1f} / "
-            f"{with_node['process_cpu'] * 100:.1f} % of one core"
+            f"  daemon's process CPU without / with the node: {without['process_cpu'] * 100:.1f}"
+            f" / {with_node['process_cpu'] * 100:.1f} % of one core"
         )
+        late = [float(np.percentile(r["lateness"], 50)) for r in (without, with_node)]
+        print(f"  lateness p50 with / without: {late[1] / late[0]:.2f}")
         print(f"  control cycle lateness without the node   {_ms(without['lateness'])}")
         print(f"  control cycle lateness with the node      {_ms(with_node['lateness'])}")
         p99 = [float(np.percentile(r["lateness"], 99)) for r in (without, with_node)]

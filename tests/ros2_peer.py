@@ -65,8 +65,8 @@ class Peer:
     """One participant: :meth:`listen` to topics (every message kept, decoded by rosbags),
     :meth:`writer` to publish."""
 
-    def __init__(self, domain_id: int) -> None:
-        self.domain = Domain(domain_id, LOOPBACK_XML)
+    def __init__(self, domain_id: int, xml: str = LOOPBACK_XML) -> None:
+        self.domain = Domain(domain_id, xml)
         self.participant = DomainParticipant(domain_id)
         self.received: dict[str, list[tuple[float, bytes, Any]]] = defaultdict(list)
         self._readers: dict[str, tuple[DataReader, str]] = {}

@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
+import signal
 import socket
 import subprocess
 import sys
@@ -21,13 +23,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rx90tui.arm.collision import CollisionModel
 from rx90tui.arm.model import ArmModel
 from rx90tui.config import parse_config
 from rx90tui.protocols.p2_telemetry import TelemetryFormat, parse_telemetry
 from rx90tui.ros2 import messages as m
+from rx90tui.scene.settings import DEFAULT_TABLE_SIZE_M
 from tests.conftest import free_port
 from tests.procs import Program, ports_config, rx90tui
-from tests.ros2_peer import XCDR1_LE, Peer, Stream, fresh_domain
+from tests.ros2_peer import LOOPBACK_XML, XCDR1_LE, Peer, Stream, fresh_domain
 
 #: the arm's model as the daemon builds it from the default [arm]
 MODEL = ArmModel(parse_config({}).arm)
@@ -120,10 +124,14 @@ def test_joint_states_tf_and_a_late_robot_description(tmp_path):
             peer.listen(topic, kind)
         peer.listen("/tf_static", m.TFMessage, latched=True)
         peer.listen("/rx90/commanded_joint_states", m.JointState)
+        peer.listen("/rx90/nearest_pair", m.MarkerArray)
         peer.wait(lambda: len(peer.messages("/joint_states")) >= 20, what="20 joint states")
         # RViz started later still gets the URDF (transient-local, keep-last 1)
         peer.listen("/robot_description", m.String, latched=True)
         urdf = peer.wait(lambda: peer.messages("/robot_description"), what="/robot_description")
+        peer.listen("/rx90/scene", m.MarkerArray, latched=True)  # late too
+        scene = peer.wait(lambda: peer.messages("/rx90/scene"), what="/rx90/scene")[-1]
+        nearest = peer.wait(lambda: peer.messages("/rx90/nearest_pair"), what="nearest")[-1]
         peer.wait(lambda: peer.messages("/tf") and peer.messages("/tf_static"), what="tf")
         peer.wait(lambda: peer.messages("/diagnostics"), timeout=10, what="/diagnostics")
         telemetry = dreams_line(ports["dreams"])
@@ -171,6 +179,24 @@ def test_joint_states_tf_and_a_late_robot_description(tmp_path):
     } <= names
     params = next(s for s in diagnostics.status if s.name == "rx90tui: IHM_Param")
     assert {kv.key: kv.value for kv in params.values}["SiteM"] == "3"
+    # the link shapes are the URDF's; the scene's obstacles and the tool are markers
+    assert urdf[-1].data.count("<collision") >= 6
+    collision = CollisionModel(MODEL, parse_config({}).scene)
+    body = next(b for b in collision.bodies if b.name == "table")
+    placement = collision.geometry_model.geometryObjects[body.index].placement
+    (table,) = [k for k in scene.markers if k.text == "table"]
+    assert scene.markers[0].action == m.MARKER_DELETEALL
+    assert table.type == m.MARKER_CUBE and table.header.frame_id == "world"
+    assert np.allclose([table.scale.x, table.scale.y, table.scale.z], DEFAULT_TABLE_SIZE_M)
+    p = table.pose.position
+    assert np.allclose([p.x, p.y, p.z], placement.translation)
+    # the nearest pair of the arm at rest, as the daemon's collision model finds it
+    (line,) = nearest.markers
+    expected = collision.proximity(q_user(latest))
+    assert line.type == m.MARKER_LINE_LIST and line.text == expected.describe()
+    assert np.allclose(
+        [[q.x, q.y, q.z] for q in line.points], [expected.point_a_m, expected.point_b_m]
+    )
 
 
 def commanding(tmp_path, accept: bool = True) -> tuple[Program, dict, Peer]:
@@ -505,3 +531,62 @@ def test_ros2_sim_echoes_the_joint_states_and_its_circle_drives_the_arm(tmp_path
     joints = np.array([[float(v.split("=")[1]) for v in line[2:]] for line in lines])
     assert lines[0][2].startswith("joint1=")
     assert np.ptp(joints, axis=0).max() > 0.005  # the arm followed the circle
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_the_dds_process_is_restarted_when_it_dies_and_ends_with_the_daemon(tmp_path):
+    program, _ports, domain = start_daemon(tmp_path, "")
+    peer = Peer(domain)
+    try:
+        first = int(re.search(r"DDS process pid (\d+)", program.text).group(1))
+        assert first != program.proc.pid and alive(first)
+        peer.listen("/joint_states", m.JointState)
+        peer.wait(lambda: len(peer.messages("/joint_states")) >= 10, what="joint states")
+        os.kill(first, signal.SIGKILL)
+        program.wait_line(r"the DDS process died \(killed by SIGKILL\); restarting it in 1 s")
+        back = program.wait_line(r"the DDS process is back \(pid \d+\)")
+        second = int(re.search(r"pid (\d+)", back).group(1))
+        count = len(peer.messages("/joint_states"))
+        peer.wait(lambda: len(peer.messages("/joint_states")) > count + 10, what="them again")
+        # RViz started now still gets the URDF from the new process
+        peer.listen("/robot_description", m.String, latched=True)
+        peer.wait(lambda: peer.messages("/robot_description"), what="/robot_description")
+        program.proc.kill()  # the daemon dies without a word: the DDS process goes with it
+        program.wait(20)
+        deadline = time.monotonic() + 20
+        while alive(second) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not alive(second)
+    finally:
+        peer.close()
+        program.stop()
+
+
+def test_an_explicit_cyclonedds_uri_wins_over_the_daemons_network(tmp_path, monkeypatch):
+    # loopback still, but DDS ports from 7600 instead of 7400: only a participant configured
+    # the same way finds the daemon, so the joint states prove which configuration it used
+    xml = LOOPBACK_XML.replace("</Discovery>", "<Ports><Base>7600</Base></Ports></Discovery>")
+    (tmp_path / "cyclone.xml").write_text(xml)
+    monkeypatch.setenv("CYCLONEDDS_URI", (tmp_path / "cyclone.xml").as_uri())
+    domain = fresh_domain()
+    ports = {"ihm": free_port(), "dreams": free_port()}
+    config = ports_config(tmp_path / "cell.toml", ports, f"[ros2]\ndomain_id = {domain}\n")
+    program = Program("daemon", "--config", str(config), "--ros2")
+    peer = None
+    try:
+        program.wait_line(r"ros2 node on DDS domain \d+, network from CYCLONEDDS_URI \(file:")
+        peer = Peer(domain, xml)
+        peer.listen("/joint_states", m.JointState)
+        peer.wait(lambda: len(peer.messages("/joint_states")) >= 5, what="joint states")
+    finally:
+        if peer is not None:
+            peer.close()
+        program.stop()

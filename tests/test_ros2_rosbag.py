@@ -8,10 +8,12 @@ import numpy as np
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
+from rx90tui.arm.collision import TOOL_BODY, CollisionModel
 from rx90tui.arm.model import ArmModel
 from rx90tui.config import parse_config
 from rx90tui.core.events import JointsSampled, SampleReceived
 from rx90tui.record.format import read_session
+from rx90tui.scene.settings import DEFAULT_TABLE_SIZE_M
 from tests.procs import rx90tui
 from tests.test_record_mcap import moving_session  # noqa: F401  (the fixture)
 
@@ -76,3 +78,38 @@ def test_an_existing_directory_is_refused(moving_session, tmp_path):  # noqa: F8
     out.mkdir()
     done = rx90tui("session", "export", str(moving_session), "--rosbag2", str(out))
     assert done.returncode == 1 and "exists" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_the_scene_and_the_nearest_pair_are_markers_for_rviz(moving_session, tmp_path):  # noqa: F811
+    out = tmp_path / "bag"
+    done = rx90tui("session", "export", str(moving_session), "--rosbag2", str(out))
+    assert done.returncode == 0, done.stderr
+    _storage, topics, messages = read_bag(out)
+    assert topics["/rx90/scene"].msgtype == "visualization_msgs/msg/MarkerArray"
+    assert "transient_local" in str(topics["/rx90/scene"].ext.offered_qos_profiles).lower()
+    (scene,) = [m for t, _ns, m in messages if t == "/rx90/scene"]
+    markers = list(scene.markers)
+    assert markers[0].action == 3  # DELETEALL: a new scene replaces the old one in RViz
+    # the default scene's table, a box where the collision model has it, in the URDF's root
+    collision = CollisionModel(MODEL, parse_config({}).scene)
+    body = next(b for b in collision.bodies if b.name == "table")
+    placement = collision.geometry_model.geometryObjects[body.index].placement
+    (table,) = [k for k in markers if k.text == "table"]
+    assert table.type == 1 and table.header.frame_id == "world" and table.ns == "rx90/scene"
+    assert np.allclose([table.scale.x, table.scale.y, table.scale.z], DEFAULT_TABLE_SIZE_M)
+    position = table.pose.position
+    assert np.allclose([position.x, position.y, position.z], placement.translation)
+    # the tool, when [arm] has one (it is not in the URDF): a cylinder and two end spheres
+    tool = [2, 2, 3] if any(b.name == TOOL_BODY for b in collision.bodies) else []
+    assert sorted(k.type for k in markers if k.ns == "rx90/tool") == tool
+    nearest = [m.markers[0] for t, _ns, m in messages if t == "/rx90/nearest_pair"]
+    assert nearest, "no nearest pair"
+    recorded = [
+        e for e in read_session(moving_session).events if isinstance(e.payload, JointsSampled)
+    ]
+    expected = collision.proximity(np.asarray(recorded[0].payload.commanded_rad))
+    line = nearest[0]
+    assert line.type == 5 and len(line.points) == 2 and line.header.frame_id == "world"
+    a, b = ([p.x, p.y, p.z] for p in line.points)
+    assert np.allclose(a, expected.point_a_m) and np.allclose(b, expected.point_b_m)
+    assert line.text == expected.describe()

@@ -154,7 +154,8 @@ def _export_rosbag2(args: argparse.Namespace) -> int:
     from rx90tui.ros2.rosbag import export_rosbag2
 
     try:
-        report = export_rosbag2(args.file, args.rosbag2, load(args).arm)
+        config = load(args)
+        report = export_rosbag2(args.file, args.rosbag2, config.arm, config.scene)
     except MissingExtraError as exc:
         return _fail("session export", str(exc))
     except SessionFormatError as exc:

@@ -16,6 +16,8 @@ tuples). The daemon's node thread sends:
 - ``("w", key, sample)``: a sample already in CDR (written as it is);
 - ``("diag", key, stamp_ns, statuses)``: a ``DiagnosticArray`` to build here (plain data,
   :mod:`rx90tui.ros2.diagnostics`): its serializer is the slow part, so it runs here;
+- ``("markers", key, stamp_ns, markers)``: a ``MarkerArray`` to build here
+  (:mod:`rx90tui.ros2.scene`'s plain markers);
 - ``("stop",)``.
 
 The child answers ``("ready", pid)`` or ``("error", text)`` to ``open``, then sends every
@@ -170,6 +172,7 @@ def child_main(fd: int) -> int:
 
     from rx90tui.ros2 import messages as m
     from rx90tui.ros2.dds import Participant, write_cdr
+    from rx90tui.ros2.scene import marker_messages
 
     _, settings, writer_specs, reader_specs = opening
     try:
@@ -196,6 +199,8 @@ def child_main(fd: int) -> int:
                     write_cdr(writers[message[1]], message[2])
                 elif kind == "diag":
                     writers[message[1]].write(_diagnostics(m, message[2], message[3]))
+                elif kind == "markers":
+                    writers[message[1]].write(marker_messages(m, message[2], message[3]))
                 elif kind == "stop":
                     break
             for name, reader in readers.items():

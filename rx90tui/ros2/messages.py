@@ -2,7 +2,7 @@
 
 Each class follows its ROS 2 message definition field for field (the ``.msg`` files of
 ``ros2/common_interfaces`` — ``std_msgs``, ``sensor_msgs``, ``geometry_msgs``,
-``diagnostic_msgs``, ``trajectory_msgs`` —, ``ros2/rcl_interfaces`` for ``builtin_interfaces``,
+``diagnostic_msgs``, ``trajectory_msgs``, ``visualization_msgs`` —, ``ros2/rcl_interfaces`` for ``builtin_interfaces``,
 ``ros2/geometry2`` for ``tf2_msgs`` and ``ros-controls/control_msgs`` for ``JointJog``), in the
 form ``rosidl`` gives it on DDS (ROS 2 design, "Topic and Service name mapping to DDS" and the
 ``rosidl_generator_dds_idl`` mapping):
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.annotations import final
-from cyclonedds.idl.types import byte, float64, int32, sequence, uint32
+from cyclonedds.idl.types import byte, float32, float64, int32, sequence, uint8, uint32
 
 #: DDS topics of ROS 2 topics carry this prefix ("rt": ROS topic).
 ROS_TOPIC_PREFIX = "rt"
@@ -234,6 +234,82 @@ class JointTrajectory(IdlStruct, typename="trajectory_msgs::msg::dds_::JointTraj
     header: Header = field(default_factory=Header)
     joint_names: sequence[str] = field(default_factory=list)
     points: sequence[JointTrajectoryPoint] = field(default_factory=list)
+
+
+# -- visualization_msgs (Humble, Jazzy, Rolling: with the texture and mesh_file fields) ------
+@dataclass
+@final
+class ColorRGBA(IdlStruct, typename="std_msgs::msg::dds_::ColorRGBA_"):
+    """std_msgs/msg/ColorRGBA: 0..1 each."""
+
+    r: float32 = 0.0
+    g: float32 = 0.0
+    b: float32 = 0.0
+    a: float32 = 0.0
+
+
+@dataclass
+@final
+class CompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedImage_"):
+    """sensor_msgs/msg/CompressedImage (a Marker's ``texture``; empty here)."""
+
+    header: Header = field(default_factory=Header)
+    format: str = ""
+    data: sequence[uint8] = field(default_factory=list)
+
+
+@dataclass
+@final
+class UVCoordinate(IdlStruct, typename="visualization_msgs::msg::dds_::UVCoordinate_"):
+    u: float32 = 0.0
+    v: float32 = 0.0
+
+
+@dataclass
+@final
+class MeshFile(IdlStruct, typename="visualization_msgs::msg::dds_::MeshFile_"):
+    filename: str = ""
+    data: sequence[uint8] = field(default_factory=list)
+
+
+#: visualization_msgs/msg/Marker types and actions
+MARKER_CUBE, MARKER_SPHERE, MARKER_CYLINDER, MARKER_LINE_LIST = 1, 2, 3, 5
+MARKER_ADD, MARKER_DELETEALL = 0, 3
+
+
+@dataclass
+@final
+class Marker(IdlStruct, typename="visualization_msgs::msg::dds_::Marker_"):
+    """visualization_msgs/msg/Marker (ROS 2 Humble and later: ``Marker.msg`` of
+    ``ros2/common_interfaces``): a shape (``type``) at ``pose`` in ``header.frame_id``,
+    ``scale`` its size (m; a cube's extents, a cylinder's diameters and height, a line's
+    width in ``scale.x``), ``lifetime`` 0: forever."""
+
+    header: Header = field(default_factory=Header)
+    ns: str = ""
+    id: int32 = 0
+    type: int32 = 0
+    action: int32 = MARKER_ADD
+    pose: Pose = field(default_factory=Pose)
+    scale: Vector3 = field(default_factory=Vector3)
+    color: ColorRGBA = field(default_factory=ColorRGBA)
+    lifetime: Duration = field(default_factory=Duration)
+    frame_locked: bool = False
+    points: sequence[Point] = field(default_factory=list)
+    colors: sequence[ColorRGBA] = field(default_factory=list)
+    texture_resource: str = ""
+    texture: CompressedImage = field(default_factory=CompressedImage)
+    uv_coordinates: sequence[UVCoordinate] = field(default_factory=list)
+    text: str = ""
+    mesh_resource: str = ""
+    mesh_file: MeshFile = field(default_factory=MeshFile)
+    mesh_use_embedded_materials: bool = False
+
+
+@dataclass
+@final
+class MarkerArray(IdlStruct, typename="visualization_msgs::msg::dds_::MarkerArray_"):
+    markers: sequence[Marker] = field(default_factory=list)
 
 
 # -- the streams' encoders ---------------------------------------------------------------------

@@ -57,6 +57,7 @@ from rx90tui.record.topics import ArmFrames, stamp_ns
 from rx90tui.ros2 import diagnostics as d
 from rx90tui.ros2.bridge import Bridge, BridgeError
 from rx90tui.ros2.dds import network_description, require_cyclonedds
+from rx90tui.ros2.scene import NEAREST_RATE_HZ, nearest_marker, scene_markers
 from rx90tui.ros2.settings import Ros2Settings
 from rx90tui.tasks import spawn
 
@@ -218,6 +219,8 @@ class Ros2Node:
             "tf": "/tf",
             "tf_static": "/tf_static",
             "diagnostics": "/diagnostics",
+            "scene": topic_name(ns, "rx90/scene"),
+            "nearest": topic_name(ns, "rx90/nearest_pair"),
         }
         t = self._topics
         # (key, ROS topic, type, latched, depth): the bridge's writers
@@ -228,6 +231,8 @@ class Ros2Node:
             ("tf_static", t["tf_static"], "TFMessage", True, 1),
             ("urdf", t["urdf"], "String", True, 1),
             ("diagnostics", t["diagnostics"], "DiagnosticArray", False, 10),
+            ("scene", t["scene"], "MarkerArray", True, 1),
+            ("nearest", t["nearest"], "MarkerArray", False, 10),
         ]
         self._reader_specs: list[tuple[str, str, str, bool]] = []
         if s.accept_commands:
@@ -266,8 +271,8 @@ class Ros2Node:
     def _open_bridge(self) -> None:
         """Start the DDS process and write the latched topics (BridgeError when it fails)."""
         self._bridge.start(self.settings, self._writer_specs, self._reader_specs)
-        for key, sample in self._latched:
-            self._write_cdr(key, sample)
+        for message in self._latched:
+            self._send(message[1], message)
         log.info("ros2: DDS process pid %s", self._bridge.pid)
 
     def _start_publishing(self, frames: ArmFrames) -> None:
@@ -371,8 +376,9 @@ class Ros2Node:
         # does not block (sleep(0)) is taken back before it wakes
         time.sleep(YIELD_S)
 
-    def _latched_samples(self, frames: ArmFrames) -> list[tuple[str, bytes]]:
-        """The latched topics' samples (built once, in CDR), and the encoders of the streams."""
+    def _latched_samples(self, frames: ArmFrames) -> list[tuple]:
+        """The latched topics' messages to the DDS process (samples built once, in CDR; the
+        scene's markers), and the encoders of the streams."""
         from rx90tui.ros2 import messages as m
 
         self._movable = {
@@ -393,9 +399,26 @@ class Ros2Node:
         q = self.daemon.motion.measured.q
         static = [tf for tf in frames.transforms(q) if (tf.parent, tf.child) not in self._movable]
         return [
-            ("tf_static", m.cdr(m.TFMessage([self._transform(tf, stamp) for tf in static]))),
-            ("urdf", m.cdr(m.String(frames.urdf_text))),
+            ("w", "tf_static", m.cdr(m.TFMessage([self._transform(tf, stamp) for tf in static]))),
+            ("w", "urdf", m.cdr(m.String(frames.urdf_text))),
+            self._scene_message(),
         ]
+
+    def _scene_message(self) -> tuple:
+        """The ``rx90/scene`` markers of the daemon's collision model (none: no marker)."""
+        self._scene_of = collision = self.daemon.motion.collision
+        markers = [] if collision is None else scene_markers(collision, self.settings.frame_prefix)
+        return ("markers", "scene", self._ns(self.clock.now()), markers)
+
+    def _publish_scene(self) -> None:
+        """The nearest pair's line; the scene again when it changed (a new collision model)."""
+        if self.daemon.motion.collision is not self._scene_of:
+            message = self._scene_message()
+            self._latched = [*self._latched[:-1], message]  # a restart publishes this one
+            self._send("scene", message)
+        line = nearest_marker(self.daemon.motion.proximity, self.settings.frame_prefix)
+        if line is not None:
+            self._send("nearest", ("markers", "nearest", self._ns(self.clock.now()), [line]))
 
     def _transform(self, tf: Any, stamp: Any) -> Any:
         from rx90tui.ros2 import messages as m
@@ -410,7 +433,7 @@ class Ros2Node:
     def _run(self, frames: ArmFrames) -> None:
         s = self.settings
         joint_period, tf_period = 1.0 / s.joint_rate_hz, 1.0 / s.tf_rate_hz
-        next_joints = next_tf = self.clock.now()
+        next_joints = next_tf = next_scene = self.clock.now()
         while True:
             stopping = self._stop.is_set()
             if self._bridge_down:
@@ -426,6 +449,9 @@ class Ros2Node:
                     if tf_due:
                         next_tf = max(next_tf + tf_period, now)
                     self._publish_joints(frames, tf_due or stopping)
+                if now >= next_scene:
+                    next_scene = now + 1.0 / NEAREST_RATE_HZ
+                    self._publish_scene()
                 diagnostics, self._diagnostics = self._diagnostics, None
                 if diagnostics is not None:
                     self._send(
@@ -434,7 +460,7 @@ class Ros2Node:
                     )
                 if stopping:
                     return
-                wait = min(next_joints, next_tf) - self.clock.now()
+                wait = min(next_joints, next_tf, next_scene) - self.clock.now()
                 self._take_commands(max(0.0, wait))
             except (EOFError, OSError):  # the DDS process is gone
                 if stopping:

@@ -15,13 +15,19 @@ Topics, as the live node publishes them (:mod:`rx90tui.ros2.node`), with its QoS
 - ``/diagnostics``: the ``IHM_Param`` fields, the holds, the robot link and teleoperation at the
   start and at every change;
 - ``/rx90/master_pose`` (``geometry_msgs/PoseStamped``): every master-site sample as received,
-  in its tracker's frame (``header.frame_id``: the slot, ``opto``, ``fob`` or ``souris``).
+  in its tracker's frame (``header.frame_id``: the slot, ``opto``, ``fob`` or ``souris``);
+- ``/rx90/scene`` (``visualization_msgs/MarkerArray``, transient-local, once at the start): the
+  recorded scene's obstacles and the tool, as the live node draws them (:mod:`rx90tui.ros2.scene`;
+  the arm's link shapes are the URDF's ``<collision>`` elements);
+- ``/rx90/nearest_pair`` (``MarkerArray``, at most 2 Hz of recording time): the nearest pair
+  of the commanded joints, computed again from the recorded joints with that scene.
 
 Stamps and log times are the recording's (Unix epoch ns; :func:`rx90tui.record.topics.stamp_ns`).
 """
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from rx90tui.arm.collision import CollisionModel
 from rx90tui.arm.model import ArmModel
 from rx90tui.arm.rotations import rpy_to_matrix
 from rx90tui.arm.settings import ArmSettings
@@ -43,10 +50,12 @@ from rx90tui.core.events import (
 from rx90tui.core.platforms import PLATFORM_KEYS
 from rx90tui.record.extras import MissingExtraError, import_extra
 from rx90tui.record.format import Problem, SessionReader
-from rx90tui.record.mcap_export import recorded_arm
+from rx90tui.record.mcap_export import recorded_arm, recorded_scene
 from rx90tui.record.topics import ArmFrames, measured_joints, stamp_ns
 from rx90tui.ros2 import diagnostics as d
 from rx90tui.ros2.dds import ROS2_EXTRA
+from rx90tui.ros2.scene import NEAREST_RATE_HZ, nearest_marker, scene_markers
+from rx90tui.scene.settings import SceneSettings
 
 JOINT_STATES = "/joint_states"
 COMMANDED = "/rx90/commanded_joint_states"
@@ -54,6 +63,8 @@ TF, TF_STATIC = "/tf", "/tf_static"
 URDF = "/robot_description"
 DIAGNOSTICS = "/diagnostics"
 MASTER_POSE = "/rx90/master_pose"
+SCENE = "/rx90/scene"
+NEAREST = "/rx90/nearest_pair"
 SITE_FRAMES = {number: key for key, number in PLATFORM_KEYS.items()}
 
 
@@ -135,6 +146,8 @@ class _Bag:
             (TF, "tf2_msgs/msg/TFMessage", False),
             (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", False),
             (MASTER_POSE, "geometry_msgs/msg/PoseStamped", False),
+            (SCENE, "visualization_msgs/msg/MarkerArray", True),
+            (NEAREST, "visualization_msgs/msg/MarkerArray", False),
         ):
             self._connections[topic] = self.writer.add_connection(
                 topic, msgtype, typestore=self.store, offered_qos_profiles=[_qos(latched)]
@@ -202,6 +215,45 @@ class _Bag:
             ],
         )
 
+    def markers(self, markers: list[dict[str, Any]], ns: int) -> Any:
+        """A ``MarkerArray`` of :mod:`rx90tui.ros2.scene`'s plain markers."""
+        t = self.types
+        out = []
+        for k in markers:
+            x, y, z, qx, qy, qz, qw = k["pose"]
+            r, g, b, a = k["rgba"]
+            out.append(
+                t["visualization_msgs/msg/Marker"](
+                    header=self.header(ns, k["frame"]),
+                    ns=k["ns"],
+                    id=k["id"],
+                    type=k["type"],
+                    action=k["action"],
+                    pose=t["geometry_msgs/msg/Pose"](
+                        position=t["geometry_msgs/msg/Point"](x=x, y=y, z=z),
+                        orientation=t["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+                    ),
+                    scale=t["geometry_msgs/msg/Vector3"](*k["scale"]),
+                    color=t["std_msgs/msg/ColorRGBA"](r=r, g=g, b=b, a=a),
+                    lifetime=t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+                    frame_locked=False,
+                    points=[t["geometry_msgs/msg/Point"](*p) for p in k["points"]],
+                    colors=[],
+                    texture_resource="",
+                    texture=t["sensor_msgs/msg/CompressedImage"](
+                        header=self.header(0), format="", data=np.zeros(0, dtype=np.uint8)
+                    ),
+                    uv_coordinates=[],
+                    text=k["text"],
+                    mesh_resource="",
+                    mesh_file=t["visualization_msgs/msg/MeshFile"](
+                        filename="", data=np.zeros(0, dtype=np.uint8)
+                    ),
+                    mesh_use_embedded_materials=False,
+                )
+            )
+        return t["visualization_msgs/msg/MarkerArray"](markers=out)
+
     def pose(self, sample: SampleReceived, ns: int) -> Any | None:
         values = sample.values
         if len(values) != 7 or not all(np.isfinite(values)):
@@ -218,9 +270,12 @@ class _Bag:
         )
 
 
-def export_rosbag2(path: str | Path, out: str | Path, arm: ArmSettings) -> BagReport:
+def export_rosbag2(
+    path: str | Path, out: str | Path, arm: ArmSettings, scene: SceneSettings | None = None
+) -> BagReport:
     """Write session ``path`` as the rosbag2 directory ``out`` (which must not exist);
-    ``arm``: the settings used when the session's header has none usable. Raises
+    ``arm`` and ``scene``: the settings used when the session's header has none usable (no
+    scene: the default one). Raises
     :class:`MissingExtraError`, :class:`~rx90tui.record.format.SessionFormatError`,
     ``FileExistsError``, ``OSError``."""
     out = Path(out)
@@ -233,6 +288,8 @@ def export_rosbag2(path: str | Path, out: str | Path, arm: ArmSettings) -> BagRe
     frames = ArmFrames(ArmModel(settings))
     report = BagReport(arm_note=note)
     bag = _Bag(out, frames, report)
+    collision = CollisionModel(frames.model, recorded_scene(header, scene or SceneSettings()))
+    next_nearest = -math.inf
     initial = header.get("initial") or {}
     fields: dict[str, Any] = dict(initial.get("fields") or {})
     holds: dict[str, tuple[str, str, str]] = {}
@@ -252,6 +309,7 @@ def export_rosbag2(path: str | Path, out: str | Path, arm: ArmSettings) -> BagRe
         bag.write(URDF, bag.types["std_msgs/msg/String"](data=frames.urdf_text), start_ns)
         bag.write(TF_STATIC, bag.transforms(np.zeros(6), start_ns, movable=False), start_ns)
         bag.write(DIAGNOSTICS, bag.diagnostics(statuses(), start_ns), start_ns)
+        bag.write(SCENE, bag.markers(scene_markers(collision), start_ns), start_ns)
         for event in reader:
             ns = stamp_ns(event.t, anchor_t, anchor_wall)
             payload = event.payload
@@ -263,6 +321,11 @@ def export_rosbag2(path: str | Path, out: str | Path, arm: ArmSettings) -> BagRe
                 commanded = payload.commanded_rad
                 if len(commanded) == 6 and all(np.isfinite(commanded)):
                     bag.write(COMMANDED, bag.joint_state(commanded, ns), ns)
+                    if event.t >= next_nearest:
+                        next_nearest = event.t + 1.0 / NEAREST_RATE_HZ
+                        line = nearest_marker(collision.proximity(np.asarray(commanded)))
+                        if line is not None:
+                            bag.write(NEAREST, bag.markers([line], ns), ns)
                 bag.write(TF, bag.transforms(q, ns, movable=True), ns)
             elif isinstance(payload, SampleReceived):
                 pose = bag.pose(payload, ns)
