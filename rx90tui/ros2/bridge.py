@@ -18,6 +18,7 @@ tuples). The daemon's node thread sends:
   :mod:`rx90tui.ros2.diagnostics`): its serializer is the slow part, so it runs here;
 - ``("markers", key, stamp_ns, markers)``: a ``MarkerArray`` to build here
   (:mod:`rx90tui.ros2.scene`'s plain markers);
+- ``("many", [message, …])``: several of the above in one write (a control tick's streams);
 - ``("stop",)``.
 
 The child answers ``("ready", pid)`` or ``("error", text)`` to ``open``, then sends every
@@ -194,15 +195,16 @@ def child_main(fd: int) -> int:
         while True:
             if conn.poll(COMMAND_POLL_S if readers else None):
                 message = conn.recv()
-                kind = message[0]
-                if kind == "w":
-                    write_cdr(writers[message[1]], message[2])
-                elif kind == "diag":
-                    writers[message[1]].write(_diagnostics(m, message[2], message[3]))
-                elif kind == "markers":
-                    writers[message[1]].write(marker_messages(m, message[2], message[3]))
-                elif kind == "stop":
+                if message[0] == "stop":
                     break
+                for one in message[1] if message[0] == "many" else (message,):
+                    kind = one[0]
+                    if kind == "w":
+                        write_cdr(writers[one[1]], one[2])
+                    elif kind == "diag":
+                        writers[one[1]].write(_diagnostics(m, one[2], one[3]))
+                    elif kind == "markers":
+                        writers[one[1]].write(marker_messages(m, one[2], one[3]))
             for name, reader in readers.items():
                 taken = [s for s in reader.take(64) if not isinstance(s, InvalidSample)]
                 if name in streams:

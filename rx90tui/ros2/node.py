@@ -367,10 +367,16 @@ class Ros2Node:
         self._send(key, ("w", key, sample))
 
     def _send(self, key: str, message: tuple) -> None:
+        self._send_many([(key, message)])
+
+    def _send_many(self, messages: list[tuple[str, tuple]]) -> None:
+        """Messages to the DDS process in one write (one system call per control tick)."""
         assert self._bridge is not None
-        self._bridge.send(message)  # an os.write: the GIL is released for it
-        topic = self._topics[key]
-        self.published[topic] = self.published.get(topic, 0) + 1
+        only = [message for _key, message in messages]
+        self._bridge.send(only[0] if len(only) == 1 else ("many", only))  # the GIL is released
+        for key, _message in messages:
+            topic = self._topics[key]
+            self.published[topic] = self.published.get(topic, 0) + 1
         # hand the GIL to the daemon's thread between messages: a waiting thread otherwise
         # gets it only after the interpreter's switch interval (5 ms), and a release that
         # does not block (sleep(0)) is taken back before it wakes
@@ -521,14 +527,16 @@ class Ros2Node:
         model = frames.model
         ns = self._ns(measured.t)
         zero = model.to_model([0.0] * 6)
+        messages = []
         for key, joints in (("joints", measured), ("commanded", commanded)):
             position = model.to_model(joints.q)
             velocity = model.to_model(joints.v) - zero  # the signs only
-            self._write_cdr(
-                key, self._joint_encoder.encode(ns, position.tolist(), velocity.tolist())
-            )
+            sample = self._joint_encoder.encode(ns, position.tolist(), velocity.tolist())
+            messages.append((key, ("w", key, sample)))
         if with_tf:
-            self._write_cdr("tf", self._tf_encoder.encode(ns, self._tf_poses(frames, measured.q)))
+            sample = self._tf_encoder.encode(ns, self._tf_poses(frames, measured.q))
+            messages.append(("tf", ("w", "tf", sample)))
+        self._send_many(messages)
         self.cpu_s += time.thread_time() - started
 
     def _tf_poses(self, frames: ArmFrames, q: Any) -> list[tuple[float, ...]]:
