@@ -3,7 +3,7 @@
 Why a process: Cyclone DDS's Python binding holds the GIL through every ``dds_write`` (the
 delivery to local readers and the ``sendmsg`` to the others: ~25 µs of CPU, ~0.1 ms of wall
 time on a loaded machine, during which the daemon's thread cannot run), and its generic
-serializer is pure Python. Measured with ``bench/ros2.py`` (docs/ros2.md, "Cost"): in the
+serializer is pure Python. Measured with ``bench/ros2.py`` (docs/ros2.md, "It never slows the control loop"): in the
 daemon's process this made the control cycle's lateness p99 grow beyond the 10 % the issue
 allows. In the child it costs the daemon one ``send`` of the pre-encoded bytes (an
 ``os.write``, which releases the GIL) per message.

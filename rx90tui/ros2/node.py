@@ -19,14 +19,21 @@ Published while ``[ros2] enabled`` (topics under ``namespace`` except the absolu
 Stamps are ROS time (Unix epoch): the daemon's clock, anchored to the wall clock once at start
 (they never go backwards).
 
+- ``rx90/scene`` (``visualization_msgs/MarkerArray``, transient-local, at start and when the
+  collision model changes) and ``rx90/nearest_pair`` (2 Hz): :mod:`rx90tui.ros2.scene`.
+
 It never slows the control loop (the pattern of the live Foxglove view,
 :mod:`rx90tui.record.live`): the control loop's state callback stores the newest
 (commanded, measured) pair in one slot, the bus subscriber only sets a flag; a thread of its
-own builds and writes every message (FK with its own arm model, serialisation, DDS). The
-diagnostics snapshot is taken on the daemon's loop by a task of its own (at most 10 Hz) and
-handed over in a slot too. Commands (:mod:`rx90tui.ros2.commands`) are taken by the thread
-and handed to the daemon's loop with ``call_soon_threadsafe``; the streams are coalesced to the
-newest message of each poll (at most 200 Hz), so a flood cannot fill the loop.
+own computes FK (its own arm model) and fills pre-built CDR templates, and hands the samples to
+the DDS process (:mod:`rx90tui.ros2.bridge`: the participant runs there, since the binding
+holds the GIL through every write), one socket write per control tick. The diagnostics
+snapshot is taken on the daemon's loop by a task of its own (at most 10 Hz) and handed over in
+a slot too. Commands (:mod:`rx90tui.ros2.commands`) come back from the DDS process, and the
+thread hands them to the daemon's loop with ``call_soon_threadsafe``; the streams are
+coalesced to the newest message of each 5 ms poll, so a flood cannot fill the loop. The node
+restarts the DDS process when it dies (reported; :data:`BRIDGE_RESTARTS` times, then the
+bridge is marked down).
 """
 
 from __future__ import annotations
