@@ -391,8 +391,19 @@ def test_a_joint_trajectory_runs_as_move_orders_and_a_bad_one_is_refused(tmp_pat
     writer = peer.writer("/joint_trajectory", m.JointTrajectory)
     try:
         rest = peer.wait(lambda: peer.messages("/joint_states"), what="joint states")[-1]
-        ihm(ports, "10 0 1 3 1 0 0 0 0 0 1 0")  # SiteM 3: move orders
         names = [f"joint{i}" for i in range(1, 7)]
+        peer.wait(writer.get_matched_subscriptions, what="the daemon's joint_trajectory reader")
+        # while a tracker's slot is the master site, the one rule refuses any move order
+        ihm(ports, "10 0 1 0 1 0 0 0 0 0 1 0")
+        writer.write(
+            m.JointTrajectory(
+                m.Header(),
+                names,
+                [m.JointTrajectoryPoint(list(rest.position), [], [], [], m.Duration(1, 0))],
+            )
+        )
+        not_now = peer.wait(lambda: refusals(peer), what="the refusal while SiteM is 0")[-1]
+        ihm(ports, "10 0 1 3 1 0 0 0 0 0 1 0")  # SiteM 3: move orders
         target = np.asarray(rest.position) + np.radians([10, -5, 5, 10, 5, 10])
         middle = (np.asarray(rest.position) + target) / 2
         points = [
@@ -408,7 +419,9 @@ def test_a_joint_trajectory_runs_as_move_orders_and_a_bad_one_is_refused(tmp_pat
                 m.Header(), names, [m.JointTrajectoryPoint(bad, [], [], [], m.Duration(1, 0))]
             )
         )
-        refused = peer.wait(lambda: refusals(peer), what="the refusal on /diagnostics")[0]
+        refused = peer.wait(
+            lambda: [r for r in refusals(peer) if r != not_now], what="the range refusal"
+        )[0]
         writer.write(
             m.JointTrajectory(
                 m.Header(),
@@ -436,7 +449,17 @@ def test_a_joint_trajectory_runs_as_move_orders_and_a_bad_one_is_refused(tmp_pat
         for e in map(json.loads, (tmp_path / "session.jsonl").read_text().splitlines()[1:])
         if e.get("kind") == "move" and e["source"] == "ros2:joint_trajectory"
     ]
-    assert [e["data"]["outcome"] for e in moves] == ["rejected", "executed", "executed"]
+    assert [e["data"]["outcome"] for e in moves] == [
+        "rejected",
+        "rejected",
+        "executed",
+        "executed",
+    ]
+    # the one rule's words (rx90tui.core.permission.why_not)
+    assert not_now == (
+        "joint_trajectory refused: move orders run only while the IHM is the master site "
+        "(SiteM=3); SiteM is 0"
+    ), not_now
     assert_no_jump(joint_states)
     # it passed through the middle point (the arm stops at every point)
     assert any(np.allclose(j.position, middle, atol=1e-6) for j in joint_states)
