@@ -41,6 +41,7 @@ import argparse
 import asyncio
 import math
 import multiprocessing as mp
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -299,11 +300,15 @@ async def measure(
     relay = Relay()
     relay_port = await relay.start(site_port)
     parent.send((daemon.dreams_listener.port, relay_port))
-    cpu0, wall0 = time.process_time(), time.monotonic()
+    if node is not None:
+        node.cpu_s, node.published = 0.0, {}
+    dds_pid = getattr(getattr(node, "_bridge", None), "pid", None)
+    cpu0, wall0, dds0 = time.process_time(), time.monotonic(), _cpu_of(dds_pid)
     while not parent.poll():
         await asyncio.sleep(0.05)
     result = parent.recv()
     cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
+    dds_cpu = _cpu_of(dds_pid) - dds0
     lateness = list(daemon.motion.lateness_s)
     figures = {
         "rate_hz": rate_hz,
@@ -324,6 +329,8 @@ async def measure(
         "foxglove_messages": sum(live.published.values()) if live else 0,
         "ros2": ros2,
         "ros2_messages": sum(node.published.values()) if node else 0,
+        "ros2_thread_cpu_s": node.cpu_s if node else 0.0,
+        "ros2_dds_cpu_s": dds_cpu,
     }
     relay.close()
     await daemon.stop()
@@ -337,6 +344,18 @@ async def measure(
         subscriber.join(10)
     child.join(5)
     return figures
+
+
+def _cpu_of(pid: int | None) -> float:
+    """CPU time (s) process ``pid`` used so far (Linux /proc; 0 without a pid)."""
+    if pid is None:
+        return 0.0
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _ms(p: dict[str, float]) -> str:
@@ -361,6 +380,12 @@ def report(f: dict[str, Any]) -> str:
         f"  lines sent {f['sent']}, received {f['received']}, lost {f['lost']}; rejected {f['rejected']}; jumps {f['jumps']}",
         f"  CPU of the daemon's process: {f['cpu_core_fraction'] * 100:.1f} % of one core",
     ]
+    if f["ros2"] and f["ros2_messages"]:
+        n = f["ros2_messages"]
+        lines.append(
+            f"  ROS 2 CPU per published message: node thread {f['ros2_thread_cpu_s'] / n * 1e6:.1f}"
+            f" µs, DDS process {f['ros2_dds_cpu_s'] / n * 1e6:.1f} µs"
+        )
     return "\n".join(lines)
 
 

@@ -97,7 +97,8 @@ class Bridge:
 
     def send(self, message: tuple) -> None:
         """One message to the child (EOFError/OSError when it is gone)."""
-        assert self.conn is not None
+        if self.conn is None:
+            raise BrokenPipeError("the DDS process is not running")
         self.conn.send(message)
 
     def exit_text(self) -> str:

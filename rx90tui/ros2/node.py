@@ -506,7 +506,8 @@ class Ros2Node:
             f"ros2: the DDS process died ({how}); restarting it in {delay:g} s "
             f"(restart {self.restarts} of {BRIDGE_RESTARTS})",
         )
-        if self._stop.wait(delay):
+        if self._stop.wait(delay):  # the node stops meanwhile: nothing to restart
+            self._bridge_down = True
             return
         try:
             self._open_bridge()
@@ -564,9 +565,9 @@ class Ros2Node:
 
     def _take_commands(self, wait_s: float) -> None:
         """Wait up to ``wait_s`` for the DDS process; hand its commands to the daemon's loop."""
-        bridge = self._bridge
-        assert bridge is not None and bridge.conn is not None
-        conn = bridge.conn
+        conn = None if self._bridge is None else self._bridge.conn
+        if conn is None:
+            raise BrokenPipeError("the DDS process is not running")
         if not conn.poll(wait_s):  # the GIL is released while it waits
             return
         while True:
