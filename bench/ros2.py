@@ -1,7 +1,7 @@
 """Benchmark: the ROS 2 node (issue 19) — daemon → subscriber latency of ``/joint_states``, and
 the control loop's lateness with and without the node.
 
-Run from the repository root:  PYTHONPATH=. python bench/ros2.py [--duration 8]
+Run from the repository root:  PYTHONPATH=. python bench/ros2.py [--duration 8] [--runs 3]
 
 The daemon runs in this process (real clock, simulated arm, move orders back and forth so the
 joints change); a DDS subscriber in a child process (in both runs, so that it loads the machine
@@ -14,7 +14,12 @@ the figure is control cycle → subscriber: the wait for the node's next publish
 
 Reported: that latency p50/p99/max; messages received; the control cycle's lateness
 (``MotionController.lateness_s``) p50/p99 of a run without the node and of a run with it and the
-subscriber (goal: p99 within 10 % of the run without, or within noise on a loaded machine).
+subscriber (goal: p99 within 10 % of the run without, or within noise on a loaded machine);
+the CPU time of the node's thread per published message (``Ros2Node.cpu_s``: building and
+handing over the streams, the figure a loaded machine disturbs least), of the node's DDS
+process per message (from /proc), and of the daemon's whole process.
+``--runs N`` alternates N pairs of runs (without, with) and prints each pair's ratio and
+their median: on a machine shared with others one pair is noise.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import multiprocessing as mp
+import os
 import random
 import time
 from typing import Any
@@ -32,6 +38,8 @@ from rx90tui.config import parse_config
 from rx90tui.daemon import Daemon
 from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
 
+#: the topics whose building and writing ``Ros2Node.cpu_s`` counts
+STREAMS = ("/joint_states", "/rx90/commanded_joint_states", "/tf")
 A_DEG = [0.0, -60.0, 135.0, 0.0, 60.0, 0.0]
 B_DEG = [20.0, -45.0, 120.0, 20.0, 45.0, 30.0]
 
@@ -110,7 +118,10 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
         node.start()
     await asyncio.sleep(1.0)  # the start's own stall (participant, discovery) is not the figure
     daemon.motion.lateness_s.clear()
-    t0 = time.monotonic()
+    if node is not None:
+        node.cpu_s, node.published = 0.0, {}
+    dds_pid = _dds_pid(node)
+    t0, cpu0, dds0 = time.monotonic(), time.process_time(), _cpu_of(dds_pid)
     target = B_DEG
     while time.monotonic() - t0 < duration_s:
         order = MoveOrder(MOVE_JOINTS, tuple(np.radians(target).tolist()), 1.0)
@@ -118,15 +129,39 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
         target = A_DEG if target is B_DEG else B_DEG
         await asyncio.sleep(1.5)
     lateness = list(daemon.motion.lateness_s)
-    result: dict[str, Any] = {"lateness": lateness}
+    wall = time.monotonic() - t0
+    cpu = (time.process_time() - cpu0) / wall
+    dds_cpu = _cpu_of(dds_pid) - dds0
+    result: dict[str, Any] = {"lateness": lateness, "process_cpu": cpu, "dds_cpu_s": dds_cpu}
     parent.send("stop")
     result.update(await loop.run_in_executor(None, parent.recv))
     child.join(10)
     if node is not None:
         result["published"] = dict(node.published)
+        streams = sum(node.published.get(t, 0) for t in STREAMS)
+        result["cpu_per_message_s"] = node.cpu_s / max(1, streams)
+        result["dds_cpu_per_message_s"] = dds_cpu / max(1, sum(node.published.values()))
         node.stop()
     await daemon.stop()
     return result
+
+
+def _dds_pid(node: Any) -> int | None:
+    """The node's DDS process (none: the node writes DDS in the daemon's process)."""
+    bridge = getattr(node, "_bridge", None)
+    return None if bridge is None else bridge.pid
+
+
+def _cpu_of(pid: int | None) -> float:
+    """CPU time (s) process ``pid`` used so far (Linux /proc; 0 without a pid)."""
+    if pid is None:
+        return 0.0
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _ms(values: list[float]) -> str:
@@ -139,23 +174,42 @@ def _ms(values: list[float]) -> str:
     )
 
 
-async def main(duration_s: float) -> None:
-    without = await run(duration_s, with_node=False)
-    with_node = await run(duration_s, with_node=True)
-    print(f"== ROS 2 node, {duration_s:g} s per run ==")
-    print(f"  /joint_states control cycle → subscriber  {_ms(with_node['latencies'])}")
-    print(f"  received by the subscriber: {with_node['counts']}")
-    print(f"  published by the node:      {with_node['published']}")
-    print(f"  control cycle lateness without the node   {_ms(without['lateness'])}")
-    print(f"  control cycle lateness with the node      {_ms(with_node['lateness'])}")
-    p99 = [float(np.percentile(r["lateness"], 99)) for r in (without, with_node)]
-    print(f"  lateness p99 with / without: {p99[1] / p99[0]:.2f}")
+async def main(duration_s: float, runs: int) -> None:
+    ratios = []
+    for i in range(1, runs + 1):
+        without = await run(duration_s, with_node=False)
+        with_node = await run(duration_s, with_node=True)
+        print(f"== ROS 2 node, {duration_s:g} s per run, pair {i} of {runs} ==")
+        print(f"  /joint_states control cycle → subscriber  {_ms(with_node['latencies'])}")
+        print(f"  received by the subscriber: {with_node['counts']}")
+        print(f"  published by the node:      {with_node['published']}")
+        print(
+            f"  node thread CPU per stream message: {with_node['cpu_per_message_s'] * 1e6:.1f} µs"
+        )
+        print(f"  DDS process CPU per message: {with_node['dds_cpu_per_message_s'] * 1e6:.1f} µs")
+        print(
+            f"  daemon's process CPU without / with the node: {without['process_cpu'] * 100:.1f}"
+            f" / {with_node['process_cpu'] * 100:.1f} % of one core"
+        )
+        late = [float(np.percentile(r["lateness"], 50)) for r in (without, with_node)]
+        print(f"  lateness p50 with / without: {late[1] / late[0]:.2f}")
+        print(f"  control cycle lateness without the node   {_ms(without['lateness'])}")
+        print(f"  control cycle lateness with the node      {_ms(with_node['lateness'])}")
+        p99 = [float(np.percentile(r["lateness"], 99)) for r in (without, with_node)]
+        ratios.append(p99[1] / p99[0])
+        print(f"  lateness p99 with / without: {ratios[-1]:.2f}", flush=True)
+    if runs > 1:
+        print(
+            f"== lateness p99 ratios {[round(r, 2) for r in ratios]}, median "
+            f"{float(np.median(ratios)):.2f} (goal: within 1.10) =="
+        )
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=8.0, help="seconds per run")
+    parser.add_argument("--runs", type=int, default=1, help="pairs of runs (without, with)")
     args = parser.parse_args()
-    if args.duration <= 0:
-        parser.error("--duration must be positive")
-    asyncio.run(main(args.duration))
+    if args.duration <= 0 or args.runs < 1:
+        parser.error("--duration must be positive, --runs at least 1")
+    asyncio.run(main(args.duration, args.runs))

@@ -127,7 +127,7 @@ class Session:
             if self.config.ros2.enabled:
                 from rx90tui.ros2.node import Ros2Node
 
-                node = Ros2Node(self.daemon, self.config.ros2)
+                node = Ros2Node(self.daemon, self.config.ros2, self.operations)
                 node.start()  # Ros2StartError (an OSError) when it cannot
                 self.ros2 = node
             if self.feed is not None:

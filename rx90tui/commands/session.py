@@ -139,11 +139,11 @@ def cmd_export(args: argparse.Namespace) -> int:
 def _export_rosbag2(args: argparse.Namespace) -> int:
     from rx90tui.ros2.rosbag import export_rosbag2
 
-    return _export_messages(
-        args.rosbag2,
-        f"the rosbag2 directory {args.rosbag2}",
-        lambda: export_rosbag2(args.file, args.rosbag2, load(args).arm),
-    )
+    def export():
+        config = load(args)
+        return export_rosbag2(args.file, args.rosbag2, config.arm, config.scene)
+
+    return _export_messages(args.rosbag2, f"the rosbag2 directory {args.rosbag2}", export)
 
 
 def _export_messages(out: str, where: str, export, sdk_error: type[Exception] = OSError) -> int:
