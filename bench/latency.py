@@ -299,7 +299,7 @@ async def measure(
         subscriber.start()
         await loop.run_in_executor(None, ready.wait, 30.0)
         node = Ros2Node(daemon, Ros2Settings(enabled=True, domain_id=domain))
-        node.start()
+        await node.start()
     # the start-up (a view's or a node's own start stalls the loop once) is not the figure
     await asyncio.sleep(0.2)
     daemon.motion.lateness_s.clear()

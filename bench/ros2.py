@@ -115,8 +115,8 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
         from rx90tui.ros2.settings import Ros2Settings
 
         node = Ros2Node(daemon, Ros2Settings(enabled=True, domain_id=domain))
-        node.start()
-    await asyncio.sleep(1.0)  # the start's own stall (participant, discovery) is not the figure
+        await node.start()
+    await asyncio.sleep(1.0)  # discovery settles: the start itself is not the figure
     daemon.motion.lateness_s.clear()
     if node is not None:
         node.cpu_s, node.published = 0.0, {}

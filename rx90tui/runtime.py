@@ -128,7 +128,7 @@ class Session:
                 from rx90tui.ros2.node import Ros2Node
 
                 node = Ros2Node(self.daemon, self.config.ros2, self.operations)
-                node.start()  # Ros2StartError (an OSError) when it cannot
+                await node.start()  # Ros2StartError (an OSError) when it cannot
                 self.ros2 = node
             if self.feed is not None:
                 self.feed.start()

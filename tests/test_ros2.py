@@ -613,3 +613,25 @@ def test_an_explicit_cyclonedds_uri_wins_over_the_daemons_network(tmp_path, monk
         if peer is not None:
             peer.close()
         program.stop()
+
+
+async def test_the_control_loop_runs_while_the_dds_process_starts(monkeypatch) -> None:
+    """Issue 21 (nothing blocks the loop): the DDS process takes a second or more to be ready;
+    the node waits for it off the loop, so control cycles go on meanwhile (they stopped for
+    the whole start when the wait was on the loop)."""
+    from rx90tui.daemon import Daemon
+    from rx90tui.ros2.node import Ros2Node
+    from rx90tui.ros2.settings import Ros2Settings
+    from tests.conftest import make_config
+
+    daemon = Daemon(make_config())
+    await daemon.start()
+    node = Ros2Node(daemon, Ros2Settings(enabled=True, domain_id=fresh_domain()))
+    try:
+        daemon.motion.lateness_s.clear()
+        await node.start()
+        cycles_during_start = len(daemon.motion.lateness_s)
+    finally:
+        node.stop()
+        await daemon.stop()
+    assert cycles_during_start >= 10

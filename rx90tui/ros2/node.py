@@ -207,9 +207,10 @@ class Ros2Node:
                 log.exception("ros2: the diagnostics snapshot failed")
 
     # -- start / stop -----------------------------------------------------------------------
-    def start(self) -> None:
+    async def start(self) -> None:
         """Start the DDS process (its participant, writers, readers), the thread; then
-        subscribe.
+        subscribe. The wait for the DDS process to be ready (1–3 s) is off the loop: the
+        control cycle goes on meanwhile.
 
         Raises :class:`Ros2StartError` when the extra is missing or DDS cannot start.
         """
@@ -266,7 +267,7 @@ class Ros2Node:
         self._latched = self._latched_samples(frames)
         self._bridge = Bridge()
         try:
-            self._open_bridge()
+            await asyncio.to_thread(self._open_bridge)
         except BridgeError as exc:
             raise Ros2StartError(f"ros2: {exc}") from None
         try:
