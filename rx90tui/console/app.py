@@ -340,9 +340,9 @@ class ConsoleApp(App[int]):
             snap, self.size.width, repeated, read_only=self.bridge.read_only, gone=gone
         )
         if not self.bridge.hosts_daemon:  # the terminal's title says it too
-            self.sub_title = (
-                "DAEMON GONE, waiting to attach again" if gone else self._attached_title
-            )
+            title = "DAEMON GONE, waiting to attach again" if gone else self._attached_title
+            if self.sub_title != title:
+                self.sub_title = title
         if not self._drawable or self._status_widget is None or not self._status_widget.is_attached:
             return  # not composed yet, or shutting down
         if line.markup != self._status_shown:
