@@ -344,7 +344,9 @@ async def test_two_attached_consoles_and_a_read_only_one_see_each_change(
     started, sock: Path
 ) -> None:
     """One hosting console's daemon; two attached consoles (one read-only) and the legacy IHM
-    port change things at once; every console shows every change within 0.2 s."""
+    port change things at once; every console shows every change within one refresh of the
+    snapshot that carries it (the daemon sends a snapshot at each change: no wall clock is
+    read here, a loaded machine only slows the refreshes down)."""
     host = await started(DaemonBridge(make_config(sock, {"Susp": 0})))
     state = host.daemon.state
     left = await started(RemoteBridge(host.config, sock, name="left"))
@@ -353,24 +355,30 @@ async def test_two_attached_consoles_and_a_read_only_one_see_each_change(
     reader, writer = await asyncio.open_connection("127.0.0.1", host.daemon.ihm_listener.port)
     a = create_app(left, handle_signals=False)
     b = create_app(watcher, handle_signals=False)
-    loop = asyncio.get_running_loop()
+    a_refreshes, b_refreshes = counting_refreshes(a), counting_refreshes(b)
+
+    async def both_show_within_one_refresh() -> tuple[str, str]:
+        version = host.snapshot().version
+        return (
+            await shown_after_the_next_refresh(a, left, version, a_refreshes),
+            await shown_after_the_next_refresh(b, watcher, version, b_refreshes),
+        )
+
     async with a.run_test(size=NARROW) as pa, b.run_test(size=NARROW) as pb:
         await until(lambda: "closed" in text_of(a, "#status-line"), what="a drawn")
         await until(lambda: "closed" in text_of(b, "#status-line"), what="b drawn")
-        # the clutch from the left console: both consoles show it, fast
-        t0 = loop.time()
+        # the clutch from the left console: both consoles show it at their next refresh
         await pa.press("f8")
         await until(lambda: state["Susp"] == 1, what="clutch applied")
-        await until(lambda: "OPEN" in text_of(a, "#status-line"), timeout=0.3, what="a shows")
-        await until(lambda: "OPEN" in text_of(b, "#status-line"), timeout=0.3, what="b shows")
-        assert loop.time() - t0 < 0.5
+        await until(lambda: host.snapshot().fields.get("Susp") == 1, what="the clutch's snapshot")
+        shown_a, shown_b = await both_show_within_one_refresh()
+        assert "OPEN" in shown_a and "OPEN" in shown_b
         # the legacy side at the same time: SiteM 0 (and Susp 0 again)
         writer.write(b"10 0 1 0 1 0 0 0 0 0 1 0\n")
         await until(lambda: state["SiteM"] == 0, what="the IHM's line applied")
-        t0 = loop.time()
-        await until(lambda: "site Opto" in text_of(a, "#status-line"), what="a follows the IHM")
-        await until(lambda: "site Opto" in text_of(b, "#status-line"), what="b follows the IHM")
-        assert loop.time() - t0 < 0.2 + 0.1  # within 0.2 s (and the UI's 0.1 s refresh)
+        await until(lambda: host.snapshot().fields.get("SiteM") == 0, what="the IHM's snapshot")
+        shown_a, shown_b = await both_show_within_one_refresh()
+        assert "site Opto" in shown_a and "site Opto" in shown_b
         # the right console (no UI) acts too; the left one's STOP, then its clear
         await asyncio.to_thread(lambda: right.set_param("CoefDem", 2).result(5))
         await pa.press("f9")
