@@ -219,10 +219,11 @@ class CollisionModel:
             (self.bodies[p.first], self.bodies[p.second]) for p in geom.collisionPairs
         )
         self._reach_m = _reach_per_joint(pin_model, geom)
-        # The last query (model joints as bytes) and its answer: the shapes never change, so
-        # the same joints give the same nearest pair.
-        self._last_key: bytes = b""
-        self._last = CLEAR
+        # The last two queries (model joints as bytes) and their answers, the most recent
+        # first: the shapes never change, so the same joints give the same nearest pair. Two,
+        # so that the control cycle's answer survives the samples between two cycles (each
+        # asks for it, then for its own target).
+        self._recent: list[tuple[bytes, Proximity]] = [(b"", CLEAR), (b"", CLEAR)]
         # Per checked pair, Σ of its two bodies' reach per joint (a fixed body's is 0): the
         # pair's own sweep bound (see pairs_clear).
         per_body = [_reach_of(pin_model, obj) for obj in geom.geometryObjects]
@@ -256,8 +257,12 @@ class CollisionModel:
             return CLEAR
         q_model = self.model.to_model(q_user_rad)
         key = q_model.tobytes()
-        if key == self._last_key:  # the control cycle's query, asked again by teleoperation
-            return self._last
+        recent = self._recent
+        if key == recent[0][0]:
+            return recent[0][1]
+        if key == recent[1][0]:  # the control cycle's query, asked again by teleoperation
+            recent.reverse()
+            return recent[0][1]
         index = pin.computeDistances(
             self._pin_model, self._data, self.geometry_model, self._geom_data, q_model
         )
@@ -272,7 +277,8 @@ class CollisionModel:
             (float(pa[0]), float(pa[1]), float(pa[2])),
             (float(pb[0]), float(pb[1]), float(pb[2])),
         )
-        self._last_key, self._last = key, found
+        recent[1] = recent[0]
+        recent[0] = (key, found)
         return found
 
     def distances(self, q_user_rad: np.ndarray) -> list[tuple[Body, Body, float]]:
