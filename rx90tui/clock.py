@@ -53,6 +53,28 @@ async def ticks(clock: Clock, period_s: float) -> AsyncIterator[Tick]:
         k += 1
 
 
+class Backoff:
+    """Capped exponential backoff, the one retry policy of the device threads and the TCP
+    clients: :meth:`next` gives ``initial_s``, then twice the last wait after each failure,
+    at most ``max_s``; :meth:`reset` after a success starts over."""
+
+    def __init__(self, initial_s: float, max_s: float) -> None:
+        if not 0.0 < initial_s <= max_s:
+            raise ValueError(f"a backoff needs 0 < initial ≤ max, got {initial_s}, {max_s}")
+        self.initial_s = initial_s
+        self.max_s = max_s
+        self._next_s = initial_s
+
+    def next(self) -> float:
+        """The wait before the next try (and the one after it doubles)."""
+        wait = self._next_s
+        self._next_s = min(self.max_s, wait * 2.0)
+        return wait
+
+    def reset(self) -> None:
+        self._next_s = self.initial_s
+
+
 class Clock(Protocol):
     """A source of monotonic time in seconds, and a way to wait on it."""
 

@@ -36,32 +36,6 @@ from rx90tui.scene.status import SceneStatus
 class Recording(Protocol):
     """What records a session (:class:`rx90tui.runtime.Session`)."""
 
-    def move_refusal(self) -> str | None:
-        """Why a move order would be refused now (None: it would run), by the one rule
-        (:func:`rx90tui.core.permission.why_not`)."""
-        refused = why_not(self.daemon.state, by="order", stopping=self.daemon.stopping)
-        return None if refused is None else refused[1]
-
-    def site_sample(self, site: int, sample: PoseSample, raw: str, source: str) -> None:
-        """A master site's pose sample from an intake other than its TCP client: recorded
-        with ``source``, then teleoperation, exactly as a P1 line."""
-        self.daemon.handle_sample(site, sample, raw, source)
-
-    def site_connected(self, site: int, connected: bool, why: str, source: str) -> None:
-        """That intake's site connected or went silent: the platform's state (shown, on
-        /diagnostics) and teleoperation (engagement starts over, the watchdog)."""
-        self.daemon.state.set_platform_connected(site, connected, why)
-        self.daemon.teleop.on_connection(site, connected)
-
-    def reject_input(self, protocol: str, source: str, reason: str, raw: str) -> None:
-        """A bad message of an intake: counted, logged with its source, shown, recorded."""
-        self.daemon.state.reject(protocol, source, reason, raw)
-
-    def teleop_fail_safe(self, why: str, source: str) -> None:
-        """An intake's own failure while it feeds teleoperation: the arm stops and holds,
-        teleoperation disengages (re-engages on the next good sample)."""
-        self.daemon.teleop.fail_safe(f"{why} ({source})")
-
     async def start_recording(self, path: str | Path) -> Recorder: ...
 
     async def stop_recording(self) -> str: ...

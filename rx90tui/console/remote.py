@@ -38,6 +38,7 @@ from rx90tui.control.feed import (
     LogBuffer,
     LogLine,
     Snapshot,
+    last_seconds,
 )
 from rx90tui.protocols.control import MAX_STREAM_BYTES, decode, encode
 from rx90tui.protocols.errors import BadLine
@@ -338,10 +339,7 @@ class RemoteBridge:
 
     def joint_history(self, seconds: float) -> list[JointReading]:
         with self._joints_lock:
-            if not self._joints:
-                return []
-            t_end = self._joints[-1].t
-            return [r for r in self._joints if t_end - r.t <= seconds]
+            return last_seconds(self._joints, seconds)
 
     def log_since(self, seq: int) -> list[LogLine]:
         return self._log.since(seq)

@@ -16,7 +16,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 from rx90tui.arm.model import Pose
@@ -187,6 +187,15 @@ STREAM_TYPES: dict[str, type] = {
         SceneStatus,
     )
 }
+
+
+def last_seconds(readings: Sequence[JointReading], seconds: float) -> list[JointReading]:
+    """The readings within ``seconds`` of the newest one (oldest first): what a console's
+    charts show, from the daemon's ring or from an attached console's copy of it."""
+    if not readings:
+        return []
+    t_end = readings[-1].t
+    return [r for r in readings if t_end - r.t <= seconds]
 
 
 def _xyz_rpy(pose: Pose | None) -> tuple[float, ...] | None:
@@ -435,10 +444,7 @@ class Feed:
     def joint_history(self, seconds: float) -> list[JointReading]:
         """Joint readings of the last ``seconds`` (oldest first)."""
         with self._joints_lock:
-            if not self._joints:
-                return []
-            t_end = self._joints[-1].t
-            return [r for r in self._joints if t_end - r.t <= seconds]
+            return last_seconds(self._joints, seconds)
 
     def joints_after(self, t: float) -> list[JointReading]:
         """Joint readings newer than monotonic time ``t`` (s), oldest first."""

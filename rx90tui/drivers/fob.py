@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rx90tui.clock import Backoff
 from rx90tui.drivers.plausible import HandLimits, RejectionReport, StepCheck
 from rx90tui.drivers.stream import P1Stream
 from rx90tui.protocols.p1_site import PoseSample
@@ -294,8 +295,7 @@ class FobDriver:
         self.baud = baud
         self.range_in = range_in
         self.silent_s = silent_s
-        self.backoff_initial_s = backoff_initial_s
-        self.backoff_max_s = backoff_max_s
+        self.backoff = Backoff(backoff_initial_s, backoff_max_s)
         self.on_record = on_record  # a bench's hook: called with the monotonic time of the record
         self.log = log or stream.log
         self.framer = RecordFramer()
@@ -319,14 +319,12 @@ class FobDriver:
         self.worker.post(self.stream.device_lost, reason)
 
     def _run(self, worker: Worker) -> None:
-        backoff = self.backoff_initial_s
         while not worker.stopping:
             ser = self._open()
             if ser is None:
-                worker.pause(backoff)
-                backoff = min(self.backoff_max_s, backoff * 2)
+                worker.pause(self.backoff.next())
                 continue
-            backoff = self.backoff_initial_s
+            self.backoff.reset()
             try:
                 self._read(ser)
             finally:

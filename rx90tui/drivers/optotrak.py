@@ -60,7 +60,6 @@ MISSING_BELOW_MM = -1e28
 SAMPLE_MARKERS = Path(__file__).resolve().parent.parent / "data" / "optotrak_sample.markers"
 
 
-
 # -- one frame -----------------------------------------------------------------------------------
 class MarkerLineError(ValueError):
     """A marker-file line that is not a frame (the reason says why)."""

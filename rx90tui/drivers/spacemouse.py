@@ -30,7 +30,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from rx90tui.clock import Clock, MonotonicClock
+from rx90tui.clock import Backoff, Clock, MonotonicClock
 from rx90tui.drivers.plausible import RejectionReport
 from rx90tui.drivers.stream import P1Stream
 from rx90tui.protocols.p1_site import PoseSample
@@ -250,8 +250,7 @@ class SpaceMouseDriver:
         self.source = spnav if spnav is not None else evdev
         self.puck = PuckIntegrator(settings or PuckSettings())
         self.rate_hz = rate_hz
-        self.backoff_initial_s = backoff_initial_s
-        self.backoff_max_s = backoff_max_s
+        self.backoff = Backoff(backoff_initial_s, backoff_max_s)
         self.log = log or stream.log
         self.stale: str | None = "not connected yet"
         self.events = 0
@@ -320,21 +319,16 @@ class SpaceMouseDriver:
 
     # -- sources ---------------------------------------------------------------------------
 
-    async def _retry(self, backoff: float) -> float:
-        await asyncio.sleep(backoff)
-        return min(self.backoff_max_s, backoff * 2)
-
     async def _read_spnav(self) -> None:
         assert self.spnav is not None
-        backoff = self.backoff_initial_s
         while True:
             try:
                 reader, writer = await asyncio.open_unix_connection(self.spnav)
             except OSError as exc:
                 self._gone(f"cannot connect to spacenavd at {self.spnav}: {os_error_words(exc)}")
-                backoff = await self._retry(backoff)
+                await self.clock.sleep(self.backoff.next())
                 continue
-            backoff = self.backoff_initial_s
+            self.backoff.reset()
             self._back()
             try:
                 while True:  # v0: write nothing, read 32-byte events
@@ -355,29 +349,26 @@ class SpaceMouseDriver:
                 writer.close()
                 with contextlib.suppress(Exception):
                     await writer.wait_closed()
-            backoff = await self._retry(backoff)
+            await self.clock.sleep(self.backoff.next())
 
     def _evdev_thread(self, worker: Worker) -> None:
         """Read ``input_event`` records from the device file (on the worker's thread), and
         re-open it with backoff when it cannot be opened or goes away."""
         assert self.evdev is not None
-        backoff = self.backoff_initial_s
         while not worker.stopping:
             try:
                 fd = os.open(self.evdev, os.O_RDONLY | os.O_NONBLOCK)
             except OSError as exc:
                 worker.post(self._gone, f"{self.evdev}: {os_error_words(exc)}")
-                worker.pause(backoff)
-                backoff = min(self.backoff_max_s, backoff * 2)
+                worker.pause(self.backoff.next())
                 continue
-            backoff = self.backoff_initial_s
+            self.backoff.reset()
             worker.post(self._back)
             try:
                 self._read_events(worker, fd)
             except (OSError, EOFError) as exc:
                 worker.post(self._gone, f"{self.evdev}: {os_error_words(exc)}")
-                worker.pause(backoff)
-                backoff = min(self.backoff_max_s, backoff * 2)
+                worker.pause(self.backoff.next())
             finally:
                 os.close(fd)
 

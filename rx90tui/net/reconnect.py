@@ -28,7 +28,7 @@ import logging
 import socket
 from collections.abc import Awaitable, Callable
 
-from rx90tui.clock import Clock
+from rx90tui.clock import Backoff, Clock
 from rx90tui.core.events import ConnectionChanged
 from rx90tui.core.state import DaemonState
 
@@ -89,8 +89,7 @@ class ReconnectingClient(abc.ABC):
         self.role = role
         self.stat_name = stat_name
         self.log = log
-        self.backoff_initial_s = backoff_initial_s
-        self.backoff_max_s = backoff_max_s
+        self.backoff = Backoff(backoff_initial_s, backoff_max_s)
         self.connect_timeout_s = connect_timeout_s
         self._open = open_connection or asyncio.open_connection
         self.task: asyncio.Task | None = None
@@ -178,7 +177,7 @@ class ReconnectingClient(abc.ABC):
                 "%s: cannot connect: %s; retrying (every %g s at most)",
                 source,
                 reason,
-                self.backoff_max_s,
+                self.backoff.max_s,
             )
         elif now - self._failure_logged_at >= RETRY_LOG_INTERVAL_S:
             self.log.warning(
@@ -193,7 +192,7 @@ class ReconnectingClient(abc.ABC):
             self.log.debug("%s: cannot connect: %s; retry in %.2f s", source, reason, delay_s)
 
     async def _run(self) -> None:
-        delay = self.backoff_initial_s
+        self.backoff.reset()
         self.on_started()
         try:
             while not self._stopping:
@@ -206,18 +205,18 @@ class ReconnectingClient(abc.ABC):
                     reason = describe_connect_error(exc, self.connect_timeout_s)
                     self._set_stat(-1)
                     self.on_connect_failed(source, reason)
+                    delay = self.backoff.next()
                     self._note_failure(source, reason, delay)
                     if self._stopping:
                         break
                     await self.clock.sleep(delay)
-                    delay = min(delay * 2, self.backoff_max_s)
                     continue
                 if self._stopping:  # a stop whose cancel this connect swallowed
                     writer.close()
                     break
                 if self._failure is not None:
                     self.log.info("%s: connected after %d failed attempts", source, self.attempts)
-                delay = self.backoff_initial_s
+                self.backoff.reset()
                 self.attempts, self._failure = 0, None
                 await self._connected(reader, writer, source, host, port)
         finally:
