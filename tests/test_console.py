@@ -585,17 +585,26 @@ async def test_every_action_answers_its_keys_on_its_panels_and_the_palette(start
                 assert app.active_panel_id == action.scope
 
 
+class BareApp(App[None]):
+    """A bare Textual app with one Parameters panel. At module level, given its bridge: a class
+    made in a test and closing over the bridge was kept by Textual's class caches for the rest
+    of the run, with the bridge's daemon and its Ruckig generator, which nanobind then
+    reported as leaked at exit (issue 18)."""
+
+    def __init__(self, bridge: DaemonBridge) -> None:
+        super().__init__()
+        self.bridge = bridge
+
+    def compose(self) -> ComposeResult:
+        yield ParametersPanel(self.bridge, ArmModel(self.bridge.config.arm), id="panel")
+
+
 async def test_a_panel_works_in_any_app_given_its_bridge(started) -> None:
     """A panel needs only what it is given (the bridge, an arm model), not the console app:
     the Parameters panel in a bare Textual app toggles the daemon's parameters and shows them."""
     bridge = await started(make_config({"IHM_Telem": 0}))
     state = bridge.daemon.state
-
-    class Bare(App[None]):
-        def compose(self) -> ComposeResult:
-            yield ParametersPanel(bridge, ArmModel(bridge.config.arm), id="panel")
-
-    app = Bare()
+    app = BareApp(bridge)
     async with app.run_test(size=NARROW) as pilot:
         panel = app.query_one(ParametersPanel)
         panel.focus()
