@@ -48,6 +48,7 @@ import asyncio
 import math
 import multiprocessing as mp
 import os
+import random
 import time
 from collections.abc import Callable
 from typing import Any
@@ -64,6 +65,13 @@ CYCLE_S = 1.0
 WIGGLE_S = 0.4
 WIGGLE_M = 0.005
 STEP_AT_S = 0.7
+#: The step comes at a random moment in [STEP_AT_S, STEP_AT_S + STEP_JITTER_S) of its cycle,
+#: as an extra line between the site's regular ones: steps on the site's grid (1 s cycles,
+#: 10 ms samples) kept one phase to the 20 ms telemetry ticks for a whole run, and the
+#: site → DREAMS p50 of two runs differed by up to 16 ms for that alone (issue 21: the live
+#: view's "7.5 → 18.7 ms" was that). The same seed in both runs of a comparison.
+STEP_JITTER_S = 0.2
+STEP_SEED = 21
 STEP_M = 0.01
 START_DEG = [0.0, 0.0, 0.0, 0.0, 90.0, 0.0]
 
@@ -122,8 +130,10 @@ async def _child_main(conn: Any, rate_hz: float, duration_s: float) -> None:
     tasks = [asyncio.ensure_future(dreams()), asyncio.ensure_future(relay_client())]
     await asyncio.sleep(0.3)
     period = 1.0 / rate_hz
+    rng = random.Random(STEP_SEED)
+    step_at = STEP_AT_S + rng.uniform(0.0, STEP_JITTER_S)
     t0 = time.monotonic()
-    sent = 0
+    sent = regular = 0
     steps: list[float] = []
     base = 0.0
     cycle = 0
@@ -132,10 +142,11 @@ async def _child_main(conn: Any, rate_hz: float, duration_s: float) -> None:
         if phase >= CYCLE_S:
             cycle += 1
             phase -= CYCLE_S
+            step_at = STEP_AT_S + rng.uniform(0.0, STEP_JITTER_S)
         if phase < WIGGLE_S:  # moving: sample → target measured with a moving hand
             y = base + WIGGLE_M * math.sin(2.0 * math.pi * phase / WIGGLE_S)
         else:
-            if phase >= STEP_AT_S and len(steps) <= cycle:  # from rest: end-to-end measured
+            if phase >= step_at and len(steps) <= cycle:  # from rest: end-to-end measured
                 base = STEP_M - base
                 steps.append(now)
             y = base
@@ -146,7 +157,13 @@ async def _child_main(conn: Any, rate_hz: float, duration_s: float) -> None:
         for writer in writers:
             writer.write(line)
         sent += 1
-        await asyncio.sleep(max(0.0, t0 + sent * period - time.monotonic()))
+        if now >= t0 + regular * period:
+            regular += 1
+        wake = t0 + regular * period
+        step_due = t0 + cycle * CYCLE_S + step_at
+        if len(steps) <= cycle and now < step_due < wake:
+            wake = step_due  # the step, between two regular lines
+        await asyncio.sleep(max(0.0, wake - time.monotonic()))
     await asyncio.sleep(0.5)
     for task in tasks:
         task.cancel()
