@@ -63,7 +63,11 @@ LAYER_OF: dict[str, str] = {
     "rx90tui.sim": "services",  # the stand-ins: simulated sites, trackers and controllers
     "rx90tui.drivers": "services",  # master-site drivers: tracker in, P1 lines out
     "rx90tui.robots": "services",  # the robot backends: the simulated arm, V+ serial, stream
-    "rx90tui.ros2": "services",  # the cell on ROS 2 over DDS (node, commands, rosbag2)
+    # the cell on ROS 2 over DDS: like the control socket, it serves the daemon to other
+    # programs (its node takes the daemon and its command facade); its settings are a
+    # configuration type
+    "rx90tui.ros2": "front ends",
+    "rx90tui.ros2.settings": "services",
     "rx90tui.gcpolicy": "services",
     # a front end's settings are a configuration type like the services' own: config reads it
     "rx90tui.control.settings": "services",
