@@ -44,7 +44,12 @@ def fresh_domain() -> int:
     """A DDS domain id for one test, never the same twice in this process (ports
     7400 + 250·id stay below 65 535)."""
     rng = random.Random(os.getpid() * 1000 + time.monotonic_ns())
-    free = sorted(set(range(100, 231)) - _USED)
+    # under pytest-xdist each worker takes its own ids (gw0 even, gw1 odd…): two workers'
+    # tests never share a domain
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    free = sorted(d for d in set(range(100, 231)) - _USED if d % count == index % count)
     domain = rng.choice(free)
     _USED.add(domain)
     return domain

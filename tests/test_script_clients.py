@@ -144,13 +144,11 @@ def test_the_log_file_from_the_configuration_rotates(tmp_path: Path) -> None:
     daemon = Program("daemon", "--config", str(cfg))
     try:
         daemon.wait_line("daemon running")
-        for _ in range(100):  # each `10` line logs its changes: enough for a rotation
-            assert (
-                rx90tui(
-                    "ihm", "--config", str(cfg), SELECT_IHM, "10 0 0 3 1 0 0 0 0 0 1 0"
-                ).returncode
-                == 0
-            )
+        # each `10` line that changes a field logs the change: 40 changes a call (one
+        # process, not one a line), a few calls for a rotation at 10 kB
+        changes = ["10 0 0 3 1 0 0 0 0 0 1 0", SELECT_IHM] * 20  # DREAMS_Telem off, on
+        for _ in range(25):
+            assert rx90tui("ihm", "--config", str(cfg), SELECT_IHM, *changes).returncode == 0
             if Path(f"{log_file}.1").exists():
                 break
     finally:
