@@ -326,12 +326,12 @@ async def measure(
     if node is not None:
         node.cpu_s, node.published = 0.0, {}
     dds_pid = getattr(getattr(node, "_bridge", None), "pid", None)
-    cpu0, wall0, dds0 = time.process_time(), time.monotonic(), _cpu_of(dds_pid)
+    cpu0, wall0, dds0 = time.process_time(), time.monotonic(), cpu_of(dds_pid)
     while not parent.poll():
         await asyncio.sleep(0.05)
     result = parent.recv()
     cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
-    dds_cpu = _cpu_of(dds_pid) - dds0
+    dds_cpu = cpu_of(dds_pid) - dds0
     lateness = list(daemon.motion.lateness_s)
     figures = {
         "rate_hz": rate_hz,
@@ -369,7 +369,7 @@ async def measure(
     return figures
 
 
-def _cpu_of(pid: int | None) -> float:
+def cpu_of(pid: int | None) -> float:
     """CPU time (s) process ``pid`` used so far (Linux /proc; 0 without a pid)."""
     if pid is None:
         return 0.0

@@ -27,12 +27,12 @@ from __future__ import annotations
 import argparse
 import asyncio
 import multiprocessing as mp
-import os
 import random
 import time
 from typing import Any
 
 import numpy as np
+from latency import cpu_of as _cpu_of  # bench/, beside this script
 
 from rx90tui.config import parse_config
 from rx90tui.daemon import Daemon
@@ -150,18 +150,6 @@ def _dds_pid(node: Any) -> int | None:
     """The node's DDS process (none: the node writes DDS in the daemon's process)."""
     bridge = getattr(node, "_bridge", None)
     return None if bridge is None else bridge.pid
-
-
-def _cpu_of(pid: int | None) -> float:
-    """CPU time (s) process ``pid`` used so far (Linux /proc; 0 without a pid)."""
-    if pid is None:
-        return 0.0
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _ms(values: list[float]) -> str:
