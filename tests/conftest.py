@@ -22,6 +22,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
+    """The blocking twin of :func:`wait_for`, for tests that drive other processes: poll
+    ``predicate()`` until it is truthy; fail after ``timeout`` s, naming ``what``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)
+
+
 async def wait_for(
     predicate: Callable[[], Any], timeout: float = 5.0, what: str = "condition"
 ) -> Any:

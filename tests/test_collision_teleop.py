@@ -5,7 +5,6 @@ and no recorded setpoint closer than the stop distance."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +17,7 @@ from rx90tui.config import load_config
 from rx90tui.core.events import HoldChanged, JointsSampled, TeleopStatusChanged
 from rx90tui.core.holds import COLLISION
 from rx90tui.record.format import read_session
-from tests.conftest import free_port
+from tests.conftest import free_port, wait_until
 from tests.procs import Program, ports_config, rx90tui
 
 #: How far (m) each rack starts from the arm: inside the slowdown distance (0.10 m), beyond
@@ -87,10 +86,7 @@ def test_teleoperation_slows_holds_at_the_stop_distance_and_backs_out(tmp_path: 
                 > config.scene.proximity_stop_m + BACKED_OUT_M
             )
 
-        deadline = time.monotonic() + 30
-        while not backed_out():
-            assert time.monotonic() < deadline, "the arm never backed out"
-            time.sleep(0.1)
+        wait_until(backed_out, 30, "the arm backing out")
     finally:
         daemon.stop()
         site.stop()

@@ -11,12 +11,12 @@ import shutil
 import socket
 import subprocess
 import sys
-import time
 import uuid
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+
+from tests.conftest import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 TMUX = shutil.which("tmux") or "/usr/bin/tmux"
@@ -26,17 +26,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def wait_for(predicate: Callable[[], object], timeout: float, what: str) -> object:
-    end = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
 
 
 class Tmux:
@@ -64,7 +53,7 @@ class Tmux:
             screen = self.screen()
             return screen if text in screen else None
 
-        return wait_for(shown, timeout, f"{text!r} on screen")  # type: ignore[return-value]
+        return wait_until(shown, timeout, f"{text!r} on screen")  # type: ignore[return-value]
 
 
 def ask_states(port: int) -> list[int]:
@@ -99,7 +88,7 @@ def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
         # the demo: the simulated Optotrak is selected and the arm follows it
         tmux.wait_screen("1 Parameters", timeout=20)
         tmux.wait_screen("site Optotrak", timeout=20)
-        wait_for(lambda: ask_states(ports["ihm"])[4] == 1, 10, "Opto_Stat 1 in the 1000 reply")
+        wait_until(lambda: ask_states(ports["ihm"])[4] == 1, 10, "Opto_Stat 1 in the 1000 reply")
         # the Status panel shows the same as the legacy side
         tmux.keys("3")
         screen = tmux.wait_screen("Opto_Stat       ● on")
@@ -111,20 +100,20 @@ def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
         tmux.wait_screen("press its digit")
         tmux.keys("1")
         tmux.wait_screen("site Flock of Birds")
-        wait_for(
+        wait_until(
             lambda: ask_states(ports["ihm"])[4:6] in ([0, -1], [0, 0]), 10, "Opto_Stat 0 in 1000"
         )
         # the stop key latches a hold, shown above every panel
         tmux.keys("F9")
         tmux.wait_screen("HOLD operator_stop")
         tmux.keys("F10")
-        wait_for(lambda: "HOLD operator_stop" not in tmux.screen(), 10, "hold cleared")
+        wait_until(lambda: "HOLD operator_stop" not in tmux.screen(), 10, "hold cleared")
         assert record.exists()
     finally:
         # the terminal goes away, as when an SSH session drops: SIGHUP to the console
         tmux.run("kill-server", check=False)
-    wait_for(lambda: not _alive(pid), 20, "the console to exit")
-    text = wait_for(
+    wait_until(lambda: not _alive(pid), 20, "the console to exit")
+    text = wait_until(
         lambda: "terminal_lost" in record.read_text() and record.read_text(),
         10,
         "terminal_lost recorded",

@@ -5,7 +5,6 @@ the loop thread off the GIL for CPython's default 5 ms); both are restored when 
 
 from __future__ import annotations
 
-import asyncio
 import gc
 import sys
 
@@ -38,7 +37,6 @@ async def test_a_daemon_for_an_operator_runs_with_the_short_switch_interval() ->
     try:
         await daemon.start()
         assert sys.getswitchinterval() <= gcpolicy.SWITCH_INTERVAL_S
-        await asyncio.sleep(0)
     finally:
         await daemon.stop()
         assert sys.getswitchinterval() == 0.005

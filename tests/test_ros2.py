@@ -29,7 +29,7 @@ from rx90tui.config import parse_config
 from rx90tui.protocols.p2_telemetry import TelemetryFormat, parse_telemetry
 from rx90tui.ros2 import messages as m
 from rx90tui.scene.settings import DEFAULT_TABLE_SIZE_M
-from tests.conftest import free_port
+from tests.conftest import free_port, wait_until
 from tests.procs import Program, ports_config, rx90tui
 from tests.ros2_peer import LOOPBACK_XML, XCDR1_LE, Peer, Stream, fresh_domain
 
@@ -584,10 +584,7 @@ def test_the_dds_process_is_restarted_when_it_dies_and_ends_with_the_daemon(tmp_
         peer.wait(lambda: peer.messages("/robot_description"), what="/robot_description")
         program.proc.kill()  # the daemon dies without a word: the DDS process goes with it
         program.wait(20)
-        deadline = time.monotonic() + 20
-        while alive(second) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert not alive(second)
+        wait_until(lambda: not alive(second), 20, "the DDS process to go with the daemon")
     finally:
         peer.close()
         program.stop()

@@ -9,21 +9,24 @@ import gc
 import logging
 
 from rx90tui.tasks import cancel_all, spawn, wait_event
+from tests.conftest import wait_for
 
 
 async def test_a_task_is_kept_while_it_runs_even_with_no_other_reference() -> None:
     keep: set[asyncio.Task] = set()
-    done = asyncio.Event()
+    gate, done = asyncio.Event(), asyncio.Event()
 
     async def work() -> None:
-        await asyncio.sleep(0.01)
+        await gate.wait()
         done.set()
 
-    spawn(work(), name="kept", keep=keep)
+    task_id = id(spawn(work(), name="kept", keep=keep))  # no reference kept here
+    await asyncio.sleep(0)  # it starts, and waits on the gate
     gc.collect()  # asyncio holds tasks weakly: only ``keep`` holds this one
+    assert [id(t) for t in keep] == [task_id]
+    gate.set()
     await asyncio.wait_for(done.wait(), 5.0)
-    await asyncio.sleep(0)
-    assert keep == set()  # and let go once it ended
+    await wait_for(lambda: not keep, timeout=5.0, what="the task let go once it ended")
 
 
 async def test_a_failing_task_is_logged_with_its_name_and_traceback(caplog) -> None:
@@ -38,7 +41,6 @@ async def test_a_failing_task_is_logged_with_its_name_and_traceback(caplog) -> N
             broken(), name="vplus abort", keep=keep, on_failure=lambda t, e: failures.append(e)
         )
         await asyncio.gather(task, return_exceptions=True)
-        await asyncio.sleep(0)
     (record,) = [r for r in caplog.records if "vplus abort" in r.getMessage()]
     assert record.exc_info is not None and "KeyError" in record.getMessage()
     assert isinstance(failures[0], KeyError)
@@ -49,7 +51,6 @@ async def test_a_cancelled_task_leaves_quietly(caplog) -> None:
     with caplog.at_level(logging.ERROR, logger="rx90tui.tasks"):
         spawn(asyncio.sleep(3600), name="sleeper", keep=keep)
         await cancel_all(keep)
-        await asyncio.sleep(0)
     assert not caplog.records and keep == set()
 
 
@@ -67,7 +68,6 @@ async def test_every_daemon_side_task_that_fails_is_logged(caplog) -> None:
     with caplog.at_level(logging.ERROR):
         task = daemon._spawn(broken(), "reopen ihm")
         await asyncio.gather(task, return_exceptions=True)
-        await asyncio.sleep(0)
     assert any("reopen ihm" in r.getMessage() and r.exc_info is not None for r in caplog.records)
 
 

@@ -11,6 +11,7 @@ import threading
 import serial
 
 from rx90tui.workers import Worker, os_error_words
+from tests.conftest import wait_for
 
 
 async def test_posts_reach_the_loop_in_order_and_the_stop_joins_the_thread() -> None:
@@ -25,8 +26,7 @@ async def test_posts_reach_the_loop_in_order_and_the_stop_joins_the_thread() -> 
 
     worker = Worker("test device", body)
     worker.start()
-    while len(got) < 20:
-        await asyncio.sleep(0.01)
+    await wait_for(lambda: len(got) >= 20, timeout=10.0, what="20 posts on the loop")
     assert await worker.stop(timeout_s=5.0)
     assert not worker.alive
     assert not [t for t in threading.enumerate() if t.name == "test device"]
@@ -47,7 +47,7 @@ async def test_a_loop_that_falls_behind_gets_at_most_max_pending_calls() -> None
     # the loop does not run while the thread posts 50 calls: 8 wait, 42 are dropped
     posted.wait(5.0)
     assert worker.dropped == 42
-    await asyncio.sleep(0)
+    await wait_for(lambda: len(got) >= 8, timeout=10.0, what="the 8 waiting calls run")
     assert got == list(range(8))
     await worker.stop()
 
