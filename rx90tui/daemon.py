@@ -23,14 +23,14 @@ from typing import Any
 import numpy as np
 
 from rx90tui import gcpolicy
-from rx90tui.arm.collision import CollisionModel
+from rx90tui.arm.collision import CollisionModel, refuse_overlap, validate_scene
 from rx90tui.arm.ik import IKError
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController, MoveEnd, MoveOutcome
 from rx90tui.arm.robot import Robot, RobotStatus
 from rx90tui.arm.trajectory import MoveRejected
 from rx90tui.clock import Clock, MonotonicClock
-from rx90tui.config import Config
+from rx90tui.config import Config, load_config
 from rx90tui.core.eventlog import EventLog
 from rx90tui.core.events import (
     Event,
@@ -821,26 +821,12 @@ class Daemon:
 
     def _read_scene(self) -> CollisionModel:
         """The ``[scene]`` of the configuration file, validated; ConfigError naming the key."""
-        from rx90tui.arm.collision import validate_scene
-        from rx90tui.config import load_config
-
         path = str(self.config.source)
         fresh = load_config(path)
         scene = fresh.scene or SceneSettings()
         validate_scene(self.model, scene, path)  # the running arm (its [arm] is not reloaded)
         collision = CollisionModel(self.model, scene)
-        keys = {s.name: s.key for s in scene.shapes}
-        q_now = self.motion.commanded.q
-        for a, b, distance in collision.distances(q_now):
-            if distance > 0.0 or not (a.scene or b.scene):
-                continue
-            shape, other = (a, b) if a.scene else (b, a)
-            raise ConfigError(
-                keys.get(shape.name, "scene"),
-                f"{shape.name!r} overlaps the arm's {other.name} where the arm is now "
-                f"(by {-distance * 1e3:.1f} mm)",
-                path,
-            )
+        refuse_overlap(collision, scene, self.motion.commanded.q, "where the arm is now", path)
         return collision
 
     def _use_collision(self, collision: CollisionModel) -> None:

@@ -531,19 +531,30 @@ def ready_pose_rad(settings: ArmSettings) -> np.ndarray:
     return sign * (np.zeros(len(sign)) - settings.joint_offset_rad)
 
 
-def validate_scene(model: ArmModel, scene: SceneSettings, source: str | None = None) -> None:
-    """ConfigError naming the shape's key when a scene shape overlaps the arm at READY
-    (or when a shape carried by the tool overlaps the arm there)."""
-    collision = CollisionModel(model, scene)
-    ready = ready_pose_rad(model.settings)
+def refuse_overlap(
+    collision: CollisionModel,
+    scene: SceneSettings,
+    q_rad: np.ndarray,
+    where: str,
+    source: str | None = None,
+) -> None:
+    """ConfigError naming the shape's key when a scene shape (or one the tool carries)
+    overlaps the arm at joints ``q_rad``; ``where`` says which pose that is."""
     keys = {s.name: s.key for s in scene.shapes}
-    for a, b, distance in collision.distances(ready):
+    for a, b, distance in collision.distances(q_rad):
         if distance > 0.0 or not (a.scene or b.scene):
             continue
         shape, other = (a, b) if a.scene else (b, a)
         raise ConfigError(
             keys.get(shape.name, "scene"),
-            f"{shape.name!r} overlaps the arm's {other.name} at READY "
+            f"{shape.name!r} overlaps the arm's {other.name} {where} "
             f"(by {-distance * 1e3:.1f} mm): move it or make it smaller",
             source,
         )
+
+
+def validate_scene(model: ArmModel, scene: SceneSettings, source: str | None = None) -> None:
+    """ConfigError naming the shape's key when a scene shape overlaps the arm at READY
+    (or when a shape carried by the tool overlaps the arm there)."""
+    collision = CollisionModel(model, scene)
+    refuse_overlap(collision, scene, ready_pose_rad(model.settings), "at READY", source)
