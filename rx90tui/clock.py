@@ -7,7 +7,8 @@ tests drive time-dependent logic (``Retard``, the watchdog, trajectories) on a
 Every fixed-rate loop runs on :func:`ticks` (``clock.ticks(period)``), with one drift policy:
 deadlines at ``start + k × period`` (no drift from adding periods up); a tick that wakes a
 whole period or more late skips the deadlines it slept through and says how many
-(:attr:`Tick.missed`) — never a burst of catch-up ticks.
+(:attr:`Tick.missed`) — never a burst of catch-up ticks. :func:`thread_ticks` is the same
+loop for a thread of its own on the real clock (the motion controller's 4 ms cycle).
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ from __future__ import annotations
 import asyncio
 import heapq
 import itertools
+import threading
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -33,24 +35,48 @@ class Tick:
     missed: int
 
 
+def _tick(start: float, k: int, period_s: float, now: float) -> tuple[Tick, int]:
+    """The tick for a wake-up at ``now`` aimed at deadline ``k``, and the next ``k``: the one
+    drift policy (the module docstring)."""
+    deadline = start + k * period_s
+    late = now - deadline
+    missed = int(late // period_s) if late >= period_s else 0
+    if missed:
+        k += missed
+        deadline = start + k * period_s
+    return Tick(deadline, now, late, missed), k + 1
+
+
+def _check_period(period_s: float) -> None:
+    if not period_s > 0.0:
+        raise ValueError(f"a tick period must be positive, got {period_s!r}")
+
+
 async def ticks(clock: Clock, period_s: float) -> AsyncIterator[Tick]:
     """Ticks every ``period_s`` of ``clock``'s time, from now, until the caller stops; the
     module docstring gives the policy (skip missed ticks, count them)."""
-    if not period_s > 0.0:
-        raise ValueError(f"a tick period must be positive, got {period_s!r}")
+    _check_period(period_s)
     start = clock.now()
     k = 1
     while True:
-        deadline = start + k * period_s
-        await clock.sleep_until(deadline)
-        now = clock.now()
-        late = now - deadline
-        missed = int(late // period_s) if late >= period_s else 0
-        if missed:
-            k += missed
-            deadline = start + k * period_s
-        yield Tick(deadline, now, late, missed)
-        k += 1
+        await clock.sleep_until(start + k * period_s)
+        tick, k = _tick(start, k, period_s, clock.now())
+        yield tick
+
+
+def thread_ticks(period_s: float, stop: threading.Event) -> Iterator[Tick]:
+    """:func:`ticks` on the real clock (``time.monotonic``) for a thread of its own: each
+    wait blocks the calling thread (never an event loop), and ends early when ``stop`` is
+    set, which ends the iteration."""
+    _check_period(period_s)
+    start = time.monotonic()
+    k = 1
+    while True:
+        wait = start + k * period_s - time.monotonic()
+        if (wait > 0.0 and stop.wait(wait)) or stop.is_set():
+            return
+        tick, k = _tick(start, k, period_s, time.monotonic())
+        yield tick
 
 
 class Backoff:

@@ -13,9 +13,24 @@ Every setpoint is checked against the joint ranges, VMAX and AMAX before it is c
 one that fails (never expected: it would be a bug) is not sent, and the arm holds at the last
 good setpoint.
 
-The loop runs on the injectable clock's ticks (:func:`rx90tui.clock.ticks`) at
-``settings.control_period_s``; trajectory time advances by whole periods, so a late wake-up
-catches up (the missed ticks' periods at once) instead of drifting. The lateness of each wake-up is kept (``lateness_s``) for the benchmarks.
+The loop runs at ``settings.control_period_s`` on the clock's ticks; trajectory time advances by
+whole periods, so a late wake-up catches up (the missed ticks' periods at once) instead of
+drifting. The lateness of each wake-up is kept (``lateness_s``) for the benchmarks.
+
+Where it runs (:meth:`MotionController.run`): on the real clock, on **a thread of its own**
+(``rx90tui-control``, :func:`rx90tui.clock.thread_ticks`), so that nothing else the daemon's
+event loop does — a site sample's teleoperation, the consoles' snapshots, the legacy ports, a
+recording — stands between a wake-up and the robot's setpoint; on a simulated clock, as a task
+of the event loop, so that tests step it deterministically. Either way:
+
+- one lock (:attr:`MotionController.cycle_lock`) makes each cycle and each order (stream target,
+  move, stop, resync…) atomic with respect to the other;
+- subscribers (:meth:`~MotionController.subscribe`, :meth:`~MotionController.subscribe_moves`)
+  are always called on the event loop's thread, never with the lock held: from the control
+  thread, each cycle's calls are handed to the loop in one batch;
+- a streamer that decides on a target from the state it read (teleoperation previews the
+  path) commits it only if no cycle ran since (``stream_target(..., basis=cycles)``): a
+  decision made on a state one cycle old is decided again, never applied.
 
 Joint values rad (user convention), speeds rad/s, accelerations rad/s², times s.
 """
@@ -25,9 +40,11 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import enum
+import functools
 import itertools
 import logging
 import math
+import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -60,7 +77,8 @@ from rx90tui.arm.trajectory import (
     plan_joint_move,
     plan_stop,
 )
-from rx90tui.clock import Clock
+from rx90tui.clock import Clock, MonotonicClock, Tick, thread_ticks
+from rx90tui.workers import call_soon_guarded
 
 log = logging.getLogger(__name__)
 
@@ -73,8 +91,13 @@ _REST_TOLERANCE = 1e-9
 #: How many lateness values are kept.
 LATENESS_HISTORY = 10_000
 
+#: How long stopping waits for the control thread to end (s): it ends within a cycle.
+THREAD_JOIN_TIMEOUT_S = 2.0
+
 Plan = MovePlan | CartesianPlan
 StateCallback = Callable[[JointState, JointState], None]
+#: A subscriber's call waiting to be made on the loop: (callback kind, callback, arguments).
+_Call = tuple[str, Callable[..., None], tuple]
 
 
 class Mode(enum.Enum):
@@ -160,6 +183,28 @@ class _RunningMove:
 MoveCallback = Callable[[MoveOutcome, MoveEnd], None]
 
 
+def _atomic(method):
+    """An order of the controller: run under :attr:`MotionController.cycle_lock`, then make
+    the subscribers' calls it caused, after the lock is let go (outermost order only)."""
+
+    @functools.wraps(method)
+    def order(self: MotionController, *args, **kwargs):
+        calls: list[_Call] = []
+        try:
+            with self.cycle_lock:
+                self._depth += 1
+                try:
+                    return method(self, *args, **kwargs)
+                finally:
+                    self._depth -= 1
+                    if self._depth == 0:
+                        calls, self._pending = self._pending, []
+        finally:
+            self._call(calls)
+
+    return order
+
+
 class MotionController:
     """Drives ``robot`` at ``settings.control_period_s``; see the module docstring."""
 
@@ -200,6 +245,13 @@ class MotionController:
         self._move_ids = itertools.count(1)
         self._state_callbacks: list[StateCallback] = []
         self._move_callbacks: list[MoveCallback] = []
+        #: Held by each cycle and each order (the module docstring); re-entrant, since an
+        #: order may call another (``lock`` stops).
+        self.cycle_lock = threading.RLock()
+        self._pending: list[_Call] = []  # subscribers' calls not yet made (under the lock)
+        self._depth = 0  # nested orders under the lock (their calls wait for the outermost)
+        #: the control thread while it runs (None: the loop runs the cycles)
+        self.thread: threading.Thread | None = None
         measured = robot.measured()
         self._measured = measured
         self._commanded = JointState.at_rest(clock.now(), measured.q)
@@ -212,6 +264,7 @@ class MotionController:
         self.safety_violations = 0
         self.last_safety_violation: str | None = None
         self.callback_errors = 0
+        self.stale_targets = 0  # streamed targets decided on a state a cycle had changed
 
     # --- state ------------------------------------------------------------------------
     @property
@@ -251,6 +304,7 @@ class MotionController:
         """Why new targets are refused (None: they are accepted); see :meth:`lock`."""
         return self._lockout
 
+    @_atomic
     def lock(self, reason: str) -> None:
         """Refuse every new target from now on, and bring the arm to rest within the limits.
 
@@ -262,9 +316,11 @@ class MotionController:
         self._lockout = reason
         self.stop()
 
+    @_atomic
     def unlock(self) -> None:
         self._lockout = None
 
+    @_atomic
     def braking_time_s(self) -> float:
         """Seconds until the arm is at rest if it brakes now (0 at rest), from the limits."""
         c = self._commanded
@@ -292,6 +348,7 @@ class MotionController:
         return lambda: self._move_callbacks.remove(callback)
 
     # --- orders -----------------------------------------------------------------------
+    @_atomic
     def use_collision(self, collision: CollisionModel | None) -> None:
         """Check with ``collision`` from now on (a reloaded scene; None: no checks). Not
         while a move order runs: its path was checked against the old shapes."""
@@ -300,6 +357,7 @@ class MotionController:
         self.collision = collision
         self.proximity = None if collision is None else collision.proximity(self._commanded.q)
 
+    @_atomic
     def start_move(
         self,
         q_target: np.ndarray | None = None,
@@ -442,7 +500,10 @@ class MotionController:
         except ik.IKError as error:
             raise MoveRejected(f"no joint solution for the target pose: {error.reason}") from None
 
-    def stream_target(self, q_target: np.ndarray, *, margin_rad: float) -> tuple[bool, ...]:
+    @_atomic
+    def stream_target(
+        self, q_target: np.ndarray, *, margin_rad: float, basis: int | None = None
+    ) -> tuple[bool, ...] | None:
         """Enter or continue ``STREAM`` towards ``q_target`` (rad), clamped for braking.
 
         The target is kept ``margin_rad`` (rad) inside each end of every joint range: the
@@ -450,9 +511,17 @@ class MotionController:
         target. Preempts a running move order from the current state. Returns (and sets)
         :attr:`joint_bound`. Raises ValueError for a target that is not six finite values,
         or a margin that is negative or leaves no joint range.
+
+        ``basis``: the :attr:`cycles` count the streamer read before it looked at the state
+        (:meth:`preview_stream`, :attr:`commanded`) to decide on this target. If a cycle ran
+        since, the decision was made on a state that is gone: nothing changes, and None is
+        returned (decide again).
         """
         raw = _joint_vector(q_target, error=ValueError)
         check_joint_margin(margin_rad, self.limits)
+        if basis is not None and basis != self.cycles:
+            self.stale_targets += 1
+            return None
         if self._lockout is not None:  # braking to let go: nothing restarts the arm
             self.refused_after_lock += 1
             return self.joint_bound
@@ -468,22 +537,30 @@ class MotionController:
         self._apply_stream_target()
         return self.joint_bound
 
-    def preview_stream(self, q_target: np.ndarray, *, margin_rad: float) -> PlannedPath:
+    @_atomic
+    def preview_stream(
+        self, q_target: np.ndarray, *, margin_rad: float, state: JointState | None = None
+    ) -> PlannedPath:
         """The setpoints :meth:`stream_target` ``(q_target, margin_rad=margin_rad)`` would lead
         to, called now, if no other target followed: the same clamp for braking, the same
         generator inputs, hence the same Ruckig trajectory. Changes nothing. The streamer uses
         it to check where the arm would go (teleoperation: the flange inside its workspace)
         before it commits to a target. Raises ValueError as :meth:`stream_target` does.
+
+        ``state``: the :attr:`commanded` state the caller decides on. When a cycle has
+        replaced it since, the path starts from it all the same (the caller's decision is
+        then about a state that is gone, and ``stream_target(..., basis=…)`` refuses it).
         """
         raw = _joint_vector(q_target, error=ValueError)
         check_joint_margin(margin_rad, self.limits)
-        c = self._commanded
+        c = self._commanded if state is None else state
         target, bound = clamp_target_for_braking(c.q, c.v, raw, self.limits, float(margin_rad))
-        if self._mode in (Mode.MOVE, Mode.HOLD):
+        if c is not self._commanded or self._mode in (Mode.MOVE, Mode.HOLD):
             # stream_target resets the generator to the commanded state first.
             return self._generator.preview(target, bound, start=(c.q, c.v, c.a))
         return self._generator.preview(target, bound)
 
+    @_atomic
     def preview_stop(self) -> PlannedPath | None:
         """The setpoints :meth:`stop` would lead to, called now, while streaming or stopping
         (None in another mode: a move order's stop is planned from its plan). Changes nothing."""
@@ -507,6 +584,7 @@ class MotionController:
             self._stream_target = target
         self._stream_bound = bound
 
+    @_atomic
     def stop(self) -> None:
         """Decelerate to rest within the limits (``STOPPING``, then ``HOLD``).
 
@@ -528,6 +606,7 @@ class MotionController:
         self._generator.stop()
         self._mode = Mode.STOPPING
 
+    @_atomic
     def resync(self) -> None:
         """Commanded state := measured joints, at rest (no jump when the drive comes back).
 
@@ -566,11 +645,15 @@ class MotionController:
                 duration_s=outcome.duration_s if duration_s is None else duration_s,
             )
         log.info("move #%d %s%s", outcome.move_id, how.value, f": {note}" if note else "")
-        for callback in list(self._move_callbacks):
+        self._pending.extend(("move", cb, (outcome, how)) for cb in self._move_callbacks)
+
+    def _call(self, calls: list[_Call]) -> None:
+        """Make the subscribers' calls (on the loop's thread, without the lock)."""
+        for kind, callback, args in calls:
             try:
-                callback(outcome, how)
+                callback(*args)
             except Exception:  # a subscriber's bug must not stop the arm
-                self._subscriber_failed("move")
+                self._subscriber_failed(kind)
 
     def _subscriber_failed(self, kind: str) -> None:
         self.callback_errors += 1
@@ -587,29 +670,87 @@ class MotionController:
 
     # --- the loop ---------------------------------------------------------------------
     async def run(self) -> None:
-        """The control loop, until cancelled; cancellation leaves the arm holding."""
+        """The control loop, until cancelled; cancellation leaves the arm holding. On the real
+        clock the cycles run on the control thread (the module docstring), else here."""
         try:
-            async for tick in self.clock.ticks(self.period_s):
-                self.lateness_s.append(tick.late_s)
-                # Whole periods slept through are caught up in trajectory time.
-                self.missed_cycles += tick.missed
-                try:
-                    self.cycle(tick.deadline, periods=1 + tick.missed)
-                except Exception as error:  # the loop must outlive a bug: hold, log, go on
-                    log.exception("control cycle failed")
-                    self._safety_stop(f"control cycle failed: {error!r}")
-                    self._commanded = JointState.at_rest(tick.deadline, self._commanded.q)
+            if isinstance(self.clock, MonotonicClock):
+                await self._run_thread()
+            else:
+                async for tick in self.clock.ticks(self.period_s):
+                    self._call(self._on_tick(tick))
         except asyncio.CancelledError:
-            if self._mode != Mode.HOLD:
-                self._end_move(MoveEnd.ABORTED)
-                self._leave_stream()
-                self._mode = Mode.HOLD
-                self._commanded = JointState.at_rest(self._commanded.t, self._commanded.q)
+            with self.cycle_lock:
+                if self._mode != Mode.HOLD:
+                    self._end_move(MoveEnd.ABORTED)
+                    self._leave_stream()
+                    self._mode = Mode.HOLD
+                    self._commanded = JointState.at_rest(self._commanded.t, self._commanded.q)
+                calls, self._pending = self._pending, []
+            self._call(calls)
             raise
 
+    async def _run_thread(self) -> None:
+        """Run the cycles on the control thread until cancelled, then stop it and wait for
+        it (off the loop). A failure of the thread itself (not of a cycle) ends this."""
+        loop = asyncio.get_running_loop()
+        ended: asyncio.Future[None] = loop.create_future()
+        stop = threading.Event()
+
+        def end(error: BaseException | None) -> None:
+            if ended.done():
+                return
+            if error is None:
+                ended.set_result(None)
+            else:
+                ended.set_exception(error)
+
+        def main() -> None:
+            error: BaseException | None = None
+            try:
+                for tick in thread_ticks(self.period_s, stop):
+                    calls = self._on_tick(tick)
+                    if calls:
+                        call_soon_guarded(loop, self._call, calls)
+            except BaseException as exc:  # handed to the loop: a daemon task's failure
+                error = exc
+            call_soon_guarded(loop, end, error)
+
+        thread = threading.Thread(target=main, name="rx90tui-control", daemon=True)
+        self.thread = thread
+        thread.start()
+        try:
+            await ended
+        finally:
+            stop.set()
+            await asyncio.shield(asyncio.to_thread(thread.join, THREAD_JOIN_TIMEOUT_S))
+            self.thread = None
+
+    def _on_tick(self, tick: Tick) -> list[_Call]:
+        """One tick's cycle, under the lock; the subscribers' calls it caused."""
+        self.lateness_s.append(tick.late_s)
+        # Whole periods slept through are caught up in trajectory time.
+        self.missed_cycles += tick.missed
+        with self.cycle_lock:
+            self._depth += 1  # an order inside the cycle (resync) leaves its calls to it
+            try:
+                self._cycle(tick.deadline, periods=1 + tick.missed)
+            except Exception as error:  # the loop must outlive a bug: hold, log, go on
+                log.exception("control cycle failed")
+                self._safety_stop(f"control cycle failed: {error!r}")
+                self._commanded = JointState.at_rest(tick.deadline, self._commanded.q)
+                self.cycles += 1
+            finally:
+                self._depth -= 1
+            calls, self._pending = self._pending, []
+        return calls
+
+    @_atomic
     def cycle(self, t: float, periods: int = 1) -> None:
-        """One control cycle at time ``t`` (s), advancing trajectory time by ``periods``."""
-        self.cycles += 1
+        """One control cycle at time ``t`` (s), advancing trajectory time by ``periods``; the
+        subscribers are called before it returns (tests drive the controller this way)."""
+        self._cycle(t, periods)
+
+    def _cycle(self, t: float, periods: int) -> None:
         robot_on = self.robot.status == RX90_STAT_ON
         driving = self._drive_enabled and robot_on
         if self._move is not None:
@@ -637,11 +778,9 @@ class MotionController:
         if driving:
             self.robot.command(self._commanded)
         self._measured = self.robot.measured()
-        for callback in list(self._state_callbacks):
-            try:
-                callback(self._commanded, self._measured)
-            except Exception:  # a subscriber's bug must not stop the arm
-                self._subscriber_failed("state")
+        commanded, measured = self._commanded, self._measured
+        self._pending.extend(("state", cb, (commanded, measured)) for cb in self._state_callbacks)
+        self.cycles += 1  # last: a streamer's basis sees a cycle only once it is whole
 
     def _take_results(self) -> None:
         """The controller's word on the move it runs: the move ends with it, never before."""

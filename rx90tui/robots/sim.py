@@ -8,11 +8,15 @@ speed above VMAX (by its own velocity or by the distance from the previous setpo
 in fault (``RX90_Stat`` = -1); it then keeps its last position and ignores setpoints until it
 is reconnected. The motion controller never sends such setpoints: the fault exists to be seen
 if it ever does.
+
+Thread-safe: the motion controller commands it from its control thread while the daemon's
+loop powers it on and off and reads it (one lock around its state).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -34,6 +38,7 @@ class SimulatedArm(RobotBase):
         if not math.isfinite(lag_s) or lag_s < 0.0:
             raise ValueError(f"lag must be a non-negative number of seconds, got {lag_s}")
         self.name = name
+        self._lock = threading.Lock()
         self._clock = clock
         self._lag_s = float(lag_s)
         self._q_min = settings.q_min_rad
@@ -49,24 +54,31 @@ class SimulatedArm(RobotBase):
 
     async def connect(self) -> None:
         """Power on; clears a fault. The arm stays where it is."""
-        now = self._clock.now()
-        self._measured = JointState.at_rest(now, self._measured.q)
-        self._last_setpoint = self._measured
-        self._fault = None
-        self._status = RX90_STAT_ON
+        with self._lock:
+            now = self._clock.now()
+            self._measured = JointState.at_rest(now, self._measured.q)
+            self._last_setpoint = self._measured
+            self._fault = None
+            self._status = RX90_STAT_ON
 
     async def disconnect(self) -> None:
         """Power off; the arm stays where it is."""
-        self._measured = JointState.at_rest(self._clock.now(), self._measured.q)
-        self._status = RX90_STAT_OFF
+        with self._lock:
+            self._measured = JointState.at_rest(self._clock.now(), self._measured.q)
+            self._status = RX90_STAT_OFF
 
     def measured(self) -> JointState:
-        if self._lag_s > 0.0 and self._status == RX90_STAT_ON:
-            self._track(self._clock.now())
-        return self._measured
+        with self._lock:
+            if self._lag_s > 0.0 and self._status == RX90_STAT_ON:
+                self._track(self._clock.now())
+            return self._measured
 
     def command(self, setpoint: JointState) -> None:
         """Follow ``setpoint`` (ignored while off or in fault; faults if unsafe)."""
+        with self._lock:
+            self._command(setpoint)
+
+    def _command(self, setpoint: JointState) -> None:
         if self._status != RX90_STAT_ON:
             self.commands_ignored += 1
             return

@@ -21,6 +21,11 @@ exponential backoff (``reconnect_initial_s`` doubling to ``reconnect_max_s``, on
 clock); once connected ``status`` is 1 again, and the hold stays until the operator clears
 it. ``RobotRX90`` = 0 closes the connection (``status`` 0).
 
+The setpoints are written by the motion controller's control thread itself, on a duplicate of
+the connection's socket, without blocking (a full send buffer is the "not reading" fault): no
+event-loop work stands between a control wake-up and its line. The measured lines are read on
+the daemon's event loop.
+
 Joints rad at this interface; times seconds of the daemon's clock.
 """
 
@@ -31,6 +36,8 @@ import contextlib
 import logging
 import math
 import re
+import socket
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -43,14 +50,16 @@ from rx90tui.net.reconnect import describe_connect_error
 from rx90tui.robots.errors import RobotLinkError
 from rx90tui.robots.limits import SetpointLimiter
 from rx90tui.robots.settings import RobotSettings
+from rx90tui.workers import call_soon_guarded, os_error_words
 
 log = logging.getLogger(__name__)
 
 Report = Callable[[str, str], None]  # (level "info"/"warning"/"error", message)
 
 _SEPARATORS = re.compile(r"[\s,;]+")
-#: Bytes waiting to be sent past which the controller is declared not reading (a fault):
-#: about a second of setpoint lines at 250 Hz.
+#: The setpoint socket's send buffer (bytes; the kernel doubles it): when it is full the
+#: controller is declared not reading (a fault), a few seconds of lines at 250 Hz after it
+#: stopped (with what its own receive buffer took).
 WRITE_BACKLOG_BYTES = 64 * 1024
 #: The longest measured line accepted (bytes); longer is a fault, not a line.
 LINE_LIMIT_BYTES = 4096
@@ -100,6 +109,10 @@ class StreamRobot(RobotBase):
         self._fault: str | None = None
         super().__init__(JointState.at_rest(clock.now(), arm.start_pose_rad))
         self._writer: asyncio.StreamWriter | None = None
+        # the control thread's side: the setpoint socket, under its lock
+        self._send_lock = threading.Lock()
+        self._sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._reader_task: asyncio.Task | None = None
         self._reconnect_task: asyncio.Task | None = None
         self._last_rx = -math.inf
@@ -111,22 +124,41 @@ class StreamRobot(RobotBase):
 
     # --- the Robot interface (status, fault, measured: RobotBase) ----------------------
     def command(self, setpoint: JointState) -> None:
-        """Send this control cycle's setpoint (never blocks: the transport buffers it)."""
-        writer = self._writer
-        if self._status != RX90_STAT_ON or writer is None:
-            return
-        now = self._clock.now()
-        try:
-            q = self._limiter.limit(setpoint.q, now)
-        except ValueError as exc:  # a NaN with nothing before it: never sent
-            self._say("error", f"stream: setpoint not sent: {exc}")
-            return
-        line = format_setpoint(self.settings.stream_format, now, q, self.settings.stream_units)
-        if writer.transport.get_write_buffer_size() > WRITE_BACKLOG_BYTES:
-            self._failed("the controller does not read its setpoints (send buffer full)")
-            return
-        writer.write(line.encode("ascii") + b"\n")
-        self.setpoints_sent += 1
+        """Send this control cycle's setpoint, from the calling thread (never blocks)."""
+        with self._send_lock:
+            sock = self._sock
+            if self._status != RX90_STAT_ON or sock is None:
+                return
+            now = self._clock.now()
+            try:
+                q = self._limiter.limit(setpoint.q, now)
+            except ValueError as exc:  # a NaN with nothing before it: never sent
+                self._on_loop(self._say, "error", f"stream: setpoint not sent: {exc}")
+                return
+            line = format_setpoint(self.settings.stream_format, now, q, self.settings.stream_units)
+            data = line.encode("ascii") + b"\n"
+            try:
+                sent = sock.send(data)
+            except BlockingIOError:
+                sent = 0
+            except OSError as exc:
+                self._send_failed(f"write failed: {os_error_words(exc)}")
+                return
+            if sent != len(data):  # a line cut short would corrupt the stream: reconnect
+                self._send_failed("the controller does not read its setpoints (send buffer full)")
+                return
+            self.setpoints_sent += 1
+
+    def _send_failed(self, reason: str) -> None:
+        """(Under the send lock.) Stop sending; the fault is handled on the loop."""
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            sock.close()
+        self._on_loop(self._failed, reason)
+
+    def _on_loop(self, callback: Callable[..., None], *args: object) -> None:
+        if self._loop is not None:
+            call_soon_guarded(self._loop, callback, *args)
 
     async def connect(self) -> None:
         """Connect and wait for the first measured line (the arm's joints); ``status`` 1.
@@ -171,7 +203,10 @@ class StreamRobot(RobotBase):
             why = "no measured joints in time" if isinstance(exc, TimeoutError) else str(exc)
             raise RobotLinkError(f"{s.host}:{s.port}: {why}") from None
         self._set_measured(first)
-        self._limiter.reset(first, self._clock.now())
+        self._loop = asyncio.get_running_loop()
+        with self._send_lock:
+            self._limiter.reset(first, self._clock.now())
+            self._sock = _setpoint_socket(writer)
         self._writer = writer
         self._last_rx = self._clock.now()
         self._fault = None
@@ -234,6 +269,7 @@ class StreamRobot(RobotBase):
         if self._status != RX90_STAT_ON:
             return
         self._set_fault(f"stream link failed: {reason}")
+        self._close_setpoints()
         writer, self._writer = self._writer, None
         if writer is not None:
             writer.close()
@@ -279,8 +315,15 @@ class StreamRobot(RobotBase):
         self._say("error", reason)
         self._status_changed()
 
+    def _close_setpoints(self) -> None:
+        with self._send_lock:
+            sock, self._sock = self._sock, None
+        if sock is not None:
+            sock.close()
+
     async def _close(self) -> None:
         task, self._reader_task = self._reader_task, None
+        self._close_setpoints()
         writer, self._writer = self._writer, None
         if writer is not None:
             writer.close()
@@ -301,3 +344,13 @@ class StreamRobot(RobotBase):
                 self._report_cb(level, message)
             except Exception:  # the operator's display must not break the link
                 log.exception("robot report failed")
+
+
+def _setpoint_socket(writer: asyncio.StreamWriter) -> socket.socket:
+    """A non-blocking duplicate of the connection's socket, for the control thread's writes
+    (the transport only reads: nothing else is ever written on it)."""
+    raw = writer.get_extra_info("socket")
+    sock = socket.fromfd(raw.fileno(), raw.family, raw.type)
+    sock.setblocking(False)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, WRITE_BACKLOG_BYTES)
+    return sock

@@ -54,6 +54,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -93,6 +94,7 @@ from rx90tui.robots.vplus_protocol import (
     tool_commands,
 )
 from rx90tui.tasks import spawn, wait_event
+from rx90tui.workers import call_soon_guarded
 
 log = logging.getLogger(__name__)
 
@@ -151,6 +153,10 @@ class VPlusRobot(RobotBase):
         self._moving_stop: MoveResultKind | None = None  # why the move in flight was stopped
         self._results: list[MoveResult] = []
         self._unacked = False  # a result the motion controller has not taken yet
+        # The control thread takes the results (and commands) while the loop adds them.
+        self._results_lock = threading.Lock()
+        self._taken = 0  # how many times results were taken: a setpoint's epoch
+        self._loop_thread: int | None = None
         self._halted = False
         self._wake = asyncio.Event()
         self._task: asyncio.Task | None = None
@@ -199,8 +205,21 @@ class VPlusRobot(RobotBase):
         return 3.0 * self.settings.command_timeout_s
 
     def command(self, setpoint: JointState) -> None:
-        """Keep the latest setpoint (never blocks); the drive task decides what is sent."""
-        if self._status != RobotStatus.ON:
+        """Keep the latest setpoint (never blocks); the drive task decides what is sent.
+
+        Called from the control thread: the setpoint is handed to the loop with the epoch of
+        the results taken so far. One that arrives after a later result was taken is from
+        before the controller's move ended (its target, say) and is dropped: following it
+        would replay the move."""
+        epoch = self._taken
+        loop = self._loop
+        if loop is not None and threading.get_ident() != self._loop_thread:
+            call_soon_guarded(loop, self._command, setpoint, epoch)
+        else:
+            self._command(setpoint, epoch)
+
+    def _command(self, setpoint: JointState, epoch: int) -> None:
+        if self._status != RobotStatus.ON or epoch != self._taken:
             return
         if self._moving is not None or self._order is not None or self._unacked:
             # a move order runs, or its end is not yet taken by the motion controller: the
@@ -237,9 +256,11 @@ class VPlusRobot(RobotBase):
         )
 
     def take_move_results(self) -> list[MoveResult]:
-        results, self._results = self._results, []
-        if results:
-            self._unacked = False  # the motion controller now commands from where the arm is
+        with self._results_lock:
+            results, self._results = self._results, []
+            if results:
+                self._unacked = False  # the motion controller now commands from the arm
+                self._taken += 1
         return results
 
     def stop_move(self) -> None:
@@ -272,6 +293,7 @@ class VPlusRobot(RobotBase):
         await self._stop_task()
         self._fault = None
         self._loop = asyncio.get_running_loop()
+        self._loop_thread = threading.get_ident()
         self.boots += 1
         try:
             await self._boot()
@@ -282,7 +304,8 @@ class VPlusRobot(RobotBase):
         self._halted = False
         self._order = None
         self._moving = None
-        self._results, self._unacked = [], False
+        with self._results_lock:
+            self._results, self._unacked = [], False
         # the arm is where the controller measured it: a setpoint there needs no move
         self._sent_q = self._measured.q.copy()
         self._in_program = False
@@ -706,8 +729,9 @@ class VPlusRobot(RobotBase):
 
     def _result(self, move: MoveRequest, kind: MoveResultKind, took: float, detail: str) -> None:
         if move.move_id is not None:
-            self._results.append(MoveResult(move.move_id, kind, float(took), detail))
-            self._unacked = True
+            with self._results_lock:
+                self._results.append(MoveResult(move.move_id, kind, float(took), detail))
+                self._unacked = True
             self._latest = None
 
     # --- faults ----------------------------------------------------------------------

@@ -50,6 +50,7 @@ import numpy as np
 from rx90tui.arm.collision import CollisionModel, Proximity
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.motion import Mode, MotionController
+from rx90tui.arm.robot import JointState
 from rx90tui.arm.trajectory import check_joint_margin
 from rx90tui.clock import Clock
 from rx90tui.core.events import Event, HoldChanged, LogNoted, ParamChanged, SafetyActed
@@ -88,6 +89,10 @@ REACH = "reach"
 #: Safety note (an event, no hold of its own: the workspace hold is on) for targets not
 #: streamed because the way there would take the flange out of the workspace.
 WORKSPACE_PATH = "workspace_path"
+#: How often a follow step decided on a state that a control cycle then changed is decided
+#: again before the last try holds the cycles off (a cycle lands in a step about one time
+#: in ten at 100 Hz: two tries almost always do).
+STALE_RETRIES = 2
 #: How many sample → target latencies are kept for the benchmarks.
 LATENCY_HISTORY = 100_000
 #: Parameters whose change re-references the mapping on the fly (no stop).
@@ -105,6 +110,7 @@ class TeleopCounters:
     engagements: int = 0
     unreachable: int = 0  # samples whose target had no joint solution
     kept_inside: int = 0  # targets not streamed: the way there would leave the workspace
+    redecided: int = 0  # steps decided again: a control cycle ran while they were made
 
 
 class Teleoperation:
@@ -325,10 +331,12 @@ class Teleoperation:
             return
         self.counters.applied += 1
         if not self.engaged:
-            self._try_engage(stamped.pose, hand, now, stamped.arrival)
+            with self.motion.cycle_lock:  # rare: engaging decides with no cycle running
+                self._try_engage(stamped.pose, hand, now, stamped.arrival)
         elif self._rereference:
             self._rereference = False
-            self._engage_on_the_fly(stamped.pose, hand, stamped.arrival)
+            with self.motion.cycle_lock:
+                self._engage_on_the_fly(stamped.pose, hand, stamped.arrival)
         else:
             self._follow(stamped.pose, hand, stamped.arrival)
 
@@ -434,18 +442,37 @@ class Teleoperation:
             return
         self._mapped_previous = target
         assert self._q_target is not None
-        verdict = follow_step(
+        # The control cycles run meanwhile (on their own thread): a step decided on a state
+        # that a cycle has since changed is decided again, and the last try is made with the
+        # cycles held off, so that what is streamed is always what was checked.
+        motion = self.motion
+        for _ in range(STALE_RETRIES):
+            basis = motion.cycles
+            if self._take(self._follow_step(target, motion.commanded), arrival, basis):
+                return
+        with motion.cycle_lock:
+            self._take(self._follow_step(target, motion.commanded), arrival, None)
+
+    def _follow_step(self, target: Pose, commanded: JointState) -> FollowVerdict:
+        """The follow step, every part of it decided on the one ``commanded`` state."""
+        assert self._q_target is not None
+        margin = self._joint_margin_rad
+        return follow_step(
             self._rules,
             target,
             self._q_target,
-            self.motion.commanded,
+            commanded,
             self._cond_previous,
-            plan=self._plan,
+            plan=lambda q: self.motion.preview_stream(q, margin_rad=margin, state=commanded),
         )
-        self._take(verdict, arrival)
 
-    def _take(self, verdict: FollowVerdict, arrival: float) -> None:
-        """Act on a follow step: workspace hold, then the step's holds, status and setpoint."""
+    def _take(self, verdict: FollowVerdict, arrival: float, basis: int | None = None) -> bool:
+        """Act on a follow step: workspace hold, then the step's holds, status and setpoint.
+        False (and nothing done) when a control cycle ran since ``basis``: the step was
+        decided on a state that is gone (:meth:`MotionController.stream_target`)."""
+        if basis is not None and basis != self.motion.cycles:
+            self.counters.redecided += 1
+            return False
         if verdict.faces:
             if verdict.step is Step.OUTSIDE:
                 self._workspace_detail = (
@@ -472,7 +499,7 @@ class Teleoperation:
                 self._verdict = ("holding", "target out of reach: held at the last reachable one")
             self._safety_note(REACH, f"target not followed: {verdict.reason}")
             self.state.set_teleop(*self._verdict)
-            return
+            return True
         self._clear_note(REACH)
         if step is Step.JOINT_JUMP:
             self._reject_jump(verdict.reason)
@@ -496,18 +523,24 @@ class Teleoperation:
             self._safety_note(WORKSPACE_PATH, f"target not streamed: {verdict.reason}")
             self._refresh_engaged_status()
         elif step is Step.STREAM:
-            self._stream(verdict, arrival)
+            return self._stream(verdict, arrival, basis)
+        return True
 
-    def _stream(self, verdict: FollowVerdict, arrival: float) -> None:
-        """Hand the step's joint setpoint to the trajectory generator."""
+    def _stream(self, verdict: FollowVerdict, arrival: float, basis: int | None) -> bool:
+        """Hand the step's joint setpoint to the trajectory generator (False: a cycle ran
+        since ``basis``, nothing done)."""
         assert verdict.q_send is not None and verdict.singularity is not None
+        bound = self.motion.stream_target(
+            verdict.q_send, margin_rad=self._joint_margin_rad, basis=basis
+        )
+        if bound is None:
+            return False
         self._clear_safety(SINGULARITY)
         self._clear_safety(COLLISION)
         self._clear_note(WORKSPACE_PATH)
         self.proximity = verdict.proximity
         self.condition_target = verdict.singularity.cond_target
         self._cond_previous = verdict.cond_next
-        self.motion.stream_target(verdict.q_send, margin_rad=self._joint_margin_rad)
         self.latency_s.append(self.clock.now() - arrival)
         self.counters.streamed += 1
         self._q_target = verdict.q_send
@@ -524,6 +557,7 @@ class Teleoperation:
         else:
             self._verdict = None
         self._refresh_engaged_status()
+        return True
 
     def _reject_jump(self, reason: str) -> None:
         self.counters.jumps += 1
@@ -539,6 +573,10 @@ class Teleoperation:
         """Bring streaming to rest: the quickest stop when every setpoint of it keeps the
         flange inside the workspace, else let the generator finish at its last target (the
         way there passed the same check when it was streamed)."""
+        with self.motion.cycle_lock:  # the stop's check and the stop, on one state
+            self._halt_arm_now()
+
+    def _halt_arm_now(self) -> None:
         motion = self.motion
         if motion.mode != Mode.STREAM:
             return
