@@ -7,14 +7,19 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
+import os
 import threading
 
 import numpy as np
+import pytest
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.arm.motion import Mode, MotionController, MoveEnd
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.clock import MonotonicClock, SimulatedClock
+from rx90tui.config import parse_config
+from rx90tui.errors import ConfigError
 from rx90tui.robots.sim import SimulatedArm
 from tests.test_teleop_pipeline import Rig, ramp, still
 
@@ -147,3 +152,72 @@ async def test_a_follow_step_overtaken_by_a_cycle_is_decided_again_on_the_new_st
         assert not np.array_equal(starts[0], starts[-1])
         np.testing.assert_allclose(starts[-1], motion.commanded.q, atol=0)
         rig.check_limits()
+
+
+async def test_the_control_thread_takes_the_configured_real_time_priority_or_says_why_not(
+    caplog,
+) -> None:
+    settings = ArmSettings(control_rt_priority=7)
+    clock = MonotonicClock()
+    arm = SimulatedArm(settings, clock)
+    await arm.connect()
+    ctrl = MotionController(settings, ArmModel(settings), arm, clock)
+    caplog.set_level(logging.INFO, logger="rx90tui.arm.motion")
+    task = asyncio.ensure_future(ctrl.run())
+    try:
+        await _until(lambda: ctrl.thread is not None and ctrl.cycles >= 5)
+        assert ctrl.thread is not None
+        policy = os.sched_getscheduler(ctrl.thread.native_id)
+        said = " ".join(r.getMessage() for r in caplog.records)
+        if policy == os.SCHED_FIFO:  # allowed here (root, CAP_SYS_NICE or an rtprio limit)
+            assert os.sched_getparam(ctrl.thread.native_id).sched_priority == 7
+            assert "real-time priority 7" in said
+        else:  # refused: one warning naming the setting, normal scheduling, cycles running
+            assert "arm.control_rt_priority = 7 refused" in said
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+    # the loop's own thread was never touched
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_a_real_time_priority_out_of_range_is_refused_naming_the_key() -> None:
+    with pytest.raises(ConfigError, match=r"control_rt_priority.*1\.\.99"):
+        parse_config({"arm": {"control_rt_priority": 100}})
+
+
+def test_two_threads_querying_one_collision_model_each_get_their_own_answers() -> None:
+    """The control thread measures the nearest pair every cycle while the loop checks paths
+    on the same model: Pinocchio's work areas are per thread, so neither reads the other's
+    placements (shared ones gave distances of the wrong joints, seen as early holds)."""
+    from rx90tui.arm.collision import CollisionModel
+    from rx90tui.config import parse_config
+
+    config = parse_config({})
+    model = ArmModel(config.arm)
+    shared = CollisionModel(model, config.scene)
+    rng = np.random.default_rng(7)
+    lo, hi = config.arm.q_min_rad, config.arm.q_max_rad
+    poses = [lo + (hi - lo) * rng.random(6) for _ in range(40)]
+    # the expected answers, each from a model of its own
+    truth = CollisionModel(ArmModel(config.arm), config.scene)
+    expected = [truth.pair_distances(q) for q in poses]
+    flanges = [truth.model.flange_pose(q).position_m for q in poses]
+    wrong: list[str] = []
+    start = threading.Barrier(2)
+
+    def ask(offset: int) -> None:
+        start.wait()
+        for round_ in range(30):
+            for i in range(offset, len(poses), 2):
+                # (Coal warm-starts from the previous query: equal within 10 µm at an overlap, not bit for bit)
+                if not np.allclose(shared.pair_distances(poses[i]), expected[i], atol=1e-5):
+                    wrong.append(f"distances of pose {i}, round {round_}")
+                if not np.allclose(model.flange_pose(poses[i]).position_m, flanges[i], atol=1e-12):
+                    wrong.append(f"flange of pose {i}, round {round_}")
+
+    other = threading.Thread(target=ask, args=(1,))
+    other.start()
+    ask(0)
+    other.join()
+    assert wrong == []

@@ -33,7 +33,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from rx90tui.arm.model import ArmModel
+from rx90tui.arm.model import ArmModel, PerThread
 from rx90tui.arm.rotations import rpy_to_matrix
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.errors import ConfigError
@@ -157,6 +157,19 @@ class PathContact:
 PlanAt = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
+def _work_areas(pin_model: pin.Model, geom: pin.GeometryModel, n_bodies: int) -> dict:
+    """One thread's work areas for :class:`CollisionModel`'s queries."""
+    geom_data = pin.GeometryData(geom)
+    for request in geom_data.distanceRequests:
+        request.enable_signed_distance = True
+    return {
+        "data": pin_model.createData(),
+        "geom_data": geom_data,
+        "margin_data": pin.GeometryData(geom),
+        "margins": np.zeros((n_bodies, n_bodies)),
+    }
+
+
 class CollisionModel:
     """The arm's and the scene's shapes, and the distances between them (module docstring)."""
 
@@ -167,7 +180,6 @@ class CollisionModel:
         self.stop_m = float(scene.proximity_stop_m)
         pin_model = model.pinocchio_model
         self._pin_model = pin_model
-        self._data = pin_model.createData()
         path = str(model.settings.urdf_path)
         try:
             geom = pin.buildGeomFromUrdf(pin_model, path, pin.GeometryType.COLLISION)
@@ -212,9 +224,8 @@ class CollisionModel:
         for a, b in _checked_pairs(self.bodies):
             geom.addCollisionPair(pin.CollisionPair(a.index, b.index))
         self.geometry_model = geom
-        self._geom_data = pin.GeometryData(geom)
-        for request in self._geom_data.distanceRequests:
-            request.enable_signed_distance = True
+        n_bodies = len(bodies)
+        self._work = PerThread(lambda: _work_areas(pin_model, geom, n_bodies))
         self._pairs = tuple(
             (self.bodies[p.first], self.bodies[p.second]) for p in geom.collisionPairs
         )
@@ -223,23 +234,38 @@ class CollisionModel:
         # first: the shapes never change, so the same joints give the same nearest pair. Two,
         # so that the control cycle's answer survives the samples between two cycles (each
         # asks for it, then for its own target).
-        self._recent: list[tuple[bytes, Proximity]] = [(b"", CLEAR), (b"", CLEAR)]
+        self._recent: tuple[tuple[bytes, Proximity], ...] = ((b"", CLEAR), (b"", CLEAR))
         # Per checked pair, Σ of its two bodies' reach per joint (a fixed body's is 0): the
         # pair's own sweep bound (see pairs_clear).
         per_body = [_reach_of(pin_model, obj) for obj in geom.geometryObjects]
         self._pair_reach_m = np.array(
             [per_body[a.index] + per_body[b.index] for a, b in self._pairs]
         ).reshape(len(self._pairs), len(self._reach_m))
-        # pairs_clear's own work area: Coal's collision test with a security margin per pair
-        # (reading every pair's distance back through the binding costs ~2.5 µs a pair).
-        self._margin_data = pin.GeometryData(geom)
-        self._margins = np.zeros((len(bodies), len(bodies)))
         self._pair_first = np.array([p.first for p in geom.collisionPairs], dtype=int)
         self._pair_second = np.array([p.second for p in geom.collisionPairs], dtype=int)
         self._vmax = np.asarray(model.settings.vmax_rad_s, dtype=float)
         self._amax = np.asarray(model.settings.amax_rad_s2, dtype=float)
         # Σ R_j·vmax_j: the fastest any point of any body can move (m/s), see check_path.
         self._speed_bound_m_s = float(self._reach_m @ self._vmax)
+
+    # Pinocchio's and Coal's work areas, the calling thread's own (PerThread).
+    @property
+    def _data(self) -> pin.Data:
+        return self._work.data
+
+    @property
+    def _geom_data(self) -> pin.GeometryData:
+        return self._work.geom_data
+
+    @property
+    def _margin_data(self) -> pin.GeometryData:
+        """pairs_clear's own work area: Coal's collision test with a security margin per pair
+        (reading every pair's distance back through the binding costs ~2.5 µs a pair)."""
+        return self._work.margin_data
+
+    @property
+    def _margins(self) -> np.ndarray:
+        return self._work.margins
 
     # --- one configuration ---------------------------------------------------------------
     @property
@@ -257,12 +283,14 @@ class CollisionModel:
             return CLEAR
         q_model = self.model.to_model(q_user_rad)
         key = q_model.tobytes()
-        recent = self._recent
-        if key == recent[0][0]:
-            return recent[0][1]
-        if key == recent[1][0]:  # the control cycle's query, asked again by teleoperation
-            recent.reverse()
-            return recent[0][1]
+        # Never changed in place, only replaced: two threads ask (the control cycle and the
+        # loop), and each reads one consistent pair of answers.
+        first, second = self._recent
+        if key == first[0]:
+            return first[1]
+        if key == second[0]:  # the control cycle's query, asked again by teleoperation
+            self._recent = (second, first)
+            return second[1]
         index = pin.computeDistances(
             self._pin_model, self._data, self.geometry_model, self._geom_data, q_model
         )
@@ -277,8 +305,7 @@ class CollisionModel:
             (float(pa[0]), float(pa[1]), float(pa[2])),
             (float(pb[0]), float(pb[1]), float(pb[2])),
         )
-        recent[1] = recent[0]
-        recent[0] = (key, found)
+        self._recent = ((key, found), first)
         return found
 
     def distances(self, q_user_rad: np.ndarray) -> list[tuple[Body, Body, float]]:

@@ -11,7 +11,10 @@ An ArmModel holds one Pinocchio `Data` work area: use one ArmModel per thread.
 from __future__ import annotations
 
 import math
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -105,6 +108,16 @@ def _as_joint_vector(q: ArrayLike, name: str) -> np.ndarray:
     return vector
 
 
+class PerThread(threading.local):
+    """Work areas, one set per thread, made by ``make()`` (a dict of attributes) on a thread's
+    first use. Pinocchio's and Coal's queries write into their work areas, so two threads
+    sharing one set would read each other's answers: the control thread measures the nearest
+    pair every cycle while the loop plans and checks paths, and the console draws the arm."""
+
+    def __init__(self, make: Callable[[], dict[str, Any]]) -> None:
+        self.__dict__.update(make())
+
+
 class ArmModel:
     """The arm's kinematics: FK, Jacobian, singularity measures, joint ranges.
 
@@ -142,7 +155,8 @@ class ArmModel:
             )
         )
         self._flange_id = flange_id
-        self._data = self._pin_model.createData()
+        pin_model = self._pin_model
+        self._work = PerThread(lambda: {"data": pin_model.createData()})
         self._homogenising_divisor = np.ones((N_JOINTS, 1))
         self._homogenising_divisor[:3] = CHARACTERISTIC_LENGTH_M
 
@@ -194,8 +208,13 @@ class ArmModel:
 
     # --- kinematics -------------------------------------------------------------------
     @property
+    def _data(self) -> pin.Data:
+        return self._work.data
+
+    @property
     def pinocchio_data(self) -> pin.Data:
-        """The Pinocchio work area of this model (overwritten by every call)."""
+        """The Pinocchio work area of this model for the calling thread (overwritten by every
+        call in that thread)."""
         return self._data
 
     def tool_placement_model(self, q_model_rad: np.ndarray) -> pin.SE3:

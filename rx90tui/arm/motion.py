@@ -44,6 +44,7 @@ import functools
 import itertools
 import logging
 import math
+import os
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -706,6 +707,7 @@ class MotionController:
 
         def main() -> None:
             error: BaseException | None = None
+            _raise_priority(self.settings.control_rt_priority)
             try:
                 for tick in thread_ticks(self.period_s, stop):
                     calls = self._on_tick(tick)
@@ -869,6 +871,24 @@ _END_OF = {
     MoveResultKind.REFUSED: MoveEnd.ABORTED,
     MoveResultKind.FAULT: MoveEnd.ABORTED,
 }
+
+
+def _raise_priority(priority: int) -> None:
+    """Put the calling thread under SCHED_FIFO at ``priority`` (0: leave it alone). Refused
+    (no privilege, another OS): one warning, and the normal scheduler."""
+    if priority <= 0:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as error:
+        log.warning(
+            "arm.control_rt_priority = %d refused (%s): the control thread runs at the normal "
+            "priority (grant CAP_SYS_NICE or an rtprio limit, see the manual)",
+            priority,
+            os.strerror(error.errno) if isinstance(error, OSError) and error.errno else error,
+        )
+        return
+    log.info("control thread at real-time priority %d (SCHED_FIFO)", priority)
 
 
 def _result_note(result: MoveResult) -> str:

@@ -119,6 +119,14 @@ class ArmSettings:
         (0.0, 0.0, 0.0), doc="the tool frame's roll, pitch, yaw in the flange frame (rad)"
     )
     control_period_s: float = setting(0.004, doc="the control cycle, in (0, 1] s")
+    control_rt_priority: int = setting(
+        0,
+        doc=(
+            "the control thread's real-time priority: 0 the normal scheduler, 1..99 "
+            "SCHED_FIFO at that priority (needs CAP_SYS_NICE or an rtprio limit; refused: "
+            "one warning, normal scheduling)"
+        ),
+    )
     singular_slow_cond: float = setting(
         17.0, doc="slow down above this Jacobian condition number (>= 1)"
     )
@@ -222,6 +230,8 @@ def _validate(s: ArmSettings, source: str | None) -> None:
             fail("start_pose_deg", f"J{j} = {q}° is outside the joint range [{lo}°, {hi}°]")
     if not 0.0 < s.control_period_s <= 1.0:
         fail("control_period_s", f"must be in (0, 1] s, got {s.control_period_s}")
+    if not 0 <= s.control_rt_priority <= 99:
+        fail("control_rt_priority", f"must be 0 (off) or 1..99, got {s.control_rt_priority}")
     if s.singular_slow_cond < 1.0:
         fail("singular_slow_cond", f"a condition number is >= 1, got {s.singular_slow_cond}")
     if s.singular_halt_cond <= s.singular_slow_cond:
