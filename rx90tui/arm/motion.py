@@ -729,10 +729,11 @@ class MotionController:
 
     def _on_tick(self, tick: Tick) -> list[_Call]:
         """One tick's cycle, under the lock; the subscribers' calls it caused."""
-        self.lateness_s.append(tick.late_s)
         # Whole periods slept through are caught up in trajectory time.
         self.missed_cycles += tick.missed
         with self.cycle_lock:
+            # late from the deadline to the cycle's start: the wake-up, then the lock
+            self.lateness_s.append(tick.late_s + (self.clock.now() - tick.now))
             self._depth += 1  # an order inside the cycle (resync) leaves its calls to it
             try:
                 self._cycle(tick.deadline, periods=1 + tick.missed)
