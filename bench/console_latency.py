@@ -32,8 +32,10 @@ period) and teleoperation's sample-arrival → target latency (``Teleoperation.l
 p50 / p99 / max in milliseconds. Goal (issue 21): with the console hosting the daemon,
 lateness p99 ≤ 1.3× headless in the same run (issue 5 had asked ≤ 2 ms).
 
-``--quick``: only headless and the hosting console, twice each, interleaved; with
-``--switch-ms 0.2 0.1`` also the console at those GIL switch intervals.
+``--quick``: only headless and the hosting console, ``--rounds`` times each (2), interleaved,
+with each round's ratio and their median; with ``--switch-ms 0.2 0.1`` also the console at
+those GIL switch intervals. ``--rt-priority N``: the control thread under SCHED_FIFO at N
+(``[arm] control_rt_priority``; needs root or CAP_SYS_NICE).
 
     PYTHONPATH=. python bench/console_latency.py [--seconds 20] [--terminal] [--quick]
 """
@@ -258,10 +260,15 @@ def main(argv: list[str] | None = None) -> int:
         default=[],
         help="with --quick: also a console phase at each of these GIL switch intervals (ms)",
     )
+    parser.add_argument("--rounds", type=int, default=2, help="with --quick: pairs of phases")
+    parser.add_argument(
+        "--rt-priority", type=int, default=0, help="the control thread's SCHED_FIFO priority"
+    )
     args = parser.parse_args(argv)
 
     config = parse_config(
         {
+            "arm": {"control_rt_priority": args.rt_priority},
             "platforms": {
                 name: {"port": free_port()} for name in ("opto", "fob", "souris", "ihm", "dreams")
             },
@@ -277,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
         while bridge.daemon.teleop.counters.applied < 50 and time.monotonic() < deadline:
             time.sleep(0.05)  # wait for teleoperation to engage on the simulated site
         if args.quick:
-            results += quick_phases(bridge, args.seconds, args.switch_ms)
+            results += quick_phases(bridge, args.seconds, args.switch_ms, args.rounds)
             return _print(config, args, results)
         results.append(asyncio.run(idle(bridge, args.seconds, "headless (daemon thread, no UI)")))
         if args.terminal:
@@ -332,12 +339,14 @@ def main(argv: list[str] | None = None) -> int:
     return _print(config, args, results)
 
 
-def quick_phases(bridge: DaemonBridge, seconds: float, switch_ms: list[float]) -> list[Figures]:
+def quick_phases(
+    bridge: DaemonBridge, seconds: float, switch_ms: list[float], rounds: int = 2
+) -> list[Figures]:
     """Headless and hosting console, twice each and interleaved (a load that changes during
     the run shows as a difference between the two of a kind), then one console phase per
     extra switch interval."""
     out: list[Figures] = []
-    for round_ in (1, 2):
+    for round_ in range(1, rounds + 1):
         out.append(asyncio.run(idle(bridge, seconds, f"headless ({round_})")))
         out.append(
             asyncio.run(console_phase_headless(bridge, seconds, f"console 120x40 ({round_})"))
@@ -371,6 +380,19 @@ def _print(config, args, results: list[Figures]) -> int:
         f"\nwith the console: lateness p99 {console.late_p99_ms:.3f} ms, {ratio:.2f}× headless "
         f"({verdict} the 1.3× goal of issue 21)"
     )
+    if args.quick:
+        pairs = [
+            (h, c)
+            for h, c in zip(results[0::2], results[1::2], strict=False)
+            if h.phase.startswith("headless") and c.phase.startswith("console 120x40")
+        ]
+        ratios = sorted(c.late_p99_ms / h.late_p99_ms for h, c in pairs)
+        median = (
+            ratios[len(ratios) // 2]
+            if len(ratios) % 2
+            else sum(ratios[len(ratios) // 2 - 1 : len(ratios) // 2 + 1]) / 2
+        )
+        print(f"per round: {', '.join(f'{r:.2f}' for r in ratios)} (sorted); median {median:.2f}×")
     return 0
 
 

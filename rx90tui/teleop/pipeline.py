@@ -90,8 +90,8 @@ REACH = "reach"
 #: streamed because the way there would take the flange out of the workspace.
 WORKSPACE_PATH = "workspace_path"
 #: How often a follow step decided on a state that a control cycle then changed is decided
-#: again before the last try holds the cycles off (a cycle lands in a step about one time
-#: in ten at 100 Hz: two tries almost always do).
+#: again before the last try holds the cycles off (a step of about a millisecond meets a
+#: 4 ms cycle about one time in four: two tries almost always do).
 STALE_RETRIES = 2
 #: How many sample → target latencies are kept for the benchmarks.
 LATENCY_HISTORY = 100_000
