@@ -336,17 +336,28 @@ class MotionController:
             return float(np.max(np.abs(c.v) / lim.amax + 2.0 * lim.amax / lim.jmax))
 
     def subscribe(self, callback: StateCallback) -> Callable[[], None]:
-        """Call ``callback(commanded, measured)`` every control cycle (keep it cheap).
+        """Call ``callback(commanded, measured)`` every control cycle, on the loop's thread
+        (keep it cheap). Returns a function that unsubscribes it."""
+        with self.cycle_lock:  # replaced, never changed in place: a cycle reads it
+            self._state_callbacks = [*self._state_callbacks, callback]
 
-        Returns a function that unsubscribes it.
-        """
-        self._state_callbacks.append(callback)
-        return lambda: self._state_callbacks.remove(callback)
+        def unsubscribe() -> None:
+            with self.cycle_lock:
+                self._state_callbacks = [c for c in self._state_callbacks if c is not callback]
+
+        return unsubscribe
 
     def subscribe_moves(self, callback: MoveCallback) -> Callable[[], None]:
-        """Call ``callback(outcome, how)`` when a move order ends (finished, preempted, …)."""
-        self._move_callbacks.append(callback)
-        return lambda: self._move_callbacks.remove(callback)
+        """Call ``callback(outcome, how)`` when a move order ends (finished, preempted, …),
+        on the loop's thread."""
+        with self.cycle_lock:
+            self._move_callbacks = [*self._move_callbacks, callback]
+
+        def unsubscribe() -> None:
+            with self.cycle_lock:
+                self._move_callbacks = [c for c in self._move_callbacks if c is not callback]
+
+        return unsubscribe
 
     # --- orders -----------------------------------------------------------------------
     @_atomic
