@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import weakref
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -135,13 +134,12 @@ class _Geometry(NamedTuple):
     # geometry is built); otherwise verification goes through Pinocchio
     hand_fk: bool
     fitters: tuple[_Fitter, ...]  # per joint, _fitter's
-
-
-_geometries: weakref.WeakKeyDictionary[ArmModel, _Geometry] = weakref.WeakKeyDictionary()
+    quick: tuple[tuple[float, float, float, float, float, float], ...]  # per joint, _quick's
+    wide: tuple[tuple[float, ...] | None, tuple[float, ...] | None]  # J4, J6: _wide's
 
 
 def _geometry(model: ArmModel) -> _Geometry:
-    geometry = _geometries.get(model)
+    geometry = model.ik_geometry
     if geometry is None:
         tool = model.tool_in_flange
         tool_rot_t = tool.rotation.T
@@ -165,10 +163,12 @@ def _geometry(model: ArmModel) -> _Geometry:
             tuple((to_wrist.T @ wrist).tolist()),
             False,
             tuple(_fitter(joint) for joint in joints),
+            tuple(_quick(joint) for joint in joints),
+            (_wide(joints[3]), _wide(joints[5])),
         )
         geometry = geometry._replace(hand_fk=_hand_fk_agrees(model, geometry))
-        _geometries[model] = geometry
-    return geometry
+        model.ik_geometry = geometry
+    return geometry  # type: ignore[return-value]
 
 
 # Configurations (model angles, rad) on which the hand-written FK is compared with
@@ -399,6 +399,32 @@ def _fit_nearest(
     return best, best_term
 
 
+def _quick(joint: _Joint) -> tuple[float, float, float, float, float, float]:
+    """What _closed_form_nearest's written-out fit of J1, J2, J3 or J5 needs: (sign,
+    offset, lo, hi, below, above). An angle wrapped into [lo, hi] is the joint's value;
+    one below `below` or above `above` has none; for the rest the joint's fitter decides.
+    So: for a range under one turn lo, hi are its bounds (an angle in it has no variant in
+    it); for a wider one +inf, −inf (no angle passes). below, above are the reach of
+    rounding for turns 0 (beyond it no variant can be in range), else ∓inf."""
+    sign, offset, lo, hi, turns = joint
+    if turns == 0:
+        return sign, offset, lo, hi, lo - _BOUND_ROUNDING, hi + _BOUND_ROUNDING
+    if turns == 1:
+        return sign, offset, lo, hi, -math.inf, math.inf
+    return sign, offset, math.inf, -math.inf, -math.inf, math.inf
+
+
+def _wide(joint: _Joint) -> tuple[float, float, float, float, float, float] | None:
+    """For J4 and J6, what the written-out fit needs if the range holds the whole of
+    (−π, π] and spans under two turns (the RX90's ±270°): every angle is then in range,
+    with a turn below or above it besides when within (lo, hi) up to rounding, clamped
+    onto them; (sign, offset, lo, hi, lo − rounding, hi + rounding), else None."""
+    sign, offset, lo, hi, turns = joint
+    if turns == 2 and lo <= -math.pi and hi >= math.pi:
+        return sign, offset, lo, hi, lo - _BOUND_ROUNDING, hi + _BOUND_ROUNDING
+    return None
+
+
 def _fitter(joint: _Joint) -> _Fitter:
     """_fit_nearest for one joint, its constants bound once: the solve calls it ~18 times,
     and the common cases (the angle in range; out of it with no variant) then take a few
@@ -515,7 +541,7 @@ def _closed_form(
 
 
 def _closed_form_nearest(
-    model: ArmModel,
+    geo: _Geometry,
     target: Pose,
     current_user: list[float],
     weights: list[float],
@@ -532,30 +558,61 @@ def _closed_form_nearest(
     their wrists solved cheapest first: since the terms are ≥ 0, once a branch's J1–J3 cost
     more than the best whole solution so far, it and every branch after it are dropped
     unsolved. Of equal distances the first in _closed_form's order wins, as there.
+
+    The joint fits of the common cases are written out here rather than called (_quick
+    says when they apply; the rest goes to the joint's fitter): a call costs more than the
+    fit, and a solve makes ~20.
     """
-    geo = _geometry(model)
     joint1, _, _, joint4, _, _ = geo.joints
     fit1, fit2, fit3, fit4, fit5, fit6 = geo.fitters
+    (s1, o1, lo1, hi1, no1, na1), (s2, o2, lo2, hi2, no2, na2) = geo.quick[:2]
+    (s3, o3, lo3, hi3, no3, na3), (s5, o5, lo5, hi5, no5, na5) = geo.quick[2], geo.quick[4]
+    wide4, wide6 = geo.wide
+    s4, o4, lo4, hi4, below4, above4 = wide4 or geo.quick[3]
+    s6, o6, lo6, hi6, below6, above6 = wide6 or geo.quick[5]
     c1, c2, c3, c4, c5, c6 = current_user
     k1, k2, k3, k4, k5, k6 = weights
+    remainder = math.remainder
+    two_pi, pi, minus_pi = _TWO_PI, math.pi, -math.pi
     # The free joints at exact singularities keep their current model angles.
     arm = _arm(geo, target, joint1[0] * c1 + joint1[1])
     q4_free = joint4[0] * c4 + joint4[1]
     want_shoulder = wanted.get("shoulder")
     want_elbow = wanted.get("elbow")
     want_wrist = wanted.get("wrist")
-    fitted3 = [fit3(q3, c3, k3) for q3, _ in arm.elbows]
+
+    # J3 per elbow: (user value, term), or None out of range
+    fitted3 = []
+    for q3, _ in arm.elbows:
+        a = remainder(s3 * (q3 - o3), two_pi)
+        if a == minus_pi:
+            a = pi
+        if lo3 <= a <= hi3:
+            d = a - c3
+            fitted3.append((a, k3 * d * d))
+        elif a < no3 or a > na3:
+            fitted3.append(None)
+        else:
+            fitted3.append(fit3(q3, c3, k3))
     # (J1–J3 cost, order in _closed_form, q1, q23 model; J1–J3 user; names)
     branches = []
-    order = 0
-    for q1, reach_r, to_wrist, shoulder in arm.shoulders:
+    for shoulder_index, (q1, reach_r, to_wrist, shoulder) in enumerate(arm.shoulders):
         if want_shoulder is not None and want_shoulder != shoulder:
-            order += 2
             continue
-        fitted1 = fit1(q1, c1, k1)
-        if fitted1 is None:
-            order += 2
+        a = remainder(s1 * (q1 - o1), two_pi)
+        if a == minus_pi:
+            a = pi
+        if lo1 <= a <= hi1:
+            d = a - c1
+            u1, t1 = a, k1 * d * d
+        elif a < no1 or a > na1:
             continue
+        else:
+            fitted1 = fit1(q1, c1, k1)
+            if fitted1 is None:
+                continue
+            u1, t1 = fitted1
+        order = 2 * shoulder_index
         for (q3, at_shoulder), fitted3_e in zip(arm.elbows, fitted3, strict=True):
             order += 1
             if fitted3_e is None:
@@ -564,48 +621,123 @@ def _closed_form_nearest(
             if want_elbow is not None and want_elbow != elbow:
                 continue
             q2 = to_wrist - at_shoulder
-            fitted2 = fit2(q2, c2, k2)
-            if fitted2 is None:
+            a = remainder(s2 * (q2 - o2), two_pi)
+            if a == minus_pi:
+                a = pi
+            if lo2 <= a <= hi2:
+                d = a - c2
+                u2, t2 = a, k2 * d * d
+            elif a < no2 or a > na2:
                 continue
-            cost3 = fitted1[1] + fitted2[1] + fitted3_e[1]  # in joint order, as Σ would
-            branches.append(
-                (cost3, order, q1, q2 + q3, fitted1[0], fitted2[0], fitted3_e[0], shoulder, elbow)
-            )
+            else:
+                fitted2 = fit2(q2, c2, k2)
+                if fitted2 is None:
+                    continue
+                u2, t2 = fitted2
+            cost3 = t1 + t2 + fitted3_e[1]  # in joint order, as Σ would
+            branches.append((cost3, order, q1, q2 + q3, u1, u2, fitted3_e[0], shoulder, elbow))
     if len(branches) > 1:
         branches.sort()
+
     best: _Candidate | None = None
     best_distance = math.inf
     best_order = (0, 0)
     m = arm.m
-    rows_of: dict[float, tuple[float, float, float, float, float, float]] = {}
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
+    cos, sin, atan2 = math.cos, math.sin, math.atan2
     for cost3, order, q1, q23, u1, u2, u3, shoulder, elbow in branches:
         if cost3 > best_distance:
             break  # sorted: every branch left costs more already
-        rows = rows_of.get(q1)
-        if rows is None:  # one per shoulder, shared by its two elbows
-            rows = rows_of[q1] = _shoulder_rows(m, q1)
-        for index, (q4, q5, q6) in enumerate(_wrist_solutions(m, rows, q23, q4_free)):
-            wrist = "noflip" if q5 >= 0.0 else "flip"
-            if want_wrist is not None and want_wrist != wrist:
+        # The wrist, as _wrist_solutions (written out): w = R_03ᵀ · m = Ry(q4) Rz(q5) Ry(q6).
+        cq1, sq1 = cos(q1), sin(q1)
+        r0, r1, r2 = cq1 * m00 + sq1 * m10, cq1 * m01 + sq1 * m11, cq1 * m02 + sq1 * m12
+        w20, w21, w22 = cq1 * m10 - sq1 * m00, cq1 * m11 - sq1 * m01, cq1 * m12 - sq1 * m02
+        ct, st = -cos(q23), -sin(q23)
+        w00, w01, w02 = ct * r0 - st * m20, ct * r1 - st * m21, ct * r2 - st * m22
+        w11 = -st * r1 - ct * m21
+        singular = math.hypot(w01, w21) < _EXACT_SINGULAR
+        q4 = q4_free if singular else atan2(w21, -w01)  # the branch with q5 ≥ 0
+        cq4, sq4 = cos(q4), sin(q4)
+        q5 = atan2(-(cq4 * w01 - sq4 * w21), w11)
+        q6 = atan2(-(sq4 * w00 + cq4 * w20), sq4 * w02 + cq4 * w22)
+        # index 1, the other: Ry(q4 + π) · Rz(−q5) · Ry(q6 + π) is the same w
+        for index in (0,) if singular else (0, 1):
+            if index:
+                q4, q5, q6 = q4 + pi, -q5, q6 + pi
+            if want_wrist is not None and want_wrist != ("noflip" if q5 >= 0.0 else "flip"):
                 continue
-            fitted4 = fit4(q4, c4, k4)
-            if fitted4 is None:
+            # J5 first: one in range or none, often out of it
+            a = remainder(s5 * (q5 - o5), two_pi)
+            if a == minus_pi:
+                a = pi
+            if lo5 <= a <= hi5:
+                d = a - c5
+                u5, t5 = a, k5 * d * d
+            elif a < no5 or a > na5:
                 continue
-            cost4 = cost3 + fitted4[1]
+            else:
+                fitted5 = fit5(q5, c5, k5)
+                if fitted5 is None:
+                    continue
+                u5, t5 = fitted5
+            if wide4:  # the whole turn in range: the angle, or a turn either side
+                a = remainder(s4 * (q4 - o4), two_pi)
+                if a == minus_pi:
+                    a = pi
+                d = a - c4
+                u4, t4 = a, k4 * d * d
+                v = a - two_pi
+                if v >= below4:
+                    v = v if v > lo4 else lo4
+                    d = v - c4
+                    if k4 * d * d <= t4:  # below comes first: it wins a tie
+                        u4, t4 = v, k4 * d * d
+                v = a + two_pi
+                if v <= above4:
+                    v = v if v < hi4 else hi4
+                    d = v - c4
+                    if k4 * d * d < t4:
+                        u4, t4 = v, k4 * d * d
+            else:
+                fitted4 = fit4(q4, c4, k4)
+                if fitted4 is None:
+                    continue
+                u4, t4 = fitted4
+            cost4 = cost3 + t4
             if cost4 > best_distance:
                 continue
-            fitted5 = fit5(q5, c5, k5)
-            if fitted5 is None:
-                continue
-            fitted6 = fit6(q6, c6, k6)
-            if fitted6 is None:
-                continue
-            distance = cost4 + fitted5[1] + fitted6[1]
+            if wide6:
+                a = remainder(s6 * (q6 - o6), two_pi)
+                if a == minus_pi:
+                    a = pi
+                d = a - c6
+                u6, t6 = a, k6 * d * d
+                v = a - two_pi
+                if v >= below6:
+                    v = v if v > lo6 else lo6
+                    d = v - c6
+                    if k6 * d * d <= t6:
+                        u6, t6 = v, k6 * d * d
+                v = a + two_pi
+                if v <= above6:
+                    v = v if v < hi6 else hi6
+                    d = v - c6
+                    if k6 * d * d < t6:
+                        u6, t6 = v, k6 * d * d
+            else:
+                fitted6 = fit6(q6, c6, k6)
+                if fitted6 is None:
+                    continue
+                u6, t6 = fitted6
+            distance = cost4 + t5 + t6
             if distance < best_distance or (
                 distance == best_distance and (order, index) < best_order
             ):
                 best = _Candidate(
-                    [u1, u2, u3, fitted4[0], fitted5[0], fitted6[0]], shoulder, elbow, wrist
+                    [u1, u2, u3, u4, u5, u6],
+                    shoulder,
+                    elbow,
+                    "noflip" if q5 >= 0.0 else "flip",
                 )
                 best_distance, best_order = distance, (order, index)
     return best, arm
@@ -800,7 +932,7 @@ def solve_nearest(
         weight = w.tolist()
     wanted = _check_config(config)
 
-    best, arm = _closed_form_nearest(model, target, current, weight, wanted)
+    best, arm = _closed_form_nearest(_geometry(model), target, current, weight, wanted)
     conventions = model.joint_conventions
     if best is None:
         current_model = [

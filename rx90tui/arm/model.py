@@ -172,6 +172,9 @@ class ArmModel:
             + np.linalg.norm(placements[6].translation)
             + np.linalg.norm(flange.placement.translation)
         )
+        # The closed-form IK's constants for this model (rx90tui.arm.ik builds them on its
+        # first solve): an attribute, as a weak-keyed dictionary's lookup costs ~1 µs a solve.
+        self.ik_geometry: object | None = None
 
     @property
     def pinocchio_model(self) -> pin.Model:
