@@ -47,6 +47,8 @@ _BOUND_ROUNDING = 1e-10
 # ‖Ra − Rb‖_F between two rotations half a turn apart
 _CHORD_AT_HALF_TURN = 2.0 * math.sqrt(2.0)
 
+_UNIT_WEIGHTS = (1.0,) * N_JOINTS
+
 SHOULDERS = ("righty", "lefty")
 ELBOWS = ("up", "down")
 WRISTS = ("noflip", "flip")
@@ -136,6 +138,7 @@ class _Geometry(NamedTuple):
     fitters: tuple[_Fitter, ...]  # per joint, _fitter's
     quick: tuple[tuple[float, float, float, float, float, float], ...]  # per joint, _quick's
     wide: tuple[tuple[float, ...] | None, tuple[float, ...] | None]  # J4, J6: _wide's
+    to_model: tuple[float, ...]  # (sign, offset) of J1, ..., J6, flat: model = sign · user + offset
 
 
 def _geometry(model: ArmModel) -> _Geometry:
@@ -165,6 +168,7 @@ def _geometry(model: ArmModel) -> _Geometry:
             tuple(_fitter(joint) for joint in joints),
             tuple(_quick(joint) for joint in joints),
             (_wide(joints[3]), _wide(joints[5])),
+            tuple(v for sign, offset, _, _, _ in joints for v in (sign, offset)),
         )
         geometry = geometry._replace(hand_fk=_hand_fk_agrees(model, geometry))
         model.ik_geometry = geometry
@@ -246,17 +250,18 @@ def _arm(geo: _Geometry, target: Pose, q1_free: float) -> _Arm:
         )
     cos_elbow = min(1.0, max(-1.0, cos_elbow))
     sin_elbow = math.sqrt(1.0 - cos_elbow * cos_elbow)
-    q1_front = q1_free if rho < _EXACT_SINGULAR else math.atan2(wy, wx)
-    elbows = []
-    for sign in (1.0, -1.0) if sin_elbow > 0.0 else (1.0,):
-        q3 = math.atan2(sign * sin_elbow, cos_elbow)
-        elbows.append((q3, math.atan2(fore * math.sin(q3), upper + fore * math.cos(q3))))
+    # in [−π, π], as q1_back's wrap below needs
+    q1_front = _wrap_pi(q1_free) if rho < _EXACT_SINGULAR else math.atan2(wy, wx)
+    # The elbow's two solutions are mirror images: q3 and the angle at the shoulder change
+    # sign together (atan2 is odd in its first argument), and so does the direction of the
+    # wrist centre between the shoulders.
+    q3 = math.atan2(sin_elbow, cos_elbow)
+    at_shoulder = math.atan2(fore * sin_elbow, upper + fore * cos_elbow)
+    direction = math.atan2(rho, wz)
+    q1_back = q1_front + math.pi if q1_front <= 0.0 else q1_front - math.pi  # in (−π, π]
     return _Arm(
-        (
-            (q1_front, rho, math.atan2(rho, wz), "righty"),
-            (_wrap_pi(q1_front + math.pi), -rho, math.atan2(-rho, wz), "lefty"),
-        ),
-        tuple(elbows),
+        ((q1_front, rho, direction, "righty"), (q1_back, -rho, -direction, "lefty")),
+        ((q3, at_shoulder), (-q3, -at_shoulder)) if sin_elbow > 0.0 else ((q3, at_shoulder),),
         _times_wrist_frame(rotation, geo.to_wrist_flat),
         [px, py, pz],
     )
@@ -924,7 +929,7 @@ def solve_nearest(
     """
     current = _joint_list(q_current_rad, "current joints")
     if weights is None:
-        weight = [1.0] * N_JOINTS
+        weight = _UNIT_WEIGHTS
     else:
         w = _joints(weights, "weights")
         if np.any(w < 0.0):
@@ -932,9 +937,10 @@ def solve_nearest(
         weight = w.tolist()
     wanted = _check_config(config)
 
-    best, arm = _closed_form_nearest(_geometry(model), target, current, weight, wanted)
-    conventions = model.joint_conventions
+    geo = _geometry(model)
+    best, arm = _closed_form_nearest(geo, target, current, weight, wanted)
     if best is None:
+        conventions = model.joint_conventions
         current_model = [
             sign * q + offset for q, (sign, offset, _, _) in zip(current, conventions, strict=True)
         ]
@@ -945,9 +951,7 @@ def solve_nearest(
         raise OutOfRange(_out_of_range_reason(model, target, wanted, others_in_range))
 
     if verify or check_singular:
-        geo = _geometry(model)
-        (s1, o1, _, _, _), (s2, o2, _, _, _), (s3, o3, _, _, _) = geo.joints[:3]
-        (s4, o4, _, _, _), (s5, o5, _, _, _), (s6, o6, _, _, _) = geo.joints[3:]
+        s1, o1, s2, o2, s3, o3, s4, o4, s5, o5, s6, o6 = geo.to_model
         u1, u2, u3, u4, u5, u6 = best.q_user
         q_model = [s1 * u1 + o1, s2 * u2 + o2, s3 * u3 + o3, s4 * u4 + o4, s5 * u5 + o5]
         q_model.append(s6 * u6 + o6)
