@@ -219,6 +219,7 @@ class CollisionModel:
             (self.bodies[p.first], self.bodies[p.second]) for p in geom.collisionPairs
         )
         self._reach_m = _reach_per_joint(pin_model, geom)
+        self._reach_list: list[float] = self._reach_m.tolist()
         # The last two queries (model joints as bytes) and their answers, the most recent
         # first: the shapes never change, so the same joints give the same nearest pair. Two,
         # so that the control cycle's answer survives the samples between two cycles (each
@@ -328,7 +329,9 @@ class CollisionModel:
         whose joints stay within ``extent_rad`` of their start (per joint, rad): Σ_j R_j·e_j
         (the straight joint-space segment to any configuration reached moves each point at
         most that far, and the point's place depends on the configuration only)."""
-        return float(self._reach_m @ np.abs(np.asarray(extent_rad, dtype=float)))
+        # In floats: six products cost less than numpy's calls on six values.
+        extent = np.asarray(extent_rad, dtype=float).tolist()
+        return sum(r * abs(e) for r, e in zip(self._reach_list, extent, strict=True))
 
     def pairs_clear(self, q_user_rad: np.ndarray, extent_rad: np.ndarray, floor_m: float) -> bool:
         """True when no checked pair can come closer than ``floor_m`` along any motion whose

@@ -97,6 +97,13 @@ class Pose:
         return cls(placement.translation.copy(), placement.rotation.copy())
 
 
+def _pose_of(placement: pin.SE3) -> Pose:
+    """A frame's placement from this model's forward kinematics at finite joints, as a Pose
+    without the constructor's checks (a rotation Pinocchio composed of the chain's is one;
+    the checks cost more than the kinematics, which teleoperation runs every sample)."""
+    return Pose._trusted(placement.translation.copy(), placement.rotation.copy())
+
+
 def _as_joint_vector(q: ArrayLike, name: str) -> np.ndarray:
     """Six finite joint values as a float array, or ValueError."""
     vector = np.asarray(q, dtype=float).reshape(-1)
@@ -210,13 +217,21 @@ class ArmModel:
     def fk(self, q_user_rad: ArrayLike) -> Pose:
         """Tool pose (flange + tool offset) in World for joints in rad, user convention."""
         q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
-        return Pose.from_se3(self.tool_placement_model(q_model))
+        return _pose_of(self.tool_placement_model(q_model))
 
     def flange_pose(self, q_user_rad: ArrayLike) -> Pose:
         """Flange pose in World (no tool offset) for joints in rad, user convention."""
         q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
         pin.forwardKinematics(self._pin_model, self._data, q_model)
-        return Pose.from_se3(pin.updateFramePlacement(self._pin_model, self._data, self._flange_id))
+        return _pose_of(pin.updateFramePlacement(self._pin_model, self._data, self._flange_id))
+
+    def flange_position(self, q_user_rad: ArrayLike) -> np.ndarray:
+        """The flange's position (3,) in World (m), as flange_pose's, without the rotation."""
+        q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
+        pin.forwardKinematics(self._pin_model, self._data, q_model)
+        return pin.updateFramePlacement(
+            self._pin_model, self._data, self._flange_id
+        ).translation.copy()
 
     def jacobian(self, q_user_rad: ArrayLike) -> np.ndarray:
         """6×6 geometric Jacobian of the tool, rows (v [m/s], ω [rad/s]) in World axes

@@ -120,16 +120,23 @@ def _with_jerk_nudges(
     restored afterwards. Returns ``Working`` or ``Finished``; raises :class:`PlannerFailure`
     (the last attempt's) when every attempt failed.
     """
-    jerk = list(inp.max_jerk)
-    failure = PlannerFailure(None, "no attempt made")
+    # The first attempt with the limits as they are (nudge 1): reading and writing the
+    # binding's limit vectors costs more than most updates, so only a failure pays for it.
     try:
-        for nudge in _JERK_NUDGES:
+        return _call_ruckig(attempt)
+    except PlannerFailure as error:
+        failure = error
+        if error.code == -101:  # too long a trajectory: no nudge shortens it
+            raise
+    jerk = list(inp.max_jerk)
+    try:
+        for nudge in _JERK_NUDGES[1:]:
             inp.max_jerk = [j * nudge for j in jerk]
             try:
                 return _call_ruckig(attempt)
             except PlannerFailure as error:
                 failure = error
-                if error.code == -101:  # too long a trajectory: no nudge shortens it
+                if error.code == -101:
                     break
         raise failure
     finally:
@@ -252,6 +259,20 @@ def clamp_target_for_braking(
     target = _float_list(q_target_rad, n)
     if not all(map(math.isfinite, q + v + target)):
         raise ValueError("joint state and target must be finite")
+    # A streamer previews a target and then streams it, from the same state: the second
+    # call is the first's, answered from the last one kept (read-only arrays, shared).
+    global _clamp_cache
+    cached = _clamp_cache
+    key = (q, v, target)
+    scalar = type(margin_rad) is float
+    if (
+        scalar
+        and cached is not None
+        and cached[0] is limits
+        and cached[1] == margin_rad
+        and cached[2] == key
+    ):
+        return cached[3], cached[4]
     clamped: list[float] = []
     bound: list[bool] = []
     for qj, vj, tj, (q_min, q_max, band_lo, band_hi, v_rise, twice_amax, amax, jmax) in zip(
@@ -271,16 +292,41 @@ def clamp_target_for_braking(
             bound.append(qj - (v_peak * v_peak / twice_amax + 1.5 * v_peak * amax / jmax) <= lo)
         else:
             bound.append(False)
-    return np.array(clamped), np.array(bound)
+    clamped_array, bound_array = np.array(clamped), np.array(bound)
+    if scalar:
+        clamped_array.setflags(write=False)
+        bound_array.setflags(write=False)
+        _clamp_cache = (limits, margin_rad, key, clamped_array, bound_array)
+    return clamped_array, bound_array
+
+
+#: The last call of :func:`clamp_target_for_braking` with a scalar margin: (limits, margin,
+#: (q, v, target) as float lists, clamped target, bound mask).
+_clamp_cache: tuple[JointLimits, float, tuple, np.ndarray, np.ndarray] | None = None
+
+
+#: The last (limits, margin) :func:`check_joint_margin` accepted (limits are immutable):
+#: a streamer checks its one margin twice a sample.
+_margin_checked: tuple[JointLimits, float] | None = None
 
 
 def check_joint_margin(margin_rad: float, limits: JointLimits) -> None:
     """ValueError unless ``margin_rad`` (rad) is a finite non-negative angle that leaves part
     of every joint range once taken from both of its ends."""
+    global _margin_checked
+    checked = _margin_checked
+    if (
+        type(margin_rad) is float
+        and checked is not None
+        and checked[0] is limits
+        and checked[1] == margin_rad
+    ):
+        return  # (a NaN margin never equals: it is never taken as checked)
     if not isinstance(margin_rad, int | float) or not math.isfinite(margin_rad) or margin_rad < 0:
         raise ValueError(f"joint margin must be a non-negative angle, got {margin_rad!r}")
     if np.any(limits.q_min + 2.0 * margin_rad >= limits.q_max):
         raise ValueError(f"a joint margin of {margin_rad} rad leaves no joint range")
+    _margin_checked = (limits, float(margin_rad))
 
 
 def _float_list(value: np.ndarray, n: int) -> list[float]:
@@ -545,14 +591,20 @@ class PlannedPath:
 
     def extent_rad(self) -> np.ndarray:
         """Per joint, the largest \\|q(t) − start\\| (rad) over the whole path (Ruckig's exact
-        position extrema: no sampling)."""
-        start = self.start_rad.tolist()
-        return np.array(
-            [
-                max(q0 - e.min, e.max - q0, 0.0)
-                for q0, e in zip(start, self.trajectory.position_extrema, strict=True)
-            ]
-        )
+        position extrema: no sampling). Read-only, computed once (the workspace and the
+        collision checks both ask)."""
+        extent = self.__dict__.get("_extent")
+        if extent is None:
+            start = self.start_rad.tolist()
+            extent = np.array(
+                [
+                    max(q0 - e.min, e.max - q0, 0.0)
+                    for q0, e in zip(start, self.trajectory.position_extrema, strict=True)
+                ]
+            )
+            extent.setflags(write=False)
+            self.__dict__["_extent"] = extent  # frozen: not through setattr
+        return extent
 
     def setpoints(self) -> np.ndarray:
         """The positions (k × dofs, rad) the generator commands, one per control period, the

@@ -209,7 +209,14 @@ def _scale_for_proximity(
     now = collision.proximity(q_now)
     ahead = collision.proximity(verdict.q_send)
     if ahead.distance_m >= now.distance_m or now.distance_m >= collision.slowdown_m:
-        return replace(verdict, proximity=now)
+        # replace(verdict, proximity=now), field by field: dataclasses.replace costs several
+        # times the constructor, and this is every streamed sample's
+        v = verdict
+        return FollowVerdict(
+            step=v.step, target=v.target, faces=v.faces, reason=v.reason,
+            out_of_range=v.out_of_range, q_send=v.q_send, singularity=v.singularity,
+            cond_next=v.cond_next, proximity=now, proximity_scale=v.proximity_scale,
+        )  # fmt: skip
     if now.distance_m <= collision.stop_m + HOLD_BAND_M:
         why = (
             f"holding at the stop distance: {now.describe()} "
@@ -231,7 +238,7 @@ def _check_path(rules: FollowRules, verdict: FollowVerdict, path: PlannedPath) -
     its previous trajectory, which passed this check when it was streamed (the first, from
     rest): by induction, every setpoint of the stream stays inside.
     """
-    start_m = rules.model.flange_pose(path.start_rad).position_m
+    start_m = rules.model.flange_position(path.start_rad)
     crossed = safety.path_faces(rules.chain, path, rules.workspace, start_m)
     if not crossed:
         return _check_clearance(rules, verdict, path)

@@ -28,6 +28,7 @@ Mapping (``ABS_POS``, ``ABS_ORI``, ``CoefDem``, SPEC §2.1):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,10 +64,41 @@ def calibration_pose(calibration: Calibration) -> Pose:
 
 def hand_in_world(sample: PoseSample, tracker_in_world: Pose) -> Pose:
     """The sample's pose in World: ``tracker_in_world · hand_in_tracker`` (no scaling)."""
-    rotation = tracker_in_world.rotation
-    local = np.array([sample.x, sample.y, sample.z])
-    hand_rotation = rpy_to_matrix(sample.phi, sample.theta, sample.psi)
-    return Pose(tracker_in_world.position_m + rotation @ local, rotation @ hand_rotation)
+    # Every sample, in plain floats: the numpy products of 3-vectors and 3x3 matrices and
+    # the checking constructor cost several times the arithmetic (rpy_to_matrix's formula).
+    values = (sample.x, sample.y, sample.z, sample.phi, sample.theta, sample.psi)
+    if not math.isfinite(sum(values)):  # a NaN or an infinity: the checking constructor says
+        rotation = tracker_in_world.rotation
+        local = np.array([sample.x, sample.y, sample.z])
+        hand_rotation = rpy_to_matrix(sample.phi, sample.theta, sample.psi)
+        return Pose(tracker_in_world.position_m + rotation @ local, rotation @ hand_rotation)
+    x, y, z, phi, theta, psi = values
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    h00, h01, h02 = cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf
+    h10, h11, h12 = sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf
+    h20, h21, h22 = -st, ct * sf, ct * cf
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = tracker_in_world.rotation.tolist()
+    tx, ty, tz = tracker_in_world.position_m.tolist()
+    position = (
+        tx + r00 * x + r01 * y + r02 * z,
+        ty + r10 * x + r11 * y + r12 * z,
+        tz + r20 * x + r21 * y + r22 * z,
+    )
+    if not math.isfinite(sum(position)):  # finite inputs, huge: overflowed
+        raise ValueError(f"position must be 3 finite numbers (m), got {position!r}")
+    rotation = [
+        [r00 * h00 + r01 * h10 + r02 * h20, r00 * h01 + r01 * h11 + r02 * h21,
+         r00 * h02 + r01 * h12 + r02 * h22],
+        [r10 * h00 + r11 * h10 + r12 * h20, r10 * h01 + r11 * h11 + r12 * h21,
+         r10 * h02 + r11 * h12 + r12 * h22],
+        [r20 * h00 + r21 * h10 + r22 * h20, r20 * h01 + r21 * h11 + r22 * h21,
+         r20 * h02 + r21 * h12 + r22 * h22],
+    ]  # fmt: skip
+    # A finite position, and a product of two rotations (a validated one and one made of
+    # finite angles): a valid pose, without the checks.
+    return Pose._trusted(np.array(position), np.array(rotation))
 
 
 def target_tool_pose(
@@ -86,21 +118,30 @@ def target_tool_pose(
         raise ValueError("relative mapping needs an engagement reference")
     if hand is None:
         hand = hand_in_world(sample, tracker_in_world)
+    coef = mapping.coef_dem
     if mapping.abs_pos:
-        local = np.array([sample.x, sample.y, sample.z]) * mapping.coef_dem
+        local = np.array([sample.x, sample.y, sample.z]) * coef
         position = tracker_in_world.position_m + tracker_in_world.rotation @ local
     else:
         assert reference is not None
-        displacement = hand.position_m - reference.hand_in_world.position_m
-        position = reference.tool_in_world.position_m + mapping.coef_dem * displacement
+        # Every sample: three floats rather than numpy's per-call cost on 3-vectors.
+        hx, hy, hz = hand.position_m.tolist()
+        rx, ry, rz = reference.hand_in_world.position_m.tolist()
+        tx, ty, tz = reference.tool_in_world.position_m.tolist()
+        position = np.array([tx + coef * (hx - rx), ty + coef * (hy - ry), tz + coef * (hz - rz)])
+    if not math.isfinite(float(position.sum())):
+        raise ValueError(f"position must be 3 finite numbers (m), got {position!r}")
     if mapping.abs_ori:
         rotation = hand.rotation
     else:
         assert reference is not None
         turned = hand.rotation @ reference.hand_in_world.rotation.T
-        turned = scale_rotation(turned, mapping.orientation_scale)
+        if mapping.orientation_scale != 1.0:
+            turned = scale_rotation(turned, mapping.orientation_scale)
         rotation = turned @ reference.tool_in_world.rotation
-    return Pose(position, rotation)
+    # Products of validated rotations (or the hand's own, read-only: shared) and a finite
+    # position: a valid pose, without the checks.
+    return Pose._trusted(position, rotation)
 
 
 __all__ = [

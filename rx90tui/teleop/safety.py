@@ -247,6 +247,7 @@ class FlangeChain:
         lengths = [float(np.linalg.norm(t)) for t in self._translations[1:]]
         lengths.append(float(np.linalg.norm(self._flange_m)))
         self.reach_m = np.array([sum(lengths[j:]) for j in range(n)])
+        self._reach_list: list[float] = self.reach_m.tolist()
         check = np.vstack([model.settings.start_pose_rad, np.linspace(-0.5, 0.7, n)])
         expected = np.array([model.flange_pose(q).position_m for q in check])
         if not np.allclose(self.positions(check), expected, rtol=0.0, atol=1e-9):
@@ -269,7 +270,9 @@ class FlangeChain:
         """How far (m) the flange can get from where it starts while each joint stays within
         ``extent_rad`` of its start: ``Σ reach_m[j]·extent[j]`` (one joint at a time, each
         turning the flange on a circle no larger than its reach)."""
-        return float(self.reach_m @ np.abs(np.asarray(extent_rad, dtype=float)))
+        # In floats: six products cost less than numpy's calls on six values.
+        extent = np.asarray(extent_rad, dtype=float).tolist()
+        return sum(r * abs(e) for r, e in zip(self._reach_list, extent, strict=True))
 
 
 def path_faces(
