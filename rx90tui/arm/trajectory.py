@@ -646,6 +646,8 @@ class OnlineGenerator:
         self._preview_otg = ruckig.Ruckig(n)
         self._preview_inp = ruckig.InputParameter(n)
         _set_limits(self._preview_inp, limits)
+        self._preview_inp.target_velocity = [0.0] * n  # every preview ends at rest
+        self._preview_inp.target_acceleration = [0.0] * n
         self.reset(self._q, self._v, self._a)
 
     @property
@@ -740,8 +742,7 @@ class OnlineGenerator:
         inp.current_position = q0.tolist()
         inp.current_velocity = v0.tolist()
         inp.current_acceleration = a0.tolist()
-        inp.target_acceleration = [0.0] * n
-        inp.target_velocity = [0.0] * n
+        # (the target velocity and acceleration stay the zeros set in __init__)
         if q_target_rad is None:
             inp.control_interface = ruckig.ControlInterface.Velocity
             inp.synchronization = ruckig.Synchronization.No

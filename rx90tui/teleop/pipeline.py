@@ -40,6 +40,7 @@ but the drive is off (the daemon sets ``motion.drive_enabled``): the measured jo
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import math
 from collections import deque
@@ -166,6 +167,11 @@ class Teleoperation:
         self._rereference = False
         self._q_target: np.ndarray | None = None  # the joint target last streamed
         self._mapped_previous: Pose | None = None  # the last mapped target (before clamps)
+        # The last sample's hand pose (site, its six values, the pose) and the last mapped
+        # target (hand, mapping, reference it came from, target): a hand at rest sends the
+        # same values again and again, and both are pure functions of them.
+        self._last_hand: tuple[int, tuple[float, ...], Pose] | None = None
+        self._last_target: tuple[Pose, Mapping, EngagementReference | None, Pose] | None = None
         self._last_arrival: float | None = None  # newest sample of the selected site
         self._connected_since: float | None = None  # samples older than this are stale
         self._active_safety: set[str] = set()
@@ -235,7 +241,15 @@ class Teleoperation:
         ``Retard`` = 0, is applied at once.
         """
         tracker = self._tracker_in_world.get(site)
-        hand = None if tracker is None else hand_in_world(sample, tracker)
+        values = (sample.x, sample.y, sample.z, sample.phi, sample.theta, sample.psi)
+        last = self._last_hand
+        if tracker is None:
+            hand = None
+        elif last is not None and last[0] == site and last[1] == values:
+            hand = last[2]  # a hand at rest: the same pose as the sample before
+        else:
+            hand = hand_in_world(sample, tracker)
+            self._last_hand = (site, values, hand)
         self.stack.push(now, site, sample, hand)
         if site == self.state["SiteM"]:
             self._last_arrival = now
@@ -411,18 +425,30 @@ class Teleoperation:
 
     def _follow(self, sample: PoseSample, hand: Pose, arrival: float) -> None:
         assert self._mapping is not None and self._mapped_previous is not None
-        target = target_tool_pose(
-            sample,
-            self._tracker_in_world[int(self.state["SiteM"])],
-            self._mapping,
-            self._reference,
-            hand,
-        )
-        previous = self._mapped_previous
+        memo = self._last_target
         if (
-            not self._workspace_detail
-            and np.array_equal(target.position_m, previous.position_m)
-            and np.array_equal(target.rotation, previous.rotation)
+            memo is not None
+            and memo[0] is hand
+            and memo[1] is self._mapping
+            and memo[2] is self._reference
+        ):
+            target = memo[3]  # the same hand, mapped the same way (a pure function)
+        else:
+            target = target_tool_pose(
+                sample,
+                self._tracker_in_world[int(self.state["SiteM"])],
+                self._mapping,
+                self._reference,
+                hand,
+            )
+            self._last_target = (hand, self._mapping, self._reference, target)
+        previous = self._mapped_previous
+        if not self._workspace_detail and (
+            target is previous
+            or (
+                np.array_equal(target.position_m, previous.position_m)
+                and np.array_equal(target.rotation, previous.rotation)
+            )
         ):
             self.counters.skipped += 1  # the hand did not move: nothing to compute
             return
@@ -638,6 +664,7 @@ class Teleoperation:
         )
 
     @staticmethod
+    @functools.lru_cache(maxsize=64)  # said every streamed sample; a Mapping is frozen
     def _mode_text(mapping: Mapping) -> str:
         pos = "absolute" if mapping.abs_pos else "relative"
         ori = "absolute" if mapping.abs_ori else "relative"

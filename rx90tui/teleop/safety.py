@@ -120,10 +120,18 @@ def clamp_position(
     faces it was clamped at (``"x max"``, ``"z floor"``…). A shrink wider than half the box
     shrinks that axis to its centre.
     """
-    # Axis by axis in plain floats (every sample): three values do not pay for numpy calls.
     p = np.asarray(position_m, dtype=float).tolist()
     if len(p) != len(AXES):
         raise ValueError(f"a position needs {len(AXES)} values (m), got {position_m!r}")
+    clamped, faces = _clamp_floats(p, workspace, guard_m, stopping_m)
+    return np.array(clamped), faces
+
+
+def _clamp_floats(
+    p: list[float], workspace: Workspace, guard_m: float, stopping_m: np.ndarray | None
+) -> tuple[list[float], list[str]]:
+    """clamp_position's work on a position given as three floats."""
+    # Axis by axis in plain floats (every sample): three values do not pay for numpy calls.
     stop = None if stopping_m is None else np.asarray(stopping_m, dtype=float).tolist()
     lower, upper, centre = workspace._corners
     floor = workspace.floor_z_m >= workspace.min_m[2]
@@ -140,7 +148,7 @@ def clamp_position(
         elif p[i] > hi:
             faces.append(f"{axis} max")
         clamped.append(min(max(p[i], lo), hi))
-    return np.array(clamped), faces
+    return clamped, faces
 
 
 def stopping_displacement(
@@ -193,15 +201,27 @@ def clamp_tool_target(
     """Clamp a tool target so that its *flange* stays inside the workspace (see
     :func:`clamp_position`); the orientation is kept. ``tool_in_flange_m`` / ``tool_rotation``
     are the tool's offset in the flange frame."""
-    flange_rotation = target.rotation @ np.asarray(tool_rotation).T
-    offset_world = flange_rotation @ np.asarray(tool_in_flange_m)
-    flange = target.position_m - offset_world
-    clamped, faces = clamp_position(flange, workspace, guard_m, stopping_m)
+    # In floats (every sample): the tool's offset in World is R_target · R_toolᵀ · t_tool.
+    (t00, t01, t02), (t10, t11, t12), (t20, t21, t22) = np.asarray(tool_rotation).tolist()
+    tx, ty, tz = np.asarray(tool_in_flange_m, dtype=float).tolist()
+    kx = t00 * tx + t10 * ty + t20 * tz
+    ky = t01 * tx + t11 * ty + t21 * tz
+    kz = t02 * tx + t12 * ty + t22 * tz
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = target.rotation.tolist()
+    offset = (
+        r00 * kx + r01 * ky + r02 * kz,
+        r10 * kx + r11 * ky + r12 * kz,
+        r20 * kx + r21 * ky + r22 * kz,
+    )
+    px, py, pz = target.position_m.tolist()
+    flange = [px - offset[0], py - offset[1], pz - offset[2]]
+    clamped, faces = _clamp_floats(flange, workspace, guard_m, stopping_m)
     if not faces:
         return target, faces
     # The clamped position is finite (between finite bounds) and the rotation a validated
     # pose's: no need to check them again.
-    return Pose._trusted(clamped + offset_world, target.rotation), faces
+    tool = np.array([c + o for c, o in zip(clamped, offset, strict=True)])
+    return Pose._trusted(tool, target.rotation), faces
 
 
 #: Pinocchio's axis-aligned revolute joints → the coordinates (u, w) their rotation turns:
