@@ -200,8 +200,16 @@ class DaemonState:
 
     # -- teleoperation status, clients, counters -----------------------------------------
     def set_teleop(self, status: str, detail: str = "", source: str = "teleop") -> None:
-        now = self.bus.clock.now()
         old = self.teleop
+        if (
+            self._last_hold_t is None
+            and status != "holding"
+            and status == old.status
+            and detail == old.detail
+            and not old.repeats
+        ):
+            return  # the status on show, no hold to count: what follows would change nothing
+        now = self.bus.clock.now()
         # a teleoperation hold, not the "holding" a latched hold causes
         own_hold = status == "holding" and not detail.startswith("latched hold")
         if own_hold and old.status != "holding":

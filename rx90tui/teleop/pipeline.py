@@ -644,7 +644,8 @@ class Teleoperation:
         if self._verdict is not None:
             self.state.set_teleop(*self._verdict)
             return
-        bound = [f"J{j + 1}" for j, b in enumerate(self.motion.joint_bound) if b]
+        flags = self.motion.joint_bound
+        bound = [f"J{j + 1}" for j, b in enumerate(flags) if b] if any(flags) else None
         if bound:
             self.state.set_teleop(
                 "joint_bound", f"{', '.join(bound)} held within the joint-limit margin"

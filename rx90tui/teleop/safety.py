@@ -46,8 +46,9 @@ def watchdog_expired(last_arrival_s: float | None, now_s: float, timeout_s: floa
 
 def jump_reason(previous: Pose, new: Pose, max_m: float, max_rad: float) -> str | None:
     """Why ``new`` is a jump from ``previous`` (tool poses in World), or None if it is not."""
-    step = new.position_m - previous.position_m
-    distance = math.sqrt(float(step.dot(step)))  # np.linalg.norm's own formula, without its checks
+    # In floats (every sample): numpy's calls on 3-vectors cost more than the arithmetic.
+    (ax, ay, az), (bx, by, bz) = new.position_m.tolist(), previous.position_m.tolist()
+    distance = math.sqrt((ax - bx) ** 2 + (ay - by) ** 2 + (az - bz) ** 2)
     if distance > max_m:
         return f"tool jump of {distance * 1e3:.1f} mm in one sample (limit {max_m * 1e3:.1f} mm)"
     angle = rotation_angle_between(previous.rotation, new.rotation)
