@@ -699,10 +699,10 @@ class OnlineGenerator:
         self._inp.target_position = target.tolist()
         self._inp.target_velocity = v_target.tolist()
         self._inp.target_acceleration = [0.0] * n
-        if independent is not None and np.any(independent):
+        flags = _flags(independent)
+        if flags is not None:
             self._inp.per_dof_synchronization = [
-                ruckig.Synchronization.No if flag else ruckig.Synchronization.Time
-                for flag in np.asarray(independent, dtype=bool)
+                ruckig.Synchronization.No if flag else ruckig.Synchronization.Time for flag in flags
             ]
         else:
             self._inp.per_dof_synchronization = None
@@ -755,10 +755,11 @@ class OnlineGenerator:
             inp.synchronization = (
                 ruckig.Synchronization.Time if start is not None else self._inp.synchronization
             )
-            if independent is not None and np.any(independent):
+            flags = _flags(independent)
+            if flags is not None:
                 inp.per_dof_synchronization = [
                     ruckig.Synchronization.No if flag else ruckig.Synchronization.Time
-                    for flag in np.asarray(independent, dtype=bool)
+                    for flag in flags
                 ]
             else:
                 inp.per_dof_synchronization = None
@@ -802,6 +803,15 @@ class OnlineGenerator:
         self._inp.current_position = self._q.tolist()
         self._inp.current_velocity = self._v.tolist()
         self._inp.current_acceleration = self._a.tolist()
+
+
+def _flags(independent: np.ndarray | None) -> list[bool] | None:
+    """The joints flagged to be planned on their own, as bools, or None when none is (in
+    plain Python: np.any's dispatch on six flags costs more, every sample and cycle)."""
+    if independent is None:
+        return None
+    flags = np.asarray(independent, dtype=bool).tolist()
+    return flags if True in flags else None
 
 
 def _vector(value: np.ndarray | list[float], dofs: int) -> np.ndarray:
