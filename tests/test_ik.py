@@ -28,6 +28,20 @@ CUSTOM = ArmModel(
 )
 
 
+# Ranges of other shapes, for the solve's written-out joint fits and their fallbacks: J1 over
+# more than a turn (±200°: two values in range for some angles), J4 and J6 under a turn but
+# off-centre (no ±360° variant, the range not holding the whole circle).
+OTHER_RANGES = ArmModel(
+    ArmSettings(
+        joint_min_deg=(-200.0, -137.5, -52.5, -100.0, -105.0, -200.0),
+        joint_max_deg=(200.0, 137.5, 232.5, 250.0, 120.0, 100.0),
+        start_pose_deg=(0.0, -45.0, 100.0, 0.0, 60.0, 0.0),
+    )
+)
+MODELS = [DEFAULT, CUSTOM, OTHER_RANGES]
+MODEL_IDS = ["vplus", "custom-convention-and-tool", "other-ranges"]
+
+
 def joints_in_range(model: ArmModel) -> st.SearchStrategy[np.ndarray]:
     return st.tuples(
         *(st.floats(lo, hi) for lo, hi in zip(model.q_min_rad, model.q_max_rad, strict=True))
@@ -101,7 +115,7 @@ def test_nearest_solution_keeps_the_turn_of_j4_and_j6() -> None:
     np.testing.assert_allclose(solved, moved, atol=1e-9)
 
 
-@pytest.mark.parametrize("model", [DEFAULT, CUSTOM], ids=["vplus", "custom-convention-and-tool"])
+@pytest.mark.parametrize("model", MODELS, ids=MODEL_IDS)
 @settings(max_examples=300, deadline=None)
 @given(data=st.data())
 def test_nearest_is_the_least_weighted_distance_among_all_solutions(
@@ -270,7 +284,7 @@ def test_the_fk_check_measures_the_errors_pinocchio_measures(
     assert max(ik._fk_errors(geo, q_model, m_same, same.position_m.tolist())) < 1e-12
 
 
-@pytest.mark.parametrize("model", [DEFAULT, CUSTOM], ids=["vplus", "custom-convention-and-tool"])
+@pytest.mark.parametrize("model", MODELS, ids=MODEL_IDS)
 @settings(max_examples=500, deadline=None)
 @given(
     joint=st.integers(0, 5),

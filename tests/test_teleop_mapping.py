@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rx90tui.arm.model import Pose
 from rx90tui.arm.rotations import rotation_angle_between, rpy_to_matrix
@@ -81,3 +83,43 @@ def test_relative_orientation_applies_the_hand_rotation_in_world_axes() -> None:
 def test_relative_mapping_without_a_reference_is_an_error() -> None:
     with pytest.raises(ValueError, match="reference"):
         target_tool_pose(sample(), calibration_pose(CAL), Mapping(False, True, 1.0), None)
+
+
+angles = st.floats(-math.pi, math.pi)
+metres = st.floats(-2.0, 2.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    xyz=st.tuples(metres, metres, metres),
+    rpy=st.tuples(angles, angles, angles),
+    cal_rpy=st.tuples(angles, angles, angles),
+)
+def test_the_hand_pose_is_the_calibration_times_the_sample(
+    xyz: tuple[float, float, float],
+    rpy: tuple[float, float, float],
+    cal_rpy: tuple[float, float, float],
+) -> None:
+    # hand_in_world is written out in floats (every sample): the same pose as the matrices.
+    tracker = calibration_pose(Calibration(xyz_m=(0.3, -0.1, 0.2), rpy_rad=cal_rpy))
+    hand = hand_in_world(sample(*xyz, *rpy), tracker)
+    np.testing.assert_allclose(
+        hand.position_m, tracker.position_m + tracker.rotation @ np.array(xyz), atol=1e-12
+    )
+    np.testing.assert_allclose(hand.rotation, tracker.rotation @ rpy_to_matrix(*rpy), atol=1e-12)
+    assert not hand.position_m.flags.writeable and not hand.rotation.flags.writeable
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        sample(x=math.nan),
+        sample(psi=math.inf),
+        sample(x=1.7e308, y=1.7e308),  # finite, but the position overflows
+    ],
+    ids=["nan", "infinite-angle", "overflow"],
+)
+def test_a_sample_that_gives_no_finite_pose_is_a_value_error(bad: PoseSample) -> None:
+    tracker = calibration_pose(Calibration(xyz_m=(0.0, 0.0, 0.0), rpy_rad=(0.0, 0.0, 0.7)))
+    with pytest.raises(ValueError):
+        hand_in_world(bad, tracker)

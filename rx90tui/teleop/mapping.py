@@ -67,11 +67,10 @@ def hand_in_world(sample: PoseSample, tracker_in_world: Pose) -> Pose:
     # Every sample, in plain floats: the numpy products of 3-vectors and 3x3 matrices and
     # the checking constructor cost several times the arithmetic (rpy_to_matrix's formula).
     values = (sample.x, sample.y, sample.z, sample.phi, sample.theta, sample.psi)
-    if not math.isfinite(sum(values)):  # a NaN or an infinity: the checking constructor says
-        rotation = tracker_in_world.rotation
-        local = np.array([sample.x, sample.y, sample.z])
-        hand_rotation = rpy_to_matrix(sample.phi, sample.theta, sample.psi)
-        return Pose(tracker_in_world.position_m + rotation @ local, rotation @ hand_rotation)
+    # (one sum says all six are finite; only when it does not, look at each: huge ones may
+    # add up to an infinity)
+    if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
+        raise ValueError(f"a hand pose needs finite values, got {values!r}")
     x, y, z, phi, theta, psi = values
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)

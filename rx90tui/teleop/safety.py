@@ -314,8 +314,15 @@ def path_faces(
     lo = [min(b, p) for b, p in zip(lower, start, strict=True)]
     hi = [max(b, p) for b, p in zip(upper, start, strict=True)]
     bound = chain.excursion_bound_m(path.extent_rad())
-    if all(p - bound >= b for p, b in zip(start, lo, strict=True)) and all(
-        p + bound <= b for p, b in zip(start, hi, strict=True)
+    # (written out per axis: generator expressions cost more than the six comparisons)
+    (x, y, z), (lx, ly, lz), (hx, hy, hz) = start, lo, hi
+    if (
+        x - bound >= lx
+        and y - bound >= ly
+        and z - bound >= lz
+        and x + bound <= hx
+        and y + bound <= hy
+        and z + bound <= hz
     ):
         return []
     points = chain.positions(path.setpoints())
