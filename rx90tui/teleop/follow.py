@@ -207,8 +207,12 @@ def _scale_for_proximity(
     is taken whole, so the operator backs out without clearing anything."""
     assert verdict.q_send is not None
     now = collision.proximity(q_now)
-    ahead = collision.proximity(verdict.q_send)
-    if ahead.distance_m >= now.distance_m or now.distance_m >= collision.slowdown_m:
+    # Beyond the slowdown distance the step is whole whatever it does: no need to know
+    # where it leads (the query ahead is the costly one; the one now is the control cycle's).
+    if (
+        now.distance_m >= collision.slowdown_m
+        or collision.proximity(verdict.q_send).distance_m >= now.distance_m
+    ):
         # replace(verdict, proximity=now), field by field: dataclasses.replace costs several
         # times the constructor, and this is every streamed sample's
         v = verdict
