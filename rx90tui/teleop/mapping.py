@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -55,6 +56,14 @@ class EngagementReference:
 
     hand_in_world: Pose
     tool_in_world: Pose
+
+    @cached_property
+    def hand_to_tool_rotation(self) -> np.ndarray:
+        """R_hand_refᵀ · R_tool_ref: a relative orientation (unscaled) is R_hand times it,
+        one product a sample instead of two."""
+        product = self.hand_in_world.rotation.T @ self.tool_in_world.rotation
+        product.setflags(write=False)
+        return product
 
 
 def calibration_pose(calibration: Calibration) -> Pose:
@@ -134,10 +143,12 @@ def target_tool_pose(
         rotation = hand.rotation
     else:
         assert reference is not None
-        turned = hand.rotation @ reference.hand_in_world.rotation.T
-        if mapping.orientation_scale != 1.0:
+        if mapping.orientation_scale == 1.0:
+            rotation = hand.rotation @ reference.hand_to_tool_rotation
+        else:
+            turned = hand.rotation @ reference.hand_in_world.rotation.T
             turned = scale_rotation(turned, mapping.orientation_scale)
-        rotation = turned @ reference.tool_in_world.rotation
+            rotation = turned @ reference.tool_in_world.rotation
     # Products of validated rotations (or the hand's own, read-only: shared) and a finite
     # position: a valid pose, without the checks.
     return Pose._trusted(position, rotation)
