@@ -12,6 +12,10 @@ Run from the repository root:  PYTHONPATH=. python bench/collision.py [--n 2000]
   start pose;
 - the path check of a typical move order (start pose → a pose 90° round J1, 1.5 s) and of a
   straight line, with the number of configurations checked;
+- teleoperation's whole per-sample CPU (``Teleoperation.on_sample``, thread time) with the
+  checks on, on the simulated clock: the motion controller and the simulated arm running,
+  the hand of ``bench/latency.py`` (a ±5 mm wiggle for 0.4 s of each second, at rest, a 1 cm
+  step), the moving samples apart (the ones sample → target measures); ``--pipeline-s``;
 - the closed-form IK (nearest, verified by FK) against damped least squares from the start
   pose, on the same poses, interleaved in blocks so a change of load falls on both alike;
   each pose is solved ``--repeat`` times in a row by each and its least time kept (on a
@@ -24,6 +28,7 @@ Percentiles are of wall-clock time (perf_counter_ns) per call; keep runs short (
 from __future__ import annotations
 
 import argparse
+import asyncio
 import math
 import statistics
 import time
@@ -101,12 +106,74 @@ def crowded_scene(model: ArmModel, rng: np.random.Generator) -> SceneSettings:
     return SceneSettings.from_mapping({"box": boxes, "cylinder": cylinders, "plane": planes})
 
 
+async def pipeline_cost(seconds: float) -> tuple[list[float], list[float]]:
+    """Thread CPU (µs) of each ``on_sample`` (after the first half second), and of the ones
+    while the hand moves, with the default scene's checks on; see the module docstring."""
+    from rx90tui import gcpolicy
+    from rx90tui.arm.motion import MotionController
+    from rx90tui.clock import SimulatedClock
+    from rx90tui.core.events import EventBus
+    from rx90tui.core.state import DaemonState
+    from rx90tui.protocols.p1_site import PoseSample
+    from rx90tui.robots.sim import SimulatedArm
+    from rx90tui.teleop.pipeline import Teleoperation
+    from rx90tui.teleop.settings import TeleopSettings
+
+    clock = SimulatedClock()
+    state = DaemonState(EventBus(clock))
+    arm = ArmSettings(start_pose_deg=(0.0, 0.0, 0.0, 0.0, 90.0, 0.0))  # bench/latency.py's
+    model = ArmModel(arm)
+    robot = SimulatedArm(arm, clock)
+    await robot.connect()
+    collision = CollisionModel(model, parse_config({}).scene)
+    motion = MotionController(arm, model, robot, clock, collision=collision)
+    teleop = Teleoperation(
+        state=state, motion=motion, model=model, settings=TeleopSettings(), clock=clock
+    )
+    state.set_params({"SiteM": 0}, "bench")
+    gcpolicy.install()  # as the daemon runs (full collections only at rest)
+    tasks = [asyncio.ensure_future(motion.run()), asyncio.ensure_future(teleop.run())]
+    teleop.on_connection(0, True)
+    every: list[float] = []
+    moving: list[float] = []
+    base = 0.0
+    try:
+        for i in range(round(seconds * 100)):
+            t = i * 0.01
+            phase = t % 1.0
+            if phase < 0.4:
+                y = base + 0.005 * math.sin(2.0 * math.pi * phase / 0.4)
+            else:
+                if abs(phase - 0.75) < 0.005:
+                    base = 0.01 - base
+                y = base
+            await clock.advance(0.01)
+            sample = PoseSample(t, 0.0, y, 0.0, 0.0, 0.0, 0.0)
+            start = time.thread_time_ns()
+            teleop.on_sample(0, sample, clock.now())
+            spent = (time.thread_time_ns() - start) / 1000.0
+            if t >= 0.5:
+                every.append(spent)
+                if phase < 0.4:
+                    moving.append(spent)
+    finally:
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        gcpolicy.uninstall()
+    assert teleop.errors == 0 and motion.safety_violations == 0
+    return every, moving
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=2000, help="configurations / poses")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--block", type=int, default=100, help="IK poses per turn")
     parser.add_argument("--repeat", type=int, default=3, help="IK solves per pose (least kept)")
+    parser.add_argument(
+        "--pipeline-s", type=float, default=10.0, help="simulated seconds of teleoperation"
+    )
     args = parser.parse_args(argv)
     if args.n <= 0 or args.block <= 0 or args.repeat <= 0:
         parser.error("--n, --block and --repeat must be positive")
@@ -150,6 +217,10 @@ def main(argv: list[str] | None = None) -> int:
         f"  (of {len(checked)} paths, {checked.count(1)} cleared pair by pair, "
         f"{checked.count(2)} sampled; the rest by the one bound)"
     )
+
+    every, moving = asyncio.run(pipeline_cost(args.pipeline_s))
+    print(f"teleoperation, on_sample CPU, every sample:  {percentiles(every)}")
+    print(f"teleoperation, on_sample CPU, hand moving:   {percentiles(moving)}")
 
     # A typical move order and a straight line, default scene.
     q0 = settings.start_pose_rad
