@@ -100,6 +100,13 @@ class Pose:
         return cls(placement.translation.copy(), placement.rotation.copy())
 
 
+def _pose_of(placement: pin.SE3) -> Pose:
+    """A frame's placement from this model's forward kinematics at finite joints, as a Pose
+    without the constructor's checks (a rotation Pinocchio composed of the chain's is one;
+    the checks cost more than the kinematics, which teleoperation runs every sample)."""
+    return Pose._trusted(placement.translation.copy(), placement.rotation.copy())
+
+
 def _as_joint_vector(q: ArrayLike, name: str) -> np.ndarray:
     """Six finite joint values as a float array, or ValueError."""
     vector = np.asarray(q, dtype=float).reshape(-1)
@@ -186,6 +193,9 @@ class ArmModel:
             + np.linalg.norm(placements[6].translation)
             + np.linalg.norm(flange.placement.translation)
         )
+        # The closed-form IK's constants for this model (rx90tui.arm.ik builds them on its
+        # first solve): an attribute, as a weak-keyed dictionary's lookup costs ~1 µs a solve.
+        self.ik_geometry: object | None = None
 
     @property
     def pinocchio_model(self) -> pin.Model:
@@ -226,13 +236,21 @@ class ArmModel:
     def fk(self, q_user_rad: ArrayLike) -> Pose:
         """Tool pose (flange + tool offset) in World for joints in rad, user convention."""
         q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
-        return Pose.from_se3(self.tool_placement_model(q_model))
+        return _pose_of(self.tool_placement_model(q_model))
 
     def flange_pose(self, q_user_rad: ArrayLike) -> Pose:
         """Flange pose in World (no tool offset) for joints in rad, user convention."""
         q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
         pin.forwardKinematics(self._pin_model, self._data, q_model)
-        return Pose.from_se3(pin.updateFramePlacement(self._pin_model, self._data, self._flange_id))
+        return _pose_of(pin.updateFramePlacement(self._pin_model, self._data, self._flange_id))
+
+    def flange_position(self, q_user_rad: ArrayLike) -> np.ndarray:
+        """The flange's position (3,) in World (m), as flange_pose's, without the rotation."""
+        q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
+        pin.forwardKinematics(self._pin_model, self._data, q_model)
+        return pin.updateFramePlacement(
+            self._pin_model, self._data, self._flange_id
+        ).translation.copy()
 
     def jacobian(self, q_user_rad: ArrayLike) -> np.ndarray:
         """6×6 geometric Jacobian of the tool, rows (v [m/s], ω [rad/s]) in World axes

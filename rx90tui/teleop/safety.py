@@ -46,8 +46,9 @@ def watchdog_expired(last_arrival_s: float | None, now_s: float, timeout_s: floa
 
 def jump_reason(previous: Pose, new: Pose, max_m: float, max_rad: float) -> str | None:
     """Why ``new`` is a jump from ``previous`` (tool poses in World), or None if it is not."""
-    step = new.position_m - previous.position_m
-    distance = math.sqrt(float(step.dot(step)))  # np.linalg.norm's own formula, without its checks
+    # In floats (every sample): numpy's calls on 3-vectors cost more than the arithmetic.
+    (ax, ay, az), (bx, by, bz) = new.position_m.tolist(), previous.position_m.tolist()
+    distance = math.sqrt((ax - bx) ** 2 + (ay - by) ** 2 + (az - bz) ** 2)
     if distance > max_m:
         return f"tool jump of {distance * 1e3:.1f} mm in one sample (limit {max_m * 1e3:.1f} mm)"
     angle = rotation_angle_between(previous.rotation, new.rotation)
@@ -120,10 +121,18 @@ def clamp_position(
     faces it was clamped at (``"x max"``, ``"z floor"``…). A shrink wider than half the box
     shrinks that axis to its centre.
     """
-    # Axis by axis in plain floats (every sample): three values do not pay for numpy calls.
     p = np.asarray(position_m, dtype=float).tolist()
     if len(p) != len(AXES):
         raise ValueError(f"a position needs {len(AXES)} values (m), got {position_m!r}")
+    clamped, faces = _clamp_floats(p, workspace, guard_m, stopping_m)
+    return np.array(clamped), faces
+
+
+def _clamp_floats(
+    p: list[float], workspace: Workspace, guard_m: float, stopping_m: np.ndarray | None
+) -> tuple[list[float], list[str]]:
+    """clamp_position's work on a position given as three floats."""
+    # Axis by axis in plain floats (every sample): three values do not pay for numpy calls.
     stop = None if stopping_m is None else np.asarray(stopping_m, dtype=float).tolist()
     lower, upper, centre = workspace._corners
     floor = workspace.floor_z_m >= workspace.min_m[2]
@@ -140,7 +149,7 @@ def clamp_position(
         elif p[i] > hi:
             faces.append(f"{axis} max")
         clamped.append(min(max(p[i], lo), hi))
-    return np.array(clamped), faces
+    return clamped, faces
 
 
 def stopping_displacement(
@@ -193,15 +202,27 @@ def clamp_tool_target(
     """Clamp a tool target so that its *flange* stays inside the workspace (see
     :func:`clamp_position`); the orientation is kept. ``tool_in_flange_m`` / ``tool_rotation``
     are the tool's offset in the flange frame."""
-    flange_rotation = target.rotation @ np.asarray(tool_rotation).T
-    offset_world = flange_rotation @ np.asarray(tool_in_flange_m)
-    flange = target.position_m - offset_world
-    clamped, faces = clamp_position(flange, workspace, guard_m, stopping_m)
+    # In floats (every sample): the tool's offset in World is R_target · R_toolᵀ · t_tool.
+    (t00, t01, t02), (t10, t11, t12), (t20, t21, t22) = np.asarray(tool_rotation).tolist()
+    tx, ty, tz = np.asarray(tool_in_flange_m, dtype=float).tolist()
+    kx = t00 * tx + t10 * ty + t20 * tz
+    ky = t01 * tx + t11 * ty + t21 * tz
+    kz = t02 * tx + t12 * ty + t22 * tz
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = target.rotation.tolist()
+    offset = (
+        r00 * kx + r01 * ky + r02 * kz,
+        r10 * kx + r11 * ky + r12 * kz,
+        r20 * kx + r21 * ky + r22 * kz,
+    )
+    px, py, pz = target.position_m.tolist()
+    flange = [px - offset[0], py - offset[1], pz - offset[2]]
+    clamped, faces = _clamp_floats(flange, workspace, guard_m, stopping_m)
     if not faces:
         return target, faces
     # The clamped position is finite (between finite bounds) and the rotation a validated
     # pose's: no need to check them again.
-    return Pose._trusted(clamped + offset_world, target.rotation), faces
+    tool = np.array([c + o for c, o in zip(clamped, offset, strict=True)])
+    return Pose._trusted(tool, target.rotation), faces
 
 
 #: Pinocchio's axis-aligned revolute joints → the coordinates (u, w) their rotation turns:
@@ -247,6 +268,7 @@ class FlangeChain:
         lengths = [float(np.linalg.norm(t)) for t in self._translations[1:]]
         lengths.append(float(np.linalg.norm(self._flange_m)))
         self.reach_m = np.array([sum(lengths[j:]) for j in range(n)])
+        self._reach_list: list[float] = self.reach_m.tolist()
         check = np.vstack([model.settings.start_pose_rad, np.linspace(-0.5, 0.7, n)])
         expected = np.array([model.flange_pose(q).position_m for q in check])
         if not np.allclose(self.positions(check), expected, rtol=0.0, atol=1e-9):
@@ -269,7 +291,9 @@ class FlangeChain:
         """How far (m) the flange can get from where it starts while each joint stays within
         ``extent_rad`` of its start: ``Σ reach_m[j]·extent[j]`` (one joint at a time, each
         turning the flange on a circle no larger than its reach)."""
-        return float(self.reach_m @ np.abs(np.asarray(extent_rad, dtype=float)))
+        # In floats: six products cost less than numpy's calls on six values.
+        extent = np.asarray(extent_rad, dtype=float).tolist()
+        return sum(r * abs(e) for r, e in zip(self._reach_list, extent, strict=True))
 
 
 def path_faces(
@@ -290,8 +314,15 @@ def path_faces(
     lo = [min(b, p) for b, p in zip(lower, start, strict=True)]
     hi = [max(b, p) for b, p in zip(upper, start, strict=True)]
     bound = chain.excursion_bound_m(path.extent_rad())
-    if all(p - bound >= b for p, b in zip(start, lo, strict=True)) and all(
-        p + bound <= b for p, b in zip(start, hi, strict=True)
+    # (written out per axis: generator expressions cost more than the six comparisons)
+    (x, y, z), (lx, ly, lz), (hx, hy, hz) = start, lo, hi
+    if (
+        x - bound >= lx
+        and y - bound >= ly
+        and z - bound >= lz
+        and x + bound <= hx
+        and y + bound <= hy
+        and z + bound <= hz
     ):
         return []
     points = chain.positions(path.setpoints())
