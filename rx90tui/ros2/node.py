@@ -22,16 +22,16 @@ Stamps are ROS time (Unix epoch): the daemon's clock, anchored to the wall clock
 - ``rx90/scene`` (``visualization_msgs/MarkerArray``, transient-local, at start and when the
   collision model changes) and ``rx90/nearest_pair`` (2 Hz): :mod:`rx90tui.ros2.scene`.
 
-It never slows the control loop (the pattern of the live Foxglove view,
-:mod:`rx90tui.record.live`): the control loop's state callback stores the newest
-(commanded, measured) pair in one slot, the bus subscriber only sets a flag; a thread of its
-own computes FK (its own arm model) and fills pre-built CDR templates, and hands the samples to
-the DDS process (:mod:`rx90tui.ros2.bridge`: the participant runs there, since the binding
-holds the GIL through every write), one socket write per control tick. The diagnostics
-snapshot is taken on the daemon's loop by a task of its own (at most 10 Hz) and handed over in
-a slot too. Commands (:mod:`rx90tui.ros2.commands`) come back from the DDS process, and the
-thread hands them to the daemon's loop with ``call_soon_threadsafe``; the streams are
-coalesced to the newest message of each 5 ms poll, so a flood cannot fill the loop. The node
+It never slows the control loop: the node has no thread in the daemon's process. The
+participant, the forward kinematics of ``/tf`` and every message's CDR are in the DDS process
+(:mod:`rx90tui.ros2.bridge`, :mod:`rx90tui.ros2.streams`: the binding holds the GIL through
+every write). On the daemon's loop, the control cycle's state callback fills a preallocated
+buffer with the joints at ``joint_rate_hz`` and sends it with one non-blocking ``sendmsg``
+(a full buffer drops the sample and counts it in ``dropped``: never a wait). The
+diagnostics snapshot (at most 10 Hz) and the nearest pair (2 Hz) are taken by a task of its
+own and sent the same way. Commands (:mod:`rx90tui.ros2.commands`) come back on the same
+socket, read when it is readable (``loop.add_reader``); the DDS process coalesces each
+stream to the newest message of each 5 ms poll, so a flood cannot fill the loop. The node
 restarts the DDS process when it dies (reported; :data:`BRIDGE_RESTARTS` times, then the
 bridge is marked down).
 """
@@ -40,13 +40,14 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import threading
 import time
-import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from typing import Any
 
-from rx90tui.arm.model import ArmModel
+import numpy as np
+
 from rx90tui.core.events import (
     HoldChanged,
     LogNoted,
@@ -60,20 +61,19 @@ from rx90tui.core.events import (
 from rx90tui.core.platforms import SITE_STATE
 from rx90tui.protocols.ihm_param import SITE_IHM, SITE_NAMES
 from rx90tui.record.extras import MissingExtraError
-from rx90tui.record.topics import ArmFrames, stamp_ns
+from rx90tui.record.topics import stamp_ns
 from rx90tui.ros2 import diagnostics as d
-from rx90tui.ros2.bridge import Bridge, BridgeError
+from rx90tui.ros2.bridge import SEND_TIMEOUT_S, Bridge, BridgeError
 from rx90tui.ros2.dds import network_description, require_cyclonedds
 from rx90tui.ros2.scene import NEAREST_RATE_HZ, nearest_marker, scene_markers
 from rx90tui.ros2.settings import Ros2Settings
+from rx90tui.ros2.streams import SAMPLE_FIELDS, WITH_TF, fill_sample
 from rx90tui.tasks import spawn
 
 log = logging.getLogger("rx90tui.ros2")
 
 #: the DDS process is restarted this many times after it died, then the bridge is down
 BRIDGE_RESTARTS = 3
-#: this thread blocks this long after each message, so the daemon's thread gets the GIL (s)
-YIELD_S = 0.0002
 #: the diagnostics snapshot is re-taken at most this often on a change (s)
 DIAGNOSTICS_MIN_S = 0.1
 
@@ -154,30 +154,79 @@ class Ros2Node:
         self.operations = operations
         self.settings = settings
         self.clock = daemon.clock
-        #: messages published, by topic; commands handed to the daemon, by topic
+        #: messages handed to the DDS process, by topic
         self.published: dict[str, int] = {}
+        #: messages dropped because the DDS process's socket was full (it lags), by topic
+        self.dropped: dict[str, int] = {}
         self.commands: Any = None
-        #: CPU time of the node's thread building and writing the streams (s), for the bench
+        #: CPU time of the daemon's side building and sending the streams (s), for the bench
         self.cpu_s = 0.0
-        self._slot: tuple[Any, Any] | None = None  # newest (commanded, measured) JointState
-        self._diagnostics: list[dict[str, Any]] | None = None  # newest snapshot, not yet sent
+        self._last: tuple[Any, Any] | None = None  # newest (commanded, measured) JointState
+        self._sample = np.zeros(SAMPLE_FIELDS)  # the joint sample, filled in place
+        self._next_joints = self._next_tf = -math.inf
+        self._joint_period = 1.0 / settings.joint_rate_hz
+        self._tf_period = 1.0 / settings.tf_rate_hz
         self._changed = True
         self._samples = 0
         self._bridge: Bridge | None = None
         self._bridge_down = False
+        self._stopped = False
+        self._opening_lock = threading.Lock()
+        self._opened: Bridge | None = None  # one the restart opened off the loop, not yet used
         #: times the DDS process died and was restarted
         self.restarts = 0
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self._unsubscribe: list[Callable[[], None]] = []
-        self._diag_task: asyncio.Task | None = None
+        self._slow_task: asyncio.Task | None = None
+        self._restart_task: asyncio.Task | None = None
         self._tasks: set[asyncio.Task] = set()
         self._anchor = (0.0, 0.0)
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._scene: tuple | None = None
 
-    # -- the daemon's side: O(1) ------------------------------------------------------------
+    # -- the daemon's side: the control cycle's callback ------------------------------------
     def _on_cycle(self, commanded: Any, measured: Any) -> None:
-        self._slot = (commanded, measured)
+        """Every control cycle: at ``joint_rate_hz``, the joints to the DDS process (a few µs)."""
+        self._last = (commanded, measured)
+        t = commanded.t
+        if t < self._next_joints:
+            return
+        self._next_joints = max(self._next_joints + self._joint_period, t)
+        flags = 0
+        if t >= self._next_tf:
+            self._next_tf = max(self._next_tf + self._tf_period, t)
+            flags = WITH_TF
+        self._send_joints(commanded, measured, flags)
+
+    def _send_joints(self, commanded: Any, measured: Any, flags: int) -> None:
+        bridge = self._bridge
+        if bridge is None or bridge.channel is None:
+            return  # restarting, or down
+        started = time.thread_time()
+        fill_sample(self._sample, commanded, measured)
+        try:
+            sent = bridge.channel.send_joints(flags, self._sample)
+        except OSError:  # the DDS process is gone
+            self._bridge_lost()
+            return
+        counts = self.published if sent else self.dropped
+        for key in ("joints", "commanded", "tf") if flags & WITH_TF else ("joints", "commanded"):
+            topic = self._topics[key]
+            counts[topic] = counts.get(topic, 0) + 1
+        self.cpu_s += time.thread_time() - started
+
+    def _send(self, key: str, message: tuple) -> None:
+        """A pickled message to the DDS process, never blocking (a full socket drops it)."""
+        bridge = self._bridge
+        if bridge is None or bridge.channel is None:
+            return
+        try:
+            sent = bridge.channel.send(message)
+        except OSError:
+            self._bridge_lost()
+            return
+        counts = self.published if sent else self.dropped
+        topic = self._topics[key]
+        counts[topic] = counts.get(topic, 0) + 1
 
     def _on_event(self, event: Any) -> None:
         if type(event.payload) is SampleReceived:
@@ -185,39 +234,62 @@ class Ros2Node:
             return
         self._changed = True
 
-    async def _diagnostics_loop(self) -> None:
-        """Take the diagnostics snapshot at ``diagnostics_rate_hz`` and on every change."""
+    def _on_readable(self) -> None:
+        """The DDS process wrote: its commands to the daemon (on the loop)."""
+        bridge = self._bridge
+        if bridge is None or bridge.channel is None:
+            return
+        try:
+            messages = bridge.channel.receive()
+        except (EOFError, OSError):  # the DDS process is gone
+            self._bridge_lost()
+            return
+        commands = self.commands
+        for message in messages:
+            if message[0] != "cmd" or commands is None or commands.closed:
+                continue
+            try:
+                commands.handle(message[1], message[2])
+            except Exception:  # a bug here must not end the node
+                log.exception("ros2: a command from %s failed", message[1])
+
+    async def _slow_loop(self) -> None:
+        """The diagnostics at ``diagnostics_rate_hz`` and on every change; the nearest pair
+        and a changed scene at :data:`NEAREST_RATE_HZ`."""
         period = 1.0 / self.settings.diagnostics_rate_hz
         last_t, last_samples = self.clock.now(), self._samples
-        next_t = last_t
+        next_t = next_scene = last_t
         rate = 0.0
         while True:
             await self.clock.sleep(DIAGNOSTICS_MIN_S)
             now = self.clock.now()
-            if not self._changed and now < next_t:
-                continue
-            if now - last_t >= 0.5:
-                rate = (self._samples - last_samples) / (now - last_t)
-                last_t, last_samples = now, self._samples
-            self._changed = False
-            next_t = now + period
             try:
-                self._diagnostics = diagnostics_snapshot(self.daemon, self.commands, rate)
+                if now >= next_scene:
+                    next_scene = now + 1.0 / NEAREST_RATE_HZ
+                    self._publish_scene()
+                if not self._changed and now < next_t:
+                    continue
+                if now - last_t >= 0.5:
+                    rate = (self._samples - last_samples) / (now - last_t)
+                    last_t, last_samples = now, self._samples
+                self._changed = False
+                next_t = now + period
+                statuses = diagnostics_snapshot(self.daemon, self.commands, rate)
+                self._send("diagnostics", ("diag", "diagnostics", self._ns(now), statuses))
             except Exception:  # a bug here must not end the node
-                log.exception("ros2: the diagnostics snapshot failed")
+                log.exception("ros2: the diagnostics or the scene failed")
 
     # -- start / stop -----------------------------------------------------------------------
     async def start(self) -> None:
-        """Start the DDS process (its participant, writers, readers), the thread; then
-        subscribe. The wait for the DDS process to be ready (1–3 s) is off the loop: the
-        control cycle goes on meanwhile.
+        """Start the DDS process (its participant, writers, readers); then subscribe. The wait
+        for the DDS process to be ready (1–3 s) is off the loop: the control cycle goes on
+        meanwhile.
 
         Raises :class:`Ros2StartError` when the extra is missing or DDS cannot start.
         """
         s = self.settings
         check_extra()
         daemon = self.daemon
-        frames = ArmFrames(ArmModel(daemon.config.arm))
         self._joint_names = list(daemon.model.pinocchio_model.names)[1:7]
         ns = s.namespace
         self._topics = {
@@ -264,38 +336,65 @@ class Ros2Node:
                 for name, kind in kinds.items()
             ]
         self._anchor = (self.clock.now(), self.clock.wall())
-        self._latched = self._latched_samples(frames)
-        self._bridge = Bridge()
+        self._scene = self._scene_message()
+        self._stopped = False
         try:
-            await asyncio.to_thread(self._open_bridge)
+            bridge = await asyncio.to_thread(self._open_bridge)
         except BridgeError as exc:
             raise Ros2StartError(f"ros2: {exc}") from None
         try:
-            self._start_publishing(frames)
+            self._start_publishing(bridge)
         except BaseException:
             self.stop()  # never a half-started node
             raise
 
-    def _open_bridge(self) -> None:
-        """Start the DDS process and write the latched topics (BridgeError when it fails)."""
-        self._bridge.start(self.settings, self._writer_specs, self._reader_specs)
-        for message in self._latched:
-            self._send(message[1], message)
-        log.info("ros2: DDS process pid %s", self._bridge.pid)
+    def _open_bridge(self) -> Bridge:
+        """Start a DDS process, write the scene (BridgeError when it fails). Off the loop."""
+        bridge = Bridge()
+        arm = {
+            "arm": self.daemon.config.arm,
+            "frame_prefix": self.settings.frame_prefix,
+            "anchor": self._anchor,
+            "stamp_ns": self._ns(self.clock.now()),
+        }
+        bridge.start(self.settings, self._writer_specs, self._reader_specs, arm)
+        try:
+            assert bridge.channel is not None and self._scene is not None
+            bridge.channel.send(self._scene, SEND_TIMEOUT_S)
+        except OSError as exc:
+            bridge.close()
+            raise BridgeError(f"the DDS process took nothing ({exc})") from None
+        with self._opening_lock:
+            if self._stopped:  # the node stopped meanwhile: nobody will use this one
+                bridge.close()
+                raise BridgeError("the node stopped")
+            self._opened = bridge
+        log.info("ros2: DDS process pid %s", bridge.pid)
+        return bridge
 
-    def _start_publishing(self, frames: ArmFrames) -> None:
-        """The latched topics, the thread, the subscriptions, the tasks, the start line."""
+    def _attach(self, bridge: Bridge) -> None:
+        """Use ``bridge`` from now on: its commands read on the loop."""
+        with self._opening_lock:
+            self._opened = None
+        assert bridge.channel is not None and self._loop is not None
+        self._bridge = bridge
+        self._loop.add_reader(bridge.channel.fileno(), self._on_readable)
+
+    def _detach(self) -> Bridge | None:
+        bridge, self._bridge = self._bridge, None
+        if bridge is not None and bridge.channel is not None and self._loop is not None:
+            self._loop.remove_reader(bridge.channel.fileno())
+        return bridge
+
+    def _start_publishing(self, bridge: Bridge) -> None:
+        """The bridge attached, the subscriptions, the tasks, the start line."""
         s, daemon = self.settings, self.daemon
         self._loop = asyncio.get_running_loop()
+        self._attach(bridge)
         if s.master_site:
             daemon.external_sites[_site(s)] = "ROS 2"
             # a TCP client the start may have opened for that slot closes now
             spawn(daemon.reconcile(), name="ros2 reconcile", keep=self._tasks, logger=log)
-        self._stop.clear()
-        self._thread = threading.Thread(
-            target=self._run, args=(frames,), name="rx90tui-ros2", daemon=True
-        )
-        self._thread.start()
         self._unsubscribe = [
             daemon.motion.subscribe(self._on_cycle),
             daemon.bus.subscribe(
@@ -311,8 +410,8 @@ class Ros2Node:
                 },
             ),
         ]
-        self._diag_task = spawn(
-            self._diagnostics_loop(), name="ros2 diagnostics", keep=self._tasks, logger=log
+        self._slow_task = spawn(
+            self._slow_loop(), name="ros2 diagnostics", keep=self._tasks, logger=log
         )
         if self.commands is not None:
             self.commands.start()
@@ -346,77 +445,96 @@ class Ros2Node:
             self.commands.stop()
 
     def stop(self) -> None:
-        """Unsubscribe, end the thread (after one last publish), close the participant."""
+        """Unsubscribe, publish the newest joints one last time, close the DDS process."""
         self.stop_commands()
         for unsubscribe in self._unsubscribe:
             unsubscribe()
         self._unsubscribe = []
-        if self._diag_task is not None:
-            self._diag_task.cancel()
-            self._diag_task = None
+        for task in (self._slow_task, self._restart_task):
+            if task is not None:
+                task.cancel()
+        self._slow_task = self._restart_task = None
         if self.settings.master_site:
             self.daemon.external_sites.pop(_site(self.settings), None)
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5.0)
-            if self._thread.is_alive():
-                log.error("the ros2 publisher did not end within 5 s")
-            self._thread = None
-        if self._bridge is not None:
-            self._bridge.close()
-            self._bridge = None
+        with self._opening_lock:
+            self._stopped = True
+            opened, self._opened = self._opened, None
+        if opened is not None and opened is not self._bridge:
+            opened.close()  # a restart's, never attached
+        if self._last is not None:
+            self._send_joints(*self._last, WITH_TF)
+        bridge = self._detach()
+        if bridge is not None:
+            bridge.close()
             log.info("ros2 node stopped (%d messages published)", sum(self.published.values()))
 
-    # -- the node's thread ------------------------------------------------------------------
+    # -- the DDS process's supervision ------------------------------------------------------
+    def _bridge_lost(self) -> None:
+        """The DDS process is gone (its socket ended): restart it, off the control cycle."""
+        if self._stopped or self._restart_task is not None:
+            return
+        bridge = self._detach()
+        self._restart_task = spawn(
+            self._restart(bridge), name="ros2 restart", keep=self._tasks, logger=log
+        )
+
+    async def _restart(self, bridge: Bridge | None) -> None:
+        """Report the death, restart the DDS process (after 1, 2, 4 … s), at most
+        :data:`BRIDGE_RESTARTS` times; then the bridge is marked down."""
+        try:
+            how = "not started"
+            if bridge is not None:
+                how = await asyncio.to_thread(bridge.exit_text)
+                await asyncio.to_thread(bridge.close)
+            while True:
+                self.restarts += 1
+                if self.restarts > BRIDGE_RESTARTS:
+                    self._bridge_down = True
+                    self._report(
+                        "error",
+                        f"ros2 bridge DOWN: the DDS process died ({how}) and was restarted "
+                        f"{BRIDGE_RESTARTS} times already; nothing is published or taken any "
+                        "more (restart the daemon)",
+                    )
+                    return
+                delay = 2.0 ** (self.restarts - 1)
+                self._report(
+                    "error",
+                    f"ros2: the DDS process died ({how}); restarting it in {delay:g} s "
+                    f"(restart {self.restarts} of {BRIDGE_RESTARTS})",
+                )
+                await self.clock.sleep(delay)
+                self._refresh_scene()
+                try:
+                    new = await asyncio.to_thread(self._open_bridge)
+                except BridgeError as exc:
+                    if self._stopped:
+                        return
+                    self._report("error", f"ros2: the DDS process did not restart: {exc}")
+                    how = "it did not start"
+                    continue
+                if self._stopped:
+                    return
+                self._attach(new)
+                self._changed = True  # the new process publishes the diagnostics at once
+                self._report("info", f"ros2: the DDS process is back (pid {new.pid})")
+                return
+        finally:
+            self._restart_task = None
+
+    def _refresh_scene(self) -> None:
+        """The scene message as it is now (a restart publishes the newest one)."""
+        if self.daemon.motion.collision is not self._scene_of:
+            self._scene = self._scene_message()
+
+    def _report(self, level: str, line: str) -> None:
+        """A line on the log and on the daemon's bus (the consoles). On the loop."""
+        log.log(logging.ERROR if level == "error" else logging.INFO, "%s", line)
+        self.daemon.bus.publish(LogNoted(level, line), "ros2")
+
+    # -- the scene --------------------------------------------------------------------------
     def _ns(self, t: float) -> int:
         return stamp_ns(t, *self._anchor)
-
-    def _write_cdr(self, key: str, sample: bytes) -> None:
-        self._send(key, ("w", key, sample))
-
-    def _send(self, key: str, message: tuple) -> None:
-        self._send_many([(key, message)])
-
-    def _send_many(self, messages: list[tuple[str, tuple]]) -> None:
-        """Messages to the DDS process in one write (one system call per control tick)."""
-        assert self._bridge is not None
-        only = [message for _key, message in messages]
-        self._bridge.send(only[0] if len(only) == 1 else ("many", only))  # the GIL is released
-        for key, _message in messages:
-            topic = self._topics[key]
-            self.published[topic] = self.published.get(topic, 0) + 1
-        # hand the GIL to the daemon's thread between messages: a waiting thread otherwise
-        # gets it only after the interpreter's switch interval (5 ms), and a release that
-        # does not block (sleep(0)) is taken back before it wakes
-        time.sleep(YIELD_S)
-
-    def _latched_samples(self, frames: ArmFrames) -> list[tuple]:
-        """The latched topics' messages to the DDS process (samples built once, in CDR; the
-        scene's markers), and the encoders of the streams."""
-        from rx90tui.ros2 import messages as m
-
-        self._movable = {
-            (j.find("parent").get("link", ""), j.find("child").get("link", ""))  # type: ignore[union-attr]
-            for j in ET.fromstring(frames.urdf_text).iter("joint")
-            if j.get("type") != "fixed"
-            and j.find("parent") is not None
-            and j.find("child") is not None
-        }
-        prefix = self.settings.frame_prefix
-        # /tf's transforms, in the order of frames.edges: built once, FK per message only
-        pm = frames.model.pinocchio_model
-        movable = [edge for edge in frames.edges if edge in self._movable]
-        self._tf_edges = [(pm.getFrameId(p), pm.getFrameId(c)) for p, c in movable]
-        self._tf_encoder = m.TFMessageEncoder([(prefix + p, prefix + c) for p, c in movable])
-        self._joint_encoder = m.JointStateEncoder(self._joint_names)
-        stamp = m.ros_time(self._ns(self.clock.now()))
-        q = self.daemon.motion.measured.q
-        static = [tf for tf in frames.transforms(q) if (tf.parent, tf.child) not in self._movable]
-        return [
-            ("w", "tf_static", m.cdr(m.TFMessage([self._transform(tf, stamp) for tf in static]))),
-            ("w", "urdf", m.cdr(m.String(frames.urdf_text))),
-            self._scene_message(),
-        ]
 
     def _scene_message(self) -> tuple:
         """The ``rx90/scene`` markers of the daemon's collision model (none: no marker)."""
@@ -427,158 +545,11 @@ class Ros2Node:
     def _publish_scene(self) -> None:
         """The nearest pair's line; the scene again when it changed (a new collision model)."""
         if self.daemon.motion.collision is not self._scene_of:
-            message = self._scene_message()
-            self._latched = [*self._latched[:-1], message]  # a restart publishes this one
-            self._send("scene", message)
+            self._scene = self._scene_message()  # a restart publishes this one
+            self._send("scene", self._scene)
         line = nearest_marker(self.daemon.motion.proximity, self.settings.frame_prefix)
         if line is not None:
             self._send("nearest", ("markers", "nearest", self._ns(self.clock.now()), [line]))
-
-    def _transform(self, tf: Any, stamp: Any) -> Any:
-        from rx90tui.ros2 import messages as m
-
-        prefix = self.settings.frame_prefix
-        return m.TransformStamped(
-            m.Header(stamp, prefix + tf.parent),
-            prefix + tf.child,
-            m.Transform(m.Vector3(*tf.xyz), m.Quaternion(*tf.quat_xyzw)),
-        )
-
-    def _run(self, frames: ArmFrames) -> None:
-        s = self.settings
-        joint_period, tf_period = 1.0 / s.joint_rate_hz, 1.0 / s.tf_rate_hz
-        next_joints = next_tf = next_scene = self.clock.now()
-        while True:
-            stopping = self._stop.is_set()
-            if self._bridge_down:
-                if stopping:
-                    return
-                self._stop.wait(0.1)
-                continue
-            try:
-                now = self.clock.now()
-                if now >= next_joints or stopping:
-                    next_joints = max(next_joints + joint_period, now)
-                    tf_due = now >= next_tf
-                    if tf_due:
-                        next_tf = max(next_tf + tf_period, now)
-                    self._publish_joints(frames, tf_due or stopping)
-                if now >= next_scene:
-                    next_scene = now + 1.0 / NEAREST_RATE_HZ
-                    self._publish_scene()
-                diagnostics, self._diagnostics = self._diagnostics, None
-                if diagnostics is not None:
-                    self._send(
-                        "diagnostics",
-                        ("diag", "diagnostics", self._ns(self.clock.now()), diagnostics),
-                    )
-                if stopping:
-                    return
-                wait = min(next_joints, next_tf, next_scene) - self.clock.now()
-                self._take_commands(max(0.0, wait))
-            except (EOFError, OSError):  # the DDS process is gone
-                if stopping:
-                    return
-                self._bridge_died()
-            except Exception:  # a publishing bug must not end the node, nor touch the daemon
-                log.exception("ros2: publishing failed")
-                if stopping:
-                    return
-
-    def _bridge_died(self) -> None:
-        """The DDS process died: reported, restarted (after 1, 2, 4 … s), at most
-        :data:`BRIDGE_RESTARTS` times; then the bridge is marked down."""
-        assert self._bridge is not None
-        how = self._bridge.exit_text()
-        self._bridge.close()
-        self.restarts += 1
-        if self.restarts > BRIDGE_RESTARTS:
-            self._bridge_down = True
-            self._report(
-                "error",
-                f"ros2 bridge DOWN: the DDS process died ({how}) and was restarted "
-                f"{BRIDGE_RESTARTS} times already; nothing is published or taken any more "
-                "(restart the daemon)",
-            )
-            return
-        delay = 2.0 ** (self.restarts - 1)
-        self._report(
-            "error",
-            f"ros2: the DDS process died ({how}); restarting it in {delay:g} s "
-            f"(restart {self.restarts} of {BRIDGE_RESTARTS})",
-        )
-        if self._stop.wait(delay):  # the node stops meanwhile: nothing to restart
-            self._bridge_down = True
-            return
-        try:
-            self._open_bridge()
-        except BridgeError as exc:
-            self._report("error", f"ros2: the DDS process did not restart: {exc}")
-            self._bridge_died()
-            return
-        self._report("info", f"ros2: the DDS process is back (pid {self._bridge.pid})")
-
-    def _report(self, level: str, line: str) -> None:
-        """A line on the log and, from the daemon's loop, on its bus (the consoles)."""
-        log.log(logging.ERROR if level == "error" else logging.INFO, "%s", line)
-        loop = self._loop
-        if loop is not None and not loop.is_closed():
-            loop.call_soon_threadsafe(self.daemon.bus.publish, LogNoted(level, line), "ros2")
-
-    def _publish_joints(self, frames: ArmFrames, with_tf: bool) -> None:
-        """``joint_states``, ``rx90/commanded_joint_states`` and (``with_tf``) ``/tf`` of the
-        newest control cycle, by the pre-built encoders: a few µs each, FK ~0.1 ms."""
-        slot = self._slot
-        if slot is None:
-            return
-        started = time.thread_time()
-        commanded, measured = slot
-        model = frames.model
-        ns = self._ns(measured.t)
-        zero = model.to_model([0.0] * 6)
-        messages = []
-        for key, joints in (("joints", measured), ("commanded", commanded)):
-            position = model.to_model(joints.q)
-            velocity = model.to_model(joints.v) - zero  # the signs only
-            sample = self._joint_encoder.encode(ns, position.tolist(), velocity.tolist())
-            messages.append((key, ("w", key, sample)))
-        if with_tf:
-            sample = self._tf_encoder.encode(ns, self._tf_poses(frames, measured.q))
-            messages.append(("tf", ("w", "tf", sample)))
-        self._send_many(messages)
-        self.cpu_s += time.thread_time() - started
-
-    def _tf_poses(self, frames: ArmFrames, q: Any) -> list[tuple[float, ...]]:
-        """(x, y, z, qx, qy, qz, qw) of each movable joint's parent → child link."""
-        import pinocchio as pin
-
-        model = frames.model
-        pm, data = model.pinocchio_model, model.pinocchio_data
-        pin.forwardKinematics(pm, data, model.to_model(q))
-        pin.updateFramePlacements(pm, data)
-        placements = data.oMf
-        poses = []
-        for parent, child in self._tf_edges:
-            rel = placements[parent].actInv(placements[child])
-            quat = pin.Quaternion(rel.rotation).coeffs()  # x, y, z, w
-            poses.append((*rel.translation.tolist(), *quat.tolist()))
-        return poses
-
-    def _take_commands(self, wait_s: float) -> None:
-        """Wait up to ``wait_s`` for the DDS process; hand its commands to the daemon's loop."""
-        conn = None if self._bridge is None else self._bridge.conn
-        if conn is None:
-            raise BrokenPipeError("the DDS process is not running")
-        if not conn.poll(wait_s):  # the GIL is released while it waits
-            return
-        while True:
-            message = conn.recv()
-            loop, commands = self._loop, self.commands
-            ready = loop is not None and commands is not None and not commands.closed
-            if message[0] == "cmd" and ready:
-                loop.call_soon_threadsafe(commands.handle, message[1], message[2])  # type: ignore[union-attr]
-            if not conn.poll(0):
-                return
 
 
 def _site(settings: Ros2Settings) -> int:
