@@ -15,11 +15,13 @@ the figure is control cycle → subscriber: the wait for the node's next publish
 Reported: that latency p50/p99/max; messages received; the control cycle's lateness
 (``MotionController.lateness_s``) p50/p99 of a run without the node and of a run with it and the
 subscriber (goal: p99 within 10 % of the run without, or within noise on a loaded machine);
-the CPU time of the node's thread per published message (``Ros2Node.cpu_s``: building and
-handing over the streams, the figure a loaded machine disturbs least), of the node's DDS
-process per message (from /proc), and of the daemon's whole process.
+the CPU time of the node's daemon side per stream message (``Ros2Node.cpu_s``: filling and
+sending the joint sample on the control cycle's callback, the figure a loaded machine
+disturbs least), of the node's DDS process per message (from /proc), and of the daemon's
+whole process; the samples dropped because the DDS process's socket was full.
 ``--runs N`` alternates N pairs of runs (without, with) and prints each pair's ratio and
-their median: on a machine shared with others one pair is noise.
+their median and spread, and the load average: on a machine shared with others one pair is
+noise.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import multiprocessing as mp
+import os
 import random
 import time
 from typing import Any
@@ -138,6 +141,7 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
     child.join(10)
     if node is not None:
         result["published"] = dict(node.published)
+        result["dropped"] = sum(node.dropped.values())
         streams = sum(node.published.get(t, 0) for t in STREAMS)
         result["cpu_per_message_s"] = node.cpu_s / max(1, streams)
         result["dds_cpu_per_message_s"] = dds_cpu / max(1, sum(node.published.values()))
@@ -163,7 +167,7 @@ def _ms(values: list[float]) -> str:
 
 
 async def main(duration_s: float, runs: int) -> None:
-    ratios = []
+    ratios, p50_ratios, cpu = [], [], []
     for i in range(1, runs + 1):
         without = await run(duration_s, with_node=False)
         with_node = await run(duration_s, with_node=True)
@@ -171,8 +175,10 @@ async def main(duration_s: float, runs: int) -> None:
         print(f"  /joint_states control cycle → subscriber  {_ms(with_node['latencies'])}")
         print(f"  received by the subscriber: {with_node['counts']}")
         print(f"  published by the node:      {with_node['published']}")
+        print(f"  dropped (the DDS process's socket full): {with_node['dropped']}")
         print(
-            f"  node thread CPU per stream message: {with_node['cpu_per_message_s'] * 1e6:.1f} µs"
+            f"  node's daemon side CPU per stream message: "
+            f"{with_node['cpu_per_message_s'] * 1e6:.1f} µs"
         )
         print(f"  DDS process CPU per message: {with_node['dds_cpu_per_message_s'] * 1e6:.1f} µs")
         print(
@@ -180,6 +186,8 @@ async def main(duration_s: float, runs: int) -> None:
             f" / {with_node['process_cpu'] * 100:.1f} % of one core"
         )
         late = [float(np.percentile(r["lateness"], 50)) for r in (without, with_node)]
+        p50_ratios.append(late[1] / late[0])
+        cpu.append((without["process_cpu"], with_node["process_cpu"]))
         print(f"  lateness p50 with / without: {late[1] / late[0]:.2f}")
         print(f"  control cycle lateness without the node   {_ms(without['lateness'])}")
         print(f"  control cycle lateness with the node      {_ms(with_node['lateness'])}")
@@ -189,8 +197,20 @@ async def main(duration_s: float, runs: int) -> None:
     if runs > 1:
         print(
             f"== lateness p99 ratios {[round(r, 2) for r in ratios]}, median "
-            f"{float(np.median(ratios)):.2f} (goal: within 1.10) =="
+            f"{float(np.median(ratios)):.2f}, spread {min(ratios):.2f}-{max(ratios):.2f} "
+            "(goal: within 1.10) =="
         )
+        print(
+            f"== lateness p50 ratios {[round(r, 2) for r in p50_ratios]}, median "
+            f"{float(np.median(p50_ratios)):.2f}; daemon's process CPU without / with, median "
+            f"{np.median([c[0] for c in cpu]) * 100:.1f} / "
+            f"{np.median([c[1] for c in cpu]) * 100:.1f} % of one core =="
+        )
+    print(
+        "== load average (1, 5, 15 min) at the end: {:.2f} {:.2f} {:.2f} ==".format(
+            *os.getloadavg()
+        )
+    )
 
 
 if __name__ == "__main__":

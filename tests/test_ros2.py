@@ -17,6 +17,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -632,3 +633,45 @@ async def test_the_control_loop_runs_while_the_dds_process_starts(monkeypatch) -
         node.stop()
         await daemon.stop()
     assert cycles_during_start >= 10
+
+
+async def test_a_stalled_dds_process_drops_samples_and_never_stalls_the_control_loop() -> None:
+    """The joints go to the DDS process from the control cycle's callback, on the daemon's
+    loop: when that process takes nothing (stopped, its socket full), the samples are dropped
+    and counted, the cycle goes on; when it reads again, the joints flow again."""
+    from rx90tui.daemon import Daemon
+    from rx90tui.ros2.node import Ros2Node
+    from rx90tui.ros2.settings import Ros2Settings
+    from tests.conftest import make_config, wait_for
+
+    daemon = Daemon(make_config())
+    await daemon.start()
+    node = Ros2Node(daemon, Ros2Settings(enabled=True, domain_id=fresh_domain()))
+    pid = resume = None
+    try:
+        await node.start()
+        pid = node._bridge.pid
+        os.kill(pid, signal.SIGSTOP)
+        # a send that blocked would stop the loop for good: resumed, the test then fails
+        resume = threading.Timer(40, os.kill, (pid, signal.SIGCONT))
+        resume.start()
+        await wait_for(lambda: node.dropped.get("/joint_states", 0) > 0, 60, "a dropped sample")
+        cycles, dropped = daemon.motion.cycles, node.dropped["/joint_states"]
+        await wait_for(
+            lambda: node.dropped["/joint_states"] >= dropped + 50, 30, "50 more dropped samples"
+        )
+        assert daemon.motion.cycles >= cycles + 100  # the control cycle went on meanwhile
+        os.kill(pid, signal.SIGCONT)
+        pid = None
+        published = node.published["/joint_states"]
+        await wait_for(
+            lambda: node.published["/joint_states"] > published + 20, 30, "joints taken again"
+        )
+        assert node.restarts == 0  # a slow DDS process is not a dead one
+    finally:
+        if resume is not None:
+            resume.cancel()
+        if pid is not None:
+            os.kill(pid, signal.SIGCONT)
+        node.stop()
+        await daemon.stop()
