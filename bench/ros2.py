@@ -125,6 +125,7 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
         node.cpu_s, node.published = 0.0, {}
     dds_pid = _dds_pid(node)
     t0, cpu0, dds0 = time.monotonic(), time.process_time(), _cpu_of(dds_pid)
+    sub0 = _cpu_of(child.pid)
     target = B_DEG
     while time.monotonic() - t0 < duration_s:
         order = MoveOrder(MOVE_JOINTS, tuple(np.radians(target).tolist()), 1.0)
@@ -135,7 +136,12 @@ async def run(duration_s: float, with_node: bool) -> dict[str, Any]:
     wall = time.monotonic() - t0
     cpu = (time.process_time() - cpu0) / wall
     dds_cpu = _cpu_of(dds_pid) - dds0
-    result: dict[str, Any] = {"lateness": lateness, "process_cpu": cpu, "dds_cpu_s": dds_cpu}
+    result: dict[str, Any] = {
+        "lateness": lateness,
+        "process_cpu": cpu,
+        "dds_cpu": dds_cpu / wall,
+        "subscriber_cpu": (_cpu_of(child.pid) - sub0) / wall,
+    }
     parent.send("stop")
     result.update(await loop.run_in_executor(None, parent.recv))
     child.join(10)
@@ -183,7 +189,9 @@ async def main(duration_s: float, runs: int) -> None:
         print(f"  DDS process CPU per message: {with_node['dds_cpu_per_message_s'] * 1e6:.1f} µs")
         print(
             f"  daemon's process CPU without / with the node: {without['process_cpu'] * 100:.1f}"
-            f" / {with_node['process_cpu'] * 100:.1f} % of one core"
+            f" / {with_node['process_cpu'] * 100:.1f} % of one core; the DDS process "
+            f"{with_node['dds_cpu'] * 100:.1f} %, the subscriber "
+            f"{without['subscriber_cpu'] * 100:.1f} / {with_node['subscriber_cpu'] * 100:.1f} %"
         )
         late = [float(np.percentile(r["lateness"], 50)) for r in (without, with_node)]
         p50_ratios.append(late[1] / late[0])
