@@ -1,7 +1,7 @@
 """ROS 2 commands into the cell's one safety pipeline (only with ``[ros2] accept_commands``).
 
-Everything here runs on the daemon's event loop: the node's thread hands each message over
-with ``call_soon_threadsafe`` (:mod:`rx90tui.ros2.node`). Topics are relative, under
+Everything here runs on the daemon's event loop: the node reads each message from the DDS
+process's socket when it is readable (:mod:`rx90tui.ros2.node`). Topics are relative, under
 ``[ros2] namespace``:
 
 - ``master_pose`` (``geometry_msgs/PoseStamped``): a master site. **Selection**: ``[ros2]
@@ -184,7 +184,7 @@ class Ros2Commands:
                 TRAJECTORY: self.on_trajectory,
             }[topic]
             handler(message)
-        except Exception:  # a bug here must not reach the node's thread nor the loop
+        except Exception:  # a bug here must not reach the node's reader nor the loop
             log.exception("ros2: handling a %s message failed", topic)
             if topic != TRAJECTORY:
                 self.operations.teleop_fail_safe(f"ros2 {topic} failed", source_of(topic))

@@ -355,10 +355,9 @@ def cdr(message: IdlStruct) -> bytes:
 class JointStateEncoder:
     """``sensor_msgs/JointState`` samples of fixed joint names, in a few microseconds.
 
-    The node writes ``/joint_states`` at 100 Hz from a thread that shares the GIL with the
-    control loop; cyclonedds' generic serializer holds it ~0.1 ms per message. The names and
-    the frame id never change, so every byte but the stamp and the 2 × n doubles is built once
-    here. Same bytes as ``JointState(...).serialize(use_version_2=False)`` (the tests compare).
+    The DDS process writes ``/joint_states`` at 100 Hz (:mod:`rx90tui.ros2.streams`);
+    cyclonedds' generic serializer takes ~0.1 ms per message. The names and the frame id never
+    change, so every byte but the stamp and the 2 × n doubles is built once here. Same bytes as ``JointState(...).serialize(use_version_2=False)`` (the tests compare).
     """
 
     def __init__(self, names: Sequence[str], frame_id: str = "") -> None:

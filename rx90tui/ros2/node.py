@@ -98,7 +98,7 @@ def topic_name(namespace: str, name: str) -> str:
 
 def diagnostics_snapshot(daemon: Any, commands: Any, site_rate_hz: float) -> list[dict[str, Any]]:
     """The statuses of ``/diagnostics`` (plain data, :mod:`rx90tui.ros2.diagnostics`; the
-    node's thread builds the messages). On the daemon's loop: reads the state, the holds, the
+    DDS process builds the messages). On the daemon's loop: reads the state, the holds, the
     robot link, the site, teleoperation, the commands."""
     state = daemon.state
     statuses = [
