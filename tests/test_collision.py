@@ -371,8 +371,12 @@ def test_property_no_pair_closes_by_more_than_twice_the_sweep_bound(q0, q1, boxe
     bound = 2.0 * collision.sweep_bound_m(q1 - q0)
     before = {(a.index, b.index): d for a, b, d in collision.distances(q0)}
     for a, b, d in collision.distances(q1):
-        # (Coal's GJK is accurate to about 1e-6 m: the same configuration twice differs that much)
-        assert abs(d - before[(a.index, b.index)]) <= bound + 1e-5, (a.name, b.name)
+        # Coal's GJK is accurate to about 1e-6 m (the same configuration twice differs that
+        # much); a penetration depth comes from EPA, warm-started from the query before, and
+        # the same overlapping configuration twice differed by 2.3e-5 m.
+        was = before[(a.index, b.index)]
+        tolerance = 1e-5 if min(d, was) >= 0.0 else 1e-4
+        assert abs(d - was) <= bound + tolerance, (a.name, b.name)
 
 
 @settings(max_examples=200, deadline=None)
