@@ -231,6 +231,14 @@ class MotionController:
         self.robot = robot
         self.clock = clock
         self.limits = JointLimits.from_settings(settings)
+        lim = self.limits
+        # _check's bounds as floats: each range widened by the tolerance, VMAX, AMAX
+        self._check_limits = (
+            (lim.q_min - RANGE_TOLERANCE_RAD).tolist(),
+            (lim.q_max + RANGE_TOLERANCE_RAD).tolist(),
+            lim.vmax.tolist(),
+            lim.amax.tolist(),
+        )
         self.period_s = float(settings.control_period_s)
         self._ik_solve = ik_solve
         self._generator = OnlineGenerator(self.limits, self.period_s)
@@ -849,20 +857,21 @@ class MotionController:
 
     def _check(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> str | None:
         """Why this setpoint must not be commanded, or None when it is within every limit."""
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(a))):
+        # Every cycle, on the control thread: plain floats joint by joint (a third of the
+        # numpy reductions' cost for six joints), the same verdicts and messages.
+        qs, vs, accs = q.tolist(), v.tolist(), a.tolist()
+        if not all(map(math.isfinite, qs + vs + accs)):
             return "setpoint with a value that is not finite"
-        outside = self.limits.out_of_range(q, RANGE_TOLERANCE_RAD)
-        if np.any(outside):
-            j = int(np.argmax(outside))
-            return f"J{j + 1} at {math.degrees(q[j]):.3f}° is outside its range"
-        for name, value, limit in (
-            ("speed", v, self.limits.vmax),
-            ("acceleration", a, self.limits.amax),
-        ):
-            ratio = np.abs(value) / limit
-            if np.any(ratio > 1.0 + LIMIT_TOLERANCE):
-                j = int(np.argmax(ratio))
-                return f"J{j + 1} {name} at {ratio[j]:.6f} × its limit"
+        lo, hi, vmax, amax = self._check_limits
+        for j, x in enumerate(qs):
+            if x < lo[j] or x > hi[j]:
+                return f"J{j + 1} at {math.degrees(x):.3f}° is outside its range"
+        for name, values, limit in (("speed", vs, vmax), ("acceleration", accs, amax)):
+            ratios = [abs(x) / m for x, m in zip(values, limit, strict=True)]
+            worst = max(ratios)
+            if worst > 1.0 + LIMIT_TOLERANCE:
+                j = ratios.index(worst)
+                return f"J{j + 1} {name} at {ratios[j]:.6f} × its limit"
         return None
 
     def _safety_stop(self, problem: str) -> None:
