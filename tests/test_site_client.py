@@ -2,25 +2,59 @@
 
 from __future__ import annotations
 
-import time
-
+from rx90tui.clock import SimulatedClock
 from rx90tui.core.events import ConnectionChanged, StateChanged
 from tests.conftest import LineClient, SiteServer, free_port, wait_for
 
 POSE = "{t} 0.1 0.2 0.3 0.01 0.02 0.03\n"
 
 
+class SleepWatch:
+    """The site client's clock, telling when the client sleeps between two attempts (so the
+    test moves the simulated time only then, never while a real connect is under way)."""
+
+    def __init__(self, clock: SimulatedClock) -> None:
+        self.clock, self.asleep = clock, False
+
+    def __getattr__(self, name: str):
+        return getattr(self.clock, name)
+
+    async def sleep(self, seconds: float) -> None:
+        self.asleep = True
+        try:
+            await self.clock.sleep(seconds)
+        finally:
+            self.asleep = False
+
+
+async def advance_until(watch: SleepWatch, predicate, timeout_s: float) -> None:
+    """Advance the simulated clock in 10 ms steps, each once the site client is asleep, until
+    ``predicate()``; fail after ``timeout_s`` of that clock."""
+    end = watch.clock.now() + timeout_s
+    while True:
+        await wait_for(lambda: predicate() or watch.asleep, what="the attempt done")
+        if predicate():
+            return
+        assert watch.clock.now() < end, f"not within {timeout_s} s of the simulated clock"
+        await watch.clock.advance(0.01)
+
+
 async def test_site_down_when_selected_then_comes_back_within_two_seconds(daemon_factory) -> None:
-    port = free_port()
-    d = await daemon_factory(params={"SiteM": 0, "RobotRX90": 0}, site_ports={"opto": port})
-    await wait_for(lambda: d.state["Opto_Stat"] == -1, what="failed attempt reported")
+    """The backoff's cap (1 s by default) waited on the daemon's simulated clock."""
+    port, clock = free_port(), SimulatedClock()
+    d = await daemon_factory(
+        params={"SiteM": 0, "RobotRX90": 0}, site_ports={"opto": port}, clock=clock
+    )
+    watch = SleepWatch(clock)
+    d.site_client.clock = watch
+    await advance_until(watch, lambda: d.state["Opto_Stat"] == -1, 1.0)
     assert d.state["SockListen_Stat"] == 1
-    # the site stays down long enough for the backoff to reach its cap
-    await wait_for(lambda: d.site_client.attempts >= 5, timeout=10, what="backoff at its cap")
+    # the site stays down long enough for the backoff to reach its cap (or any cap up to 6.4 s)
+    await advance_until(watch, lambda: d.site_client.attempts >= 7, 10.0)
     site = await SiteServer().start(port)
-    t0 = time.monotonic()
-    await wait_for(lambda: d.state["Opto_Stat"] == 1, timeout=5, what="reconnected")
-    assert time.monotonic() - t0 < 2.0
+    t0 = clock.now()
+    await advance_until(watch, lambda: d.state["Opto_Stat"] == 1, 5.0)
+    assert clock.now() - t0 < 2.0
     await site.stop()
 
 
