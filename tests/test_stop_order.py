@@ -41,6 +41,8 @@ BRAKING_BOUND_S = float(
     np.max(ARM.vmax_rad_s / ARM.amax_rad_s2 + 2.0 * ARM.amax_rad_s2 / ARM.jmax_rad_s3)
 )
 #: The farthest a joint travels while braking from full speed (rad).
+#: A stop (SIGTERM, the console's quit) is done within this, on the daemon's clock (s).
+STOP_WITHIN_S = 3.0
 BRAKING_DISTANCE_RAD = braking_distance(ARM.vmax_rad_s, ARM.amax_rad_s2, ARM.jmax_rad_s3)
 
 
@@ -68,9 +70,11 @@ def assert_at_rest(d: Daemon) -> None:
 
 
 # -- through the real program: SIGTERM while the arm follows the tracker ---------------------
-def test_sigterm_while_following_brakes_to_rest_and_exits_promptly(tmp_path: Path) -> None:
+def test_sigterm_while_following_brakes_to_rest_and_exits(tmp_path: Path) -> None:
     """The issue's reproduction: ``site-sim opto`` + ``daemon --record``, SIGTERM while
-    teleoperation is engaged."""
+    teleoperation is engaged. How soon the stop is done is checked on the simulated clock
+    (:func:`test_session_stop_brakes_while_the_tracker_goes_on`): a machine under load makes
+    the program's exit slow, not wrong."""
     ports = {name: free_port() for name in ("ihm", "dreams", "opto")}
     cfg = ports_config(tmp_path / "cell.toml", ports, "[params]\nSiteM = 0\nRobotRX90 = 1\n")
     record = tmp_path / "s.jsonl"
@@ -84,15 +88,13 @@ def test_sigterm_while_following_brakes_to_rest_and_exits_promptly(tmp_path: Pat
         while not _moving(record):
             assert time.monotonic() < deadline, "the arm never moved"
             time.sleep(0.05)
-        sent = daemon.signal(signal.SIGTERM)
-        assert daemon.wait(10) == 0
-        exit_s = time.monotonic() - sent
+        daemon.signal(signal.SIGTERM)
+        assert daemon.wait(30) == 0  # generous: see the docstring
     finally:
         daemon.stop()
         site.stop()
     assert "Traceback" not in daemon.text and "daemon stopped" in daemon.text
     assert "was not at rest" not in daemon.text  # the daemon let go only at rest
-    assert exit_s < 3.0, f"exited {exit_s:.1f} s after the signal"
     session = read_session(record)
     t_stop = next(
         e.t
@@ -159,7 +161,8 @@ async def make_cell(**sections) -> Cell:
 
 
 async def test_session_stop_brakes_while_the_tracker_goes_on() -> None:
-    """The console's quit and the signal handler both call ``Session.request_stop``."""
+    """The console's quit and the signal handler both call ``Session.request_stop``; the
+    stop is done within :data:`STOP_WITHIN_S` of the daemon's (simulated) clock."""
     clock = SimulatedClock()
     session = Session(make_config(params={"SiteM": 0, "RobotRX90": 1}), clock=clock)
     await session.start()
@@ -168,8 +171,11 @@ async def test_session_stop_brakes_while_the_tracker_goes_on() -> None:
     t_stop = clock.now()
     session.request_stop("console: operator quit")
     stopping = asyncio.ensure_future(session.stop())
-    await cell.follow(2.0)  # the tracker goes on streaming: nothing may follow it
-    await asyncio.wait_for(stopping, 10)
+    while not stopping.done():  # the tracker goes on streaming: nothing may follow it
+        assert clock.now() - t_stop < STOP_WITHIN_S, f"not stopped within {STOP_WITHIN_S} s"
+        await cell.follow(0.01)
+    await cell.follow(0.5)
+    stopping.result()
     assert session.daemon.motion.lockout is not None
     assert_braked_to_rest(*cell.since(t_stop), t_stop)
     assert_at_rest(session.daemon)
