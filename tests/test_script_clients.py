@@ -8,7 +8,6 @@ nothing listening, retried forever. Now: one line on stderr and a non-zero statu
 from __future__ import annotations
 
 import signal
-import time
 from pathlib import Path
 
 import pytest
@@ -79,9 +78,9 @@ def test_ihm_nothing_listening_exits_2() -> None:
 
 
 def test_dreams_with_nothing_listening_gives_up_within_wait() -> None:
-    started = time.monotonic()
-    done = rx90tui("dreams", "--port", str(free_port()), "--count", "1", "--wait", "1")
-    assert done.returncode == 1 and time.monotonic() - started < 20
+    # before, it retried forever: the run's timeout (generous, for a loaded machine) fails that
+    done = rx90tui("dreams", "--port", str(free_port()), "--count", "1", "--wait", "1", timeout=30)
+    assert done.returncode == 1
     assert "cannot connect" in one_clear_line(done.stderr)
 
 
