@@ -9,6 +9,7 @@ reach up to a front end, unnoticed.
 from __future__ import annotations
 
 import ast
+import functools
 import pkgutil
 import subprocess
 import sys
@@ -168,10 +169,12 @@ def console_rank(module: str) -> int:
     return CONSOLE_ORDER[max(prefixes, key=len)] if prefixes else 0
 
 
-def every_import() -> list[Import]:
+@functools.cache
+def every_import() -> tuple[Import, ...]:
+    """Parsed once per process (about 2 s): three tests read it, none changes it."""
     modules = all_modules()
     known = set(modules)
-    return [imp for m in modules for imp in imports_of(m, known)]
+    return tuple(imp for m in modules for imp in imports_of(m, known))
 
 
 # -- tests ---------------------------------------------------------------------------------
