@@ -7,10 +7,12 @@ import os
 import queue
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
+import tomllib
 from pathlib import Path
 
 
@@ -25,6 +27,40 @@ def ports_config(path: Path, ports: dict[str, int], extra: str = "") -> Path:
     """A configuration file with these platform ports (and ``extra`` TOML before them)."""
     path.write_text(extra + "".join(f"[platforms.{n}]\nport = {p}\n" for n, p in ports.items()))
     return path
+
+
+def legacy_port(cfg: Path, platform: str) -> int:
+    """The port ``platform`` (``ihm``, ``dreams``) has in a file :func:`ports_config` wrote."""
+    return int(tomllib.loads(cfg.read_text())["platforms"][platform]["port"])
+
+
+def _lines(sock: socket.socket):
+    with sock.makefile("rb") as stream:
+        for raw in stream:
+            yield raw.decode("ascii", "replace").rstrip("\r\n")
+
+
+def ask_states(cfg: Path, timeout: float = 10) -> list[str]:
+    """The ``1000`` reply's values, asked over a plain socket: a test polling the states asks
+    many times, and each ``rx90tui ihm`` costs a start-up (about 1 s of CPU importing
+    Pinocchio); ``rx90tui ihm`` itself is tested in test_script_clients."""
+    with socket.create_connection(("127.0.0.1", legacy_port(cfg, "ihm")), timeout) as sock:
+        sock.sendall(b"1000\n")
+        for line in _lines(sock):
+            if not line.startswith("TM "):  # telemetry lines may come first
+                return line.split()
+    raise AssertionError("the daemon closed the IHM connection before its 1000 reply")
+
+
+def telemetry_lines(cfg: Path, count: int, timeout: float = 10) -> list[str]:
+    """``count`` DREAMS telemetry lines over a plain socket (as :func:`ask_states`, for polls)."""
+    lines: list[str] = []
+    with socket.create_connection(("127.0.0.1", legacy_port(cfg, "dreams")), timeout) as sock:
+        for line in _lines(sock):
+            lines.append(line)
+            if len(lines) == count:
+                return lines
+    raise AssertionError(f"the daemon closed the DREAMS connection after {len(lines)} lines")
 
 
 class Program:

@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pytest
 
+from rx90tui.commands import main
 from rx90tui.commands.common import setup_logging
-from tests.conftest import free_port
-from tests.procs import Program, ports_config, rx90tui
+from tests.conftest import free_port, wait_until
+from tests.procs import Program, ask_states, ports_config, rx90tui
 
 TELEMETRY = re.compile(r"^TM TmPacket Telemetrie \d+\.\d{6}( -?\d+\.\d{6},){5} -?\d+\.\d{6};$")
 
@@ -43,13 +44,12 @@ def test_demo_telemetry_states_and_teleoperation_over_the_legacy_tools(demo_daem
     # select the simulated Optotrak: the site connects and the states say so
     sel = rx90tui("ihm", "--config", str(cfg), "10 0 1 0 1 0 0 0 0 0 1 0", "1000")
     assert sel.returncode == 0
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        v = rx90tui("ihm", "--config", str(cfg), "1000").stdout.split()
-        if v[4] == "1" and v[7] == "1":  # Opto_Stat, SockListen_Stat
-            break
-    else:
-        raise AssertionError(f"the simulated site never connected: {v}")
+    # polled over a socket: a start-up of `rx90tui ihm` a poll would cost 1 s of CPU each
+    wait_until(
+        lambda: (v := ask_states(cfg))[4] == "1" and v[7] == "1",  # Opto_Stat, SockListen_Stat
+        10,
+        "the simulated site connected (Opto_Stat and SockListen_Stat 1)",
+    )
     # the arm follows the simulated tracker: telemetry joints change
     lines = rx90tui("dreams", "--config", str(cfg), "--count", "60").stdout.splitlines()
     first, last = lines[0].split(" ", 4)[4], lines[-1].split(" ", 4)[4]
@@ -134,19 +134,15 @@ def test_site_sim_streams_p1_lines() -> None:
         site.stop()
 
 
-def test_every_command_has_help() -> None:
-    for args in (
-        [],
-        ["daemon"],
-        ["site-sim"],
-        ["ihm"],
-        ["dreams"],
-        ["kin"],
-        ["replay"],
-        ["session"],
-    ):
-        out = rx90tui(*args, "--help")
-        assert out.returncode == 0 and "usage:" in out.stdout, (args, out.stderr)
+def test_every_command_has_help(capsys: pytest.CaptureFixture[str]) -> None:
+    """The program once (``python -m rx90tui --help``: every command module imports); each
+    command's help in-process, from the same ``main`` (a program start-up each cost 1-2 s)."""
+    out = rx90tui("--help")
+    assert out.returncode == 0 and "usage:" in out.stdout, out.stderr
+    for args in (["daemon"], ["site-sim"], ["ihm"], ["dreams"], ["kin"], ["replay"], ["session"]):
+        with pytest.raises(SystemExit) as exited:
+            main([*args, "--help"])
+        assert exited.value.code == 0 and "usage: rx90tui " in capsys.readouterr().out, args
 
 
 def test_kin_commands_through_the_main_program() -> None:

@@ -13,7 +13,7 @@ import pytest
 from rx90tui.commands import build_parser
 from rx90tui.commands.cell import load_with_robot
 from tests.conftest import free_port
-from tests.procs import Program, ports_config, rx90tui
+from tests.procs import Program, ask_states, ports_config, rx90tui, telemetry_lines
 
 
 def states(cfg: Path) -> list[str]:
@@ -23,20 +23,20 @@ def states(cfg: Path) -> list[str]:
 
 
 def wait_states(cfg: Path, check, timeout: float, what: str) -> list[str]:
-    """Poll the legacy states (each poll is a round trip, not a sleep) until ``check``."""
+    """Poll the legacy states (over a socket: no program start-up per poll) until ``check``."""
     deadline = time.monotonic() + timeout
-    values = states(cfg)
+    values = ask_states(cfg)
     while not check(values):
         if time.monotonic() > deadline:
             raise AssertionError(f"{what}: never within {timeout:g} s; states {values}")
-        values = states(cfg)
+        time.sleep(0.05)  # a poll's interval, not a wait for the condition
+        values = ask_states(cfg)
     return values
 
 
 def telemetry_joints(cfg: Path) -> list[float]:
-    out = rx90tui("dreams", "--config", str(cfg), "--count", "1")
-    assert out.returncode == 0, out
-    body = out.stdout.strip().split(" ", 4)[4].rstrip(";")
+    """The joints of the next DREAMS line (over a socket, as :func:`wait_states`)."""
+    body = telemetry_lines(cfg, 1)[0].strip().split(" ", 4)[4].rstrip(";")
     return [float(v) for v in body.split(",")]
 
 
