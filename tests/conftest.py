@@ -14,12 +14,20 @@ import pytest
 
 from rx90tui.config import parse_config
 
+_GIVEN_PORTS: set[int] = set()
+
 
 def free_port() -> int:
-    """A port that was free a moment ago on 127.0.0.1 (for subprocesses that need a number)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A port that was free a moment ago on 127.0.0.1 (for subprocesses that need a number),
+    never one this process gave before: the kernel may hand a just-closed port out again, and
+    a test asking for two (an IHM and a DREAMS port) got the same one twice."""
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in _GIVEN_PORTS:
+            _GIVEN_PORTS.add(port)
+            return port
 
 
 def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:

@@ -27,15 +27,10 @@ from rx90tui.console.bridge import BridgeError, DaemonBridge
 from rx90tui.console.remote import RemoteBridge
 from rx90tui.control.server import ControlSocketError
 from rx90tui.core.holds import OPERATOR_STOP, TERMINAL_LOST
+from tests.conftest import free_port
 from tests.procs import Program, ports_config
 
 NARROW = (80, 24)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def make_config(

@@ -56,15 +56,10 @@ from rx90tui.console.panels.telemetry import JointTable
 from rx90tui.core.holds import OPERATOR_STOP, TERMINAL_LOST
 from rx90tui.core.state import TeleopStatus
 from rx90tui.sim.site_sim import SiteSimulator
+from tests.conftest import free_port
 
 NARROW = (80, 24)
 WIDE = (120, 40)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def make_config(
