@@ -134,13 +134,16 @@ async def test_a_latched_hold_shows_in_rx90_stat(daemon_factory, shows_as, durin
     daemon = {"hold_shows_as": shows_as} if shows_as else {}
     d = await daemon_factory(make_config(params={"RobotRX90": 1}, daemon=daemon))
     await wait_for(lambda: d.state["RX90_Stat"] == 1, what="robot up")
-    port = d.ihm_listener.port
-    assert (await rx90tui_ihm(port, "1000")).split()[0] == "1"
+    # a legacy client's 1000 (in-process: a program start-up per ask cost 1 s of CPU; the
+    # `rx90tui ihm` program is tested above and in test_script_clients)
+    c = await LineClient.connect(d.ihm_listener.port)
+    assert (await c.ask_states())[0] == "1"
     d.operator_stop("console")
-    assert (await rx90tui_ihm(port, "1000")).split()[0] == during
+    assert (await c.ask_states())[0] == during
     assert d.state["RX90_Stat"] == 1  # the state itself stays the robot link's
     d.clear_holds("console")
-    assert (await rx90tui_ihm(port, "1000")).split()[0] == "1"
+    assert (await c.ask_states())[0] == "1"
+    await c.close()
 
 
 async def test_a_latched_hold_shows_in_the_nineteen_field_reply(daemon_factory) -> None:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from rx90tui.commands import main
 from rx90tui.protocols.p1_site import parse_pose_line
 from tests.conftest import free_port
 from tests.procs import Program, ports_config, rx90tui
@@ -109,7 +110,9 @@ def test_the_daemon_follows_the_driver_and_the_arm_moves(tmp_path: Path, driver:
     assert not any(re.search(r"Traceback", p.text) for p in procs), [p.text for p in procs]
 
 
-def test_every_tracker_command_has_help() -> None:
+def test_every_tracker_command_has_help(capsys: pytest.CaptureFixture[str]) -> None:
+    """In-process, from the program's ``main`` (test_cli_daemon runs the program's own)."""
     for command in ("fob", "spacemouse", "fob-sim", "spnav-sim"):
-        out = rx90tui(command, "--help")
-        assert out.returncode == 0 and "usage:" in out.stdout, (command, out.stderr)
+        with pytest.raises(SystemExit) as exited:
+            main([command, "--help"])
+        assert exited.value.code == 0 and "usage: rx90tui " in capsys.readouterr().out, command
