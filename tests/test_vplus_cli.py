@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from rx90tui.commands import build_parser
+from rx90tui.commands import build_parser, main
 from rx90tui.commands.cell import load_with_robot
 from tests.conftest import free_port
 from tests.procs import Program, ask_states, ports_config, rx90tui, telemetry_lines
@@ -94,7 +94,9 @@ def test_vplus_sim_stops_cleanly_on_sigterm() -> None:
         sim.stop()
 
 
-def test_the_console_takes_the_robot_arguments(tmp_path: Path) -> None:
+def test_the_console_takes_the_robot_arguments(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     parser = build_parser()
     args = parser.parse_args(["--robot", "vplus", "--device", "/dev/ttyS0", "--baud", "38400"])
     assert args.command is None and args.robot == "vplus"
@@ -105,10 +107,11 @@ def test_the_console_takes_the_robot_arguments(tmp_path: Path) -> None:
         38400,
     )
     # a bad baud rate is a configuration error naming the key, exit status 2, no traceback
-    out = rx90tui("--robot", "vplus", "--device", "/dev/ttyS0", "--baud", "1234")
-    assert out.returncode == 2 and "robot.baud" in out.stderr and "Traceback" not in out.stderr
-    out = rx90tui("--robot", "vplus")
-    assert out.returncode == 2 and "robot.device" in out.stderr
+    # (in-process, from the program's main: an exception would fail the test)
+    assert main(["--robot", "vplus", "--device", "/dev/ttyS0", "--baud", "1234"]) == 2
+    assert "robot.baud" in capsys.readouterr().err
+    assert main(["--robot", "vplus"]) == 2
+    assert "robot.device" in capsys.readouterr().err
 
 
 def test_a_new_operators_first_session_on_vplus_sim_with_a_link_no_echo_and_lf(
