@@ -8,13 +8,14 @@ import time
 
 import numpy as np
 
+from rx90tui.clock import SimulatedClock
 from rx90tui.commands import session as record_cli
 from rx90tui.core.events import Event, JointsSampled, ParamChanged, SafetyActed, SampleReceived
 from rx90tui.record.format import encode_event, encode_header, read_session
 from rx90tui.record.recorder import Recorder
 from rx90tui.record.replay import ReplayServer, load_samples
 from rx90tui.sim.site_sim import HandMotion, SiteSimulator
-from tests.conftest import make_config, wait_for
+from tests.conftest import make_config, stop_daemon, wait_for
 
 
 def write_session(path, events) -> None:
@@ -87,41 +88,44 @@ def trajectory(events: list[Event]) -> tuple[np.ndarray, np.ndarray]:
 
 
 async def test_a_recorded_session_replays_into_the_same_arm_trajectory(tmp_path, daemon_factory):
+    # Each run on a simulated clock shared by its site and its daemon (real sockets between
+    # them): the machine's load never stretches one run's timing and not the other's.
     # 1. record: a simulated hand (a gentle figure, well inside the workspace) drives daemon A
-    sim = SiteSimulator("127.0.0.1", 0, 100.0, HandMotion(amplitude_m=0.08, period_s=3.0))
+    clock_a = SimulatedClock()
+    sim = SiteSimulator(
+        "127.0.0.1", 0, 100.0, HandMotion(amplitude_m=0.08, period_s=3.0), clock=clock_a
+    )
     await sim.start()
     params = {"SiteM": 0, "RobotRX90": 1}
-    # a generous watchdog: a loaded test machine stalling the loop 100 ms must not make one
-    # run hold (and re-engage elsewhere) where the other did not; this test is about replay
-    teleop = {"watchdog_s": 1.0}
     recording = await daemon_factory(
-        make_config(params=params, site_ports={"opto": sim.bound_port}, teleop=teleop)
+        make_config(params=params, site_ports={"opto": sim.bound_port}), clock=clock_a
     )
     path = tmp_path / "session.jsonl"
     recorder = Recorder(recording.recording_source(), path)
     recorder.start()
     samples_seen: list[Event] = []
     recording.bus.subscribe(samples_seen.append, {SampleReceived})
-    await wait_for(lambda: len(samples_seen) >= 200, 10.0, "two seconds of samples")
-    await recording.stop()
+    assert await clock_a.run_until(lambda: len(samples_seen) >= 200, 10.0, 0.004)
+    await stop_daemon(recording)
     recorder.stop()
     await sim.stop()
     recorded = read_session(path)
     assert recorded.problems == []
 
     # 2. replay the file into daemon B, a fresh daemon from the same start pose
+    clock_b = SimulatedClock()
     samples = load_samples(path)
-    server = ReplayServer(samples.lines)
+    server = ReplayServer(samples.lines, clock=clock_b)
     await server.start()
     replayed: list[Event] = []
     replaying_daemon = await daemon_factory(
-        make_config(params=params, site_ports={"opto": server.bound_port}, teleop=teleop)
+        make_config(params=params, site_ports={"opto": server.bound_port}), clock=clock_b
     )
     replaying_daemon.bus.subscribe(replayed.append, {SampleReceived, JointsSampled, SafetyActed})
-    await wait_for(server.finished.is_set, 10.0, "the end of the replay")
+    assert await clock_b.run_until(server.finished.is_set, 10.0, 0.004)
     last = len(replayed)
-    await wait_for(lambda: len(replayed) > last + 3, 2.0, "telemetry after the last sample")
-    await replaying_daemon.stop()  # before the site goes away: no reconnection loop left behind
+    assert await clock_b.run_until(lambda: len(replayed) > last + 3, 2.0, 0.004)
+    await stop_daemon(replaying_daemon)  # before the site goes away: no reconnection left
     await server.stop()
 
     # 3. the arm followed the same path: B received the same lines and its joints match A's
@@ -135,16 +139,15 @@ async def test_a_recorded_session_replays_into_the_same_arm_trajectory(tmp_path,
     excursion = np.ptp(path_a, axis=0)
     # The arm must have gone the same way: every point of each run's joint path lies near the
     # other run's path (the largest nearest-point distance, each joint, both ways).
-    # Tolerance: both runs are real time on a shared machine, so a sample reaches the pipeline
-    # some ms earlier or later than when it was recorded and the 50 Hz telemetry samples the
-    # path at other points; comparing paths rather than time-aligned values keeps that timing
-    # noise out, leaving about half a telemetry step (< 0.005 rad at these joint speeds; a
-    # loaded machine that stalls the loop makes the arm take a longer step: up to 0.02 rad
-    # seen). 0.03 rad (1.7°) allows for it and is a small fraction of how far the joints moved
-    # (checked below), so a replay that lost, reordered or altered samples would fail.
+    # Tolerance: a line crosses the socket within a clock step or the next (4 ms), and the
+    # 50 Hz telemetry samples each path at its own points; comparing paths rather than
+    # time-aligned values keeps that out, leaving about half a telemetry step (< 0.005 rad at
+    # these joint speeds). 0.01 rad (0.6°) allows for it and is a small fraction of how far
+    # the joints moved (checked below), so a replay that lost, reordered or altered samples
+    # would fail.
     gaps = np.abs(path_a[:, None, :] - path_b[None, :, :]).max(axis=2)  # (Na, Nb), rad
     worst_rad = max(gaps.min(axis=1).max(), gaps.min(axis=0).max())
-    tolerance_rad = 0.03
+    tolerance_rad = 0.01
     assert excursion.max() > 8 * tolerance_rad, excursion
     safety_a = [e.payload.name for e in recorded.events if isinstance(e.payload, SafetyActed)]
     safety_b = [e.payload.name for e in replayed if isinstance(e.payload, SafetyActed)]
