@@ -145,6 +145,7 @@ async def test_the_picture_follows_a_move_order(started) -> None:
         # still moves with the last hundredths), a picture drawn from the last reading is
         # drawn the same again
         await until(lambda: bridge.daemon.motion.mode.value == "hold", what="the move ended")
+
         def readings_after(t: float) -> bool:  # the console refreshes at 10 Hz from these
             return bridge.latest_joints().t > t + 0.25
 

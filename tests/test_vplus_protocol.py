@@ -164,13 +164,20 @@ def test_where_and_moves_parse_with_or_without_echo(eol: str, echo: bool) -> Non
     assert parse_where(reply.lines) == where and rest == "" and reply.echoed is echo
     reply, _ = split_reply("do move #rxj", ("do move #rxj" + eol if echo else "") + ".")
     assert reply.ok and reply.lines == ()
-    reply, _ = split_reply("do set #rxj = x", ("do set #rxj = x" + eol if echo else "") + "hm" + eol + ".")
+    reply, _ = split_reply(
+        "do set #rxj = x", ("do set #rxj = x" + eol if echo else "") + "hm" + eol + "."
+    )
     assert reply.lines == ("hm",) and reply.ok  # text without '*': the link's caller decides
 
 
 def test_once_the_controller_echoes_a_prompt_before_the_echo_is_stray() -> None:
-    text = "*E-STOP*\r\n.\r\n.where\r\n" + "\r\n".join(format_where(
-        Where((1.0, 2.0, 3.0), (4.0, 5.0, 6.0), 0.0, (1, 2, 3, 4, 5, 6)))) + "\r\n."
+    text = (
+        "*E-STOP*\r\n.\r\n.where\r\n"
+        + "\r\n".join(
+            format_where(Where((1.0, 2.0, 3.0), (4.0, 5.0, 6.0), 0.0, (1, 2, 3, 4, 5, 6)))
+        )
+        + "\r\n."
+    )
     reply, _ = split_reply("where", text, expect_echo=True)
     assert reply.stray == ("*E-STOP*",)
     assert parse_where(reply.lines).joints_deg == (1, 2, 3, 4, 5, 6)
