@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -268,21 +269,22 @@ async def test_a_client_that_asks_and_never_reads_is_dropped(daemon_factory) -> 
     await other.close()
 
 
-async def test_lines_sent_just_before_a_reset_are_still_read() -> None:
+@pytest.mark.parametrize("error", [ConnectionResetError, BrokenPipeError])
+async def test_lines_sent_just_before_a_reset_are_still_read(error: type[OSError]) -> None:
     """A peer that sends a line and closes with our data unread is reset by its kernel;
     asyncio's ``read()`` then raises and drops what it had buffered, so the last request (a
-    STOP) was lost, under load only. The line reader serves the buffered lines, then raises."""
+    STOP) was lost, under load only. The line reader serves the buffered lines, then raises.
+    When our write to it fails first (the console feed's next push), the error the reader
+    gets is a broken pipe, not a reset: the same (test_attach's last action lost in CI)."""
     import asyncio
-
-    import pytest
 
     from rx90tui.net.linereader import read_lines
 
     reader = asyncio.StreamReader()
     reader.feed_data(b"1000\n10 0 1 0 1 0 0 0 1 0 1 0\nhalf a li")
-    reader.set_exception(ConnectionResetError("reset by peer"))
+    reader.set_exception(error("reset by peer"))
     got = []
-    with pytest.raises(ConnectionResetError):
+    with pytest.raises(error):
         async for line in read_lines(reader):
             got.append(line)
     assert got == [b"1000\n", b"10 0 1 0 1 0 0 0 1 0 1 0\n"]  # never the partial line

@@ -12,7 +12,7 @@ import pytest
 
 from rx90tui.commands import build_parser, main
 from rx90tui.commands.cell import load_with_robot
-from tests.conftest import free_port
+from tests.conftest import free_port, wait_until
 from tests.procs import Program, ask_states, ports_config, rx90tui, telemetry_lines
 
 
@@ -143,7 +143,15 @@ def test_a_new_operators_first_session_on_vplus_sim_with_a_link_no_echo_and_lf(
         line = daemon.wait_line(r"move #\d+ finished", 30.0)
         took = float(line.split("the controller took ", 1)[1].split(" s", 1)[0])
         assert took > 5.0  # the controller's time, not the 1 s asked for
-        assert max(abs(a - b) for a, b in zip(telemetry_joints(cfg), target, strict=True)) < 1e-3
+        # the joints the V+ terminal reports once the move is over (its next `where`: the
+        # telemetry may still show those measured before the move for a poll period)
+        wait_until(
+            lambda: (
+                max(abs(a - b) for a, b in zip(telemetry_joints(cfg), target, strict=True)) < 1e-3
+            ),
+            10.0,
+            "the measured joints at the move's target",
+        )
         # a second move, stopped half-way by the clutch (Susp = 1): Ctrl-C, then abort
         back = [start[0] - 1.26, *start[1:]]  # 140° of J1: about 12 s on the controller
         order = "10000 0 " + " ".join(f"{v:.6f}" for v in back) + " 1.0"
@@ -152,7 +160,12 @@ def test_a_new_operators_first_session_on_vplus_sim_with_a_link_no_echo_and_lf(
         # the clutch as soon as the move is under way: the ~12 s move is then stopped on its way
         assert rx90tui("ihm", "--config", str(cfg), "10 0 1 3 1 0 0 0 1 0 1 0").returncode == 0
         daemon.wait_line(r"move #\d+ stopped after", 10.0)
-        stopped = telemetry_joints(cfg)
+        # where it stopped, once measured (until then the telemetry shows the first target)
+        stopped = wait_until(
+            lambda: (joints := telemetry_joints(cfg))[0] < target[0] - 1e-3 and joints,
+            10.0,
+            "the joints measured where the move stopped",
+        )
         assert back[0] + 0.1 < stopped[0] < target[0], (stopped, back, target)  # on its way
         text = daemon.text
         assert "ERROR" not in text and "Traceback" not in text + sim.text

@@ -30,16 +30,18 @@ async def read_lines(
     """
     buffer = bytearray()
     discarding = False
-    reset: ConnectionResetError | None = None
+    reset: ConnectionError | None = None
     while True:
         if reset is not None:
             raise reset
         try:
             data = await reader.read(chunk)
-        except ConnectionResetError as exc:
-            # The peer closed with our data unread, so its kernel reset the connection; what
-            # it sent before is still in the reader's buffer, which asyncio's read() drops
-            # when it raises. Its last lines (a request, a STOP) are still served.
+        except ConnectionError as exc:
+            # The peer closed with our data unread, so its kernel reset the connection (read:
+            # ECONNRESET), or our next write to it failed first (EPIPE, set on the reader as
+            # BrokenPipeError); what it sent before is still in the reader's buffer, which
+            # asyncio's read() leaves there when it raises. Its last lines (a request, a
+            # STOP) are still served.
             reset = exc
             data = bytes(getattr(reader, "_buffer", b""))
             if not data:
