@@ -182,7 +182,11 @@ async def test_a_link_failure_during_a_move_ends_it_aborted_at_once(daemon_facto
     d.handle_move_order(MoveOrder(MOVE_JOINTS, tuple(target), 3.0), "test")
     await wait_for(lambda: d.motion.mode.value == "move", 5.0, "moving")
     await sim.stop()  # the controller goes away mid-move
-    await wait_for(lambda: d.motion.mode.value == "hold", 5.0, "the move ended")
+    # the end's report (it reaches the loop a moment after the control thread's mode changes)
+    await wait_for(
+        lambda: any(e.outcome not in ("executed", "slowed") for e in seen), 5.0, "the move's end"
+    )
+    assert d.motion.mode.value == "hold"
     ends = [e for e in seen if e.outcome not in ("executed", "slowed")]
     assert [e.outcome for e in ends] == ["aborted"]
     assert "aborted by the fault" in (ends[0].description or "")

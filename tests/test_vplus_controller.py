@@ -389,7 +389,13 @@ async def test_a_link_failure_during_a_move_aborts_it_at_once(
     d.handle_move_order(MoveOrder(MOVE_JOINTS, tuple(np.radians(away(90.0))), 3.0), "test")
     await wait_for(lambda: emu.moving, 5.0, "the controller moving")
     emu.drop_cable()
-    await wait_for(lambda: d.motion.mode.value == "hold", 10.0, "the move ended")
+    # the end's report (it reaches the loop a moment after the control thread's mode changes)
+    await wait_for(
+        lambda: any(isinstance(e, MoveReported) and e.outcome != "executed" for e in seen),
+        10.0,
+        "the move's end",
+    )
+    assert d.motion.mode.value == "hold"
     ends = [e for e in seen if isinstance(e, MoveReported) and e.outcome != "executed"]
     assert [e.outcome for e in ends] == ["aborted"]
     assert "aborted by the fault" in (ends[0].description or "")

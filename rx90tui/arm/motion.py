@@ -27,7 +27,9 @@ of the event loop, so that tests step it deterministically. Either way:
   move, stop, resync…) atomic with respect to the other;
 - subscribers (:meth:`~MotionController.subscribe`, :meth:`~MotionController.subscribe_moves`)
   are always called on the event loop's thread, never with the lock held: from the control
-  thread, each cycle's calls are handed to the loop in one batch;
+  thread, each cycle's calls are handed to the loop in one batch — so a move's end reaches
+  them a moment after :attr:`~MotionController.mode` has changed: to know how a move ended,
+  wait for its report, not for the mode;
 - a streamer that decides on a target from the state it read (teleoperation previews the
   path) commits it only if no cycle ran since (``stream_target(..., basis=cycles)``): a
   decision made on a state one cycle old is decided again, never applied.

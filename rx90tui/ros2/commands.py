@@ -48,7 +48,6 @@ import numpy as np
 import pinocchio as pin
 
 from rx90tui.arm.model import Pose
-from rx90tui.arm.motion import Mode
 from rx90tui.arm.rotations import matrix_to_rpy
 from rx90tui.core.events import LogNoted, MoveReported
 from rx90tui.core.platforms import PLATFORM_KEYS
@@ -468,9 +467,12 @@ class Ros2Commands:
                     report=self._move_rejection is None,
                 )
                 return
-            while motion.mode is Mode.MOVE and motion.current_move is move:
+            # Every end of a move is reported (finished, stopped, preempted, aborted). Wait for
+            # that report, not for the mode: the mode is the control thread's, and the report
+            # reaches the loop a moment after it changes.
+            while move.move_id not in self._move_ends:
                 await self.clock.sleep(self.daemon.config.arm.control_period_s)
-            ended = self._move_ends.pop(move.move_id, "ended")
+            ended = self._move_ends.pop(move.move_id)
             if ended != "finished":
                 self._refuse(f"point {i} of {len(orders)}: the move was {ended}")
                 return
