@@ -194,3 +194,15 @@ async def test_a_link_failure_during_a_move_ends_it_aborted_at_once(daemon_facto
     await wait_for(lambda: d.state["RX90_Stat"] == -1, 5.0, "RX90_Stat -1")
     assert np.allclose(d.motion.commanded.q, commanded)  # the plan does not carry on
     assert abs(commanded[0] - target[0]) > np.radians(5.0)
+
+
+async def test_releasing_the_link_is_no_fault(controller) -> None:
+    """``RobotRX90`` = 0 closes the connection on purpose: the reader must not take our own
+    close for the controller's ("stream link failed" as an ERROR at every clean stop)."""
+    for _ in range(5):
+        robot, said = robot_for(controller)
+        await robot.connect()
+        await wait_for(lambda r=robot: r.lines_received > 2, 5.0, "measured lines")
+        await robot.disconnect()
+        assert robot.status == 0 and robot.fault is None
+        assert [text for level, text in said if level == "error"] == []

@@ -323,13 +323,14 @@ class StreamRobot(RobotBase):
 
     async def _close(self) -> None:
         task, self._reader_task = self._reader_task, None
+        # the reader first: it would take our own close for the controller's (a fault)
+        await self._cancel(task)
         self._close_setpoints()
         writer, self._writer = self._writer, None
         if writer is not None:
             writer.close()
             with contextlib.suppress(OSError):
                 await writer.wait_closed()
-        await self._cancel(task)
 
     @staticmethod
     async def _cancel(task: asyncio.Task | None) -> None:
