@@ -44,10 +44,15 @@ _TWO_PI = 2.0 * math.pi
 # Near a wrist singularity rounding in J4 and J6 grows as 1/sin(J5): 1e-10 rad keeps a
 # solution on a bound down to |J5| ~ 1e-6 rad, and clamping it moves the tool < 1e-9 m.
 _BOUND_ROUNDING = 1e-10
+# Well beyond _BOUND_ROUNDING's reach (and the last bits of the arithmetic near it): an
+# angle this far (rad) outside a range is not taken onto a bound.
+_TURN_MARGIN = 1e-9
 # ‖Ra − Rb‖_F between two rotations half a turn apart
 _CHORD_AT_HALF_TURN = 2.0 * math.sqrt(2.0)
 
 _UNIT_WEIGHTS = (1.0,) * N_JOINTS
+_FLOAT64 = np.dtype(np.float64)
+_JOINTS_SHAPE = (N_JOINTS,)
 
 SHOULDERS = ("righty", "lefty")
 ELBOWS = ("up", "down")
@@ -136,9 +141,11 @@ class _Geometry(NamedTuple):
     # geometry is built); otherwise verification goes through Pinocchio
     hand_fk: bool
     fitters: tuple[_Fitter, ...]  # per joint, _fitter's
-    quick: tuple[tuple[float, float, float, float, float, float], ...]  # per joint, _quick's
-    wide: tuple[tuple[float, ...] | None, tuple[float, ...] | None]  # J4, J6: _wide's
     to_model: tuple[float, ...]  # (sign, offset) of J1, ..., J6, flat: model = sign · user + offset
+    # Everything _closed_form_nearest reads, flat, so that one unpacking binds it (see
+    # _nearest_constants); and what _fk_errors reads (upper arm, forearm, tool_from_wrist).
+    nearest: tuple[float | bool, ...]
+    fk: tuple[float, float, float, float, float]
 
 
 def _geometry(model: ArmModel) -> _Geometry:
@@ -166,9 +173,9 @@ def _geometry(model: ArmModel) -> _Geometry:
             tuple((to_wrist.T @ wrist).tolist()),
             False,
             tuple(_fitter(joint) for joint in joints),
-            tuple(_quick(joint) for joint in joints),
-            (_wide(joints[3]), _wide(joints[5])),
             tuple(v for sign, offset, _, _, _ in joints for v in (sign, offset)),
+            _nearest_constants(model, wrist, to_wrist, joints),
+            (model.upper_arm_m, model.forearm_m, *(to_wrist.T @ wrist).tolist()),
         )
         geometry = geometry._replace(hand_fk=_hand_fk_agrees(model, geometry))
         model.ik_geometry = geometry
@@ -238,16 +245,8 @@ def _arm(geo: _Geometry, target: Pose, q1_free: float) -> _Arm:
     rho = math.hypot(wx, wy)
     dist2 = rho * rho + wz * wz
     cos_elbow = (dist2 - upper * upper - fore * fore) / (2.0 * upper * fore)
-    if cos_elbow > 1.0 + _REACH_ROUNDING:
-        raise Unreachable(
-            f"out of reach: the wrist centre is {math.sqrt(dist2):.4f} m from the shoulder, "
-            f"the arm reaches {upper + fore:.4f} m"
-        )
-    if cos_elbow < -1.0 - _REACH_ROUNDING:
-        raise Unreachable(
-            f"too close: the wrist centre is {math.sqrt(dist2):.4f} m from the shoulder, "
-            f"the arm folds to {abs(upper - fore):.4f} m at least"
-        )
+    if not -1.0 - _REACH_ROUNDING <= cos_elbow <= 1.0 + _REACH_ROUNDING:
+        raise _out_of_reach(cos_elbow, dist2, upper, fore)
     cos_elbow = min(1.0, max(-1.0, cos_elbow))
     sin_elbow = math.sqrt(1.0 - cos_elbow * cos_elbow)
     # in [−π, π], as q1_back's wrap below needs
@@ -264,6 +263,19 @@ def _arm(geo: _Geometry, target: Pose, q1_free: float) -> _Arm:
         ((q3, at_shoulder), (-q3, -at_shoulder)) if sin_elbow > 0.0 else ((q3, at_shoulder),),
         _times_wrist_frame(rotation, geo.to_wrist_flat),
         [px, py, pz],
+    )
+
+
+def _out_of_reach(cos_elbow: float, dist2: float, upper: float, fore: float) -> Unreachable:
+    """Why the wrist centre (`dist2` m² from the shoulder) is out of the arm's reach."""
+    if cos_elbow > 1.0:
+        return Unreachable(
+            f"out of reach: the wrist centre is {math.sqrt(dist2):.4f} m from the shoulder, "
+            f"the arm reaches {upper + fore:.4f} m"
+        )
+    return Unreachable(
+        f"too close: the wrist centre is {math.sqrt(dist2):.4f} m from the shoulder, "
+        f"the arm folds to {abs(upper - fore):.4f} m at least"
     )
 
 
@@ -404,19 +416,28 @@ def _fit_nearest(
     return best, best_term
 
 
-def _quick(joint: _Joint) -> tuple[float, float, float, float, float, float]:
+def _quick(joint: _Joint) -> tuple[float, float, float, float, float, float, float, float]:
     """What _closed_form_nearest's written-out fit of J1, J2, J3 or J5 needs: (sign,
-    offset, lo, hi, below, above). An angle wrapped into [lo, hi] is the joint's value;
-    one below `below` or above `above` has none; for the rest the joint's fitter decides.
+    offset, lo, hi, below, above, under, over). An angle wrapped into [lo, hi] is the
+    joint's value; one below `below` or above `above` has none; one below `under` (above
+    `over`) whose variant a turn up (down) lies in [lo, hi] has that as its only value; for
+    the rest the joint's fitter decides.
     So: for a range under one turn lo, hi are its bounds (an angle in it has no variant in
     it); for a wider one +inf, −inf (no angle passes). below, above are the reach of
-    rounding for turns 0 (beyond it no variant can be in range), else ∓inf."""
+    rounding for turns 0 (beyond it no variant can be in range), else ∓inf. under, over
+    are lo, hi beyond rounding's reach (the angle itself then not a value) for turns 1
+    short of a whole turn by more than rounding (so at most one variant in range), else
+    ∓inf (no angle passes: turns 0 have no variant a turn away in range anyway)."""
     sign, offset, lo, hi, turns = joint
     if turns == 0:
-        return sign, offset, lo, hi, lo - _BOUND_ROUNDING, hi + _BOUND_ROUNDING
+        return sign, offset, lo, hi, lo - _BOUND_ROUNDING, hi + _BOUND_ROUNDING, -math.inf, math.inf
     if turns == 1:
-        return sign, offset, lo, hi, -math.inf, math.inf
-    return sign, offset, math.inf, -math.inf, -math.inf, math.inf
+        if hi - lo < _TWO_PI - _TURN_MARGIN:
+            under, over = lo - _TURN_MARGIN, hi + _TURN_MARGIN
+        else:
+            under, over = -math.inf, math.inf
+        return sign, offset, lo, hi, -math.inf, math.inf, under, over
+    return sign, offset, math.inf, -math.inf, -math.inf, math.inf, -math.inf, math.inf
 
 
 def _wide(joint: _Joint) -> tuple[float, float, float, float, float, float] | None:
@@ -428,6 +449,24 @@ def _wide(joint: _Joint) -> tuple[float, float, float, float, float, float] | No
     if turns == 2 and lo <= -math.pi and hi >= math.pi:
         return sign, offset, lo, hi, lo - _BOUND_ROUNDING, hi + _BOUND_ROUNDING
     return None
+
+
+def _nearest_constants(
+    model: ArmModel, wrist: np.ndarray, to_wrist: np.ndarray, joints: tuple[_Joint, ...]
+) -> tuple[float | bool, ...]:
+    """_Geometry.nearest: the arm's lengths and their squares, wrist_in_tool,
+    to_wrist_flat, _quick's of J1, J2, J3, J5, then J4's and J6's: _wide's (or the sign
+    and offset, then four unused) and whether it applies."""
+    upper, fore = model.upper_arm_m, model.forearm_m
+    out: list[float | bool] = [upper, fore, upper * upper, fore * fore, 2.0 * upper * fore]
+    out += wrist.tolist() + to_wrist.ravel().tolist()
+    for index in (0, 1, 2, 4):
+        out += _quick(joints[index])
+    for index in (3, 5):
+        wide = _wide(joints[index])
+        out += wide or (joints[index][0], joints[index][1], 0.0, 0.0, 0.0, 0.0)
+        out.append(wide is not None)
+    return tuple(out)
 
 
 def _fitter(joint: _Joint) -> _Fitter:
@@ -549,13 +588,15 @@ def _closed_form_nearest(
     geo: _Geometry,
     target: Pose,
     current_user: list[float],
-    weights: list[float],
-    wanted: Mapping[str, str],
-) -> tuple[_Candidate | None, _Arm]:
-    """The solution within the joint ranges, in the `wanted` configuration, nearest the
-    current joints (rad, user convention) by Σ weights_i · (q_i − current_i)²; None if
-    there is none; and what the closed form read off the target (for the FK check). Raises
-    Unreachable when the wrist centre is out of reach.
+    weights: list[float] | tuple[float, ...],
+    want_shoulder: str | None = None,
+    want_elbow: str | None = None,
+    want_wrist: str | None = None,
+) -> tuple[list[float] | None, list[float], list[float]]:
+    """The solution (rad, user) within the joint ranges, in the wanted configuration (None: any),
+    nearest the current joints (rad, user convention) by Σ weights_i · (q_i − current_i)²;
+    None if there is none; and what _arm reads off the target, m and the position (for the
+    FK check). Raises Unreachable when the wrist centre is out of reach.
 
     The same solution as the nearest of _closed_form's, without building them all. The
     distance is a sum of one term per joint, so each joint takes its own nearest ±2π
@@ -564,44 +605,100 @@ def _closed_form_nearest(
     more than the best whole solution so far, it and every branch after it are dropped
     unsolved. Of equal distances the first in _closed_form's order wins, as there.
 
-    The joint fits of the common cases are written out here rather than called (_quick
-    says when they apply; the rest goes to the joint's fitter): a call costs more than the
-    fit, and a solve makes ~20.
+    _arm, _wrist_solutions and the joint fits of the common cases are written out here
+    rather than called (_quick says when the fits apply; the rest goes to the joint's
+    fitter): a call costs more than the work, and a solve would make ~20. The arithmetic
+    is theirs, operation for operation, so that the results are the same to the bit.
     """
-    joint1, _, _, joint4, _, _ = geo.joints
+    (
+        upper, fore, upper2, fore2, two_upper_fore, gx, gy, gz,
+        t00, t01, t02, t10, t11, t12, t20, t21, t22,
+        s1, o1, lo1, hi1, no1, na1, _, _,
+        s2, o2, lo2, hi2, no2, na2, under2, over2,
+        s3, o3, lo3, hi3, no3, na3, under3, over3,
+        s5, o5, lo5, hi5, no5, na5, _, _,
+        s4, o4, lo4, hi4, below4, above4, wide4,
+        s6, o6, lo6, hi6, below6, above6, wide6,
+    ) = geo.nearest  # fmt: skip
     fit1, fit2, fit3, fit4, fit5, fit6 = geo.fitters
-    (s1, o1, lo1, hi1, no1, na1), (s2, o2, lo2, hi2, no2, na2) = geo.quick[:2]
-    (s3, o3, lo3, hi3, no3, na3), (s5, o5, lo5, hi5, no5, na5) = geo.quick[2], geo.quick[4]
-    wide4, wide6 = geo.wide
-    s4, o4, lo4, hi4, below4, above4 = wide4 or geo.quick[3]
-    s6, o6, lo6, hi6, below6, above6 = wide6 or geo.quick[5]
     c1, c2, c3, c4, c5, c6 = current_user
     k1, k2, k3, k4, k5, k6 = weights
-    remainder = math.remainder
-    two_pi, pi, minus_pi = _TWO_PI, math.pi, -math.pi
-    # The free joints at exact singularities keep their current model angles.
-    arm = _arm(geo, target, joint1[0] * c1 + joint1[1])
-    q4_free = joint4[0] * c4 + joint4[1]
-    want_shoulder = wanted.get("shoulder")
-    want_elbow = wanted.get("elbow")
-    want_wrist = wanted.get("wrist")
+    remainder, atan2, cos, sin, hypot = math.remainder, math.atan2, math.cos, math.sin, math.hypot
+    two_pi, pi, minus_pi, exact_singular = _TWO_PI, math.pi, -math.pi, _EXACT_SINGULAR
 
-    # J3 per elbow: (user value, term), or None out of range
-    fitted3 = []
-    for q3, _ in arm.elbows:
-        a = remainder(s3 * (q3 - o3), two_pi)
+    # _arm: the wrist centre, the elbow, both shoulders
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = target.rotation.tolist()
+    px, py, pz = target.position_m.tolist()
+    wx = px - (r00 * gx + r01 * gy + r02 * gz)
+    wy = py - (r10 * gx + r11 * gy + r12 * gz)
+    wz = pz - (r20 * gx + r21 * gy + r22 * gz)
+    rho = hypot(wx, wy)
+    dist2 = rho * rho + wz * wz
+    cos_elbow = (dist2 - upper2 - fore2) / two_upper_fore
+    if not -1.0 - _REACH_ROUNDING <= cos_elbow <= 1.0 + _REACH_ROUNDING:
+        raise _out_of_reach(cos_elbow, dist2, upper, fore)
+    if cos_elbow > 1.0:  # as min(1, max(−1, ·)), without the calls
+        cos_elbow = 1.0
+    elif cos_elbow < -1.0:
+        cos_elbow = -1.0
+    sin_elbow = math.sqrt(1.0 - cos_elbow * cos_elbow)
+    # J1 and J4, where free at exact singularities, keep their current model angles.
+    q1_front = _wrap_pi(s1 * c1 + o1) if rho < exact_singular else atan2(wy, wx)
+    q4_free = s4 * c4 + o4
+    q3 = atan2(sin_elbow, cos_elbow)
+    at_shoulder = atan2(fore * sin_elbow, upper + fore * cos_elbow)
+    direction = atan2(rho, wz)
+    q1_back = q1_front + pi if q1_front <= 0.0 else q1_front - pi
+    m00, m01, m02 = (
+        r00 * t00 + r01 * t10 + r02 * t20,
+        r00 * t01 + r01 * t11 + r02 * t21,
+        r00 * t02 + r01 * t12 + r02 * t22,
+    )
+    m10, m11, m12 = (
+        r10 * t00 + r11 * t10 + r12 * t20,
+        r10 * t01 + r11 * t11 + r12 * t21,
+        r10 * t02 + r11 * t12 + r12 * t22,
+    )
+    m20, m21, m22 = (
+        r20 * t00 + r21 * t10 + r22 * t20,
+        r20 * t01 + r21 * t11 + r22 * t21,
+        r20 * t02 + r21 * t12 + r22 * t22,
+    )
+
+    # J3 per elbow: (q3, angle at the shoulder, user value, term), or None out of range
+    fitted3: list[tuple[float, float, float, float] | None] = []
+    for q3_e, at_e in (
+        ((q3, at_shoulder), (-q3, -at_shoulder)) if sin_elbow > 0.0 else ((q3, at_shoulder),)
+    ):
+        a = remainder(s3 * (q3_e - o3), two_pi)
         if a == minus_pi:
             a = pi
         if lo3 <= a <= hi3:
-            d = a - c3
-            fitted3.append((a, k3 * d * d))
-        elif a < no3 or a > na3:
+            pass
+        elif a > over3 and lo3 <= a - two_pi <= hi3:
+            a -= two_pi
+        elif a < under3 and lo3 <= a + two_pi <= hi3:
+            a += two_pi
+        elif (
+            a < no3
+            or a > na3
+            or (a > over3 and a - two_pi < under3)
+            or (a < under3 and a + two_pi > over3)
+        ):
             fitted3.append(None)
+            continue
         else:
-            fitted3.append(fit3(q3, c3, k3))
-    # (J1–J3 cost, order in _closed_form, q1, q23 model; J1–J3 user; names)
+            fitted = fit3(q3_e, c3, k3)
+            fitted3.append(None if fitted is None else (q3_e, at_e, *fitted))
+            continue
+        d = a - c3
+        fitted3.append((q3_e, at_e, a, k3 * d * d))
+    # (J1–J3 cost, order in _closed_form, q1, q23 model; J1–J3 user)
     branches = []
-    for shoulder_index, (q1, reach_r, to_wrist, shoulder) in enumerate(arm.shoulders):
+    for order, q1, reach_r, to_wrist, shoulder in (
+        (0, q1_front, rho, direction, "righty"),
+        (2, q1_back, -rho, -direction, "lefty"),
+    ):
         if want_shoulder is not None and want_shoulder != shoulder:
             continue
         a = remainder(s1 * (q1 - o1), two_pi)
@@ -613,54 +710,63 @@ def _closed_form_nearest(
         elif a < no1 or a > na1:
             continue
         else:
-            fitted1 = fit1(q1, c1, k1)
-            if fitted1 is None:
+            fitted = fit1(q1, c1, k1)
+            if fitted is None:
                 continue
-            u1, t1 = fitted1
-        order = 2 * shoulder_index
-        for (q3, at_shoulder), fitted3_e in zip(arm.elbows, fitted3, strict=True):
+            u1, t1 = fitted
+        for fitted3_e in fitted3:
             order += 1
             if fitted3_e is None:
                 continue
-            elbow = "up" if (q3 >= 0.0) == (reach_r >= 0.0) else "down"
-            if want_elbow is not None and want_elbow != elbow:
+            q3_e, at_e, u3, t3 = fitted3_e
+            if want_elbow is not None and want_elbow != (
+                "up" if (q3_e >= 0.0) == (reach_r >= 0.0) else "down"
+            ):
                 continue
-            q2 = to_wrist - at_shoulder
+            q2 = to_wrist - at_e
             a = remainder(s2 * (q2 - o2), two_pi)
             if a == minus_pi:
                 a = pi
             if lo2 <= a <= hi2:
-                d = a - c2
-                u2, t2 = a, k2 * d * d
-            elif a < no2 or a > na2:
+                pass
+            elif a > over2 and lo2 <= a - two_pi <= hi2:
+                a -= two_pi
+            elif a < under2 and lo2 <= a + two_pi <= hi2:
+                a += two_pi
+            elif (
+                a < no2
+                or a > na2
+                or (a > over2 and a - two_pi < under2)
+                or (a < under2 and a + two_pi > over2)
+            ):
                 continue
             else:
-                fitted2 = fit2(q2, c2, k2)
-                if fitted2 is None:
+                fitted = fit2(q2, c2, k2)
+                if fitted is None:
                     continue
-                u2, t2 = fitted2
-            cost3 = t1 + t2 + fitted3_e[1]  # in joint order, as Σ would
-            branches.append((cost3, order, q1, q2 + q3, u1, u2, fitted3_e[0], shoulder, elbow))
+                a, t2 = fitted
+                branches.append((t1 + t2 + t3, order, q1, q2 + q3_e, u1, a, u3))
+                continue
+            d = a - c2
+            # the sum in joint order, as Σ would
+            branches.append((t1 + k2 * d * d + t3, order, q1, q2 + q3_e, u1, a, u3))
     if len(branches) > 1:
         branches.sort()
 
-    best: _Candidate | None = None
+    best = None
     best_distance = math.inf
     best_order = (0, 0)
-    m = arm.m
-    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
-    cos, sin, atan2 = math.cos, math.sin, math.atan2
-    for cost3, order, q1, q23, u1, u2, u3, shoulder, elbow in branches:
+    for cost3, order, q1, q23, u1, u2, u3 in branches:
         if cost3 > best_distance:
             break  # sorted: every branch left costs more already
-        # The wrist, as _wrist_solutions (written out): w = R_03ᵀ · m = Ry(q4) Rz(q5) Ry(q6).
+        # _wrist_solutions: w = R_03ᵀ · m = Ry(q4) Rz(q5) Ry(q6)
         cq1, sq1 = cos(q1), sin(q1)
         r0, r1, r2 = cq1 * m00 + sq1 * m10, cq1 * m01 + sq1 * m11, cq1 * m02 + sq1 * m12
         w20, w21, w22 = cq1 * m10 - sq1 * m00, cq1 * m11 - sq1 * m01, cq1 * m12 - sq1 * m02
         ct, st = -cos(q23), -sin(q23)
         w00, w01, w02 = ct * r0 - st * m20, ct * r1 - st * m21, ct * r2 - st * m22
         w11 = -st * r1 - ct * m21
-        singular = math.hypot(w01, w21) < _EXACT_SINGULAR
+        singular = hypot(w01, w21) < exact_singular
         q4 = q4_free if singular else atan2(w21, -w01)  # the branch with q5 ≥ 0
         cq4, sq4 = cos(q4), sin(q4)
         q5 = atan2(-(cq4 * w01 - sq4 * w21), w11)
@@ -681,10 +787,10 @@ def _closed_form_nearest(
             elif a < no5 or a > na5:
                 continue
             else:
-                fitted5 = fit5(q5, c5, k5)
-                if fitted5 is None:
+                fitted = fit5(q5, c5, k5)
+                if fitted is None:
                     continue
-                u5, t5 = fitted5
+                u5, t5 = fitted
             if wide4:  # the whole turn in range: the angle, or a turn either side
                 a = remainder(s4 * (q4 - o4), two_pi)
                 if a == minus_pi:
@@ -704,10 +810,10 @@ def _closed_form_nearest(
                     if k4 * d * d < t4:
                         u4, t4 = v, k4 * d * d
             else:
-                fitted4 = fit4(q4, c4, k4)
-                if fitted4 is None:
+                fitted = fit4(q4, c4, k4)
+                if fitted is None:
                     continue
-                u4, t4 = fitted4
+                u4, t4 = fitted
             cost4 = cost3 + t4
             if cost4 > best_distance:
                 continue
@@ -730,22 +836,17 @@ def _closed_form_nearest(
                     if k6 * d * d < t6:
                         u6, t6 = v, k6 * d * d
             else:
-                fitted6 = fit6(q6, c6, k6)
-                if fitted6 is None:
+                fitted = fit6(q6, c6, k6)
+                if fitted is None:
                     continue
-                u6, t6 = fitted6
+                u6, t6 = fitted
             distance = cost4 + t5 + t6
             if distance < best_distance or (
                 distance == best_distance and (order, index) < best_order
             ):
-                best = _Candidate(
-                    [u1, u2, u3, u4, u5, u6],
-                    shoulder,
-                    elbow,
-                    "noflip" if q5 >= 0.0 else "flip",
-                )
+                best = [u1, u2, u3, u4, u5, u6]
                 best_distance, best_order = distance, (order, index)
-    return best, arm
+    return best, [m00, m01, m02, m10, m11, m12, m20, m21, m22], [px, py, pz]
 
 
 def _fk_errors(
@@ -757,13 +858,14 @@ def _fk_errors(
     compared with m; the wrist centre from the two arm lengths. A quarter of Pinocchio's
     cost through its Python binding; _hand_fk_agrees checks it against Pinocchio."""
     q1, q2, q3, q4, q5, q6 = q_model
-    upper, fore = geo.upper_arm_m, geo.forearm_m
-    c1, s1 = math.cos(q1), math.sin(q1)
+    upper, fore, hx, hy, hz = geo.fk
+    cos, sin = math.cos, math.sin
+    c1, s1 = cos(q1), sin(q1)
     q23 = q2 + q3
-    cb, sb = -math.cos(q23), -math.sin(q23)  # of q23 − π
-    c4, s4 = math.cos(q4), math.sin(q4)
-    c5, s5 = math.cos(q5), math.sin(q5)
-    c6, s6 = math.cos(q6), math.sin(q6)
+    cb, sb = -cos(q23), -sin(q23)  # of q23 − π
+    c4, s4 = cos(q4), sin(q4)
+    c5, s5 = cos(q5), sin(q5)
+    c6, s6 = cos(q6), sin(q6)
     # w = Ry(q4) Rz(q5) Ry(q6)
     c5c6, c5s6 = c5 * c6, c5 * s6
     w00, w01, w02 = c4 * c5c6 - s4 * s6, -c4 * s5, c4 * c5s6 + s4 * c6
@@ -776,20 +878,21 @@ def _fk_errors(
     a10, a11, a12 = s1 * g0 + c1 * w20, s1 * g1 + c1 * w21, s1 * g2 + c1 * w22
     a20, a21, a22 = -sb * w00 - cb * w10, -sb * w01 - cb * w11, -sb * w02 - cb * w12
     # the wrist centre: the upper arm at q2 and the forearm at q2 + q3 from the vertical
-    reach = upper * math.sin(q2) + fore * math.sin(q23)
-    hx, hy, hz = geo.tool_from_wrist
-    x = reach * c1 + a00 * hx + a01 * hy + a02 * hz
-    y = reach * s1 + a10 * hx + a11 * hy + a12 * hz
-    z = upper * math.cos(q2) + fore * math.cos(q23) + a20 * hx + a21 * hy + a22 * hz
+    reach = upper * sin(q2) + fore * sin(q23)
     px, py, pz = position
     b00, b01, b02, b10, b11, b12, b20, b21, b22 = m
-    position_error = math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
+    # differences squared by a product: ** costs more
+    dx = reach * c1 + a00 * hx + a01 * hy + a02 * hz - px
+    dy = reach * s1 + a10 * hx + a11 * hy + a12 * hz - py
+    dz = upper * cos(q2) + fore * cos(q23) + a20 * hx + a21 * hy + a22 * hz - pz
+    position_error = math.sqrt(dx * dx + dy * dy + dz * dz)
     # ‖A − R_tool·W‖ = ‖A·Wᵀ − R_tool‖ (W a rotation): the chord of the tool's rotations
+    d0, d1, d2 = a00 - b00, a01 - b01, a02 - b02
+    d3, d4, d5 = a10 - b10, a11 - b11, a12 - b12
+    d6, d7, d8 = a20 - b20, a21 - b21, a22 - b22
     chord = math.sqrt(
-        (a00 - b00) ** 2 + (a01 - b01) ** 2 + (a02 - b02) ** 2
-        + (a10 - b10) ** 2 + (a11 - b11) ** 2 + (a12 - b12) ** 2
-        + (a20 - b20) ** 2 + (a21 - b21) ** 2 + (a22 - b22) ** 2
-    )  # fmt: skip
+        d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4 + d5 * d5 + d6 * d6 + d7 * d7 + d8 * d8
+    )
     return position_error, 2.0 * math.asin(min(1.0, chord / _CHORD_AT_HALF_TURN))
 
 
@@ -831,8 +934,8 @@ def _joints(q: ArrayLike, name: str) -> np.ndarray:
 
 def _joint_list(q: ArrayLike, name: str) -> list[float]:
     """Six finite values as a list of floats (cheaper than an array for the scalar code)."""
-    if isinstance(q, np.ndarray) and q.dtype == np.float64 and q.shape == (N_JOINTS,):
-        values = q.tolist()  # the usual case, floats already
+    if type(q) is np.ndarray and q.dtype is _FLOAT64 and q.shape == _JOINTS_SHAPE:
+        values = q.tolist()  # the usual case, floats already (other arrays: below)
     else:
         raw = q.tolist() if isinstance(q, np.ndarray) else np.asarray(q, dtype=float).tolist()
         if (
@@ -938,7 +1041,18 @@ def solve_nearest(
     wanted = _check_config(config)
 
     geo = _geometry(model)
-    best, arm = _closed_form_nearest(geo, target, current, weight, wanted)
+    if wanted:
+        best, m, position = _closed_form_nearest(
+            geo,
+            target,
+            current,
+            weight,
+            wanted.get("shoulder"),
+            wanted.get("elbow"),
+            wanted.get("wrist"),
+        )
+    else:
+        best, m, position = _closed_form_nearest(geo, target, current, weight)
     if best is None:
         conventions = model.joint_conventions
         current_model = [
@@ -952,12 +1066,12 @@ def solve_nearest(
 
     if verify or check_singular:
         s1, o1, s2, o2, s3, o3, s4, o4, s5, o5, s6, o6 = geo.to_model
-        u1, u2, u3, u4, u5, u6 = best.q_user
+        u1, u2, u3, u4, u5, u6 = best
         q_model = [s1 * u1 + o1, s2 * u2 + o2, s3 * u3 + o3, s4 * u4 + o4, s5 * u5 + o5]
         q_model.append(s6 * u6 + o6)
         if verify:
             if geo.hand_fk:
-                position_error, rotation_error = _fk_errors(geo, q_model, arm.m, arm.position)
+                position_error, rotation_error = _fk_errors(geo, q_model, m, position)
             else:
                 position_error, rotation_error = _model_pose_errors(model, q_model, target)
             if position_error > tol_m or rotation_error > tol_rad:
@@ -966,8 +1080,8 @@ def solve_nearest(
                     f"{position_error:.3g} m, orientation error {rotation_error:.3g} rad)"
                 )
         if check_singular:
-            _raise_if_singular(model, best.q_user, q_model, target)
-    return np.array(best.q_user)
+            _raise_if_singular(model, best, q_model, target)
+    return np.array(best)
 
 
 def _out_of_range_reason(
