@@ -308,3 +308,31 @@ def test_each_joints_quick_fit_is_the_plain_one(
             assert geo.fitters[joint](at_bound, current, weight) == ik._fit_nearest(
                 geo.joints[joint], at_bound, current, weight
             )
+
+
+@pytest.mark.parametrize("model", MODELS, ids=MODEL_IDS)
+@settings(max_examples=200, deadline=None)
+@given(
+    data=st.data(),
+    joint=st.sampled_from([1, 2]),
+    nudge=st.sampled_from([-2e-9, -1e-9, -2e-10, -5e-11, 0.0, 5e-11, 2e-10, 1e-9, 2e-9]),
+)
+def test_nearest_follows_the_plain_rule_on_and_beyond_the_bounds_of_j2_and_j3(
+    model: ArmModel, data: st.DataObject, joint: int, nudge: float
+) -> None:
+    # solve_nearest fits J2 and J3 (ranges off-centre: the value may lie a turn from the
+    # wrapped angle) in its own lines, apart from the fit solve_all uses: just outside a
+    # bound the angle is taken onto it (rounding) or has no value (beyond rounding's reach).
+    q = data.draw(joints_in_range(model))
+    q[joint] = data.draw(st.sampled_from([model.q_min_rad[joint], model.q_max_rad[joint]])) + nudge
+    target = model.fk(q)
+    current = data.draw(joints_in_range(model))
+    candidates = [s.q_rad for s in ik.solve_all(model, target, verify=False, reference_rad=current)]
+    if not candidates:
+        with pytest.raises(ik.OutOfRange):
+            ik.solve_nearest(model, target, current, check_singular=False)
+        return
+    chosen = ik.solve_nearest(model, target, current, check_singular=False)
+    least = min(float(np.sum((c - current) ** 2)) for c in candidates)
+    assert float(np.sum((chosen - current) ** 2)) == pytest.approx(least, abs=1e-9)
+    assert min(float(np.max(np.abs(chosen - c))) for c in candidates) < 1e-9
