@@ -20,7 +20,8 @@ Run from the repository root:  PYTHONPATH=. python bench/collision.py [--n 2000]
   pose, on the same poses, interleaved in blocks so a change of load falls on both alike;
   each pose is solved ``--repeat`` times in a row by each and its least time kept (on a
   shared machine a call preempted by a neighbour takes milliseconds: the least of a few is
-  the solver's own cost, the mean of all is mostly the neighbours').
+  the solver's own cost, the mean of all is mostly the neighbours'); and, in a third turn of
+  each block, the closed form without its FK check, for what the check costs.
 
 Percentiles are of wall-clock time (perf_counter_ns) per call; keep runs short (seconds).
 """
@@ -252,11 +253,16 @@ def main(argv: list[str] | None = None) -> int:
         poses.append(model.fk(q))
     closed_us: list[float] = []
     dls_us: list[float] = []
-    failures = {"closed": 0, "dls": 0}
+    unverified_us: list[float] = []  # the closed form without its FK check, for its cost
+    failures = {"closed": 0, "dls": 0, "unverified": 0}
     worst = 0.0
     for first in range(0, len(poses), args.block):
         block = poses[first : first + args.block]
-        for name, out in (("closed", closed_us), ("dls", dls_us)):
+        for name, out in (
+            ("closed", closed_us),
+            ("dls", dls_us),
+            ("unverified", unverified_us),
+        ):
             for pose in block:
                 least = math.inf
                 for _ in range(args.repeat):
@@ -264,8 +270,12 @@ def main(argv: list[str] | None = None) -> int:
                     try:
                         if name == "closed":
                             solution = ik.solve_nearest(model, pose, q0, check_singular=False)
-                        else:
+                        elif name == "dls":
                             solution = ik.solve_dls(model, pose, q0)
+                        else:
+                            solution = ik.solve_nearest(
+                                model, pose, q0, check_singular=False, verify=False
+                            )
                     except ik.IKError:
                         solution = None
                     least = min(least, (time.perf_counter_ns() - start) / 1000.0)
@@ -279,6 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"  closed form, nearest, verified by FK: {percentiles(closed_us)}")
     print(f"  damped least squares (baseline):      {percentiles(dls_us)}")
+    print(f"  closed form without the FK check:     {percentiles(unverified_us)}")
     print(
         f"  speed-up: {statistics.fmean(dls_us) / statistics.fmean(closed_us):.1f}x (mean), "
         f"{statistics.median(dls_us) / statistics.median(closed_us):.1f}x (median); "
