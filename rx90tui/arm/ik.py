@@ -134,17 +134,17 @@ class _Geometry(NamedTuple):
     joints: tuple[_Joint, ...]
     # the same matrix row-major as floats, for the scalar code
     to_wrist_flat: tuple[float, ...]
-    # to_wrist_frameᵀ · wrist_in_tool: the tool point from the wrist centre, in the frame of
-    # R_03 · Ry(q4) Rz(q5) Ry(q6) (what _fk_errors composes)
-    tool_from_wrist: tuple[float, float, float]
     # True once _fk_errors agrees with Pinocchio's FK on this model (checked when the
     # geometry is built); otherwise verification goes through Pinocchio
     hand_fk: bool
     fitters: tuple[_Fitter, ...]  # per joint, _fitter's
     to_model: tuple[float, ...]  # (sign, offset) of J1, ..., J6, flat: model = sign · user + offset
     # Everything _closed_form_nearest reads, flat, so that one unpacking binds it (see
-    # _nearest_constants); and what _fk_errors reads (upper arm, forearm, tool_from_wrist).
+    # _nearest_constants).
     nearest: tuple[float | bool, ...]
+    # What _fk_errors reads: the upper arm, the forearm (m), and to_wrist_frameᵀ ·
+    # wrist_in_tool, the tool point from the wrist centre in the frame of
+    # R_03 · Ry(q4) Rz(q5) Ry(q6) (what _fk_errors composes).
     fk: tuple[float, float, float, float, float]
 
 
@@ -170,7 +170,6 @@ def _geometry(model: ArmModel) -> _Geometry:
             to_wrist,
             joints,
             tuple(to_wrist.ravel().tolist()),
-            tuple((to_wrist.T @ wrist).tolist()),
             False,
             tuple(_fitter(joint) for joint in joints),
             tuple(v for sign, offset, _, _, _ in joints for v in (sign, offset)),
@@ -419,15 +418,17 @@ def _fit_nearest(
 def _quick(joint: _Joint) -> tuple[float, float, float, float, float, float, float, float]:
     """What _closed_form_nearest's written-out fit of J1, J2, J3 or J5 needs: (sign,
     offset, lo, hi, below, above, under, over). An angle wrapped into [lo, hi] is the
-    joint's value; one below `below` or above `above` has none; one below `under` (above
-    `over`) whose variant a turn up (down) lies in [lo, hi] has that as its only value; for
-    the rest the joint's fitter decides.
+    joint's value; one below `below` or above `above` has none. One above `over` has the
+    angle a turn down as its only value if that lies in [lo, hi], and none if it lies
+    below `under`; one below `under` likewise a turn up (none above `over`). For the rest
+    the joint's fitter decides.
     So: for a range under one turn lo, hi are its bounds (an angle in it has no variant in
     it); for a wider one +inf, −inf (no angle passes). below, above are the reach of
     rounding for turns 0 (beyond it no variant can be in range), else ∓inf. under, over
-    are lo, hi beyond rounding's reach (the angle itself then not a value) for turns 1
-    short of a whole turn by more than rounding (so at most one variant in range), else
-    ∓inf (no angle passes: turns 0 have no variant a turn away in range anyway)."""
+    are lo, hi widened well past rounding's reach (_TURN_MARGIN), for turns 1 short of a
+    whole turn by more than that margin: beyond them the angle itself is no value, and of
+    its variants only the one a turn back across the range can be (the next is more than
+    the range's span away); else ∓inf (no angle passes)."""
     sign, offset, lo, hi, turns = joint
     if turns == 0:
         return sign, offset, lo, hi, lo - _BOUND_ROUNDING, hi + _BOUND_ROUNDING, -math.inf, math.inf
@@ -593,10 +594,10 @@ def _closed_form_nearest(
     want_elbow: str | None = None,
     want_wrist: str | None = None,
 ) -> tuple[list[float] | None, list[float], list[float]]:
-    """The solution (rad, user) within the joint ranges, in the wanted configuration (None: any),
-    nearest the current joints (rad, user convention) by Σ weights_i · (q_i − current_i)²;
-    None if there is none; and what _arm reads off the target, m and the position (for the
-    FK check). Raises Unreachable when the wrist centre is out of reach.
+    """The solution (rad, user convention) within the joint ranges, in the wanted
+    configuration (None: any), nearest the current joints by Σ weights_i · (q_i −
+    current_i)²; None if there is none; and what _arm reads off the target, m and the
+    position (for the FK check). Raises Unreachable when the wrist centre is out of reach.
 
     The same solution as the nearest of _closed_form's, without building them all. The
     distance is a sum of one term per joint, so each joint takes its own nearest ±2π
