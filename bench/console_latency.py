@@ -213,6 +213,47 @@ async def attached_console(socket_path: str, seconds: float) -> None:
         bridge.stop("benchmark over")
 
 
+async def hosted_console(fd: int, seconds: float) -> None:
+    """The console process of ``rx90tui`` (run in its own process by :func:`console_process_phase`)."""
+    from rx90tui.console.remote import RemoteBridge
+
+    bridge = RemoteBridge(parse_config({}), "", fd=fd, name="bench")
+    await asyncio.to_thread(bridge.start)
+    try:
+        app = create_app(bridge, handle_signals=False)
+        async with app.run_test(size=(120, 40)):
+            await operator_script(app, seconds)
+    finally:
+        bridge.stop("benchmark over")
+
+
+def console_process_phase(
+    bridge: DaemonBridge, seconds: float, phase: str, nice: int = ATTACH_NICE
+) -> Figures:
+    """The console as ``rx90tui`` runs it: a process of its own, ``nice`` lower, on one end of
+    a socket pair that the daemon's control server adopts (``run_console``)."""
+    control = bridge.session.control
+    before = len(control.consoles)
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    bridge.submit(control.adopt, ours).result(5)
+    child = subprocess.Popen(
+        [sys.executable, __file__, "--hosted", str(theirs.fileno()), f"{seconds + 3:g}"],
+        pass_fds=(theirs.fileno(),),
+        preexec_fn=(lambda: os.nice(nice)) if nice else None,
+    )
+    theirs.close()
+    try:
+        deadline = time.monotonic() + 30
+        while len(control.consoles) <= before and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)  # its first layout
+        with Window(bridge, phase) as w:
+            time.sleep(seconds)
+    finally:
+        child.wait(30)
+    return w.figures
+
+
 def attached_phase(bridge: DaemonBridge, seconds: float, phase: str, nice: int = 0) -> Figures:
     """Two attached consoles in their own processes, redrawing, while the window is open;
     ``nice``: how much lower their CPU priority is than the daemon's (as ``rx90tui attach
@@ -242,6 +283,9 @@ def attached_phase(bridge: DaemonBridge, seconds: float, phase: str, nice: int =
 def main(argv: list[str] | None = None) -> int:
     if argv is None and len(sys.argv) == 4 and sys.argv[1] == "--attached":
         asyncio.run(attached_console(sys.argv[2], float(sys.argv[3])))
+        return 0
+    if argv is None and len(sys.argv) == 4 and sys.argv[1] == "--hosted":
+        asyncio.run(hosted_console(int(sys.argv[2]), float(sys.argv[3])))
         return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument(
@@ -287,13 +331,18 @@ def main(argv: list[str] | None = None) -> int:
             results += quick_phases(bridge, args.seconds, args.switch_ms, args.rounds)
             return _print(config, args, results)
         results.append(asyncio.run(idle(bridge, args.seconds, "headless (daemon thread, no UI)")))
+        results.append(
+            console_process_phase(
+                bridge, args.seconds, f"console, own process (nice {ATTACH_NICE})"
+            )
+        )
         if args.terminal:
             results.append(console_phase_terminal(bridge, args.seconds, "console on the terminal"))
         else:
             results.append(
                 asyncio.run(
                     console_phase_headless(
-                        bridge, args.seconds, "console (headless driver, 120x40)"
+                        bridge, args.seconds, "console, same process (--same-process)"
                     )
                 )
             )
@@ -348,8 +397,11 @@ def quick_phases(
     out: list[Figures] = []
     for round_ in range(1, rounds + 1):
         out.append(asyncio.run(idle(bridge, seconds, f"headless ({round_})")))
+        out.append(console_process_phase(bridge, seconds, f"console, own process ({round_})"))
         out.append(
-            asyncio.run(console_phase_headless(bridge, seconds, f"console 120x40 ({round_})"))
+            asyncio.run(
+                console_phase_headless(bridge, seconds, f"console, same process ({round_})")
+            )
         )
     for ms in switch_ms:
         previous = sys.getswitchinterval()
@@ -377,23 +429,30 @@ def _print(config, args, results: list[Figures]) -> int:
     ratio = console.late_p99_ms / headless.late_p99_ms
     verdict = "meets" if ratio <= 1.3 else "misses"
     print(
-        f"\nwith the console: lateness p99 {console.late_p99_ms:.3f} ms, {ratio:.2f}× headless "
-        f"({verdict} the 1.3× goal of issue 21)"
+        f"\nwith the console ({console.phase}): lateness p99 {console.late_p99_ms:.3f} ms, "
+        f"{ratio:.2f}× headless ({verdict} the 1.3× goal of issue 21); sample → target p99 "
+        f"{console.lat_p99_ms:.3f} ms, {console.lat_p99_ms / headless.lat_p99_ms:.2f}× headless"
     )
     if args.quick:
-        pairs = [
-            (h, c)
-            for h, c in zip(results[0::2], results[1::2], strict=False)
-            if h.phase.startswith("headless") and c.phase.startswith("console 120x40")
-        ]
-        ratios = sorted(c.late_p99_ms / h.late_p99_ms for h, c in pairs)
-        median = (
-            ratios[len(ratios) // 2]
-            if len(ratios) % 2
-            else sum(ratios[len(ratios) // 2 - 1 : len(ratios) // 2 + 1]) / 2
-        )
-        print(f"per round: {', '.join(f'{r:.2f}' for r in ratios)} (sorted); median {median:.2f}×")
+        for kind in ("console, own process", "console, same process"):
+            ratios = sorted(
+                c.late_p99_ms / h.late_p99_ms
+                for h, c in zip(
+                    results[0::3], results[1::3] if "own" in kind else results[2::3], strict=False
+                )
+                if h.phase.startswith("headless") and c.phase.startswith(kind)
+            )
+            print(
+                f"{kind}, per round: {', '.join(f'{r:.2f}' for r in ratios)}; median {_median(ratios):.2f}×"
+            )
     return 0
+
+
+def _median(values: list[float]) -> float:
+    n = len(values)
+    if not n:
+        return math.nan
+    return values[n // 2] if n % 2 else (values[n // 2 - 1] + values[n // 2]) / 2
 
 
 if __name__ == "__main__":

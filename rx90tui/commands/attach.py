@@ -47,6 +47,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="how the daemon's log names this console (default USER@HOST)",
     )
+    # rx90tui's own console process: a socket to its parent's daemon (run_console)
+    p.add_argument("--hosted-fd", type=int, default=None, help=argparse.SUPPRESS)
 
     s = subcommand(
         sub,
@@ -120,6 +122,7 @@ def cmd_attach(args: argparse.Namespace) -> int:
         read_only=args.read_only,
         verbose=getattr(args, "verbose", False),
         name=args.name,
+        hosted_fd=args.hosted_fd,
     )
 
 

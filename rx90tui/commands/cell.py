@@ -98,6 +98,12 @@ def with_ros2(config: Config, args: argparse.Namespace) -> Config:
 def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
     """The console on the top-level parser, ``daemon`` as a subcommand."""
     add_session_args(parser)
+    parser.add_argument(
+        "--same-process",
+        action="store_true",
+        help="draw the console in the process that hosts the daemon (default: a child "
+        "process of its own, which keeps the console's work off the daemon's timing)",
+    )
     parser.set_defaults(func=cmd_console)
     p = subcommand(
         sub,
@@ -109,6 +115,7 @@ def add_parsers(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction
 
 
 def cmd_console(args: argparse.Namespace) -> int:
+    from rx90tui.commands.attach import ATTACH_NICE
     from rx90tui.console.app import run_console
 
     config = with_ros2(with_foxglove(load_with_robot(args), args), args)
@@ -118,6 +125,8 @@ def cmd_console(args: argparse.Namespace) -> int:
         demo=args.demo,
         record=_from_cwd(args.record),
         verbose=getattr(args, "verbose", False),
+        same_process=args.same_process,
+        console_nice=ATTACH_NICE,
     )
 
 

@@ -19,6 +19,8 @@ import functools
 import logging
 import os
 import signal
+import socket
+import subprocess
 import sys
 import threading
 from collections.abc import Callable, Iterable
@@ -36,6 +38,7 @@ from textual.widgets import Static, TabbedContent, TabPane
 
 from rx90tui.arm.model import ArmModel
 from rx90tui.config import Config
+from rx90tui.console import strips
 from rx90tui.console.actions import ACTIONS, GLOBAL, TABS, Action, bindings_for, hint, hints
 from rx90tui.console.bridge import BridgeError, DaemonBridge, Snapshot
 from rx90tui.console.format import human_bytes, site_silence
@@ -245,6 +248,7 @@ class ConsoleApp(App[int]):
     BINDINGS = bindings_for(GLOBAL)
 
     def __init__(self, bridge: ConsoleBridge, *, handle_signals: bool = True) -> None:
+        strips.install()  # rendered lines freed when dropped, not by the collector
         super().__init__()
         self.bridge = bridge
         self._attached_title = ""
@@ -343,6 +347,10 @@ class ConsoleApp(App[int]):
             title = "DAEMON GONE, waiting to attach again" if gone else self._attached_title
             if self.sub_title != title:
                 self.sub_title = title
+        elif gone is not None and self.exit_reason is None:
+            # the console process of ``rx90tui``: its daemon stopped, so does the console
+            self.exit_reason = f"the daemon stopped: {gone}"
+            self.exit(HOSTED_DAEMON_STOPPED)
         if not self._drawable or self._status_widget is None or not self._status_widget.is_attached:
             return  # not composed yet, or shutting down
         if line.markup != self._status_shown:
@@ -486,13 +494,29 @@ def create_app(bridge: ConsoleBridge, *, handle_signals: bool = True) -> Console
     return ConsoleApp(bridge, handle_signals=handle_signals)
 
 
-def run_console(config: Config, *, demo: bool, record: str | None, verbose: bool) -> int:
+def run_console(
+    config: Config,
+    *,
+    demo: bool,
+    record: str | None,
+    verbose: bool,
+    same_process: bool = False,
+    console_nice: int = 0,
+) -> int:
     """``rx90tui [--demo] [--record FILE]``: the console hosting the daemon, until quit or hang-up.
+
+    This process hosts the daemon; the console is drawn by a child process of its own
+    (:func:`_run_console_process`, ``console_nice`` lower in CPU priority), unless
+    ``same_process`` (``--same-process``) or the control
+    socket is off (``[control] enabled = false``): then this process draws it too, as before.
+    Either way one command, one terminal, and quitting or losing the terminal stops the cell.
 
     Returns the process exit status: 0 after a quit, 1 if the daemon could not start or the
     terminal was lost.
     """
     bridge = DaemonBridge(config, demo=demo, record=record)
+    if not same_process and config.control.enabled:
+        return _run_console_process(bridge, verbose, console_nice)
 
     def ended(reason: str | None) -> None:
         if reason is None:  # the app ended without a quit: the terminal went away under it
@@ -504,20 +528,144 @@ def run_console(config: Config, *, demo: bool, record: str | None, verbose: bool
     return _run_app(bridge, verbose, "rx90tui", ended)
 
 
+#: The exit statuses of the console process of ``rx90tui`` (``attach --hosted-fd``), which
+#: tell the process hosting the daemon how it ended: a quit is 0; anything else (the terminal
+#: lost, a failure) is 1.
+HOSTED_TERMINATED = 3  # SIGTERM: a clean close, as a quit
+HOSTED_DAEMON_STOPPED = 4  # the daemon stopped first (a fatal error): nothing to hold
+
+
+class _Signalled(Exception):
+    """A signal to the process hosting the daemon: stop waiting for the console process."""
+
+
+def _run_console_process(bridge: DaemonBridge, verbose: bool, nice: int) -> int:
+    """Host the daemon here and draw its console in a child process (``rx90tui attach
+    --hosted-fd``), handed one end of a socket pair that the control server serves as a
+    console connection (:meth:`~rx90tui.control.server.ControlServer.adopt`).
+
+    Why a process: in one interpreter, the console's Python (Textual's layout and rendering,
+    its garbage collections) shares the GIL with the daemon's threads, and the control cycle
+    and each site sample waited for it (docs/architecture.md, "The console in a process of
+    its own"). The child runs ``nice`` lower in CPU priority (``attach``'s); the daemon's
+    tasks all stay here, in this process.
+
+    How it ends: the child's quit (status 0) or SIGTERM stops the daemon cleanly; SIGHUP to
+    this process (the terminal is gone) is the hosting console's hang-up: a latched hold at
+    once, then the stop; a child that ends without a quit is the same as a lost terminal; a
+    daemon that stops by itself ends the child.
+    """
+    if verbose:
+        logging.getLogger("rx90tui").setLevel(logging.DEBUG)
+    try:
+        bridge.start()
+    except BridgeError as exc:
+        print(f"rx90tui: {exc}", file=sys.stderr)
+        return 1
+    session = bridge.session
+    assert session is not None and session.control is not None  # [control] enabled
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    bridge.submit(session.control.adopt, ours)
+    command = [sys.executable, "-m", "rx90tui", "attach", "--hosted-fd", str(theirs.fileno())]
+    command += ["--nice", str(nice)]
+    if bridge.config.source:
+        command += ["--config", str(bridge.config.source)]
+    if verbose:
+        command.append("--verbose")
+    reason: list[str] = []
+    try:
+        child = subprocess.Popen(command, pass_fds=(theirs.fileno(),))
+    except OSError as exc:
+        theirs.close()
+        bridge.stop(f"the console could not start: {exc}")
+        print(f"rx90tui: the console could not start: {exc}", file=sys.stderr)
+        return 1
+    theirs.close()
+
+    def hang_up(signum: int, _frame: object) -> None:
+        if not reason:
+            reason.append("terminal lost (SIGHUP)")
+            bridge.terminal_lost("SIGHUP")  # the latched hold, at once
+        with contextlib.suppress(ProcessLookupError):
+            child.send_signal(signal.SIGHUP)
+        raise _Signalled
+
+    def terminate(signum: int, _frame: object) -> None:
+        if not reason:
+            reason.append(f"terminated ({signal.Signals(signum).name})")
+        with contextlib.suppress(ProcessLookupError):
+            child.send_signal(signal.SIGTERM)
+        raise _Signalled
+
+    handlers = {signal.SIGHUP: hang_up, signal.SIGTERM: terminate, signal.SIGINT: terminate}
+    previous = {sig: signal.signal(sig, handler) for sig, handler in handlers.items()}
+    try:
+        status = _wait_console(child, reason)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if reason:
+        why = reason[0]
+    elif status == 0:
+        why = "operator quit"
+    elif status == HOSTED_TERMINATED:
+        why = "terminated (the console's SIGTERM)"
+    elif status == HOSTED_DAEMON_STOPPED or not bridge.running:
+        why = bridge.stop_reason or "the daemon stopped"
+    else:
+        bridge.terminal_lost("console ended")
+        why = "terminal lost (the console ended without a quit)"
+    bridge.stop(why)
+    _print_log_tail(bridge, verbose)
+    return 0 if why == "operator quit" or why.startswith("terminated") else 1
+
+
+def _wait_console(child: subprocess.Popen, reason: list[str]) -> int:
+    """The console process's exit status; once a signal came (``reason``), at most
+    :data:`HANGUP_EXIT_S` more, then it is killed (a console whose terminal is gone can
+    block in Textual's shutdown)."""
+    while True:
+        try:
+            if not reason:
+                return child.wait()
+            try:
+                return child.wait(HANGUP_EXIT_S)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                return child.wait()
+        except _Signalled:
+            continue
+
+
 def run_attached(
-    config: Config, socket_path: str, *, read_only: bool, verbose: bool, name: str | None = None
+    config: Config,
+    socket_path: str,
+    *,
+    read_only: bool,
+    verbose: bool,
+    name: str | None = None,
+    hosted_fd: int | None = None,
 ) -> int:
     """``rx90tui attach``: the console over a running daemon's control socket, until quit or
     hang-up; the daemon keeps running either way. When the daemon goes, the console waits for
     it and attaches again (``RemoteBridge``). Returns 0 after a quit, 1 if it could not
-    attach, or the terminal went away."""
+    attach, or the terminal went away.
+
+    ``hosted_fd``: the console process of ``rx90tui`` (:func:`_run_console_process`), on a
+    socket to its parent's daemon; its exit status says how it ended (0 a quit,
+    :data:`HOSTED_TERMINATED`, :data:`HOSTED_DAEMON_STOPPED`, else 1), and the parent says
+    the rest."""
     from rx90tui.console.remote import RemoteBridge  # only this command needs it
 
-    bridge = RemoteBridge(config, socket_path, read_only=read_only, name=name)
+    bridge = RemoteBridge(config, socket_path, read_only=read_only, name=name, fd=hosted_fd)
+    how: list[str | None] = []
 
     def ended(reason: str | None) -> None:
+        how.append(reason)
         gone = bridge.gone  # before the stop, which ends the wait
         bridge.stop(reason or "the console ended")
+        if hosted_fd is not None:
+            return  # the process hosting the daemon says how it ended
         after = f"the daemon was gone ({gone})" if gone else "the daemon keeps running"
         with contextlib.suppress(OSError):  # the terminal is gone (hang-up)
             print(
@@ -525,7 +673,17 @@ def run_attached(
                 file=sys.stderr,
             )
 
-    return _run_app(bridge, verbose, "rx90tui attach", ended)
+    status = _run_app(bridge, verbose, "rx90tui attach", ended)
+    if hosted_fd is None or not how:
+        return status
+    reason = how[0] or ""
+    if reason == "operator quit":
+        return 0
+    if reason.startswith("terminated"):
+        return HOSTED_TERMINATED
+    if reason.startswith("the daemon stopped"):
+        return HOSTED_DAEMON_STOPPED
+    return 1
 
 
 def _run_app(

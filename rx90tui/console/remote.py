@@ -11,6 +11,12 @@ What differs from hosting: quitting or losing the terminal only closes this conn
 daemon keeps running and the arm is not held (the hosting console's hang-up rule does not
 apply to an observer); ``read_only`` refuses every action here, before anything is sent, and
 the daemon refuses them again for this connection.
+
+The console of ``rx90tui`` itself is one too, *hosted*: the process that hosts the daemon
+draws its console in a child process (:func:`rx90tui.console.app.run_console`), which is
+handed one end of a socket pair (``fd``) instead of a path. Such a console behaves as the
+hosting console: its quit and its hang-up stop the daemon (the parent process does it when
+the child ends), and when the daemon stops it ends too, instead of waiting to attach again.
 """
 
 from __future__ import annotations
@@ -75,7 +81,9 @@ class RemoteBridge:
     """A console's link to a daemon over a UNIX socket (see the module docstring).
 
     ``config``: the local configuration (the arm's model and limits the panels draw with);
-    ``name``: how the daemon's log names this console (default ``user@host``).
+    ``name``: how the daemon's log names this console (default ``user@host``); ``fd``: a
+    connected socket to the daemon of this process's parent, which this console hosts (the
+    module docstring), instead of ``socket_path``.
     """
 
     hosts_daemon = False
@@ -87,9 +95,13 @@ class RemoteBridge:
         *,
         read_only: bool = False,
         name: str | None = None,
+        fd: int | None = None,
     ) -> None:
         self.config = config
         self.socket_path = Path(socket_path)
+        self.fd = fd
+        #: The console of the process hosting the daemon (``fd``): see the module docstring.
+        self.hosts_daemon = fd is not None
         self.read_only = read_only
         self.name = name or f"{getpass.getuser()}@{socket.gethostname()}"
         #: The name the daemon gave this console (with its pid), once welcomed.
@@ -150,7 +162,8 @@ class RemoteBridge:
 
     @property
     def gone(self) -> str | None:
-        """Why the daemon is gone while this console waits to re-attach (None: attached)."""
+        """Why the daemon is gone while this console waits to re-attach (None: attached); a
+        hosted console's (``fd``): why its daemon stopped, and it does not wait."""
         return self._gone
 
     def _thread_main(self) -> None:
@@ -163,7 +176,8 @@ class RemoteBridge:
             else:
                 log.exception("the connection to the daemon failed")
         finally:
-            self._gone = None  # no longer waiting: this console is closing
+            if self.fd is None:
+                self._gone = None  # no longer waiting: this console is closing
             self._lost("the connection to the daemon is closed")
 
     async def _main(self) -> None:
@@ -176,7 +190,7 @@ class RemoteBridge:
         if why is not None:
             self._fail(why)
             return
-        while not self._closing.is_set():
+        while not self._closing.is_set() and self.fd is None:
             delays = reattach_delays()
             while not self._closing.is_set():
                 with contextlib.suppress(TimeoutError):
@@ -191,9 +205,14 @@ class RemoteBridge:
         """Connect, say hello and follow the stream until it ends; None once welcomed (the
         connection has ended since), else why there was no welcome."""
         try:
-            reader, writer = await asyncio.open_unix_connection(
-                str(self.socket_path), limit=MAX_STREAM_BYTES
-            )
+            if self.fd is not None:
+                reader, writer = await asyncio.open_unix_connection(
+                    sock=socket.socket(fileno=self.fd), limit=MAX_STREAM_BYTES
+                )
+            else:
+                reader, writer = await asyncio.open_unix_connection(
+                    str(self.socket_path), limit=MAX_STREAM_BYTES
+                )
         except FileNotFoundError:
             return f"no daemon at {self.socket_path} (is it running? see --socket)"
         except ConnectionRefusedError:
@@ -313,7 +332,9 @@ class RemoteBridge:
     def _lost(self, why: str, *, waiting: bool = False) -> None:
         """The connection ended: the console says so; pending actions fail with why.
         ``waiting``: the daemon went (not our own detach) and this console waits for it."""
-        if waiting:
+        if waiting and self.fd is not None:
+            self._gone = why  # the daemon of this session stopped: the console ends with it
+        elif waiting:
             why = f"{why}; waiting to attach again"
             self._gone = why
         if self._connected and self.stop_reason is None:  # not our own detach
@@ -410,5 +431,10 @@ class RemoteBridge:
 
     def terminal_lost(self, why: str) -> None:
         """An attached console's hang-up is not a safety event: the daemon keeps running and
-        the arm is not held (the console hosting the daemon holds it). Only recorded."""
-        self.note(f"attached console lost its terminal ({why}); the daemon runs on")
+        the arm is not held (the console hosting the daemon holds it). Only recorded. A
+        hosted console's (``fd``) is: its parent process, which hosts the daemon, takes the
+        hold when this console ends without a quit."""
+        if self.fd is not None:
+            self.note(f"the console lost its terminal ({why})")
+        else:
+            self.note(f"attached console lost its terminal ({why}); the daemon runs on")

@@ -240,6 +240,20 @@ class ControlServer:
         log.info("control socket closed")
 
     # -- connections ---------------------------------------------------------------------
+    def adopt(self, sock: socket.socket) -> None:
+        """Serve ``sock``, a connected socket, as if it had connected to the socket path:
+        the console's own process (``rx90tui`` draws its console in a process of its own,
+        :func:`rx90tui.console.app.run_console`) is this session's from its start, over one
+        end of a socket pair, whatever the socket path and even before anyone else may
+        attach. On the daemon's loop."""
+        task = asyncio.ensure_future(self._adopted(sock))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _adopted(self, sock: socket.socket) -> None:
+        reader, writer = await asyncio.open_unix_connection(sock=sock, limit=MAX_REQUEST_BYTES)
+        await self._accept(reader, writer)
+
     def count(self, *, read_only: bool) -> int:
         """Consoles attached (greeted) that are read-only, or read-write."""
         return sum(c.greeted and c.read_only == read_only for c in self.consoles.values())
