@@ -916,3 +916,35 @@ async def test_a_move_order_travels_as_a_typed_value_and_a_bad_one_is_refused_wh
     await until(lambda: len(seen) == 1, what="the move reported")
     assert seen[0].source.startswith("console mover") or "mover" in seen[0].source
     await raw.close()
+
+
+async def test_the_console_process_of_rx90tui_is_adopted_hosts_and_ends_with_its_daemon(
+    started, sock: Path
+) -> None:
+    """``rx90tui`` draws its console in a child process, on one end of a socket pair that the
+    daemon's control server adopts as a console connection (``run_console``). Both ends here:
+    the adopted connection serves the same feed and actions as the socket path; the console
+    says it hosts the daemon (quitting stops it), and when the daemon stops it ends, instead
+    of waiting to attach again as an attached console does."""
+    host = await started(DaemonBridge(make_config(sock)))
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    await asyncio.to_thread(lambda: host.submit(host.session.control.adopt, ours).result(5))
+    bridge = await started(RemoteBridge(host.config, "not used", fd=theirs.detach()))
+    assert bridge.hosts_daemon
+    app = create_app(bridge, handle_signals=False)
+    async with app.run_test(size=NARROW) as pilot:
+        await until(lambda: "clutch" in text_of(app, "#status-line"), what="the live line")
+        assert "attached" not in app.sub_title
+        await asyncio.to_thread(lambda: bridge.toggle("Susp").result(5))
+        assert host.daemon.state["Susp"] == 1
+        await pilot.press("q")
+        await until(lambda: isinstance(app.screen, ConfirmQuit), what="the quit dialog")
+        dialog = str(app.screen.query_one(Static).render())
+        assert "The daemon stops with it" in dialog and "keeps running" not in dialog
+        await pilot.press("n")
+        await until(lambda: not isinstance(app.screen, ConfirmQuit), what="dialog closed")
+        await asyncio.to_thread(host.stop, "maintenance")
+        await until(lambda: not app.is_running, what="the console to end with its daemon")
+    assert app.exit_reason is not None and app.exit_reason.startswith("the daemon stopped")
+    assert "maintenance" in app.exit_reason
+    assert bridge.reattach_attempts == 0

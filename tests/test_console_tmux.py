@@ -7,7 +7,9 @@ and the console must latch the ``terminal_lost`` hold and close the session clea
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -81,6 +83,8 @@ def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
         pid = int(tmux.run("display-message", "-p", "-t", "console", "#{pane_pid}").strip())
         # the demo: the simulated Optotrak is selected and the arm follows it
         tmux.wait_screen("1 Parameters", timeout=20)
+        # drawn by a process of its own, the child of the one hosting the daemon
+        (console,) = _console_processes(pid)
         tmux.wait_screen("site Optotrak", timeout=20)
         wait_until(lambda: ask_states(ports["ihm"])[4] == 1, 10, "Opto_Stat 1 in the 1000 reply")
         # the Status panel shows the same as the legacy side
@@ -107,6 +111,7 @@ def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
         # the terminal goes away, as when an SSH session drops: SIGHUP to the console
         tmux.run("kill-server", check=False)
     wait_until(lambda: not _alive(pid), 20, "the console to exit")
+    wait_until(lambda: not _alive(console), 10, "the console's process to exit")
     text = wait_until(
         lambda: "terminal_lost" in record.read_text() and record.read_text(),
         10,
@@ -115,6 +120,84 @@ def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
     assert "console terminal lost (SIGHUP)" in text  # type: ignore[operator]
     with pytest.raises(OSError):  # the legacy port is closed: the session ended cleanly
         socket.create_connection(("127.0.0.1", ports["ihm"]), timeout=1).close()
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(p) for p in f.read().split()]
+    except FileNotFoundError:
+        return []
+
+
+def _cmdline(pid: int) -> list[str]:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return [a.decode() for a in f.read().split(b"\0") if a]
+    except FileNotFoundError:
+        return []
+
+
+def _console_processes(pid: int) -> list[int]:
+    """The console processes (``attach --hosted-fd``) under ``pid``, at any depth."""
+    found, todo = [], [pid]
+    while todo:
+        for child in _children(todo.pop()):
+            if "--hosted-fd" in _cmdline(child):
+                found.append(child)
+            todo.append(child)
+    return found
+
+
+def _daemon_process(shell: int) -> int:
+    """The ``rx90tui`` process (the one hosting the daemon) under the pane's shell."""
+    (pid,) = [p for p in _children(shell) if "rx90tui" in _cmdline(p)]
+    return pid
+
+
+@pytest.mark.parametrize("ending", ["quit", "SIGTERM"])
+def test_a_quit_or_sigterm_stops_the_cell_cleanly_and_both_processes_end(
+    tmp_path: Path, ending: str
+) -> None:
+    """The console of ``rx90tui`` is a child process; the process hosting the daemon stops
+    the cell in the one stop order when the operator quits (``q`` ``y``: exit status 0, "operator
+    quit") or when it gets SIGTERM (which it passes on to the console: status 0,
+    "terminated (SIGTERM)"), and neither process outlives it."""
+    ports = {name: free_port() for name in ("ihm", "dreams", "opto", "fob", "souris")}
+    config = tmp_path / "rx90tui.toml"
+    config.write_text(
+        "".join(f"[platforms.{name}]\nport = {port}\n" for name, port in ports.items())
+        + f"[igrip]\nport = {free_port()}\n"
+    )
+    record, status = tmp_path / "session.jsonl", tmp_path / "status"
+    tmux = Tmux()
+    command = (
+        f"cd {ROOT} && env PYTHONPATH={ROOT} TERM=screen-256color {sys.executable} -m rx90tui "
+        f"--demo --config {config} --record {record}; echo $? > {status}; sleep 60"
+    )
+    tmux.run("new-session", "-d", "-s", "console", "-x", "80", "-y", "24", command)
+    try:
+        shell = int(tmux.run("display-message", "-p", "-t", "console", "#{pane_pid}").strip())
+        tmux.wait_screen("site Optotrak", timeout=20)
+        daemon = _daemon_process(shell)
+        (console,) = _console_processes(daemon)
+        wait_until(lambda: ask_states(ports["ihm"])[4] == 1, 10, "the demo followed")
+        if ending == "quit":
+            tmux.keys("q")
+            tmux.wait_screen("The daemon stops with it")
+            tmux.keys("y")
+        else:
+            os.kill(daemon, signal.SIGTERM)
+        wait_until(lambda: status.exists() and status.read_text().strip(), 20, "the exit")
+        assert status.read_text().strip() == "0"
+        assert not _alive(daemon) and not _alive(console)
+        text = record.read_text()
+        expected = "operator quit" if ending == "quit" else "terminated (SIGTERM)"
+        assert expected in text and "terminal_lost" not in text
+        with pytest.raises(OSError):  # the legacy port is closed: the session ended cleanly
+            socket.create_connection(("127.0.0.1", ports["ihm"]), timeout=1).close()
+    finally:
+        tmux.run("kill-server", check=False)
 
 
 def _alive(pid: int) -> bool:
