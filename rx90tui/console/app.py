@@ -588,14 +588,16 @@ def _run_console_process(bridge: DaemonBridge, verbose: bool, nice: int) -> int:
             bridge.terminal_lost("SIGHUP")  # the latched hold, at once
         with contextlib.suppress(ProcessLookupError):
             child.send_signal(signal.SIGHUP)
-        raise _Signalled
+        if child.returncode is None:  # only a wait for the console is interrupted
+            raise _Signalled
 
     def terminate(signum: int, _frame: object) -> None:
         if not reason:
             reason.append(f"terminated ({signal.Signals(signum).name})")
         with contextlib.suppress(ProcessLookupError):
             child.send_signal(signal.SIGTERM)
-        raise _Signalled
+        if child.returncode is None:
+            raise _Signalled
 
     handlers = {signal.SIGHUP: hang_up, signal.SIGTERM: terminate, signal.SIGINT: terminate}
     previous = {sig: signal.signal(sig, handler) for sig, handler in handlers.items()}
