@@ -155,14 +155,16 @@ def _daemon_process(shell: int) -> int:
     return pid
 
 
-@pytest.mark.parametrize("ending", ["quit", "SIGTERM"])
+@pytest.mark.parametrize(
+    "ending, options", [("quit", ""), ("SIGTERM", ""), ("quit", " --same-process")]
+)
 def test_a_quit_or_sigterm_stops_the_cell_cleanly_and_both_processes_end(
-    tmp_path: Path, ending: str
+    tmp_path: Path, ending: str, options: str
 ) -> None:
-    """The console of ``rx90tui`` is a child process; the process hosting the daemon stops
-    the cell in the one stop order when the operator quits (``q`` ``y``: exit status 0, "operator
-    quit") or when it gets SIGTERM (which it passes on to the console: status 0,
-    "terminated (SIGTERM)"), and neither process outlives it."""
+    """The console of ``rx90tui`` is a child process (with ``--same-process``, none); the
+    process hosting the daemon stops the cell in the one stop order when the operator quits
+    (``q`` ``y``: exit status 0, "operator quit") or when it gets SIGTERM (which it passes on
+    to the console: status 0, "terminated (SIGTERM)"), and neither process outlives it."""
     ports = {name: free_port() for name in ("ihm", "dreams", "opto", "fob", "souris")}
     config = tmp_path / "rx90tui.toml"
     config.write_text(
@@ -173,14 +175,15 @@ def test_a_quit_or_sigterm_stops_the_cell_cleanly_and_both_processes_end(
     tmux = Tmux()
     command = (
         f"cd {ROOT} && env PYTHONPATH={ROOT} TERM=screen-256color {sys.executable} -m rx90tui "
-        f"--demo --config {config} --record {record}; echo $? > {status}; sleep 60"
+        f"--demo --config {config} --record {record}{options}; echo $? > {status}; sleep 60"
     )
     tmux.run("new-session", "-d", "-s", "console", "-x", "80", "-y", "24", command)
     try:
         shell = int(tmux.run("display-message", "-p", "-t", "console", "#{pane_pid}").strip())
         tmux.wait_screen("site Optotrak", timeout=20)
         daemon = _daemon_process(shell)
-        (console,) = _console_processes(daemon)
+        consoles = _console_processes(daemon)
+        assert len(consoles) == (0 if options else 1)
         wait_until(lambda: ask_states(ports["ihm"])[4] == 1, 10, "the demo followed")
         if ending == "quit":
             tmux.keys("q")
@@ -190,7 +193,7 @@ def test_a_quit_or_sigterm_stops_the_cell_cleanly_and_both_processes_end(
             os.kill(daemon, signal.SIGTERM)
         wait_until(lambda: status.exists() and status.read_text().strip(), 20, "the exit")
         assert status.read_text().strip() == "0"
-        assert not _alive(daemon) and not _alive(console)
+        assert not _alive(daemon) and not any(_alive(c) for c in consoles)
         text = record.read_text()
         expected = "operator quit" if ending == "quit" else "terminated (SIGTERM)"
         assert expected in text and "terminal_lost" not in text
