@@ -199,25 +199,13 @@ async def idle(bridge: DaemonBridge, seconds: float, phase: str) -> Figures:
     return w.figures
 
 
-async def attached_console(socket_path: str, seconds: float) -> None:
-    """One attached console (run in its own process by :func:`attached_phase`)."""
+async def remote_console(socket_path: str, seconds: float, fd: int | None = None) -> None:
+    """One console over the control socket, or (``fd``) the console process of ``rx90tui``
+    on its socket pair, running the operator script (each in its own process:
+    :func:`attached_phase`, :func:`console_process_phase`)."""
     from rx90tui.console.remote import RemoteBridge
 
-    bridge = RemoteBridge(parse_config({}), socket_path, name="bench")
-    await asyncio.to_thread(bridge.start)
-    try:
-        app = create_app(bridge, handle_signals=False)
-        async with app.run_test(size=(120, 40)):
-            await operator_script(app, seconds)
-    finally:
-        bridge.stop("benchmark over")
-
-
-async def hosted_console(fd: int, seconds: float) -> None:
-    """The console process of ``rx90tui`` (run in its own process by :func:`console_process_phase`)."""
-    from rx90tui.console.remote import RemoteBridge
-
-    bridge = RemoteBridge(parse_config({}), "", fd=fd, name="bench")
+    bridge = RemoteBridge(parse_config({}), socket_path, name="bench", fd=fd)
     await asyncio.to_thread(bridge.start)
     try:
         app = create_app(bridge, handle_signals=False)
@@ -282,10 +270,10 @@ def attached_phase(bridge: DaemonBridge, seconds: float, phase: str, nice: int =
 
 def main(argv: list[str] | None = None) -> int:
     if argv is None and len(sys.argv) == 4 and sys.argv[1] == "--attached":
-        asyncio.run(attached_console(sys.argv[2], float(sys.argv[3])))
+        asyncio.run(remote_console(sys.argv[2], float(sys.argv[3])))
         return 0
     if argv is None and len(sys.argv) == 4 and sys.argv[1] == "--hosted":
-        asyncio.run(hosted_console(int(sys.argv[2]), float(sys.argv[3])))
+        asyncio.run(remote_console("", float(sys.argv[3]), fd=int(sys.argv[2])))
         return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument(

@@ -65,7 +65,9 @@ def ask_states(port: int) -> list[int]:
     return [int(v) for v in data.split()]
 
 
-def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
+def demo_cell(tmp_path: Path) -> tuple[dict[str, int], Path, str]:
+    """Free ports in a configuration file, a recording's path, and the console's command
+    (``rx90tui --demo`` on them, as over SSH) to finish."""
     ports = {name: free_port() for name in ("ihm", "dreams", "opto", "fob", "souris")}
     config = tmp_path / "rx90tui.toml"
     config.write_text(
@@ -73,11 +75,16 @@ def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
         + f"[igrip]\nport = {free_port()}\n"
     )
     record = tmp_path / "session.jsonl"
-    tmux = Tmux()
     command = (
         f"cd {ROOT} && exec env PYTHONPATH={ROOT} TERM=screen-256color {sys.executable} -m rx90tui "
         f"--demo --config {config} --record {record}"
     )
+    return ports, record, command
+
+
+def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
+    ports, record, command = demo_cell(tmp_path)
+    tmux = Tmux()
     tmux.run("new-session", "-d", "-s", "console", "-x", "80", "-y", "24", command)
     try:
         pid = int(tmux.run("display-message", "-p", "-t", "console", "#{pane_pid}").strip())
@@ -165,18 +172,12 @@ def test_a_quit_or_sigterm_stops_the_cell_cleanly_and_both_processes_end(
     process hosting the daemon stops the cell in the one stop order when the operator quits
     (``q`` ``y``: exit status 0, "operator quit") or when it gets SIGTERM (which it passes on
     to the console: status 0, "terminated (SIGTERM)"), and neither process outlives it."""
-    ports = {name: free_port() for name in ("ihm", "dreams", "opto", "fob", "souris")}
-    config = tmp_path / "rx90tui.toml"
-    config.write_text(
-        "".join(f"[platforms.{name}]\nport = {port}\n" for name, port in ports.items())
-        + f"[igrip]\nport = {free_port()}\n"
-    )
-    record, status = tmp_path / "session.jsonl", tmp_path / "status"
+    ports, record, command = demo_cell(tmp_path)
+    status = tmp_path / "status"
+    # not exec'd: the shell writes the exit status
+    command = command.replace(" && exec env ", " && env ")
+    command += f"{options}; echo $? > {status}; sleep 60"
     tmux = Tmux()
-    command = (
-        f"cd {ROOT} && env PYTHONPATH={ROOT} TERM=screen-256color {sys.executable} -m rx90tui "
-        f"--demo --config {config} --record {record}{options}; echo $? > {status}; sleep 60"
-    )
     tmux.run("new-session", "-d", "-s", "console", "-x", "80", "-y", "24", command)
     try:
         shell = int(tmux.run("display-message", "-p", "-t", "console", "#{pane_pid}").strip())

@@ -555,12 +555,7 @@ def _run_console_process(bridge: DaemonBridge, verbose: bool, nice: int) -> int:
     once, then the stop; a child that ends without a quit is the same as a lost terminal; a
     daemon that stops by itself ends the child.
     """
-    if verbose:
-        logging.getLogger("rx90tui").setLevel(logging.DEBUG)
-    try:
-        bridge.start()
-    except BridgeError as exc:
-        print(f"rx90tui: {exc}", file=sys.stderr)
+    if not _start(bridge, verbose, "rx90tui"):
         return 1
     session = bridge.session
     assert session is not None and session.control is not None  # [control] enabled
@@ -694,12 +689,7 @@ def _run_app(
     """Start ``bridge`` and run the console on it; ``ended(reason)`` runs however the console
     ends (``reason`` None: without a quit — the terminal went away), even on an error. The
     exit status: 0 after a quit, 1 if the bridge could not start or there was no quit."""
-    if verbose:
-        logging.getLogger("rx90tui").setLevel(logging.DEBUG)
-    try:
-        bridge.start()
-    except BridgeError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
+    if not _start(bridge, verbose, prog):
         return 1
     app = create_app(bridge)
     app.exit_watchdog_s = HANGUP_EXIT_S
@@ -711,6 +701,19 @@ def _run_app(
     finally:
         ended(app.exit_reason)
     return status if app.exit_reason is not None else 1
+
+
+def _start(bridge: ConsoleBridge, verbose: bool, prog: str) -> bool:
+    """Start ``bridge`` (its log at DEBUG if ``verbose``); False, and why on stderr, if it
+    could not."""
+    if verbose:
+        logging.getLogger("rx90tui").setLevel(logging.DEBUG)
+    try:
+        bridge.start()
+    except BridgeError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return False
+    return True
 
 
 def _print_log_tail(bridge: DaemonBridge, verbose: bool) -> None:
