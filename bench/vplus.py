@@ -18,7 +18,11 @@ line is full duplex). Reported per baud rate:
   console's key (``Daemon.operator_stop`` handed to the daemon's loop from another thread, as
   the console does), the legacy IHM clutch (a ``10`` line with ``Susp`` = 1 over TCP) and a
   latched hold (``robot_link``-style, set on the loop) — and the time from the stop to the
-  ``\x03`` byte arriving at the emulator is taken, p50/p99 ms (goal p99 ≤ 50 ms);
+  ``\x03`` byte arriving at the emulator is taken, p50/p99 ms (goal p99 ≤ 50 ms); then the
+  console's own two ways at 38400: ``DaemonBridge.operator_stop`` (a console in the daemon's
+  process, ``--same-process``) and ``RemoteBridge.operator_stop`` on a socket pair the
+  control server adopted (the console of ``rx90tui``, a process of its own: here a thread of
+  this one, so the figure is the extra hop, not the child's scheduling);
 - **a 5 s move**: a joint move order whose J1 travel takes about 5 s at the monitor speed:
   the reply deadline the backend gives it, and the controller's real duration (prompt minus
   send) against the emulator's own motion time.
@@ -227,6 +231,67 @@ async def stop_latency(baud: int, n: int) -> dict[str, list[float]]:
     return out
 
 
+def console_stop_latency(baud: int, n: int) -> dict[str, list[float]]:
+    """STOP → Ctrl-C from a console's own bridge: in the daemon's process, and over the
+    socket pair of ``rx90tui``'s console process (s)."""
+    import socket
+    import tempfile
+
+    from rx90tui.config import parse_config
+    from rx90tui.console.bridge import DaemonBridge
+    from rx90tui.console.remote import RemoteBridge
+    from rx90tui.protocols.p3_ihm import MOVE_JOINTS, MoveOrder
+
+    def until(predicate, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                raise RuntimeError("the emulated cell did not get there in time")
+            time.sleep(0.002)
+
+    emu = VPlusEmulator(baud=baud, powered=True, calibrated=True, power_press_s=0.0).start()
+    config = parse_config(
+        {
+            "platforms": {"ihm": {"port": 0}, "dreams": {"port": 0}},
+            "params": {"SiteM": 3},
+            "robot": {"backend": "vplus", "device": emu.path, "baud": baud, "speed_percent": 10.0},
+            "arm": {"max_move_duration_s": 60.0},
+            "control": {"socket": f"{tempfile.mkdtemp(prefix='rx90-bench-')}/control.sock"},
+        }
+    )
+    host = DaemonBridge(config)
+    host.start()
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    host.submit(host.session.control.adopt, ours).result(5)
+    remote = RemoteBridge(config, "", fd=theirs.detach())
+    remote.start()
+    out: dict[str, list[float]] = {"same process": [], "own process": []}
+    try:
+        d = host.daemon
+        host.set_param("RobotRX90", 1).result(5)
+        until(lambda: d.state["RX90_Stat"] == 1, 30.0)
+        for i in range(n):
+            for way, bridge in (("same process", host), ("own process", remote)):
+                q = d.motion.measured.q.copy()
+                q[0] += np.radians(60.0 if i % 2 == 0 else -60.0)
+                host.move(MoveOrder(MOVE_JOINTS, tuple(q), 1.0)).result(5)
+                until(lambda: emu.moving, 10.0)
+                time.sleep(0.05)
+                seen = emu.interrupts
+                t0 = time.monotonic()
+                bridge.operator_stop()
+                until(lambda seen=seen: emu.interrupts > seen, 10.0)
+                out[way].append(emu.interrupt_times[-1] - t0)
+                until(lambda: d.motion.mode.value == "hold", 10.0)
+                host.clear_holds().result(5)
+                until(lambda: not d.state.latched, 5.0)
+    finally:
+        remote.stop("bench over")
+        host.stop("bench over")
+        emu.stop()
+    return out
+
+
 async def five_second_move(baud: int) -> tuple[float, float, float]:
     """(reply deadline, the controller's duration as reported, the emulator's motion) s."""
     from rx90tui.core.events import MoveReported
@@ -260,6 +325,11 @@ async def stops_and_moves(n: int) -> None:
                 f"{baud:>6} {way:>13} {pct(values, 50) * 1e3:>10.1f} / "
                 f"{pct(values, 99) * 1e3:.1f} / {max(values) * 1e3:.1f}  (n={len(values)})"
             )
+    for way, values in console_stop_latency(38400, n).items():
+        print(
+            f"{38400:>6} {'console, ' + way:>13} {pct(values, 50) * 1e3:>10.1f} / "
+            f"{pct(values, 99) * 1e3:.1f} / {max(values) * 1e3:.1f}  (n={len(values)})"
+        )
     print(f"\n{'baud':>6} {'5 s move: deadline s':>22} {'reported s':>11} {'emulator s':>11}")
     for baud in (9600, 38400):
         deadline, reported, actual = await five_second_move(baud)

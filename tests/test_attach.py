@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import os
 import re
 import signal
@@ -919,7 +920,7 @@ async def test_a_move_order_travels_as_a_typed_value_and_a_bad_one_is_refused_wh
 
 
 async def test_the_console_process_of_rx90tui_is_adopted_hosts_and_ends_with_its_daemon(
-    started, sock: Path
+    started, sock: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     """``rx90tui`` draws its console in a child process, on one end of a socket pair that the
     daemon's control server adopts as a console connection (``run_console``). Both ends here:
@@ -943,8 +944,11 @@ async def test_the_console_process_of_rx90tui_is_adopted_hosts_and_ends_with_its
         assert "The daemon stops with it" in dialog and "keeps running" not in dialog
         await pilot.press("n")
         await until(lambda: not isinstance(app.screen, ConfirmQuit), what="dialog closed")
+        caplog.clear()
         await asyncio.to_thread(host.stop, "maintenance")
         await until(lambda: not app.is_running, what="the console to end with its daemon")
+    # the console's connection, cancelled by the stop, is no error (CPython 3.11 logged one)
+    assert not [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
     assert app.exit_reason is not None and app.exit_reason.startswith("the daemon stopped")
     assert "maintenance" in app.exit_reason
     assert bridge.reattach_attempts == 0

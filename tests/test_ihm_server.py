@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -288,3 +289,26 @@ async def test_lines_sent_just_before_a_reset_are_still_read(error: type[OSError
         async for line in read_lines(reader):
             got.append(line)
     assert got == [b"1000\n", b"10 0 1 0 1 0 0 0 1 0 1 0\n"]  # never the partial line
+
+
+async def test_a_daemon_that_stops_with_clients_connected_logs_no_error(
+    daemon_factory, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Two Java IHMs and a DREAMS display still connected when the daemon stops: their
+    connections close, and nothing is logged as an error (CPython 3.11 logged each cancelled
+    connection task as an ``Exception in callback`` traceback)."""
+    from tests.conftest import stop_daemon
+
+    d = await daemon_factory()
+    clients = [await LineClient.connect(d.ihm_listener.port) for _ in range(2)]
+    clients.append(await LineClient.connect(d.dreams_listener.port))
+    await clients[0].send("1000")
+    await wait_for(lambda: len(d.ihm_listener._tasks) == 2, what="both IHM clients served")
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        await stop_daemon(d)
+        for client in clients:  # each sees its connection close
+            await asyncio.wait_for(client.reader.read(), 5)
+        await asyncio.sleep(0)  # the connection tasks' done-callbacks run
+    errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert errors == [], [r.getMessage() for r in errors]

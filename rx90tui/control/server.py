@@ -163,6 +163,7 @@ class ControlServer:
         self._server: asyncio.AbstractServer | None = None
         self._inode: int | None = None
         self._tasks: set[asyncio.Task[None]] = set()
+        self._closing = False  # close() began: the connections' cancellation is ours
         self._stream_task: asyncio.Task[None] | None = None
         self._wake = asyncio.Event()
         self._next_id = 0
@@ -216,6 +217,7 @@ class ControlServer:
 
     async def close(self, reason: str = "the daemon stopped") -> None:
         """Tell every console the daemon stops, close them and remove the socket file."""
+        self._closing = True
         with contextlib.suppress(ValueError):
             self.feed.on_snapshot.remove(self._snapshot_taken)
         if self._server is None:
@@ -297,7 +299,10 @@ class ControlServer:
         except (ConnectionError, asyncio.IncompleteReadError):
             pass
         except asyncio.CancelledError:
-            raise  # the server is closing: the task ends cancelled (asyncio does not log that)
+            if not self._closing:
+                raise
+            # close() cancelled it: end normally (a task of start_unix_server that ends
+            # cancelled is an ERROR traceback on CPython 3.11: see rx90tui.net.server)
         finally:
             self._tasks.discard(task)
             self.consoles.pop(console.client_id, None)

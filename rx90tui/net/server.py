@@ -43,6 +43,7 @@ class Listener:
         self._server: asyncio.Server | None = None
         self.address: tuple[str, int] | None = None
         self._tasks: set[asyncio.Task] = set()
+        self._closing = False  # close() began: the connections' cancellation is ours
         self.refused = 0
 
     @property
@@ -67,6 +68,7 @@ class Listener:
 
     async def open(self, host: str, port: int) -> None:
         """Listen at ``host:port``; on failure the previous socket (if any) stays open."""
+        self._closing = False
         server = await asyncio.start_server(self._accept, host, port, limit=1 << 16)
         old, self._server = self._server, server
         self.address = (host, port)
@@ -96,13 +98,19 @@ class Listener:
         except (ConnectionError, asyncio.IncompleteReadError):
             pass
         except asyncio.CancelledError:
-            raise  # the daemon is closing this listener: the task ends cancelled, unlogged
+            if not self._closing:
+                raise
+            # Our own close() cancelled it: end the task normally. A connection task that
+            # ends cancelled is logged as an ERROR traceback by CPython 3.11's start_server
+            # (its done-callback calls task.exception() on it): one per client connected
+            # when the daemon stopped, seen with two IHM clients.
         finally:
             self._tasks.discard(task)
             writer.close()
 
     async def close(self) -> None:
         """Stop listening and close every connection."""
+        self._closing = True
         if self._server is not None:
             self._server.close()
             self._server = None
