@@ -163,15 +163,18 @@ def _daemon_process(shell: int) -> int:
 
 
 @pytest.mark.parametrize(
-    "ending, options", [("quit", ""), ("SIGTERM", ""), ("quit", " --same-process")]
+    "ending, options",
+    [("quit", ""), ("SIGTERM", ""), ("quit", " --same-process"), ("console killed", "")],
 )
-def test_a_quit_or_sigterm_stops_the_cell_cleanly_and_both_processes_end(
+def test_each_way_the_console_ends_stops_the_cell_and_both_processes_end(
     tmp_path: Path, ending: str, options: str
 ) -> None:
     """The console of ``rx90tui`` is a child process (with ``--same-process``, none); the
     process hosting the daemon stops the cell in the one stop order when the operator quits
     (``q`` ``y``: exit status 0, "operator quit") or when it gets SIGTERM (which it passes on
-    to the console: status 0, "terminated (SIGTERM)"), and neither process outlives it."""
+    to the console: status 0, "terminated (SIGTERM)"), and neither process outlives it. A
+    console process that dies (SIGKILL) is a lost terminal: the ``terminal_lost`` hold is
+    latched before the stop, and the status is 1."""
     ports, record, command = demo_cell(tmp_path)
     status = tmp_path / "status"
     # not exec'd: the shell writes the exit status
@@ -190,14 +193,20 @@ def test_a_quit_or_sigterm_stops_the_cell_cleanly_and_both_processes_end(
             tmux.keys("q")
             tmux.wait_screen("The daemon stops with it")
             tmux.keys("y")
-        else:
+        elif ending == "SIGTERM":
             os.kill(daemon, signal.SIGTERM)
+        else:
+            os.kill(consoles[0], signal.SIGKILL)
         wait_until(lambda: status.exists() and status.read_text().strip(), 20, "the exit")
-        assert status.read_text().strip() == "0"
         assert not _alive(daemon) and not any(_alive(c) for c in consoles)
         text = record.read_text()
-        expected = "operator quit" if ending == "quit" else "terminated (SIGTERM)"
-        assert expected in text and "terminal_lost" not in text
+        if ending == "console killed":
+            assert status.read_text().strip() == "1"
+            assert "terminal_lost" in text and "console terminal lost (console ended)" in text
+        else:
+            assert status.read_text().strip() == "0"
+            expected = "operator quit" if ending == "quit" else "terminated (SIGTERM)"
+            assert expected in text and "terminal_lost" not in text
         with pytest.raises(OSError):  # the legacy port is closed: the session ended cleanly
             socket.create_connection(("127.0.0.1", ports["ihm"]), timeout=1).close()
     finally:
