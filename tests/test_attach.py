@@ -880,8 +880,11 @@ async def test_rx90tui_attach_runs_below_the_daemons_cpu_priority(started, sock:
         pid = int(console.name.rsplit("pid ", 1)[1].split()[0])
         assert pid == proc.pid
         # nice values stop at 19: a test run that is itself niced still sees the console lower
+        # (once it is drawn: its start runs at the caller's priority)
         expected = min(19, os.getpriority(os.PRIO_PROCESS, 0) + 10)
-        assert os.getpriority(os.PRIO_PROCESS, pid) == expected
+        await until(
+            lambda: os.getpriority(os.PRIO_PROCESS, pid) == expected, timeout=30, what="nice 10"
+        )
     finally:
         proc.send_signal(signal.SIGHUP)  # losing its terminal only detaches it
         await asyncio.to_thread(proc.wait, 30)

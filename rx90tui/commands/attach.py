@@ -113,7 +113,8 @@ def cmd_attach(args: argparse.Namespace) -> int:
     from rx90tui.console.app import run_attached
 
     nice = args.nice if args.nice is not None else OBSERVER_NICE if args.read_only else ATTACH_NICE
-    lower_priority(nice)
+    if args.read_only:
+        lower_priority(nice)  # an observer never competes with the arm, even to start
     config = load(args)
     path = args.socket or str(config.control.socket_path())
     return run_attached(
@@ -123,6 +124,9 @@ def cmd_attach(args: argparse.Namespace) -> int:
         verbose=getattr(args, "verbose", False),
         name=args.name,
         hosted_fd=args.hosted_fd,
+        # an operator's console, once drawn: its start (the first layout) at the caller's
+        # priority, so that a busy machine does not make it take ten seconds to appear
+        drawn=None if args.read_only else lambda: lower_priority(nice),
     )
 
 

@@ -272,6 +272,8 @@ class ConsoleApp(App[int]):
         self._tabs: TabbedContent | None = None
         #: False: never show the overview (the console benchmark's phase without the arm).
         self.overview_enabled = True
+        #: called once the console is first drawn (``attach`` lowers its priority then)
+        self.after_first_draw: Callable[[], None] | None = None
 
     # -- layout ----------------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -303,7 +305,8 @@ class ConsoleApp(App[int]):
     def _first_draw(self) -> None:
         self._drawable = True
         self.refresh_view()
-        # garbage collection: the daemon's quiet policy (rx90tui.gcpolicy), set by the bridge
+        if self.after_first_draw is not None:
+            self.after_first_draw()
 
     def on_unmount(self) -> None:
         if self.handle_signals:
@@ -642,6 +645,7 @@ def run_attached(
     verbose: bool,
     name: str | None = None,
     hosted_fd: int | None = None,
+    drawn: Callable[[], None] | None = None,
 ) -> int:
     """``rx90tui attach``: the console over a running daemon's control socket, until quit or
     hang-up; the daemon keeps running either way. When the daemon goes, the console waits for
@@ -651,7 +655,7 @@ def run_attached(
     ``hosted_fd``: the console process of ``rx90tui`` (:func:`_run_console_process`), on a
     socket to its parent's daemon; its exit status says how it ended (0 a quit,
     :data:`HOSTED_TERMINATED`, :data:`HOSTED_DAEMON_STOPPED`, else 1), and the parent says
-    the rest."""
+    the rest. ``drawn``: called once the console is first drawn."""
     from rx90tui.console.remote import RemoteBridge  # only this command needs it
 
     bridge = RemoteBridge(config, socket_path, read_only=read_only, name=name, fd=hosted_fd)
@@ -670,7 +674,7 @@ def run_attached(
                 file=sys.stderr,
             )
 
-    status = _run_app(bridge, verbose, "rx90tui attach", ended)
+    status = _run_app(bridge, verbose, "rx90tui attach", ended, drawn)
     if hosted_fd is None or not how:
         return status
     reason = how[0] or ""
@@ -684,7 +688,11 @@ def run_attached(
 
 
 def _run_app(
-    bridge: ConsoleBridge, verbose: bool, prog: str, ended: Callable[[str | None], None]
+    bridge: ConsoleBridge,
+    verbose: bool,
+    prog: str,
+    ended: Callable[[str | None], None],
+    drawn: Callable[[], None] | None = None,
 ) -> int:
     """Start ``bridge`` and run the console on it; ``ended(reason)`` runs however the console
     ends (``reason`` None: without a quit — the terminal went away), even on an error. The
@@ -693,6 +701,7 @@ def _run_app(
         return 1
     app = create_app(bridge)
     app.exit_watchdog_s = HANGUP_EXIT_S
+    app.after_first_draw = drawn
     status = 1
     try:
         status = app.run() or 0
