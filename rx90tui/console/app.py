@@ -510,9 +510,9 @@ def run_console(
 
     This process hosts the daemon; the console is drawn by a child process of its own
     (:func:`_run_console_process`, ``console_nice`` lower in CPU priority), unless
-    ``same_process`` (``--same-process``) or the control
-    socket is off (``[control] enabled = false``): then this process draws it too, as before.
-    Either way one command, one terminal, and quitting or losing the terminal stops the cell.
+    ``same_process`` (``--same-process``) or the control socket is off (``[control] enabled
+    = false``): then this process draws it too, as before. Either way one command, one
+    terminal, and quitting or losing the terminal stops the cell.
 
     Returns the process exit status: 0 after a quit, 1 if the daemon could not start or the
     terminal was lost.
