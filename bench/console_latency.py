@@ -1,27 +1,26 @@
 """Does the console hurt the daemon's timing? Control-cycle lateness and sample → target latency,
-headless and with the console running in the same process, in the same run.
+headless and with each shape of console, in the same run.
 
 One daemon (``--demo``: the simulated Optotrak streams at 100 Hz, teleoperation engaged) runs on
 the bridge's thread throughout. Phases, each ``--seconds`` long:
 
 1. ``headless``: no UI;
-2. ``console``: the Textual console running in the main thread (headless driver, 120×40),
-   an operator script switching panels every second, mostly on the Telemetry panel (the most
-   expensive redraw: six rows with strip charts, forward kinematics, at 10 Hz);
-3. ``console, default GIL switch interval``: the same with CPython's default 5 ms switch
-   interval instead of the console's 0.5 ms — why the console shortens it;
-4. ``console without the arm picture``: phase 2 without the overview and the Arm panel — what
-   drawing the arm costs (issue 13: at most 0.3 ms on the lateness p99);
-5. ``two attached consoles``: no UI in the daemon's process, two ``rx90tui attach`` consoles
-   (each its own process, headless driver, 120×40, the same operator script) redrawing over
-   the control socket (issue 13: the daemon's timing must not depend on them);
-6. ``two attached consoles at nice 10``: the same at the priority ``rx90tui attach`` takes
-   by default (``--nice``): what remains of the difference to headless is the daemon's own
-   work for them (encoding and writing the stream) and what the consoles still take of the
-   CPUs; the rest was their competing for them at the daemon's priority.
+2. ``console, own process``: the console as ``rx90tui`` runs it — a process of its own at
+   ``attach``'s nice 10, on one end of a socket pair the daemon's control server adopts
+   (headless driver, 120×40), an operator script switching panels every second, mostly on
+   the Telemetry panel (the most expensive redraw: six rows with strip charts, forward
+   kinematics, at 10 Hz);
+3. ``console, same process``: the same console in the daemon's process (``--same-process``,
+   the main thread here), with the console's 0.5 ms GIL switch interval;
+4. ``console, GIL switch interval 5 ms``: phase 3 with CPython's default interval — why the
+   console shortens it;
+5. ``console without the arm picture``: phase 3 without the overview and the Arm panel — what
+   drawing the arm costs (issue 13);
+6. ``two attached consoles``: two ``rx90tui attach`` consoles (each its own process, the same
+   script) over the control socket, at the daemon's priority, then at ``attach``'s nice 10.
 
-With ``--terminal`` the console phase draws on the real terminal instead (run it inside tmux
-or an SSH session: the cost of writing to the terminal is then included).
+With ``--terminal`` phase 3 draws on the real terminal instead (run it inside tmux or an SSH
+session: the cost of writing to the terminal is then included).
 
 The machine's load average is printed with the figures: other processes competing for the CPUs
 make every phase late (the headless phase shows that floor), so compare phases within one run,
@@ -29,13 +28,13 @@ and runs only at a similar load.
 
 Figures: the motion controller's wake-up lateness (``MotionController.lateness_s``, 4 ms
 period) and teleoperation's sample-arrival → target latency (``Teleoperation.latency_s``),
-p50 / p99 / max in milliseconds. Goal (issue 21): with the console hosting the daemon,
-lateness p99 ≤ 1.3× headless in the same run (issue 5 had asked ≤ 2 ms).
+p50 / p99 / max in milliseconds. Goal (issue 21): with the console hosting the daemon (phase
+2, the shipped shape), lateness p99 ≤ 1.3× headless in the same run; attached consoles ≤ 1.1×.
 
-``--quick``: only headless and the hosting console, ``--rounds`` times each (2), interleaved,
-with each round's ratio and their median; with ``--switch-ms 0.2 0.1`` also the console at
-those GIL switch intervals. ``--rt-priority N``: the control thread under SCHED_FIFO at N
-(``[arm] control_rt_priority``; needs root or CAP_SYS_NICE).
+``--quick``: headless, own process and same process, ``--rounds`` times each (2), interleaved,
+with each round's ratios and their medians; with ``--switch-ms 0.2 0.1`` also the console in
+the same process at those GIL switch intervals. ``--rt-priority N``: the control thread under
+SCHED_FIFO at N (``[arm] control_rt_priority``; needs root or CAP_SYS_NICE).
 
     PYTHONPATH=. python bench/console_latency.py [--seconds 20] [--terminal] [--quick]
 """
