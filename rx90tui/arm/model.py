@@ -24,6 +24,13 @@ from rx90tui.arm.rotations import is_rotation, matrix_to_rpy, matrix_to_zyz, rpy
 from rx90tui.arm.settings import N_JOINTS, ArmSettings
 from rx90tui.errors import ConfigError
 
+try:  # numpy's singular-value kernel, without np.linalg.svd's checks and conversions
+    from numpy.linalg import _umath_linalg
+
+    _svd_values = _umath_linalg.svd
+except (ImportError, AttributeError):  # another numpy: the public function
+    _svd_values = None
+
 # Translational Jacobian rows are divided by this length before the condition number is taken,
 # so that 1 m/s of the tool weighs like 1 rad/s of rotation at arm's length (the upper arm and
 # the forearm are both 0.45 m long).
@@ -109,7 +116,11 @@ def _pose_of(placement: pin.SE3) -> Pose:
 
 def _as_joint_vector(q: ArrayLike, name: str) -> np.ndarray:
     """Six finite joint values as a float array, or ValueError."""
-    vector = np.asarray(q, dtype=float).reshape(-1)
+    # (the common case, six floats already, without asarray's and reshape's calls)
+    if type(q) is np.ndarray and q.shape == (N_JOINTS,) and q.dtype == np.float64:
+        vector = q
+    else:
+        vector = np.asarray(q, dtype=float).reshape(-1)
     if vector.shape != (N_JOINTS,) or not all(map(math.isfinite, vector.tolist())):
         raise ValueError(f"{name} must be 6 finite joint values, got {q!r}")
     return vector
@@ -168,6 +179,9 @@ class ArmModel:
         self._homogenising_divisor[:3] = CHARACTERISTIC_LENGTH_M
 
         self._sign = np.array(settings.joint_sign, dtype=float)
+        # The sign of each column and the divisor of each row in one array: dividing by ±d
+        # is negating the quotient by d, so one division gives the two operations' values.
+        self._signed_divisor = self._homogenising_divisor * self._sign
         self._offset = settings.joint_offset_rad
         self.q_min_rad = settings.q_min_rad
         self.q_max_rad = settings.q_max_rad
@@ -262,16 +276,28 @@ class ArmModel:
         # dq_model = sign * dq_user
         return jac * self._sign
 
+    def jacobian_and_flange(self, q_user_rad: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`jacobian` and :meth:`flange_position` at the same joints, with one forward
+        kinematics: the Jacobian's leaves the joints' placements in the work area, from which
+        the flange's is the same to the bit."""
+        jac = self.jacobian(q_user_rad)
+        flange = pin.updateFramePlacement(self._pin_model, self._data, self._flange_id)
+        return jac, flange.translation.copy()
+
     def _homogenised_jacobian(self, q_user_rad: ArrayLike) -> np.ndarray:
-        # One division by (L on the translational rows, 1 on the others): the same values as
-        # dividing the rows in place, in one operation.
-        return self.jacobian(q_user_rad) / self._homogenising_divisor
+        # One division by (L on the translational rows, 1 on the others) with the columns'
+        # signs: the same values as the signed Jacobian divided row by row.
+        q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
+        jac = pin.computeFrameJacobian(
+            self._pin_model, self._data, q_model, self._tool_id, pin.LOCAL_WORLD_ALIGNED
+        )
+        return jac / self._signed_divisor
 
     def condition_number(self, q_user_rad: ArrayLike) -> float:
         """Condition number (σmax / σmin, ≥ 1, dimensionless) of the Jacobian with its
         translational rows divided by CHARACTERISTIC_LENGTH_M (0.45 m); inf at a singularity."""
         # Singular values only (no U, V); compared as Python floats, cheaper than numpy scalars.
-        sv = np.linalg.svd(self._homogenised_jacobian(q_user_rad), compute_uv=False).tolist()
+        sv = _singular_values(self._homogenised_jacobian(q_user_rad)).tolist()
         if sv[-1] <= sv[0] * 1e-12:
             return math.inf
         return sv[0] / sv[-1]
@@ -317,6 +343,22 @@ class ArmModel:
                 return None
             out[j] = min(variants, key=lambda v, r=ref[j]: abs(v - r))
         return out
+
+
+def _svd_did_not_converge(err: object, flag: object) -> None:
+    raise np.linalg.LinAlgError("SVD did not converge")
+
+
+def _singular_values(matrix: np.ndarray) -> np.ndarray:
+    """np.linalg.svd(matrix, compute_uv=False) of a real matrix, descending: its kernel under
+    the same floating-point rules (a failure to converge raises LinAlgError), without the
+    wrapper's checks, which cost as much as the decomposition of a 6×6 (every sample)."""
+    if _svd_values is None:
+        return np.linalg.svd(matrix, compute_uv=False)
+    with np.errstate(
+        call=_svd_did_not_converge, invalid="call", over="ignore", divide="ignore", under="ignore"
+    ):
+        return _svd_values(matrix, signature="d->d")
 
 
 def joint_variants(angle_rad: float, lo_rad: float, hi_rad: float) -> list[float]:

@@ -162,9 +162,11 @@ def follow_step(
     """
     model, limits = rules.model, rules.limits
     stopping = None
-    if commanded.v.any():
+    start_m = None  # the flange at the commanded joints, when the Jacobian's FK gives it
+    if any(commanded.v.tolist()):  # (NaN counts as moving, as with ndarray.any)
+        jacobian, start_m = model.jacobian_and_flange(commanded.q)
         stopping = safety.stopping_displacement(
-            model.jacobian(commanded.q), commanded.v, commanded.a, limits.amax, limits.jmax
+            jacobian, commanded.v, commanded.a, limits.amax, limits.jmax
         )
     clamped, faces_list = safety.clamp_tool_target(
         target,
@@ -187,7 +189,11 @@ def follow_step(
     joint_jump = safety.joint_jump_reason(q_previous_rad, q_solution, rules.joint_jump_max_rad)
     if joint_jump is not None:
         return FollowVerdict(Step.JOINT_JUMP, clamped, faces, joint_jump)
-    if np.abs(q_solution - q_previous_rad).max() <= rules.skip_tolerance_rad:
+    # (the largest joint change in floats: numpy's reduction costs more on six values)
+    change = max(
+        abs(a - b) for a, b in zip(q_solution.tolist(), q_previous_rad.tolist(), strict=True)
+    )
+    if change <= rules.skip_tolerance_rad:
         return FollowVerdict(Step.SKIP, clamped, faces)
     verdict = _scale_for_singularity(rules, clamped, faces, q_solution, commanded.q, cond_now)
     if verdict.step is Step.STREAM and rules.collision is not None:
@@ -195,7 +201,10 @@ def follow_step(
     if plan is None or verdict.step is not Step.STREAM:
         return verdict
     assert verdict.q_send is not None
-    return _check_path(rules, verdict, plan(verdict.q_send))
+    path = plan(verdict.q_send)
+    if start_m is not None and path.start_rad.tolist() != commanded.q.tolist():
+        start_m = None  # a path from another state (the planner's own)
+    return _check_path(rules, verdict, path, start_m)
 
 
 def _scale_for_proximity(
@@ -232,7 +241,12 @@ def _scale_for_proximity(
     return replace(verdict, q_send=q_send, proximity=now, proximity_scale=scale, cond_next=math.nan)
 
 
-def _check_path(rules: FollowRules, verdict: FollowVerdict, path: PlannedPath) -> FollowVerdict:
+def _check_path(
+    rules: FollowRules,
+    verdict: FollowVerdict,
+    path: PlannedPath,
+    start_m: np.ndarray | None = None,
+) -> FollowVerdict:
     """The path checks: the streamed step's verdict, :attr:`Step.OUTSIDE` (workspace) or
     :attr:`Step.COLLISION` (too close to the scene or to the arm itself).
 
@@ -242,7 +256,8 @@ def _check_path(rules: FollowRules, verdict: FollowVerdict, path: PlannedPath) -
     its previous trajectory, which passed this check when it was streamed (the first, from
     rest): by induction, every setpoint of the stream stays inside.
     """
-    start_m = rules.model.flange_position(path.start_rad)
+    if start_m is None:  # (else the flange at the path's start, known already)
+        start_m = rules.model.flange_position(path.start_rad)
     crossed = safety.path_faces(rules.chain, path, rules.workspace, start_m)
     if not crossed:
         return _check_clearance(rules, verdict, path)

@@ -136,8 +136,12 @@ def target_tool_pose(
         hx, hy, hz = hand.position_m.tolist()
         rx, ry, rz = reference.hand_in_world.position_m.tolist()
         tx, ty, tz = reference.tool_in_world.position_m.tolist()
-        position = np.array([tx + coef * (hx - rx), ty + coef * (hy - ry), tz + coef * (hz - rz)])
-    if not math.isfinite(float(position.sum())):
+        px, py, pz = tx + coef * (hx - rx), ty + coef * (hy - ry), tz + coef * (hz - rz)
+        if not math.isfinite(px + py + pz):  # (numpy sums three values in this order)
+            position = np.array([px, py, pz])
+            raise ValueError(f"position must be 3 finite numbers (m), got {position!r}")
+        position = np.array([px, py, pz])
+    if mapping.abs_pos and not math.isfinite(float(position.sum())):
         raise ValueError(f"position must be 3 finite numbers (m), got {position!r}")
     if mapping.abs_ori:
         rotation = hand.rotation

@@ -453,9 +453,9 @@ class Teleoperation:
         previous = self._mapped_previous
         if not self._workspace_detail and (
             target is previous
-            or (
-                np.array_equal(target.position_m, previous.position_m)
-                and np.array_equal(target.rotation, previous.rotation)
+            or (  # (as lists: np.array_equal's calls cost more than twelve comparisons)
+                target.position_m.tolist() == previous.position_m.tolist()
+                and target.rotation.tolist() == previous.rotation.tolist()
             )
         ):
             self.counters.skipped += 1  # the hand did not move: nothing to compute
