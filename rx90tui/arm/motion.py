@@ -556,7 +556,21 @@ class MotionController:
         self._stream_raw_target = raw
         self._stream_margin_rad = float(margin_rad)
         self._stream_target = None
-        self._apply_stream_target()
+        # The streamer previewed this target from this very state (no cycle since, nothing
+        # reset): the preview's clamp is this one's, the same function of the same values.
+        # (an attribute preview_stream makes: none before the first preview)
+        previewed = getattr(self, "_previewed_clamp", None)
+        self._previewed_clamp = None
+        if (
+            previewed is not None
+            and previewed[0] is self._commanded
+            and previewed[1] is self.limits
+            and previewed[2] == self._stream_margin_rad
+            and previewed[3] == raw.tolist()
+        ):
+            self._apply_stream_target(previewed[4])
+        else:
+            self._apply_stream_target()
         return self.joint_bound
 
     @_atomic
@@ -576,7 +590,10 @@ class MotionController:
         raw = _joint_vector(q_target, error=ValueError)
         check_joint_margin(margin_rad, self.limits)
         c = self._commanded if state is None else state
-        target, bound = clamp_target_for_braking(c.q, c.v, raw, self.limits, float(margin_rad))
+        clamped = clamp_target_for_braking(c.q, c.v, raw, self.limits, float(margin_rad))
+        target, bound = clamped
+        # kept for stream_target, which clamps the same target from the same state next
+        self._previewed_clamp = (c, self.limits, float(margin_rad), raw.tolist(), clamped)
         if c is not self._commanded or self._mode in (Mode.MOVE, Mode.HOLD):
             # stream_target resets the generator to the commanded state first.
             return self._generator.preview(target, bound, start=(c.q, c.v, c.a))
@@ -590,13 +607,18 @@ class MotionController:
             return None
         return self._generator.preview(None)
 
-    def _apply_stream_target(self) -> None:
-        """(Re)clamp the raw streamed target against the current state; retarget if it changed."""
+    def _apply_stream_target(
+        self, clamped: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> None:
+        """(Re)clamp the raw streamed target against the current state; retarget if it changed.
+        ``clamped``: that clamp, already made (by :meth:`preview_stream`, on this state)."""
         assert self._stream_raw_target is not None
-        c = self._commanded
-        target, bound = clamp_target_for_braking(
-            c.q, c.v, self._stream_raw_target, self.limits, self._stream_margin_rad
-        )
+        if clamped is None:
+            c = self._commanded
+            clamped = clamp_target_for_braking(
+                c.q, c.v, self._stream_raw_target, self.limits, self._stream_margin_rad
+            )
+        target, bound = clamped
         if (
             self._stream_target is None
             or not np.array_equal(target, self._stream_target)

@@ -64,7 +64,13 @@ def joint_jump_reason(
     q_previous_rad: np.ndarray, q_new_rad: np.ndarray, max_rad: float
 ) -> str | None:
     """Why the joint solution ``q_new_rad`` is too far from the previous target, or None."""
-    step = np.abs(np.asarray(q_new_rad) - np.asarray(q_previous_rad)).tolist()
+    # (in floats: numpy's subtraction, abs and conversion cost more on six values)
+    step = [
+        abs(a - b)
+        for a, b in zip(
+            np.asarray(q_new_rad).tolist(), np.asarray(q_previous_rad).tolist(), strict=True
+        )
+    ]
     largest = max(step)  # as np.argmax: the first joint with the largest step
     if largest > max_rad:
         j = step.index(largest)
