@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rx90tui.arm.model import ArmModel, Pose, joint_variants
+from rx90tui.arm.model import CHARACTERISTIC_LENGTH_M, ArmModel, Pose, joint_variants
 from rx90tui.arm.rotations import rotation_angle_between, rpy_to_matrix, zyz_to_matrix
 from rx90tui.arm.settings import ArmSettings, packaged_urdf_path
 from rx90tui.errors import ConfigError
@@ -249,3 +249,34 @@ def test_a_urdf_without_the_rx90_chain_is_a_config_error(tmp_path: pathlib.Path)
     with pytest.raises(ConfigError) as caught:
         ArmModel(ArmSettings(urdf_path=path))
     assert caught.value.key == "arm.urdf_path"
+
+
+def test_the_per_sample_shortcuts_give_the_plain_queries_values_to_the_bit(
+    model: ArmModel,
+) -> None:
+    """Teleoperation decides every sample on the condition number (numpy's SVD kernel, the
+    signs and the homogenising in one division) and on the Jacobian with the flange from one
+    forward kinematics: each equals what the plain queries give, to the bit, singular poses
+    included, so no verdict changes."""
+    rng = np.random.default_rng(7)
+    configs = [rng.uniform(model.q_min_rad, model.q_max_rad) for _ in range(200)]
+    for q in configs[:50]:  # the wrist straight (J5 = 0 in the model): singular
+        q_model = model.to_model(q)
+        q_model[4] = 0.0
+        configs.append(model.from_model(q_model))
+    configs += [np.zeros(6), np.radians([0.0, -90.0, 90.0, 0.0, 0.0, 0.0])]  # READY
+    other = model.settings.start_pose_rad
+    infinite = 0
+    for q in configs:
+        jacobian = model.jacobian(q)
+        homogenised = jacobian.copy()
+        homogenised[:3] /= CHARACTERISTIC_LENGTH_M
+        sv = np.linalg.svd(homogenised, compute_uv=False)
+        expected = math.inf if sv[-1] <= sv[0] * 1e-12 else float(sv[0] / sv[-1])
+        assert model.condition_number(q) == expected
+        infinite += expected == math.inf
+        model.fk(other)  # the work area holds another pose's kinematics
+        both = model.jacobian_and_flange(q)
+        assert np.array_equal(both[0], jacobian)
+        assert np.array_equal(both[1], model.flange_position(q))
+    assert infinite >= 1  # READY, at least, is exactly singular

@@ -495,3 +495,51 @@ async def test_the_stream_and_stop_previews_are_the_setpoints_that_follow() -> N
         await clock.advance(PERIOD * len(stop.setpoints()) + 1e-9)
         np.testing.assert_allclose(np.array(seen), stop.setpoints(), rtol=0.0, atol=1e-12)
         assert ctrl.mode == Mode.HOLD and ctrl.preview_stop() is None
+
+
+async def test_a_previewed_target_streams_as_one_never_previewed() -> None:
+    """stream_target takes the braking clamp preview_stream made only for the same target, the
+    same margin and the same state: a target streamed right after its preview, a cycle after
+    it (the state has moved on), with another margin or after another target's preview reports the joint bounds, and leads to
+    the setpoints, of the same targets streamed without a preview. J1 heads for a target just
+    inside its band from several distances, so that its braking flag turns on and off from
+    one cycle to the next."""
+
+    async def script(preview: bool) -> tuple[list[tuple[bool, ...] | None], list[np.ndarray]]:
+        async with running() as (clock, arm, ctrl, watch):
+            seen: list[np.ndarray] = []
+            bounds: list[tuple[bool, ...] | None] = []
+            ctrl.subscribe(lambda c, m: seen.append(c.q.copy()))
+            rest = arm.measured().q.copy()
+            goal = rest.copy()
+            goal[0] = LIMITS.q_max[0] - MARGIN - 1e-3  # inside the band of MARGIN
+            beyond = goal.copy()
+            beyond[0] = LIMITS.q_max[0] + 0.1  # beyond the range: bound whatever the state
+            for distance in (1.0, 0.6, 0.3):
+                rest[0] = LIMITS.q_max[0] - distance
+                for cycle_between, margin in (
+                    (False, MARGIN),
+                    (False, 2 * MARGIN),
+                    (True, MARGIN),
+                    (True, 2 * MARGIN),
+                ):
+                    ctrl.stream_target(rest, margin_rad=MARGIN)
+                    await clock.advance(2.0)
+                    for k in range(60):
+                        if preview:  # one time in three, of another target
+                            previewed = beyond if k % 3 == 2 else goal
+                            ctrl.preview_stream(previewed, margin_rad=MARGIN, state=ctrl.commanded)
+                        if cycle_between:
+                            await clock.advance(PERIOD + 1e-9)
+                        bounds.append(ctrl.stream_target(goal, margin_rad=margin))
+                        await clock.advance(PERIOD + 1e-9)
+            assert watch.cycles > 0
+            return bounds, seen
+
+    (bounds_a, seen_a), (bounds_b, seen_b) = await script(True), await script(False)
+    flags = [b[0] for b in bounds_b if b is not None]
+    assert True in flags and False in flags
+    assert bounds_a == bounds_b
+    assert len(seen_a) == len(seen_b) > 1000
+    for a, b in zip(seen_a, seen_b, strict=True):
+        assert np.array_equal(a, b)

@@ -607,9 +607,7 @@ class MotionController:
             return None
         return self._generator.preview(None)
 
-    def _apply_stream_target(
-        self, clamped: tuple[np.ndarray, np.ndarray] | None = None
-    ) -> None:
+    def _apply_stream_target(self, clamped: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """(Re)clamp the raw streamed target against the current state; retarget if it changed.
         ``clamped``: that clamp, already made (by :meth:`preview_stream`, on this state)."""
         assert self._stream_raw_target is not None
