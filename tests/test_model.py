@@ -255,8 +255,8 @@ def test_the_per_sample_shortcuts_give_the_plain_queries_values_to_the_bit(
     model: ArmModel,
 ) -> None:
     """Teleoperation decides every sample on the condition number (numpy's SVD kernel, the
-    signs and the homogenising in one division) and on the Jacobian with the flange from one
-    forward kinematics: each equals what the plain queries give, to the bit, singular poses
+    signs and the homogenising in one division, or from the stopping distance's Jacobian)
+    and on the Jacobian with the flange from one forward kinematics: each equals what the plain queries give, to the bit, singular poses
     included, so no verdict changes."""
     rng = np.random.default_rng(7)
     configs = [rng.uniform(model.q_min_rad, model.q_max_rad) for _ in range(200)]
@@ -274,6 +274,7 @@ def test_the_per_sample_shortcuts_give_the_plain_queries_values_to_the_bit(
         sv = np.linalg.svd(homogenised, compute_uv=False)
         expected = math.inf if sv[-1] <= sv[0] * 1e-12 else float(sv[0] / sv[-1])
         assert model.condition_number(q) == expected
+        assert model.condition_of_jacobian(jacobian) == expected
         infinite += expected == math.inf
         model.fk(other)  # the work area holds another pose's kinematics
         both = model.jacobian_and_flange(q)

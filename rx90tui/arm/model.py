@@ -296,11 +296,13 @@ class ArmModel:
     def condition_number(self, q_user_rad: ArrayLike) -> float:
         """Condition number (σmax / σmin, ≥ 1, dimensionless) of the Jacobian with its
         translational rows divided by CHARACTERISTIC_LENGTH_M (0.45 m); inf at a singularity."""
-        # Singular values only (no U, V); compared as Python floats, cheaper than numpy scalars.
-        sv = _singular_values(self._homogenised_jacobian(q_user_rad)).tolist()
-        if sv[-1] <= sv[0] * 1e-12:
-            return math.inf
-        return sv[0] / sv[-1]
+        return _condition(self._homogenised_jacobian(q_user_rad))
+
+    def condition_of_jacobian(self, jacobian: np.ndarray) -> float:
+        """:meth:`condition_number` at the joints whose :meth:`jacobian` this is, to the bit
+        (the signs are exact, so dividing the signed Jacobian by the row lengths gives the
+        same values), without computing it again."""
+        return _condition(np.asarray(jacobian, dtype=float) / self._homogenising_divisor)
 
     def manipulability(self, q_user_rad: ArrayLike) -> float:
         """Yoshikawa's manipulability sqrt(det(J Jᵀ)) = |det J| of the same homogenised
@@ -343,6 +345,15 @@ class ArmModel:
                 return None
             out[j] = min(variants, key=lambda v, r=ref[j]: abs(v - r))
         return out
+
+
+def _condition(homogenised: np.ndarray) -> float:
+    """σmax / σmin of a homogenised Jacobian; inf at a singularity."""
+    # Singular values only (no U, V); compared as Python floats, cheaper than numpy scalars.
+    sv = _singular_values(homogenised).tolist()
+    if sv[-1] <= sv[0] * 1e-12:
+        return math.inf
+    return sv[0] / sv[-1]
 
 
 def _svd_did_not_converge(err: object, flag: object) -> None:

@@ -163,6 +163,7 @@ def follow_step(
     model, limits = rules.model, rules.limits
     stopping = None
     start_m = None  # the flange at the commanded joints, when the Jacobian's FK gives it
+    jacobian = None  # the Jacobian at the commanded joints, when moving
     if any(commanded.v.tolist()):  # (NaN counts as moving, as with ndarray.any)
         jacobian, start_m = model.jacobian_and_flange(commanded.q)
         stopping = safety.stopping_displacement(
@@ -195,7 +196,9 @@ def follow_step(
     )
     if change <= rules.skip_tolerance_rad:
         return FollowVerdict(Step.SKIP, clamped, faces)
-    verdict = _scale_for_singularity(rules, clamped, faces, q_solution, commanded.q, cond_now)
+    verdict = _scale_for_singularity(
+        rules, clamped, faces, q_solution, commanded.q, cond_now, jacobian
+    )
     if verdict.step is Step.STREAM and rules.collision is not None:
         verdict = _scale_for_proximity(rules.collision, verdict, commanded.q)
     if plan is None or verdict.step is not Step.STREAM:
@@ -327,15 +330,21 @@ def _scale_for_singularity(
     q_solution: np.ndarray,
     q_now: np.ndarray,
     cond_now: float,
+    jacobian_now: np.ndarray | None = None,
 ) -> FollowVerdict:
-    """The last part of the step: MoveIt Servo's singularity scaling of the step to take."""
+    """The last part of the step: MoveIt Servo's singularity scaling of the step to take.
+    ``jacobian_now``: the Jacobian at ``q_now``, when the step has it (the stopping distance's)."""
     model = rules.model
     arm = model.settings
     cond_target = condition_with_wrist(model, q_solution)
     # "Now": the arm heads for the previous target, whose condition number the previous step
     # computed (one SVD a sample instead of two).
     if not math.isfinite(cond_now):
-        cond_now = model.condition_number(q_now)
+        cond_now = (
+            model.condition_number(q_now)
+            if jacobian_now is None
+            else model.condition_of_jacobian(jacobian_now)
+        )
     verdict = safety.singularity_scale(
         cond_now,
         cond_target,
