@@ -214,6 +214,13 @@ async def remote_console(socket_path: str, seconds: float, fd: int | None = None
         bridge.stop("benchmark over")
 
 
+def _lower(nice: int):
+    """The console process's priority: ``nice`` lower, or (``RX90_BENCH_IDLE=1``) SCHED_IDLE."""
+    if os.environ.get("RX90_BENCH_IDLE") == "1":
+        return lambda: os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    return (lambda: os.nice(nice)) if nice else None
+
+
 def console_process_phase(
     bridge: DaemonBridge, seconds: float, phase: str, nice: int = ATTACH_NICE
 ) -> Figures:
@@ -226,7 +233,7 @@ def console_process_phase(
     child = subprocess.Popen(
         [sys.executable, __file__, "--hosted", str(theirs.fileno()), f"{seconds + 3:g}"],
         pass_fds=(theirs.fileno(),),
-        preexec_fn=(lambda: os.nice(nice)) if nice else None,
+        preexec_fn=_lower(nice),
     )
     theirs.close()
     try:

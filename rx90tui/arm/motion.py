@@ -249,6 +249,9 @@ class MotionController:
         self._stream_raw_target: np.ndarray | None = None
         self._stream_target: np.ndarray | None = None
         self._stream_margin_rad = 0.0  # the streamer's margin from each end of a joint range
+        #: preview_stream's last clamp (its state, limits, margin, target, result), which
+        #: stream_target takes when it clamps the same target from the same state
+        self._previewed_clamp: tuple | None = None
         self._stream_bound = np.zeros(6, dtype=bool)
         self._drive_enabled = True
         self._lockout: str | None = None  # why new targets are refused (see lock())
@@ -558,9 +561,7 @@ class MotionController:
         self._stream_target = None
         # The streamer previewed this target from this very state (no cycle since, nothing
         # reset): the preview's clamp is this one's, the same function of the same values.
-        # (an attribute preview_stream makes: none before the first preview)
-        previewed = getattr(self, "_previewed_clamp", None)
-        self._previewed_clamp = None
+        previewed, self._previewed_clamp = self._previewed_clamp, None
         if (
             previewed is not None
             and previewed[0] is self._commanded
