@@ -543,3 +543,17 @@ async def test_a_previewed_target_streams_as_one_never_previewed() -> None:
     assert len(seen_a) == len(seen_b) > 1000
     for a, b in zip(seen_a, seen_b, strict=True):
         assert np.array_equal(a, b)
+
+
+def test_a_controllers_move_end_is_said_once_in_the_log_and_the_report() -> None:
+    """The V+ backend's "stopped after 1.39 s at […]" is the whole note; the log read
+    "move #1 stopped: stopped: stopped after 1.39 s …" before. A detail that does not say
+    its kind keeps it in front."""
+    from rx90tui.arm.motion import _result_note
+    from rx90tui.arm.robot import MoveResult, MoveResultKind
+
+    stopped = MoveResult(1, MoveResultKind.STOPPED, 1.39, "stopped after 1.39 s at [0, 0]°")
+    assert _result_note(stopped) == "stopped after 1.39 s at [0, 0]°"
+    refused = MoveResult(2, MoveResultKind.REFUSED, 0.1, "*Position out of range*")
+    assert _result_note(refused) == "refused: *Position out of range*"
+    assert _result_note(MoveResult(3, MoveResultKind.PREEMPTED, 0.5)) == "preempted"

@@ -938,7 +938,12 @@ def _raise_priority(priority: int) -> None:
 def _result_note(result: MoveResult) -> str:
     if result.kind is MoveResultKind.FINISHED:
         return f"{result.duration_s:.3f} s (the controller's time: its prompt minus the send)"
-    return f"{result.kind.value}: {result.detail}" if result.detail else result.kind.value
+    if not result.detail:
+        return result.kind.value
+    # a detail that says the kind already ("stopped after 1.39 s at …") is not prefixed again
+    if result.detail.startswith(result.kind.value):
+        return result.detail
+    return f"{result.kind.value}: {result.detail}"
 
 
 def _travel(plans: list[Plan]) -> np.ndarray:
