@@ -500,10 +500,10 @@ async def test_the_stream_and_stop_previews_are_the_setpoints_that_follow() -> N
 async def test_a_previewed_target_streams_as_one_never_previewed() -> None:
     """stream_target takes the braking clamp preview_stream made only for the same target, the
     same margin and the same state: a target streamed right after its preview, a cycle after
-    it (the state has moved on), with another margin or after another target's preview reports the joint bounds, and leads to
-    the setpoints, of the same targets streamed without a preview. J1 heads for a target just
-    inside its band from several distances, so that its braking flag turns on and off from
-    one cycle to the next."""
+    it (the state has moved on), with another margin or after another target's preview
+    reports the joint bounds, and leads to the setpoints, of the same targets streamed
+    without a preview. J1 heads for a target just inside its band from several distances, so
+    that its braking flag turns on and off from one cycle to the next."""
 
     async def script(preview: bool) -> tuple[list[tuple[bool, ...] | None], list[np.ndarray]]:
         async with running() as (clock, arm, ctrl, watch):
@@ -524,7 +524,7 @@ async def test_a_previewed_target_streams_as_one_never_previewed() -> None:
                     (True, 2 * MARGIN),
                 ):
                     ctrl.stream_target(rest, margin_rad=MARGIN)
-                    await clock.advance(2.0)
+                    await clock.advance(1.0)  # at rest there (1 rad at VMAX: well under 1 s)
                     for k in range(60):
                         if preview:  # one time in three, of another target
                             previewed = beyond if k % 3 == 2 else goal
