@@ -4,7 +4,9 @@ Run from the repository root::
 
     python bench/protocols.py [--codecs-only] [-n LINES] [--round-trips N]
 
-``bench_codecs`` is the codec part; ``bench_round_trips`` measures the running daemon's IHM
+``bench_codecs`` is the codec part; ``bench_snapshot`` the control socket's encoding of a
+console snapshot (``protocols/control.py`` ``encode``, once per snapshot for every console) beside
+the same walk asking ``dataclasses.fields`` of every value, as it did; ``bench_round_trips`` measures the running daemon's IHM
 ``1000`` round trip on loopback (p50/p99) beside a bare asyncio echo server in the same run —
 the ratio is the figure to report.
 Wall time is measured here (and only in benchmarks: SPEC §7).
@@ -69,6 +71,62 @@ def bench_codecs(n: int = 100_000) -> dict[str, float]:
     for name, line in IHM_LINES.items():
         rates[name] = _rate(lambda line=line: parse_ihm_line(line), n)
     return rates
+
+
+def bench_snapshot(n: int = 500) -> tuple[int, float, float]:
+    """A running demo daemon's console snapshot: its size (bytes) and µs per ``encode``, and
+    µs per encode with the former walk (``dataclasses.fields`` of every value), best of three."""
+    import dataclasses
+    import json
+    import socket
+    import tempfile
+
+    from rx90tui.config import parse_config
+    from rx90tui.console.bridge import DaemonBridge
+    from rx90tui.protocols.control import TAG, encode
+
+    def former(value):  # the walk before the field names were kept per class
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            out = {TAG: type(value).__name__}
+            for f in dataclasses.fields(value):
+                out[f.name] = former(getattr(value, f.name))
+            return out
+        if isinstance(value, dict):
+            return {str(k): former(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [former(v) for v in value]
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        return value
+
+    def free_port() -> int:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    sock = f"{tempfile.mkdtemp(prefix='rx90-bench-')}/control.sock"
+    names = ("opto", "fob", "souris", "ihm", "dreams")
+    config = parse_config(
+        {
+            "platforms": {k: {"port": free_port()} for k in names},
+            "igrip": {"port": free_port()},
+            "control": {"socket": sock},
+        }
+    )
+    bridge = DaemonBridge(config, demo=True)
+    bridge.start()
+    try:
+        time.sleep(2.0)  # the demo engaged: a snapshot of a moving cell
+        snap = bridge.session.control.feed.snapshot()
+        message = {"t": "snapshot", "snapshot": snap}
+        size = len(encode(message))
+        now = 1e6 / _rate(lambda: encode(message), n)
+        before = 1e6 / _rate(
+            lambda: json.dumps(former(message), separators=(",", ":"), allow_nan=False), n
+        )
+    finally:
+        bridge.stop("benchmark over")
+    return size, now, before
 
 
 async def _round_trips(port: int, line: bytes, n: int) -> list[float]:
@@ -149,6 +207,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {name:<20} p50 {p50 * 1e6:8.1f} us   p99 {p99 * 1e6:8.1f} us")
         (b50, b99), (d50, d99) = rtt["bare asyncio echo"], rtt["daemon IHM 1000"]
         print(f"  ratio daemon/echo    p50 {d50 / b50:8.2f}x     p99 {d99 / b99:8.2f}x")
+        size, now, before = bench_snapshot()
+        print(
+            f"console snapshot ({size} bytes): encode {now:.0f} us, the former walk {before:.0f} us "
+            f"({before / now:.2f}x)"
+        )
     return 0
 
 

@@ -65,19 +65,36 @@ _JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
 _BRACKET = re.compile(r"[\[\]{}]")
 
 
+#: Each dataclass's field names, found once (``dataclasses.fields`` on every value of every
+#: snapshot was most of its encoding: 0.7 ms a snapshot, on the daemon's loop).
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+_ATOMS = (str, int, bool, type(None))
+
+
 def to_plain(value: Any) -> Any:
     """``value`` as JSON-able data: dataclasses tagged with their class name, tuples as lists."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        out: dict[str, Any] = {TAG: type(value).__name__}
-        for f in dataclasses.fields(value):
-            out[f.name] = to_plain(getattr(value, f.name))
+    kind = type(value)
+    if kind in _ATOMS:
+        return value
+    if kind is float:
+        # JSON has no NaN; a missing reading is drawn as missing
+        return value if math.isfinite(value) else None
+    if kind is list or kind is tuple:
+        return [to_plain(v) for v in value]
+    names = _FIELD_NAMES.get(kind)
+    if names is None and dataclasses.is_dataclass(value) and not isinstance(value, type):
+        names = _FIELD_NAMES[kind] = tuple(f.name for f in dataclasses.fields(value))
+    if names is not None:
+        out: dict[str, Any] = {TAG: kind.__name__}
+        for name in names:
+            out[name] = to_plain(getattr(value, name))
         return out
     if isinstance(value, dict):
         return {str(k): to_plain(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [to_plain(v) for v in value]
     if isinstance(value, float) and not math.isfinite(value):
-        return None  # JSON has no NaN; a missing reading is drawn as missing
+        return None
     return value
 
 
