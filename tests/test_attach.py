@@ -955,3 +955,23 @@ async def test_the_console_process_of_rx90tui_is_adopted_hosts_and_ends_with_its
     assert app.exit_reason is not None and app.exit_reason.startswith("the daemon stopped")
     assert "maintenance" in app.exit_reason
     assert bridge.reattach_attempts == 0
+
+
+def test_a_console_process_on_a_bad_socket_says_so_in_one_line(sock: Path) -> None:
+    """``attach --hosted-fd`` on a descriptor that is not a socket: one clear line naming
+    the descriptor (not a socket path it never used), no traceback."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "rx90tui", "attach", "--hosted-fd", "99", "--socket", str(sock)],
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == [
+        "rx90tui attach: cannot connect to the socket pair of rx90tui (fd 99): "
+        "Bad file descriptor"
+    ]

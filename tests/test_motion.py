@@ -537,8 +537,9 @@ async def test_a_previewed_target_streams_as_one_never_previewed() -> None:
             return bounds, seen
 
     (bounds_a, seen_a), (bounds_b, seen_b) = await script(True), await script(False)
-    flags = [b[0] for b in bounds_b if b is not None]
-    assert True in flags and False in flags
+    # the script reaches both sides of J1's braking band, so the comparison covers both
+    j1_bound = {b[0] for b in bounds_b if b is not None}
+    assert j1_bound == {True, False}, f"J1's braking flag only ever {j1_bound}"
     assert bounds_a == bounds_b
     assert len(seen_a) == len(seen_b) > 1000
     for a, b in zip(seen_a, seen_b, strict=True):

@@ -102,6 +102,8 @@ class RemoteBridge:
         self.fd = fd
         #: The console of the process hosting the daemon (``fd``): see the module docstring.
         self.hosts_daemon = fd is not None
+        #: where the daemon is, as messages name it
+        self.where = f"the socket pair of rx90tui (fd {fd})" if fd is not None else str(socket_path)
         self.read_only = read_only
         self.name = name or f"{getpass.getuser()}@{socket.gethostname()}"
         #: The name the daemon gave this console (with its pid), once welcomed.
@@ -138,7 +140,7 @@ class RemoteBridge:
         )
         self._thread.start()
         if not self._ready.wait(min(timeout_s, WELCOME_TIMEOUT_S + 1.0)):
-            self._start_error = f"the daemon at {self.socket_path} did not answer"
+            self._start_error = f"the daemon at {self.where} did not answer"
         if self._start_error is not None:
             self.stop("could not attach")
             raise BridgeError(self._start_error)
@@ -171,7 +173,7 @@ class RemoteBridge:
             asyncio.run(self._main())
         except BaseException as exc:  # reported to start() or to the log: end the thread cleanly
             if not self._ready.is_set():
-                self._start_error = f"cannot attach to {self.socket_path}: {exc}"
+                self._start_error = f"cannot attach to {self.where}: {exc}"
                 self._ready.set()
             else:
                 log.exception("the connection to the daemon failed")
@@ -220,7 +222,7 @@ class RemoteBridge:
         except PermissionError:
             return f"{self.socket_path}: permission denied (the daemon's user or group only)"
         except OSError as exc:
-            return f"cannot connect to {self.socket_path}: {exc.strerror or exc}"
+            return f"cannot connect to {self.where}: {exc.strerror or exc}"
         self._writer = writer
         self._welcomed = False
         self._refusal = None
@@ -242,7 +244,7 @@ class RemoteBridge:
             if not self._closing.is_set():
                 self._lost(self._gone_why or "the daemon closed the connection", waiting=True)
             return None
-        return self._refusal or f"the daemon at {self.socket_path} closed the connection"
+        return self._refusal or f"the daemon at {self.where} closed the connection"
 
     def _fail(self, why: str) -> None:
         self._start_error = why
