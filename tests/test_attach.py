@@ -972,6 +972,5 @@ def test_a_console_process_on_a_bad_socket_says_so_in_one_line(sock: Path) -> No
     )
     assert done.returncode == 1
     assert done.stderr.strip().splitlines() == [
-        "rx90tui attach: cannot connect to the socket pair of rx90tui (fd 99): "
-        "Bad file descriptor"
+        "rx90tui attach: cannot connect to the socket pair of rx90tui (fd 99): Bad file descriptor"
     ]
