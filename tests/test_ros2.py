@@ -445,11 +445,12 @@ def test_a_joint_trajectory_runs_as_move_orders_and_a_bad_one_is_refused(tmp_pat
     assert refused.startswith("joint_trajectory refused: point 1 of 1:"), refused
     assert "J2" in refused or "joint 2" in refused, refused
     assert f"joint_trajectory refused: {refused.split(': ', 1)[1]}" in program.text
-    moves = [
+    every_move = [
         e
         for e in map(json.loads, (tmp_path / "session.jsonl").read_text().splitlines()[1:])
-        if e.get("kind") == "move" and e["source"] == "ros2:joint_trajectory"
+        if e.get("kind") == "move"
     ]
+    moves = [e for e in every_move if e["source"] == "ros2:joint_trajectory"]
     assert [e["data"]["outcome"] for e in moves] == [
         "rejected",
         "rejected",
@@ -462,8 +463,16 @@ def test_a_joint_trajectory_runs_as_move_orders_and_a_bad_one_is_refused(tmp_pat
         "(SiteM=3); SiteM is 0"
     ), not_now
     assert_no_jump(joint_states)
-    # it passed through the middle point (the arm stops at every point)
-    assert any(np.allclose(j.position, middle, atol=1e-6) for j in joint_states)
+    # One move order per point, to the point itself (the arm stops at every point): the
+    # first ends ("finished", at the middle point) before the second starts. A /joint_states
+    # sample at 100 Hz may or may not fall in the stop between them, which lasts a cycle
+    # or two; the recording says it for certain.
+    first, second = (e["data"] for e in moves[2:])
+    assert np.allclose(first["target"], MODEL.from_model(middle), atol=1e-9)
+    assert np.allclose(second["target"], MODEL.from_model(target), atol=1e-9)
+    ends = [(e["data"].get("move_id"), e["data"]["outcome"]) for e in every_move]
+    assert ends.index((first["move_id"], "finished")) < ends.index((second["move_id"], "executed"))
+    assert (second["move_id"], "finished") in ends
 
 
 def test_with_accept_commands_false_every_command_is_ignored(tmp_path):

@@ -34,6 +34,7 @@ from typing import Any, Protocol
 from rx90tui.control.feed import Feed, JointReading, Snapshot
 from rx90tui.control.settings import ControlSettings
 from rx90tui.daemon import Daemon
+from rx90tui.net import streams
 from rx90tui.net.linereader import TOO_LONG, read_lines
 from rx90tui.net.outbox import Outbox
 from rx90tui.operations import Operations
@@ -198,7 +199,7 @@ class ControlServer:
             os.chown(path, -1, group_id)
             os.chmod(path, 0o660)
         self._inode = path.stat().st_ino
-        self._server = await asyncio.start_unix_server(
+        self._server = await streams.start_unix_server(
             self._accept, sock=sock, limit=MAX_REQUEST_BYTES
         )
         self.feed.on_snapshot.append(self._snapshot_taken)
@@ -253,7 +254,7 @@ class ControlServer:
         task.add_done_callback(self._tasks.discard)
 
     async def _adopted(self, sock: socket.socket) -> None:
-        reader, writer = await asyncio.open_unix_connection(sock=sock, limit=MAX_REQUEST_BYTES)
+        reader, writer = await streams.open_unix_connection(sock, limit=MAX_REQUEST_BYTES)
         await self._accept(reader, writer)
 
     def count(self, *, read_only: bool) -> int:

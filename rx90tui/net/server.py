@@ -13,6 +13,8 @@ import ipaddress
 import logging
 from collections.abc import Awaitable, Callable
 
+from rx90tui.net import streams
+
 Handler = Callable[[asyncio.StreamReader, asyncio.StreamWriter, str], Awaitable[None]]
 
 
@@ -69,7 +71,7 @@ class Listener:
     async def open(self, host: str, port: int) -> None:
         """Listen at ``host:port``; on failure the previous socket (if any) stays open."""
         self._closing = False
-        server = await asyncio.start_server(self._accept, host, port, limit=1 << 16)
+        server = await streams.start_server(self._accept, host, port, limit=1 << 16)
         old, self._server = self._server, server
         self.address = (host, port)
         # the logger is named after the role (rx90tui.ihm): the message does not repeat it
