@@ -140,6 +140,9 @@ async def test_events_reach_the_file_while_recording_not_only_at_stop(tmp_path):
     await wait_for(lambda: b'"raw":"0.042 ' in path.read_bytes(), 2.0, "the sample in the file")
     daemon.bus.publish(SafetyActed("watchdog", "no sample for 100 ms"), "teleop")
     await wait_for(lambda: b'"watchdog"' in path.read_bytes(), 2.0, "the safety event in the file")
+    # the writer thread counts a batch just after writing it: wait for the count, then see
+    # that it counted each event once
+    await wait_for(lambda: recorder.status().events_written >= 2, 2.0, "both events counted")
     assert recorder.status().events_written == 2
     recorder.stop()
 
