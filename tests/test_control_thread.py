@@ -58,10 +58,13 @@ async def test_cycles_run_on_the_control_thread_and_subscribers_on_the_loop() ->
         thread = ctrl.thread
         assert thread is not None and thread.name == "rx90tui-control" and thread.is_alive()
         assert thread.ident != loop_thread
+        # the next cycle is due within a period (or is due, or running): never later
+        assert ctrl.cycle_due_within(ctrl.period_s + 1e-9)
         await _until(lambda: bool(callers))
     assert callers == {loop_thread}
-    # stopping joined the thread
+    # stopping joined the thread; no cycle is due any more
     assert not thread.is_alive() and ctrl.thread is None
+    assert ctrl.next_cycle_at == float("inf") and not ctrl.cycle_due_within(1e9)
 
 
 async def test_a_move_order_on_the_control_thread_ends_on_the_loop_within_the_limits() -> None:
@@ -151,6 +154,56 @@ async def test_a_follow_step_overtaken_by_a_cycle_is_decided_again_on_the_new_st
         assert len(starts) >= 2
         assert not np.array_equal(starts[0], starts[-1])
         np.testing.assert_allclose(starts[-1], motion.commanded.q, atol=0)
+        rig.check_limits()
+
+
+async def test_a_follow_step_that_would_meet_the_next_cycle_holds_the_cycles_off_from_its_start() -> (
+    None
+):
+    """A step decided while the control thread's next cycle is due (or running) would be
+    overtaken and decided again: it is made with the cycle lock held instead, once; a step
+    far from the next cycle is made without it."""
+    async with Rig() as rig:
+        await rig.stream(still(), 0.1)
+        await rig.stream(ramp(1, 0.04, over_s=0.4), 0.2)  # following, the arm moving
+        motion = rig.motion
+        real_preview = motion.preview_stream
+        cycle_kept_waiting: list[bool] = []
+
+        def preview_while_a_cycle_tries_the_lock(q, *, margin_rad, state=None):
+            got: list[bool] = []
+
+            def control_thread() -> None:
+                if motion.cycle_lock.acquire(timeout=0.05):
+                    got.append(True)
+                    motion.cycle_lock.release()
+                else:
+                    got.append(False)
+
+            thread = threading.Thread(target=control_thread)
+            thread.start()
+            thread.join()
+            cycle_kept_waiting.append(not got[0])
+            return real_preview(q, margin_rad=margin_rad, state=state)
+
+        motion.preview_stream = preview_while_a_cycle_tries_the_lock  # type: ignore[method-assign]
+        counters = rig.teleop.counters
+        streamed, redecided, held = counters.streamed, counters.redecided, counters.held_cycles
+        motion.next_cycle_at = rig.clock.now() + 1e-4  # due within any step's time
+        rig.send(ramp(1, 0.04, over_s=0.4)(0.21))
+        assert cycle_kept_waiting == [True]
+        assert (counters.streamed, counters.redecided, counters.held_cycles) == (
+            streamed + 1,
+            redecided,
+            held + 1,
+        )
+        motion.next_cycle_at = rig.clock.now() - 1e-3  # a cycle late, or running: due
+        rig.send(ramp(1, 0.04, over_s=0.4)(0.22))
+        assert cycle_kept_waiting == [True, True] and counters.held_cycles == held + 2
+        motion.next_cycle_at = rig.clock.now() + 1.0  # far off: no need to hold it
+        rig.send(ramp(1, 0.04, over_s=0.4)(0.23))
+        assert cycle_kept_waiting == [True, True, False] and counters.held_cycles == held + 2
+        assert counters.streamed == streamed + 3
         rig.check_limits()
 
 

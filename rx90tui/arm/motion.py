@@ -266,6 +266,11 @@ class MotionController:
         self._depth = 0  # nested orders under the lock (their calls wait for the outermost)
         #: the control thread while it runs (None: the loop runs the cycles)
         self.thread: threading.Thread | None = None
+        #: when the control thread's next cycle is due (the clock's seconds; inf when no
+        #: thread runs the cycles), in the past while a cycle runs late or runs: a streamer
+        #: that would still be deciding then decides with the cycles held off
+        #: (:meth:`cycle_due_within`)
+        self.next_cycle_at = math.inf
         measured = robot.measured()
         self._measured = measured
         self._commanded = JointState.at_rest(clock.now(), measured.q)
@@ -750,9 +755,12 @@ class MotionController:
         def main() -> None:
             error: BaseException | None = None
             _raise_priority(self.settings.control_rt_priority)
+            self.next_cycle_at = self.clock.now() + self.period_s
             try:
                 for tick in thread_ticks(self.period_s, stop):
                     calls = self._on_tick(tick)
+                    # (until now it stayed this cycle's deadline, passed: due, and running)
+                    self.next_cycle_at = tick.deadline + self.period_s
                     if calls:
                         call_soon_guarded(loop, self._call, calls)
             except BaseException as exc:  # handed to the loop: a daemon task's failure
@@ -768,6 +776,14 @@ class MotionController:
             stop.set()
             await asyncio.shield(asyncio.to_thread(thread.join, THREAD_JOIN_TIMEOUT_S))
             self.thread = None
+            self.next_cycle_at = math.inf
+
+    def cycle_due_within(self, seconds: float) -> bool:
+        """True when the control thread's next cycle is due within ``seconds`` from now, or
+        is due already or running: work of about that length, started now, would meet it.
+        Always False when no thread runs the cycles (the loop's own cycles never overlap
+        its work)."""
+        return self.next_cycle_at - self.clock.now() < seconds
 
     def _on_tick(self, tick: Tick) -> list[_Call]:
         """One tick's cycle, under the lock; the subscribers' calls it caused."""

@@ -43,6 +43,7 @@ import asyncio
 import functools
 import logging
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, replace
 
@@ -94,6 +95,14 @@ WORKSPACE_PATH = "workspace_path"
 #: again before the last try holds the cycles off (a step of about a millisecond meets a
 #: 4 ms cycle about one time in four: two tries almost always do).
 STALE_RETRIES = 2
+#: A follow step that would meet the control thread's next cycle is decided with the cycles
+#: held off from the start (the cycle then waits for the step's end, as it waits on the last
+#: try above) rather than decided, overtaken and decided again: the step's time is judged as
+#: this many times the running mean of the steps' (wall) times...
+STEP_BUDGET_FACTOR = 1.5
+#: ... that mean's weight for each new step, and its value before the first
+STEP_MEAN_WEIGHT = 0.2
+STEP_MEAN_START_S = 0.001
 #: How many sample → target latencies are kept for the benchmarks.
 LATENCY_HISTORY = 100_000
 #: Parameters whose change re-references the mapping on the fly (no stop).
@@ -112,6 +121,7 @@ class TeleopCounters:
     unreachable: int = 0  # samples whose target had no joint solution
     kept_inside: int = 0  # targets not streamed: the way there would leave the workspace
     redecided: int = 0  # steps decided again: a control cycle ran while they were made
+    held_cycles: int = 0  # steps decided with the cycles held off: one was due meanwhile
 
 
 class Teleoperation:
@@ -182,6 +192,7 @@ class Teleoperation:
         self._connected_since: float | None = None  # samples older than this are stale
         self._active_safety: set[str] = set()
         self._cond_previous = math.nan  # condition number of the joint target last streamed
+        self._step_mean_s = STEP_MEAN_START_S  # running mean of a follow step's wall time
         self._verdict: tuple[str, str] | None = None  # singularity status, when not "ok"
         self.errors = 0  # unexpected pipeline errors (each held the arm)
         self._workspace_detail = ""
@@ -470,14 +481,30 @@ class Teleoperation:
         assert self._q_target is not None
         # The control cycles run meanwhile (on their own thread): a step decided on a state
         # that a cycle has since changed is decided again, and the last try is made with the
-        # cycles held off, so that what is streamed is always what was checked.
+        # cycles held off, so that what is streamed is always what was checked. A step that
+        # would meet the next cycle is made with the cycles held off at once: deciding it
+        # twice would cost the sample a second step and the cycle's wait all the same.
         motion = self.motion
-        for _ in range(STALE_RETRIES):
-            basis = motion.cycles
-            if self._take(self._follow_step(target, motion.commanded), arrival, basis):
+        started = time.perf_counter()
+        tries = 1
+        try:
+            if motion.cycle_due_within(STEP_BUDGET_FACTOR * self._step_mean_s):
+                self.counters.held_cycles += 1
+                with motion.cycle_lock:
+                    self._take(self._follow_step(target, motion.commanded), arrival, None)
                 return
-        with motion.cycle_lock:
-            self._take(self._follow_step(target, motion.commanded), arrival, None)
+            tries = 0
+            while tries < STALE_RETRIES:
+                tries += 1
+                basis = motion.cycles
+                if self._take(self._follow_step(target, motion.commanded), arrival, basis):
+                    return
+            tries += 1
+            with motion.cycle_lock:
+                self._take(self._follow_step(target, motion.commanded), arrival, None)
+        finally:
+            spent = (time.perf_counter() - started) / tries
+            self._step_mean_s += STEP_MEAN_WEIGHT * (spent - self._step_mean_s)
 
     def _follow_step(self, target: Pose, commanded: JointState) -> FollowVerdict:
         """The follow step, every part of it decided on the one ``commanded`` state."""
