@@ -6,13 +6,22 @@ import asyncio
 import contextlib
 import os
 import socket
+import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 import pytest
 
-from rx90tui.config import parse_config
+# Compiled modules are kept (in __pycache__, ignored by git) for the test run and the
+# programs it starts, even where the machine sets PYTHONDONTWRITEBYTECODE (this one does):
+# otherwise each of the suite's few hundred processes compiles rx90tui from its source again,
+# and each worker rewrites every test module again. Measured on this 2-core machine, a fresh
+# clone: the suite's CPU 428 -> 354 s, its wall time 268 -> 223 s.
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+sys.dont_write_bytecode = False
+
+from rx90tui.config import parse_config  # noqa: E402
 
 _GIVEN_PORTS: set[int] = set()
 
