@@ -237,11 +237,12 @@ async def test_a_silent_controller_gives_a_hold_reason_that_names_what_failed(
     emulator_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True, echo=False)
-    robot, _ = robot_for(emu, command_timeout_s=0.3)
+    # short, to see the fault soon; long enough for the boot's replies on a loaded machine
+    robot, _ = robot_for(emu, command_timeout_s=1.0)
     await robot.connect()
     emu.silent = True
     await wait_for(lambda: robot.status == -1, 5.0, "a fault")
-    assert "no reply within 0.3 s" in (robot.fault or "") and "where" in (robot.fault or "")
+    assert "no reply within 1 s" in (robot.fault or "") and "where" in (robot.fault or "")
     await robot.disconnect()
 
 
