@@ -23,7 +23,7 @@ import pytest
 from textual.widgets import Static
 
 from rx90tui.config import parse_config
-from rx90tui.console.app import ConfirmQuit, ConsoleApp, create_app
+from rx90tui.console.app import ConfirmQuit, ConsoleApp, ConsoleEnd, create_app
 from rx90tui.console.bridge import BridgeError, DaemonBridge
 from rx90tui.console.remote import RemoteBridge
 from rx90tui.control.server import ControlSocketError
@@ -954,6 +954,7 @@ async def test_the_console_process_of_rx90tui_is_adopted_hosts_and_ends_with_its
     assert not [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
     assert app.exit_reason is not None and app.exit_reason.startswith("the daemon stopped")
     assert "maintenance" in app.exit_reason
+    assert app.exit_kind is ConsoleEnd.DAEMON_STOPPED  # its exit status: HOSTED_DAEMON_STOPPED
     assert bridge.reattach_attempts == 0
 
 

@@ -35,6 +35,7 @@ from rx90tui.console.app import (
     PANELS,
     ConfirmQuit,
     ConsoleApp,
+    ConsoleEnd,
     create_app,
     repeated_holds,
     status_line,
@@ -649,7 +650,7 @@ async def test_quit_asks_first(started) -> None:
         assert app.is_running
         await pilot.press("q", "y")
         await until(lambda: not app.is_running, what="quit")
-    assert app.exit_reason == "operator quit"
+    assert app.exit_reason == "operator quit" and app.exit_kind is ConsoleEnd.QUIT
 
 
 async def test_recording_starts_and_stops_from_the_console(started, tmp_path: Path) -> None:
@@ -711,6 +712,7 @@ async def test_a_hangup_latches_a_hold_and_closes_the_session(started, tmp_path:
     hold = bridge.daemon.state.holds.get(TERMINAL_LOST)
     assert hold is not None and hold.kind == "latched" and "SIGHUP" in hold.reason
     assert app.exit_reason == "terminal lost (SIGHUP)"
+    assert app.exit_kind is ConsoleEnd.TERMINAL_LOST
     assert any("terminal lost" in x.message for x in bridge.log_since(0))
     with pytest.raises(OSError):
         socket.create_connection(("127.0.0.1", ihm_port), timeout=1).close()

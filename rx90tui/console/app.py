@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import enum
 import functools
 import logging
 import os
@@ -195,6 +196,16 @@ def status_line(
     return text
 
 
+class ConsoleEnd(enum.Enum):
+    """How a console ended, when it ended by a decision (:attr:`ConsoleApp.exit_kind`); its
+    words are :attr:`ConsoleApp.exit_reason`."""
+
+    QUIT = "operator quit"
+    TERMINATED = "terminated"  # SIGTERM: a clean close
+    TERMINAL_LOST = "terminal lost"  # SIGHUP
+    DAEMON_STOPPED = "the daemon stopped"  # the console of rx90tui, whose daemon ended
+
+
 class ConfirmQuit(ModalScreen[bool]):
     """Quitting a hosting console stops the daemon: ask first (an accidental ``q`` must not
     stop the cell). An attached console's quit only detaches it: the dialog says so."""
@@ -262,6 +273,8 @@ class ConsoleApp(App[int]):
         self.model = ArmModel(bridge.config.arm)
         self.handle_signals = handle_signals
         self.exit_reason: str | None = None
+        #: how it ended, for the exit status (None: without a quit, the terminal gone)
+        self.exit_kind: ConsoleEnd | None = None
         self.animation_level = "none"
         self._status_shown: str | None = None
         self._panels: dict[str, Panel] = {}
@@ -353,6 +366,7 @@ class ConsoleApp(App[int]):
         elif gone is not None and self.exit_reason is None:
             # the console process of ``rx90tui``: its daemon stopped, so does the console
             self.exit_reason = f"the daemon stopped: {gone}"
+            self.exit_kind = ConsoleEnd.DAEMON_STOPPED
             self.exit(HOSTED_DAEMON_STOPPED)
         if not self._drawable or self._status_widget is None or not self._status_widget.is_attached:
             return  # not composed yet, or shutting down
@@ -439,6 +453,7 @@ class ConsoleApp(App[int]):
         def answered(yes: bool | None) -> None:
             if yes:
                 self.exit_reason = "operator quit"
+                self.exit_kind = ConsoleEnd.QUIT
                 self.exit(0)
 
         if isinstance(self.screen, ConfirmQuit):
@@ -457,6 +472,7 @@ class ConsoleApp(App[int]):
         it), the process ends that many seconds later even if Textual's shutdown is stuck.
         """
         self.exit_reason = f"terminal lost ({why})"
+        self.exit_kind = ConsoleEnd.TERMINAL_LOST
         self.bridge.terminal_lost(why)
         self.bridge.stop(self.exit_reason)
         if self.exit_watchdog_s is not None:
@@ -468,6 +484,7 @@ class ConsoleApp(App[int]):
     def close_session(self, why: str) -> None:
         """SIGTERM: close cleanly (the arm holds as the daemon stops)."""
         self.exit_reason = f"terminated ({why})"
+        self.exit_kind = ConsoleEnd.TERMINATED
         self.exit(0)
 
     # -- command palette ----------------------------------------------------------------------
@@ -521,7 +538,7 @@ def run_console(
     if not same_process and config.control.enabled:
         return _run_console_process(bridge, verbose, console_nice)
 
-    def ended(reason: str | None) -> None:
+    def ended(reason: str | None, kind: ConsoleEnd | None) -> None:
         if reason is None:  # the app ended without a quit: the terminal went away under it
             bridge.terminal_lost("console ended")
             reason = "terminal lost (the console ended without a quit)"
@@ -536,6 +553,12 @@ def run_console(
 #: lost, a failure) is 1.
 HOSTED_TERMINATED = 3  # SIGTERM: a clean close, as a quit
 HOSTED_DAEMON_STOPPED = 4  # the daemon stopped first (a fatal error): nothing to hold
+#: the console process's exit status for each way it ends (any other: 1)
+HOSTED_STATUS = {
+    ConsoleEnd.QUIT: 0,
+    ConsoleEnd.TERMINATED: HOSTED_TERMINATED,
+    ConsoleEnd.DAEMON_STOPPED: HOSTED_DAEMON_STOPPED,
+}
 
 
 class _Signalled(Exception):
@@ -570,7 +593,7 @@ def _run_console_process(bridge: DaemonBridge, verbose: bool, nice: int) -> int:
         command += ["--config", str(bridge.config.source)]
     if verbose:
         command.append("--verbose")
-    reason: list[str] = []
+    reason: list[tuple[str, bool]] = []  # a signal's: why, and whether the close is clean
     try:
         child = subprocess.Popen(command, pass_fds=(theirs.fileno(),))
     except OSError as exc:
@@ -582,7 +605,7 @@ def _run_console_process(bridge: DaemonBridge, verbose: bool, nice: int) -> int:
 
     def hang_up(signum: int, _frame: object) -> None:
         if not reason:
-            reason.append("terminal lost (SIGHUP)")
+            reason.append(("terminal lost (SIGHUP)", False))
             bridge.terminal_lost("SIGHUP")  # the latched hold, at once
         with contextlib.suppress(ProcessLookupError):
             child.send_signal(signal.SIGHUP)
@@ -591,7 +614,7 @@ def _run_console_process(bridge: DaemonBridge, verbose: bool, nice: int) -> int:
 
     def terminate(signum: int, _frame: object) -> None:
         if not reason:
-            reason.append(f"terminated ({signal.Signals(signum).name})")
+            reason.append((f"terminated ({signal.Signals(signum).name})", True))
         with contextlib.suppress(ProcessLookupError):
             child.send_signal(signal.SIGTERM)
         if child.returncode is None:
@@ -604,23 +627,24 @@ def _run_console_process(bridge: DaemonBridge, verbose: bool, nice: int) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    clean = status in (0, HOSTED_TERMINATED)  # a quit, or a SIGTERM: a clean close
     if reason:
-        why = reason[0]
+        why, clean = reason[0]
     elif status == 0:
         why = "operator quit"
     elif status == HOSTED_TERMINATED:
         why = "terminated (the console's SIGTERM)"
     elif status == HOSTED_DAEMON_STOPPED or not bridge.running:
-        why = bridge.stop_reason or "the daemon stopped"
+        why, clean = bridge.stop_reason or "the daemon stopped", False
     else:
         bridge.terminal_lost("console ended")
-        why = "terminal lost (the console ended without a quit)"
+        why, clean = "terminal lost (the console ended without a quit)", False
     bridge.stop(why)
     _print_log_tail(bridge, verbose)
-    return 0 if why == "operator quit" or why.startswith("terminated") else 1
+    return 0 if clean else 1
 
 
-def _wait_console(child: subprocess.Popen, reason: list[str]) -> int:
+def _wait_console(child: subprocess.Popen, reason: list[tuple[str, bool]]) -> int:
     """The console process's exit status; once a signal came (``reason``), at most
     :data:`HANGUP_EXIT_S` more, then it is killed (a console whose terminal is gone can
     block in Textual's shutdown)."""
@@ -659,10 +683,10 @@ def run_attached(
     from rx90tui.console.remote import RemoteBridge  # only this command needs it
 
     bridge = RemoteBridge(config, socket_path, read_only=read_only, name=name, fd=hosted_fd)
-    how: list[str | None] = []
+    how: list[ConsoleEnd | None] = []
 
-    def ended(reason: str | None) -> None:
-        how.append(reason)
+    def ended(reason: str | None, kind: ConsoleEnd | None) -> None:
+        how.append(kind)
         gone = bridge.gone  # before the stop, which ends the wait
         bridge.stop(reason or "the console ended")
         if hosted_fd is not None:
@@ -675,27 +699,20 @@ def run_attached(
             )
 
     status = _run_app(bridge, verbose, "rx90tui attach", ended, drawn)
-    if hosted_fd is None or not how:
+    if hosted_fd is None or not how or how[0] is None:
         return status
-    reason = how[0] or ""
-    if reason == "operator quit":
-        return 0
-    if reason.startswith("terminated"):
-        return HOSTED_TERMINATED
-    if reason.startswith("the daemon stopped"):
-        return HOSTED_DAEMON_STOPPED
-    return 1
+    return HOSTED_STATUS.get(how[0], 1)
 
 
 def _run_app(
     bridge: ConsoleBridge,
     verbose: bool,
     prog: str,
-    ended: Callable[[str | None], None],
+    ended: Callable[[str | None, ConsoleEnd | None], None],
     drawn: Callable[[], None] | None = None,
 ) -> int:
-    """Start ``bridge`` and run the console on it; ``ended(reason)`` runs however the console
-    ends (``reason`` None: without a quit — the terminal went away), even on an error. The
+    """Start ``bridge`` and run the console on it; ``ended(reason, kind)`` runs however the
+    console ends (both None: without a quit — the terminal went away), even on an error. The
     exit status: 0 after a quit, 1 if the bridge could not start or there was no quit."""
     if not _start(bridge, verbose, prog):
         return 1
@@ -708,7 +725,7 @@ def _run_app(
         if app._watchdog is not None:
             app._watchdog.cancel()
     finally:
-        ended(app.exit_reason)
+        ended(app.exit_reason, app.exit_kind)
     return status if app.exit_reason is not None else 1
 
 
