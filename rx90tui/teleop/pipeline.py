@@ -485,6 +485,8 @@ class Teleoperation:
         # would meet the next cycle is made with the cycles held off at once: deciding it
         # twice would cost the sample a second step and the cycle's wait all the same.
         motion = self.motion
+        # (the computation's own duration, in real seconds on any clock: compared with the
+        # time to the control thread's next cycle, which only the real clock has)
         started = time.perf_counter()
         tries = 1
         try:
