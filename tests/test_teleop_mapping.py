@@ -38,6 +38,22 @@ def sample(
     return PoseSample(0.0, x, y, z, phi, theta, psi)
 
 
+@pytest.mark.parametrize("abs_pos", [True, False], ids=["absolute", "relative"])
+def test_a_target_position_that_overflows_is_a_value_error_in_either_mapping(abs_pos) -> None:
+    # a finite hand, a finite scale, and a product out of range: never a target at infinity
+    ref = EngagementReference(hand_in_world(sample(), calibration_pose(CAL)), TOOL)
+    m = Mapping(abs_pos=abs_pos, abs_ori=True, coef_dem=100.0)  # CoefDem's largest
+    huge = sample(1e307, 1e307, 0.0)
+    with (
+        pytest.raises(ValueError, match="3 finite numbers"),
+        np.errstate(over="ignore", invalid="ignore"),
+    ):
+        target_tool_pose(huge, calibration_pose(CAL), m, ref)
+    sane = Mapping(abs_pos=abs_pos, abs_ori=True, coef_dem=1.0)
+    target = target_tool_pose(sample(100.0, 100.0, 0.0), calibration_pose(CAL), sane, ref)
+    assert np.all(np.isfinite(target.position_m))
+
+
 def test_calibration_places_the_tracker_frame_in_world() -> None:
     hand = hand_in_world(sample(x=0.1), calibration_pose(CAL))
     # the tracker's x is World's y (turned 90° about z), origin at (1, 0, -0.2)

@@ -130,6 +130,7 @@ def target_tool_pose(
     if mapping.abs_pos:
         local = np.array([sample.x, sample.y, sample.z]) * coef
         position = tracker_in_world.position_m + tracker_in_world.rotation @ local
+        px, py, pz = position.tolist()
     else:
         assert reference is not None
         # Every sample: three floats rather than numpy's per-call cost on 3-vectors.
@@ -137,11 +138,8 @@ def target_tool_pose(
         rx, ry, rz = reference.hand_in_world.position_m.tolist()
         tx, ty, tz = reference.tool_in_world.position_m.tolist()
         px, py, pz = tx + coef * (hx - rx), ty + coef * (hy - ry), tz + coef * (hz - rz)
-        if not math.isfinite(px + py + pz):  # (numpy sums three values in this order)
-            position = np.array([px, py, pz])
-            raise ValueError(f"position must be 3 finite numbers (m), got {position!r}")
         position = np.array([px, py, pz])
-    if mapping.abs_pos and not math.isfinite(float(position.sum())):
+    if not math.isfinite(px + py + pz):  # (as numpy's sum of three: an overflow counts too)
         raise ValueError(f"position must be 3 finite numbers (m), got {position!r}")
     if mapping.abs_ori:
         rotation = hand.rotation
