@@ -269,12 +269,15 @@ class ArmModel:
     def jacobian(self, q_user_rad: ArrayLike) -> np.ndarray:
         """6×6 geometric Jacobian of the tool, rows (v [m/s], ω [rad/s]) in World axes
         (LOCAL_WORLD_ALIGNED), columns per user-convention joint rate (rad/s)."""
+        # dq_model = sign * dq_user
+        return self._model_jacobian(q_user_rad) * self._sign
+
+    def _model_jacobian(self, q_user_rad: ArrayLike) -> np.ndarray:
+        """The tool's Jacobian per model joint rate (LOCAL_WORLD_ALIGNED), at user joints."""
         q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
-        jac = pin.computeFrameJacobian(
+        return pin.computeFrameJacobian(
             self._pin_model, self._data, q_model, self._tool_id, pin.LOCAL_WORLD_ALIGNED
         )
-        # dq_model = sign * dq_user
-        return jac * self._sign
 
     def jacobian_and_flange(self, q_user_rad: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`jacobian` and :meth:`flange_position` at the same joints, with one forward
@@ -287,11 +290,7 @@ class ArmModel:
     def _homogenised_jacobian(self, q_user_rad: ArrayLike) -> np.ndarray:
         # One division by (L on the translational rows, 1 on the others) with the columns'
         # signs: the same values as the signed Jacobian divided row by row.
-        q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
-        jac = pin.computeFrameJacobian(
-            self._pin_model, self._data, q_model, self._tool_id, pin.LOCAL_WORLD_ALIGNED
-        )
-        return jac / self._signed_divisor
+        return self._model_jacobian(q_user_rad) / self._signed_divisor
 
     def condition_number(self, q_user_rad: ArrayLike) -> float:
         """Condition number (σmax / σmin, ≥ 1, dimensionless) of the Jacobian with its
