@@ -627,13 +627,13 @@ def _run_console_process(bridge: DaemonBridge, verbose: bool, nice: int) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    clean = status in (0, HOSTED_TERMINATED)  # a quit, or a SIGTERM: a clean close
+    # why the cell stops, and whether that is a clean close (a quit or a SIGTERM: status 0)
     if reason:
         why, clean = reason[0]
     elif status == 0:
-        why = "operator quit"
+        why, clean = "operator quit", True
     elif status == HOSTED_TERMINATED:
-        why = "terminated (the console's SIGTERM)"
+        why, clean = "terminated (the console's SIGTERM)", True
     elif status == HOSTED_DAEMON_STOPPED or not bridge.running:
         why, clean = bridge.stop_reason or "the daemon stopped", False
     else:
