@@ -485,27 +485,27 @@ class Teleoperation:
         # would meet the next cycle is made with the cycles held off at once: deciding it
         # twice would cost the sample a second step and the cycle's wait all the same.
         motion = self.motion
+        if motion.cycle_due_within(STEP_BUDGET_FACTOR * self._step_mean_s):
+            self.counters.held_cycles += 1
+            with motion.cycle_lock:
+                self._decide(target, arrival, None)
+            return
+        for _ in range(STALE_RETRIES):
+            if self._decide(target, arrival, motion.cycles):  # (the basis read first)
+                return
+        with motion.cycle_lock:
+            self._decide(target, arrival, None)
+
+    def _decide(self, target: Pose, arrival: float, basis: int | None) -> bool:
+        """One follow step on the commanded state as it is now, taken unless a cycle ran
+        since ``basis`` (:meth:`_take`); its time goes into the steps' running mean."""
         # (the computation's own duration, in real seconds on any clock: compared with the
         # time to the control thread's next cycle, which only the real clock has)
         started = time.perf_counter()
-        tries = 1
         try:
-            if motion.cycle_due_within(STEP_BUDGET_FACTOR * self._step_mean_s):
-                self.counters.held_cycles += 1
-                with motion.cycle_lock:
-                    self._take(self._follow_step(target, motion.commanded), arrival, None)
-                return
-            tries = 0
-            while tries < STALE_RETRIES:
-                tries += 1
-                basis = motion.cycles
-                if self._take(self._follow_step(target, motion.commanded), arrival, basis):
-                    return
-            tries += 1
-            with motion.cycle_lock:
-                self._take(self._follow_step(target, motion.commanded), arrival, None)
+            return self._take(self._follow_step(target, self.motion.commanded), arrival, basis)
         finally:
-            spent = (time.perf_counter() - started) / tries
+            spent = time.perf_counter() - started
             self._step_mean_s += STEP_MEAN_WEIGHT * (spent - self._step_mean_s)
 
     def _follow_step(self, target: Pose, commanded: JointState) -> FollowVerdict:
