@@ -138,6 +138,14 @@ async def test_a_newer_order_preempts_the_running_one_and_each_order_is_one_move
         await robot.disconnect()
 
 
+def _block_until(condition, timeout_s: float) -> None:
+    """Wait for another thread on this one, without letting the event loop run."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, "the link's thread did not get there"
+        time.sleep(0.001)
+
+
 async def test_queued_motion_is_never_written_after_a_stop_or_a_cancelled_await(
     emulator_factory,
 ) -> None:
@@ -159,6 +167,12 @@ async def test_queued_motion_is_never_written_after_a_stop_or_a_cancelled_await(
         await wait_for(lambda: len(link._jobs) == 2, 5.0, "both commands queued")
         cancelled.cancel()
         assert link.interrupt()
+        # The loop does not run again until the link's thread has ended the move and reached
+        # the cancelled command: a command is abandoned when its task is cancelled, not when
+        # the task next runs (on a loaded machine the thread gets there first).
+        _block_until(
+            lambda: not link._jobs and link._taken is None and link._current is None, 10.0
+        )
         with pytest.raises(CommandDropped):
             await queued
         reply = await moving

@@ -88,6 +88,9 @@ class _Job:
     state: str = _QUEUED
     deadline: float = 0.0  # wall clock, set when written; an interrupt shortens it
     interrupted: bool = False  # Ctrl-C was written while it was in flight
+    #: its caller gave up (the awaited future is cancelled): read from the link's thread,
+    #: because ``Task.cancel`` cancels the future at once, before the task's own ``except``
+    abandoned: Callable[[], bool] = lambda: False
 
 
 _CLOSE = "\x00close"
@@ -229,6 +232,7 @@ class VPlusLink:
             call_soon_guarded(loop, settle)  # a closed loop: nobody waits any more
 
         job.done = done
+        job.abandoned = future.cancelled
         with self._lock:  # checked and queued at once: a closing link drops or refuses it
             if self._closed:
                 raise LinkLost(job.command, f"the link to {self.device} is closed")
@@ -338,7 +342,8 @@ class VPlusLink:
             self._flush_stray(port)
         with self._write_lock:
             with self._lock:
-                if job.state != _QUEUED:
+                if job.state != _QUEUED or job.abandoned():
+                    job.state = _CANCELLED
                     return None  # cancelled between the queue and the port: never written
                 job.state = _WRITTEN
                 job.deadline = time.monotonic() + job.timeout_s
