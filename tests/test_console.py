@@ -186,7 +186,9 @@ async def test_each_toggle_changes_the_daemon_and_the_legacy_side_sees_it(starte
         # DREAMS_Telem on: telemetry flows to the DREAMS client
         await pilot.press("d")
         await until(lambda: len(dreams.telemetry) >= 5, what="DREAMS telemetry")
-        assert checkbox(app, "DREAMS_Telem")
+        # (the checkbox follows the daemon's snapshots, not the key: a loaded machine may
+        # deliver five telemetry lines before the console's next redraw)
+        await until(lambda: checkbox(app, "DREAMS_Telem"), what="DREAMS_Telem shown")
         # ... and off: it stops (every line sent has arrived, then no more are sent)
         await pilot.press("d")
         await until(lambda: state["DREAMS_Telem"] == 0, what="DREAMS_Telem 0")
