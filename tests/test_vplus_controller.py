@@ -23,7 +23,7 @@ from rx90tui.core.events import LogNoted, MoveReported
 from rx90tui.protocols.p3_ihm import MOVE_CARTESIAN, MOVE_JOINTS, MoveOrder
 from rx90tui.robots.vplus_link import CommandDropped, VPlusLink
 from rx90tui.sim.vplus_sim import VPlusEmulator
-from tests.conftest import make_config, wait_for
+from tests.conftest import make_config, wait_for, wait_until
 from tests.test_console import no_idle_wait  # noqa: F401 (autouse: Pilot waits on conditions)
 from tests.test_vplus_robot import robot_for
 
@@ -138,14 +138,6 @@ async def test_a_newer_order_preempts_the_running_one_and_each_order_is_one_move
         await robot.disconnect()
 
 
-def _block_until(condition, timeout_s: float) -> None:
-    """Wait for another thread on this one, without letting the event loop run."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, "the link's thread did not get there"
-        time.sleep(0.001)
-
-
 async def test_queued_motion_is_never_written_after_a_stop_or_a_cancelled_await(
     emulator_factory,
 ) -> None:
@@ -170,8 +162,10 @@ async def test_queued_motion_is_never_written_after_a_stop_or_a_cancelled_await(
         # The loop does not run again until the link's thread has ended the move and reached
         # the cancelled command: a command is abandoned when its task is cancelled, not when
         # the task next runs (on a loaded machine the thread gets there first).
-        _block_until(
-            lambda: not link._jobs and link._taken is None and link._current is None, 10.0
+        wait_until(  # (blocking: the loop does not run meanwhile)
+            lambda: not link._jobs and link._taken is None and link._current is None,
+            10.0,
+            "the link's thread past the cancelled command",
         )
         with pytest.raises(CommandDropped):
             await queued
