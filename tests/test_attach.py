@@ -958,6 +958,27 @@ async def test_the_console_process_of_rx90tui_is_adopted_hosts_and_ends_with_its
     assert bridge.reattach_attempts == 0
 
 
+async def test_the_console_process_may_take_its_time_to_say_hello(started, sock: Path) -> None:
+    """A connection to the socket path that does not say hello in time is closed; the
+    console process's adopted one is not: on a loaded or cold machine its start (Textual,
+    numpy) took longer than the deadline, and its console closed before it drew (seen in
+    the tmux test). Adopted first, it waits longer than the path's client here."""
+    host = await started(DaemonBridge(make_config(sock)))
+    control = host.session.control
+    control.hello_timeout_s = 0.3
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    await asyncio.to_thread(lambda: host.submit(control.adopt, ours).result(5))
+    reader, writer = await asyncio.open_unix_connection(sock=theirs)
+    silent = await Raw.connect(sock)
+    async with asyncio.timeout(10):
+        assert await silent.reader.read() == b""  # closed by the daemon: its deadline passed
+    adopted = Raw(reader, writer)
+    adopted.send({"t": "hello", "name": "late", "read_only": False})
+    welcome = await adopted.next("welcome")
+    assert welcome["t"] == "welcome"
+    await adopted.close()
+
+
 def test_a_console_process_on_a_bad_socket_says_so_in_one_line(sock: Path) -> None:
     """``attach --hosted-fd`` on a descriptor that is not a socket: one clear line naming
     the descriptor (not a socket path it never used), no traceback."""

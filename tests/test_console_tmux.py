@@ -38,18 +38,31 @@ class Tmux:
             raise AssertionError(f"tmux {' '.join(args)}: {done.stderr}")
         return done.stdout
 
+    def new_session(self, command: str) -> None:
+        """The 80×24 session ``console`` running ``command``; its pane stays on the screen
+        when the command ends, so that a failing test shows what it printed last."""
+        self.run(
+            "start-server", ";", "set-option", "-g", "remain-on-exit", "on", ";",
+            "new-session", "-d", "-s", "console", "-x", "80", "-y", "24", command,
+        )  # fmt: skip
+
     def screen(self) -> str:
         return self.run("capture-pane", "-p", "-t", "console")
 
     def keys(self, *keys: str) -> None:
         self.run("send-keys", "-t", "console", *keys)
 
-    def wait_screen(self, text: str, timeout: float = 10.0) -> str:
+    def wait_screen(self, text: str, timeout: float = 20.0) -> str:
+        last = [""]
+
         def shown() -> str | None:
-            screen = self.screen()
+            last[0] = screen = self.screen()
             return screen if text in screen else None
 
-        return wait_until(shown, timeout, f"{text!r} on screen")  # type: ignore[return-value]
+        try:
+            return wait_until(shown, timeout, f"{text!r} on screen")  # type: ignore[return-value]
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; the screen was:\n{last[0]}") from None
 
 
 def ask_states(port: int) -> list[int]:
@@ -85,7 +98,7 @@ def demo_cell(tmp_path: Path) -> tuple[dict[str, int], Path, str]:
 def test_the_console_over_a_real_terminal(tmp_path: Path) -> None:
     ports, record, command = demo_cell(tmp_path)
     tmux = Tmux()
-    tmux.run("new-session", "-d", "-s", "console", "-x", "80", "-y", "24", command)
+    tmux.new_session(command)
     try:
         pid = int(tmux.run("display-message", "-p", "-t", "console", "#{pane_pid}").strip())
         # the demo: the simulated Optotrak is selected and the arm follows it
@@ -181,7 +194,7 @@ def test_each_way_the_console_ends_stops_the_cell_and_both_processes_end(
     command = command.replace(" && exec env ", " && env ")
     command += f"{options}; echo $? > {status}; sleep 60"
     tmux = Tmux()
-    tmux.run("new-session", "-d", "-s", "console", "-x", "80", "-y", "24", command)
+    tmux.new_session(command)
     try:
         shell = int(tmux.run("display-message", "-p", "-t", "console", "#{pane_pid}").strip())
         tmux.wait_screen("site Optotrak", timeout=20)

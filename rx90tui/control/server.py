@@ -70,7 +70,10 @@ STREAM_PERIOD_S = 0.05
 HISTORY_ON_ATTACH_S = 20.0
 #: Log lines a console receives when it attaches, and at most in one message.
 LOG_BATCH = 500
-#: Seconds a connection has to say ``hello`` before it is closed.
+#: Seconds a connection to the socket path has to say ``hello`` before it is closed. An
+#: adopted one (the console process of ``rx90tui``) has no deadline: its process starts
+#: (Textual, numpy: seconds on a loaded or cold machine) after its socket pair is adopted,
+#: and its parent watches it; if it dies, its end closes.
 HELLO_TIMEOUT_S = 5.0
 #: The longest console name kept from a ``hello`` (characters).
 NAME_CHARS = 40
@@ -161,6 +164,8 @@ class ControlServer:
         self.path = settings.socket_path()
         self.outbox = Outbox("control", settings.client_buffer_bytes, log)
         self.consoles: dict[int, _Console] = {}
+        #: seconds a connection to the path has to say hello (an adopted one: no deadline)
+        self.hello_timeout_s = HELLO_TIMEOUT_S
         self._server: asyncio.AbstractServer | None = None
         self._inode: int | None = None
         self._tasks: set[asyncio.Task[None]] = set()
@@ -255,7 +260,7 @@ class ControlServer:
 
     async def _adopted(self, sock: socket.socket) -> None:
         reader, writer = await streams.open_unix_connection(sock, limit=MAX_REQUEST_BYTES)
-        await self._accept(reader, writer)
+        await self._accept(reader, writer, adopted=True)
 
     def count(self, *, read_only: bool) -> int:
         """Consoles attached (greeted) that are read-only, or read-write."""
@@ -269,7 +274,12 @@ class ControlServer:
             await asyncio.wait_for(writer.drain(), 1.0)
         writer.close()
 
-    async def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    async def _accept(
+        self,
+        reader: asyncio.StreamReader,
+        writer: asyncio.StreamWriter,
+        adopted: bool = False,
+    ) -> None:
         creds = peer_credentials(writer)
         pid = f"pid {creds[0]}" if creds else "pid ?"
         # Connections that have not said hello yet are bounded on their own: they cannot
@@ -289,14 +299,15 @@ class ControlServer:
         # the hello is in its buffer, and is served next (issue 21, fault 4).
         lines = read_lines(reader, MAX_REQUEST_BYTES)
         try:
-            async with asyncio.timeout(HELLO_TIMEOUT_S):
+            hello_timeout_s = None if adopted else self.hello_timeout_s
+            async with asyncio.timeout(hello_timeout_s):  # (None: no deadline)
                 await self._hello(console, lines)
             if console.greeted:
                 await self._serve(console, lines)
             elif console.refusal:
                 await self._refuse(writer, console.name, console.refusal)
         except TimeoutError:
-            log.warning("console %s: no hello within %g s: closed", console.name, HELLO_TIMEOUT_S)
+            log.warning("console %s: no hello within %g s: closed", console.name, hello_timeout_s)
         except (ConnectionError, asyncio.IncompleteReadError):
             pass
         except asyncio.CancelledError:
