@@ -38,11 +38,13 @@ def make_config(
     sock: Path,
     params: dict[str, Any] | None = None,
     record: dict[str, Any] | None = None,
+    teleop: dict[str, Any] | None = None,
     **control: Any,
 ):
     return parse_config(
         {
             "record": record or {},
+            "teleop": teleop or {},
             "platforms": {
                 name: {"port": free_port()} for name in ("ihm", "dreams", "opto", "fob", "souris")
             },
@@ -465,7 +467,8 @@ async def test_held_never_outlives_the_hold_on_an_attached_console(started, sock
     (operator_stop…)" for about 3 s while the arm was already following. It leaves HELD and
     the hold within one refresh of the clear. The same with STOP during recurring holds (the
     jump rule at CoefDem 100 trips on nearly every sample): the count ends at the STOP."""
-    host = await started(DaemonBridge(make_config(sock), demo=True))
+    # (a loaded machine's demo samples can come over 100 ms apart: no watchdog hold here)
+    host = await started(DaemonBridge(make_config(sock, teleop={"watchdog_s": 5.0}), demo=True))
     state = host.daemon.state
     bridge = await started(RemoteBridge(host.config, sock, name="operator"))
     app = create_app(bridge, handle_signals=False)

@@ -1050,7 +1050,9 @@ async def test_nothing_is_cut_at_80x24(started) -> None:
     Platforms gave a site's last message as just ``site``. Each reads whole on the screen."""
     from rx90tui.protocols.ihm_param import FIELD_BY_NAME
 
-    bridge = await started(make_config(), demo=True)
+    # (a loaded machine's demo samples can come over 100 ms apart: the watchdog's holds would
+    # then head the run of holds below, with a shorter reason than the jump rule's)
+    bridge = await started(make_config(teleop={"watchdog_s": 5.0}), demo=True)
     app = create_app(bridge, handle_signals=False)
     async with app.run_test(size=NARROW) as pilot:
         await until(lambda: "ENGAGED" in text_of(app, "#status-line"), timeout=20, what="demo")
@@ -1089,7 +1091,7 @@ async def test_nothing_is_cut_at_80x24(started) -> None:
         await asyncio.to_thread(lambda: bridge.set_param("CoefDem", 100).result(5))
         await until(lambda: "HELD ×" in text_of(app, "#status-line"), timeout=15, what="HELD")
         reason = bridge.snapshot().teleop.repeat_reason
-        assert reason and len(reason) > 32  # longer than the former cut
+        assert reason and "tool jump" in reason and len(reason) > 32  # longer than the former cut
         top = lambda: flowing("\n".join(screen_text(app).splitlines()[:2]))  # noqa: E731
         await until(lambda: reason in top(), what=f"{reason!r} whole: {top()!r}")
         assert app.query_one("#status-line").region.height == 2  # wrapped, not cut
