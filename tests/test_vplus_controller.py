@@ -7,6 +7,7 @@ the link again."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import os
 import re
@@ -41,6 +42,13 @@ def away(d_j1: float) -> list[float]:
     return q.tolist()
 
 
+def assert_controllers_time(reported_s: float, emulated_s: float) -> None:
+    """A move's reported duration is the emulated controller's: from the send to the prompt,
+    so no shorter than the motion (the emulator's start and end are inside it), and longer
+    only by the line's and the threads' delays (timed on the link's thread, not the loop's)."""
+    assert emulated_s - 0.02 <= reported_s < emulated_s + 0.25, (reported_s, emulated_s)
+
+
 async def results(robot, count: int = 1, timeout: float = 20.0):
     got: list = []
 
@@ -62,8 +70,10 @@ async def test_a_move_longer_than_the_command_timeout_finishes_and_nothing_is_se
     emulator_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
-    robot, said = robot_for(emu, command_timeout_s=0.3)
-    await robot.connect()
+    robot, said = robot_for(emu)
+    await robot.connect()  # (on the default timeout: a loaded machine's boot replies take time)
+    timeout_s = 1.0
+    robot.settings = dataclasses.replace(robot.settings, command_timeout_s=timeout_s)
     try:
         first = after_connect(emu)
         robot.move_order(request(1, away(40.0)))
@@ -73,9 +83,9 @@ async def test_a_move_longer_than_the_command_timeout_finishes_and_nothing_is_se
         assert result.kind is MoveResultKind.FINISHED and robot.status == 1
         command, started, ended = emu.move_log[-1]
         assert command == "do move #rxj" and ended is not None
-        assert ended - started > 1.0  # longer than 3 command timeouts: a 2 s timeout failed
+        assert ended - started > 3 * timeout_s  # a 2 s timeout failed (of a 3.5 s move)
         # the outcome gives the controller's own duration (prompt minus send)
-        assert abs(result.duration_s - (ended - started)) < 0.25
+        assert_controllers_time(result.duration_s, ended - started)
         # nothing was typed at the busy terminal: no `where` arrived while it moved
         assert not [line for t, line in emu.arrivals if started < t < ended]
         assert emu.commands[first:].count("do move #rxj") == 1
@@ -245,9 +255,9 @@ async def test_a_silent_controller_gives_a_hold_reason_that_names_what_failed(
     emulator_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True, echo=False)
-    # short, to see the fault soon; long enough for the boot's replies on a loaded machine
-    robot, _ = robot_for(emu, command_timeout_s=1.0)
-    await robot.connect()
+    robot, _ = robot_for(emu)
+    await robot.connect()  # (on the default timeout: a loaded machine's boot replies take time)
+    robot.settings = dataclasses.replace(robot.settings, command_timeout_s=1.0)  # fault sooner
     emu.silent = True
     await wait_for(lambda: robot.status == -1, 5.0, "a fault")
     assert "no reply within 1 s" in (robot.fault or "") and "where" in (robot.fault or "")
@@ -345,7 +355,8 @@ async def test_a_move_order_is_finished_when_the_controller_says_so_with_its_dur
     ended = [e for e in seen if isinstance(e, MoveReported)][-1]
     assert ended.outcome == "finished" and not emu.moving
     _, t0, t1 = emu.move_log[-1]
-    assert abs(ended.duration_s - (t1 - t0)) < 0.25 and ended.duration_s > 1.0
+    assert ended.duration_s > 1.0  # not the plan's 0.5 s
+    assert_controllers_time(ended.duration_s, t1 - t0)
     assert "controller's time" in (ended.description or "")
     assert emu.commands[first:].count("do move #rxj") == 1  # no replayed profile
     polls = emu.commands.count("where")
@@ -393,7 +404,7 @@ async def test_a_link_failure_during_a_move_aborts_it_at_once(
     daemon_factory,
 ) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
-    d = await powered_daemon(daemon_factory, emu.path, command_timeout_s=0.3)
+    d = await powered_daemon(daemon_factory, emu.path)  # (the cable's EIO ends it, not a timeout)
     seen = collect(d)
     d.handle_move_order(MoveOrder(MOVE_JOINTS, tuple(np.radians(away(90.0))), 3.0), "test")
     await wait_for(lambda: emu.moving, 5.0, "the controller moving")
@@ -423,7 +434,7 @@ async def test_clearing_robot_link_boots_the_link_again_on_the_same_name(
     os.symlink(emu.path, link)
     emu2 = None
     try:
-        d = await powered_daemon(daemon_factory, str(link), command_timeout_s=0.3)
+        d = await powered_daemon(daemon_factory, str(link))  # (the cable's EIO, not a timeout)
         seen = collect(d)
         emu.drop_cable()
         await wait_for(

@@ -3,6 +3,7 @@ the daemon: boot from every starting state, power on request only, move orders, 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -65,8 +66,9 @@ async def test_a_silent_controller_fails_connect_with_a_clear_error(emulator_fac
 
 async def test_silence_while_running_is_a_fault_and_the_estop_is_reported(emulator_factory):
     emu = emulator_factory(powered=True, calibrated=True)
-    robot, said = robot_for(emu, command_timeout_s=1.0)  # (see the cable test below)
-    await robot.connect()
+    robot, said = robot_for(emu)
+    await robot.connect()  # (on the default timeout: a loaded machine's boot replies take time)
+    robot.settings = dataclasses.replace(robot.settings, command_timeout_s=1.0)  # fault sooner
     emu.silent = True  # the controller stops answering the `where` polls
     await wait_for(lambda: robot.status == -1, 5.0, "a fault after silence")
     assert "no reply" in (robot.fault or "")
@@ -83,9 +85,8 @@ async def test_silence_while_running_is_a_fault_and_the_estop_is_reported(emulat
 
 async def test_the_cable_dropped_mid_command_is_a_fault(emulator_factory) -> None:
     emu = emulator_factory(powered=True, calibrated=True)
-    # short, to see the fault soon; not so short that the boot's own replies miss it on a
-    # loaded machine (0.3 s did once, at four test workers on two cores)
-    robot, _ = robot_for(emu, command_timeout_s=1.0)
+    # the default timeout: the cable's EIO is the fault (at once), not a reply's timeout
+    robot, _ = robot_for(emu)
     await robot.connect()
     emu.drop_cable()
     await wait_for(lambda: robot.status == -1, 5.0, "a fault after the cable is dropped")

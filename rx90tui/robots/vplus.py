@@ -653,9 +653,8 @@ class VPlusRobot(RobotBase):
                 "info",
                 f"V+ {move.label}: {move_command!r} sent; reply deadline {deadline:.1f} s ({why})",
             )
-            sent = self._clock.now()
             reply = await link.run(move_command, timeout_s=deadline, droppable=True)
-            took = self._clock.now() - sent
+            took = reply.elapsed_s  # the send to the prompt, timed where the line is read
             self.moves_sent += 1
             if reply.interrupted or self._moving_stop is not None:
                 await self._after_stop(move, reply, took)

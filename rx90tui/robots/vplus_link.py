@@ -346,13 +346,16 @@ class VPlusLink:
                     job.state = _CANCELLED
                     return None  # cancelled between the queue and the port: never written
                 job.state = _WRITTEN
-                job.deadline = time.monotonic() + job.timeout_s
+                written = time.monotonic()
+                job.deadline = written + job.timeout_s
                 self._taken, self._current = None, job
             self._write(port, job.command)
         reply = self._exchange(port, job) if job.until is not None else self._transact(port, job)
-        if job.interrupted:
-            reply = dataclasses.replace(reply, interrupted=True)
-        return reply
+        return dataclasses.replace(
+            reply,
+            interrupted=reply.interrupted or job.interrupted,
+            elapsed_s=time.monotonic() - written,
+        )
 
     def _expired(self, job: _Job, text: str) -> None:
         if time.monotonic() > job.deadline:

@@ -45,6 +45,9 @@ class Reply:
     stray: tuple[str, ...] = field(default=())
     echoed: bool = False  # the controller echoed the command
     interrupted: bool = False  # Ctrl-C went out while the command was in flight
+    #: wall seconds from the command's write to its reply's end, on the link's thread: the
+    #: controller's time for a ``do move`` (with the line's, not the event loop's, delays)
+    elapsed_s: float = 0.0
 
     @property
     def ok(self) -> bool:
