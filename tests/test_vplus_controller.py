@@ -79,6 +79,9 @@ async def test_a_move_longer_than_the_command_timeout_finishes_and_nothing_is_se
         robot.move_order(request(1, away(40.0)))
         await wait_for(lambda: emu.moving, 5.0, "the controller moving")
         assert robot.measure_note and "before move #1" in robot.measure_note
+        # a busy event loop (blocked here) past the prompt does not lengthen the duration
+        wait_until(lambda: not emu.moving, 10.0, "the motion's end")
+        time.sleep(0.5)
         (result,) = await results(robot)
         assert result.kind is MoveResultKind.FINISHED and robot.status == 1
         command, started, ended = emu.move_log[-1]
