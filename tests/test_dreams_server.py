@@ -7,6 +7,7 @@ import re
 
 import numpy as np
 
+from rx90tui.clock import SimulatedClock
 from rx90tui.core.events import JointsSampled
 from rx90tui.protocols.p2_telemetry import parse_telemetry
 from tests.conftest import LineClient, make_config, wait_for
@@ -33,13 +34,24 @@ async def test_telemetry_line_is_exactly_p2_and_time_starts_at_zero(daemon_facto
 
 
 async def test_telemetry_rate_follows_configuration(daemon_factory) -> None:
+    """On the daemon's clock (simulated: a loaded machine's late wake-ups skip real ticks),
+    one line every 1/telemetry_rate_hz, and each says its tick's time."""
+    clock = SimulatedClock()
     d = await daemon_factory(
-        make_config(params={"DREAMS_Telem": 1}, daemon={"telemetry_rate_hz": 100.0})
+        make_config(params={"DREAMS_Telem": 1}, daemon={"telemetry_rate_hz": 100.0}),
+        clock=clock,
     )
     c = await LineClient.connect(d.dreams_listener.port)
-    lines = [await c.readline() for _ in range(21)]
+    lines: list[str] = []
+
+    async def read() -> None:
+        while len(lines) < 21:
+            lines.append(await c.readline())
+
+    reading = asyncio.ensure_future(read())
+    assert await clock.run_until(reading.done, timeout=10.0)  # 10 s of the daemon's clock
     t = [parse_telemetry(d.config.telemetry, line)[0] for line in lines]
-    assert abs((t[-1] - t[0]) / 20 - 0.01) < 0.004  # one line per 10 ms on average
+    assert np.allclose(np.diff(t), 0.01, atol=1e-6)  # one line per 10 ms, none skipped
     await c.close()
 
 

@@ -669,7 +669,11 @@ async def test_a_stalled_dds_process_drops_samples_and_never_stalls_the_control_
         await wait_for(
             lambda: node.dropped["/joint_states"] >= dropped + 50, 30, "50 more dropped samples"
         )
-        assert daemon.motion.cycles >= cycles + 100  # the control cycle went on meanwhile
+        # the control cycle goes on meanwhile (waited for, not compared at once: a late
+        # control thread catches up on missed periods in fewer cycles than their samples)
+        await wait_for(
+            lambda: daemon.motion.cycles >= cycles + 100, 30, "100 cycles, the process stopped"
+        )
         os.kill(pid, signal.SIGCONT)
         pid = None
         published = node.published["/joint_states"]
