@@ -21,7 +21,14 @@ import pytest
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 sys.dont_write_bytecode = False
 
+from hypothesis import settings as hypothesis_settings  # noqa: E402
+
 from rx90tui.config import parse_config  # noqa: E402
+
+# No per-example deadline (Hypothesis's default is 200 ms): a property is a property however
+# slowly a loaded machine runs one example; a slow example is not a failure of it.
+hypothesis_settings.register_profile("rx90tui", deadline=None)
+hypothesis_settings.load_profile("rx90tui")
 
 _GIVEN_PORTS: set[int] = set()
 

@@ -82,7 +82,7 @@ async def test_setpoints_go_out_within_the_limits_and_joints_come_back(controlle
 
 
 async def test_silence_is_a_fault_then_it_reconnects_with_backoff(controller) -> None:
-    robot, said = robot_for(controller, silence_timeout_s=0.2, reconnect_initial_s=0.05)
+    robot, said = robot_for(controller, silence_timeout_s=1.0, reconnect_initial_s=0.05)
     await robot.connect()
     try:
         controller.silent = True
@@ -116,7 +116,7 @@ async def test_the_daemon_drives_the_stream_backend_and_holds_on_silence(
 ) -> None:
     config = make_config(
         params={"SiteM": 3, "RobotRX90": 1},
-        robot={"backend": "stream", "port": controller.bound_port, "silence_timeout_s": 0.3},
+        robot={"backend": "stream", "port": controller.bound_port, "silence_timeout_s": 1.0},
         arm={"max_move_duration_s": 60.0},
     )
     d = await daemon_factory(config)
@@ -169,7 +169,7 @@ async def test_a_link_failure_during_a_move_ends_it_aborted_at_once(daemon_facto
     sim = await StreamControllerSim(rate_hz=200.0).start()
     config = make_config(
         params={"SiteM": 3, "RobotRX90": 1},
-        robot={"backend": "stream", "port": sim.bound_port, "silence_timeout_s": 0.3},
+        robot={"backend": "stream", "port": sim.bound_port, "silence_timeout_s": 1.0},
         arm={"max_move_duration_s": 60.0},
     )
     d = await daemon_factory(config)

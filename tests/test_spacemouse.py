@@ -109,6 +109,25 @@ async def start(tmp_path: Path, **kw) -> tuple[P1Stream, SpaceMouseDriver, Clien
     return stream, driver, client
 
 
+async def holds_still(client: Client) -> None:
+    """The stream goes on at its rate with x still: from the first line that repeats the one
+    before (a line integrated just before the release can still be on its way), twenty more
+    at that x."""
+
+    def xs(start: int) -> list[float]:
+        return [parse_pose_line(line).x for line in client.lines[start:]]
+
+    def repeats(after: int) -> bool:
+        tail = xs(max(after, len(client.lines) - 2))
+        return len(tail) == 2 and tail[0] == tail[1]
+
+    n = len(client.lines)
+    await wait_for(lambda: repeats(n), timeout=10, what="x still")
+    n = len(client.lines)
+    await wait_for(lambda: len(client.lines) >= n + 20, timeout=10, what="steady rate")
+    assert len(set(xs(n - 1))) == 1
+
+
 async def test_spacenavd_drives_a_steady_stream_that_holds_while_it_is_away(
     tmp_path: Path, caplog
 ) -> None:
@@ -129,18 +148,12 @@ async def test_spacenavd_drives_a_steady_stream_that_holds_while_it_is_away(
             )
             server.send(Motion((0, 0, 0, 0, 0, 0)))  # released: then nothing is sent
             await wait_for(lambda: driver.puck.deflection == [0] * 6, timeout=10)
-            n = len(client.lines)
-            held = parse_pose_line(client.lines[-1]).x
-            await wait_for(lambda: len(client.lines) >= n + 20, timeout=10, what="steady rate")
-            assert parse_pose_line(client.lines[-1]).x == held
+            await holds_still(client)
             server.send(Motion((350, 0, 0, 0, 0, 0)))  # pushed, then spacenavd goes away
             await wait_for(lambda: driver.puck.deflection[0] == 350, timeout=10)
             await server.close()
             await wait_for(lambda: driver.stale is not None, timeout=10, what="gone reported")
-            n = len(client.lines)
-            held = parse_pose_line(client.lines[-1]).x
-            await wait_for(lambda: len(client.lines) >= n + 20, timeout=10)
-            assert parse_pose_line(client.lines[-1]).x == held  # no drift on a stale value
+            await holds_still(client)  # no drift on a stale value
             server = await SpnavServer(sock).start()
             await wait_for(lambda: driver.stale is None, timeout=10, what="re-opened")
             assert server.received == 0  # protocol v0: the client writes nothing
