@@ -28,6 +28,7 @@ from rx90tui.console.panels.telemetry import JointTable
 from rx90tui.core.holds import OPERATOR_STOP
 from rx90tui.protocols.p3_ihm import MoveOrder
 from tests import test_console
+from tests.test_attach import counting_refreshes
 from tests.test_console import NARROW, WIDE, make_config, until
 
 # The console tests' fixtures, here under the same names (pytest finds them by name).
@@ -128,6 +129,7 @@ async def test_the_picture_follows_a_move_order(started) -> None:
     """A joint move (J1 to 90°): the top view turns; the picture is redrawn from the joints."""
     bridge = await started(make_config())
     app = create_app(bridge, handle_signals=False)
+    refreshes = counting_refreshes(app)
     async with app.run_test(size=NARROW) as pilot:
         await pilot.press("8")
         picture = app.query_one("#arm-picture", ArmPicture)
@@ -149,10 +151,14 @@ async def test_the_picture_follows_a_move_order(started) -> None:
         def readings_after(t: float) -> bool:  # the console refreshes at 10 Hz from these
             return bridge.latest_joints().t > t + 0.25
 
-        at_rest = bridge.latest_joints().t
-        await until(lambda: readings_after(at_rest), what="readings at rest")
+        async def redrawn_after_readings(t: float) -> None:
+            await until(lambda: readings_after(t), what="readings")
+            seen = refreshes()  # (two: the second one began after those readings)
+            await until(lambda: refreshes() >= seen + 2, what="a redraw from them")
+
+        await redrawn_after_readings(bridge.latest_joints().t)
         settled, now = picture.text, bridge.latest_joints().t
-        await until(lambda: readings_after(now), what="later readings")
+        await redrawn_after_readings(now)
         assert picture.text == settled
 
 
