@@ -109,7 +109,16 @@ def test_the_console_takes_the_robot_arguments(
     # a bad baud rate is a configuration error naming the key, exit status 2, no traceback
     # (in-process, from the program's main: an exception would fail the test)
     assert main(["--robot", "vplus", "--device", "/dev/ttyS0", "--baud", "1234"]) == 2
-    assert "robot.baud" in capsys.readouterr().err
+    assert "--baud (robot.baud): must be one of" in capsys.readouterr().err
+    # ... naming the option, not a configuration file that does not say it
+    cell = tmp_path / "cell.toml"
+    cell.write_text("[robot]\nbackend = 'vplus'\ndevice = '/dev/ttyS0'\n")
+    assert main(["--config", str(cell), "--baud", "1234"]) == 2
+    err = capsys.readouterr().err
+    assert "--baud (robot.baud): must be one of" in err and "cell.toml" not in err
+    cell.write_text("[robot]\nbackend = 'vplus'\ndevice = '/dev/ttyS0'\nbaud = 1234\n")
+    assert main(["--config", str(cell)]) == 2
+    assert "cell.toml: robot.baud: must be one of" in capsys.readouterr().err  # the file's
     assert main(["--robot", "vplus"]) == 2
     assert "robot.device" in capsys.readouterr().err
 

@@ -22,7 +22,7 @@ from rx90tui.arm.rotations import matrix_to_rpy
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.core.events import LogNoted, MoveReported
 from rx90tui.protocols.p3_ihm import MOVE_CARTESIAN, MOVE_JOINTS, MoveOrder
-from rx90tui.robots.vplus_link import CommandDropped, VPlusLink
+from rx90tui.robots.vplus_link import CommandDropped, LinkTimeout, VPlusLink
 from rx90tui.sim.vplus_sim import VPlusEmulator
 from tests.conftest import make_config, wait_for, wait_until
 from tests.test_console import no_idle_wait  # noqa: F401 (autouse: Pilot waits on conditions)
@@ -189,6 +189,20 @@ async def test_queued_motion_is_never_written_after_a_stop_or_a_cancelled_await(
         await link.run("where", timeout_s=2.0)  # the link goes on
         assert not any("PPOINT(0,0,0" in c or "#zzz" in c for c in emu.commands)
         assert not link.interrupt()  # nothing in flight: no Ctrl-C
+    finally:
+        await asyncio.get_running_loop().run_in_executor(None, link.close)
+
+
+async def test_a_reply_timeout_says_its_deadline_in_three_figures(emulator_factory) -> None:
+    """A move's deadline is computed (7.0562 s, say): the fault reads "7.06 s", as an
+    operator reads it, not every digit of the float."""
+    emu = emulator_factory(powered=True, calibrated=True)
+    emu.silent = True
+    link = VPlusLink(emu.path, 115200)
+    await asyncio.get_running_loop().run_in_executor(None, link.open)
+    try:
+        with pytest.raises(LinkTimeout, match=r"no reply within 0\.123 s \(got"):
+            await link.run("where", timeout_s=0.123456)
     finally:
         await asyncio.get_running_loop().run_in_executor(None, link.close)
 

@@ -63,15 +63,32 @@ def load_with_robot(args: argparse.Namespace) -> Config:
     """The configuration, with ``--robot/--device/--baud/--host/--port`` over ``[robot]``."""
     config = load(args)
     table = dict(config.raw.get("robot", {}))
-    keys = {"robot": "backend", "device": "device", "baud": "baud"}
-    keys.update(robot_host="host", robot_port="port")
-    for arg, key in keys.items():
+    given: dict[str, str] = {}  # the key each option set -> the option, for its errors
+    for arg, key, option in _ROBOT_OPTIONS:
         value = getattr(args, arg, None)
         if value is not None:
             table[key] = value
+            given[f"robot.{key}"] = option
     if table == config.raw.get("robot", {}):
         return config
-    return parse_config({**config.raw, "robot": table}, config.source)
+    try:
+        return parse_config({**config.raw, "robot": table}, config.source)
+    except ConfigError as exc:
+        option = given.get(exc.key)
+        if option is None:
+            raise
+        # the operator typed it: name the option, not the file that does not say it
+        raise ConfigError(f"{option} ({exc.key})", exc.problem) from None
+
+
+#: (argparse destination, [robot] key, option) of the options over ``[robot]``
+_ROBOT_OPTIONS = (
+    ("robot", "backend", "--robot"),
+    ("device", "device", "--device"),
+    ("baud", "baud", "--baud"),
+    ("robot_host", "host", "--host"),
+    ("robot_port", "port", "--port"),
+)
 
 
 def with_foxglove(config: Config, args: argparse.Namespace) -> Config:

@@ -362,7 +362,7 @@ class VPlusLink:
             got = normalise(text).strip().replace("\n", " | ")
             after = " after Ctrl-C" if job.interrupted else ""
             raise LinkTimeout(
-                job.command, f"no reply within {job.timeout_s:g} s{after} (got {got[-120:]!r})"
+                job.command, f"no reply within {job.timeout_s:.3g} s{after} (got {got[-120:]!r})"
             )
 
     def _transact(self, port: serial.Serial, job: _Job) -> Reply:
