@@ -9,6 +9,8 @@ import tomllib
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rx90tui.arm.model import CHARACTERISTIC_LENGTH_M, ArmModel, Pose, joint_variants
 from rx90tui.arm.rotations import rotation_angle_between, rpy_to_matrix, zyz_to_matrix
@@ -281,3 +283,55 @@ def test_the_per_sample_shortcuts_give_the_plain_queries_values_to_the_bit(
         assert np.array_equal(both[0], jacobian)
         assert np.array_equal(both[1], model.flange_position(q))
     assert infinite >= 1  # READY, at least, is exactly singular
+
+
+# --- the condition number's bound near an anchor (the follow step's shortcut) ----------------
+joint_vector = st.tuples(*[st.floats(-3.0, 3.0)] * 6)
+joint_step = st.tuples(*[st.floats(-0.3, 0.3)] * 6)
+
+
+@settings(max_examples=300, deadline=None)
+@given(joint_vector, joint_step, st.sampled_from([1.0, 0.1, 0.01]))
+def test_the_condition_bound_from_an_anchor_is_never_below_the_exact_condition_number(
+    model: ArmModel, q: tuple[float, ...], step: tuple[float, ...], scale: float
+) -> None:
+    anchor_q = np.array(q)
+    other = anchor_q + scale * np.array(step)
+    anchor = model.conditioning(anchor_q)
+    assert anchor.condition == model.condition_number(anchor_q)  # the same decomposition
+    exact = model.conditioning(other)
+    # Weyl: each extreme singular value within the bound's delta of the anchor's
+    lipschitz = model.condition_lipschitz
+    assert lipschitz is not None
+    delta = sum(f * abs(d) for f, d in zip(lipschitz, other - anchor_q, strict=True))
+    assert abs(exact.sigma_max - anchor.sigma_max) <= delta + 1e-12
+    assert abs(exact.sigma_min - anchor.sigma_min) <= delta + 1e-12
+    assert model.condition_number(other) <= model.condition_bound(anchor, other) * (1 + 1e-12)
+
+
+def test_the_condition_bound_is_tight_near_its_anchor_and_says_nothing_far_from_it(
+    model: ArmModel,
+) -> None:
+    q = np.radians([0.0, 0.0, 0.0, 0.0, 90.0, 0.0])
+    anchor = model.conditioning(q)
+    assert model.condition_bound(anchor, q) == pytest.approx(anchor.condition)
+    # a degree or two of every joint from a well-conditioned pose: within the slowdown
+    # threshold, so the follow step needs no decomposition there
+    near = q + np.radians([0.5, -0.5, 0.5, 1.0, -1.0, 2.0])
+    bound = model.condition_bound(anchor, near)
+    assert model.condition_number(near) < bound < model.settings.singular_slow_cond
+    # a turn of 60° of the shoulder is beyond what the anchor can vouch for
+    assert model.condition_bound(anchor, q + np.radians([60.0, 60.0, 0, 0, 0, 0])) == math.inf
+    assert model.condition_bound(anchor, np.full(6, math.nan)) == math.inf
+
+
+def test_the_tool_reach_bounds_every_column_of_the_tool_jacobian() -> None:
+    # with a tool 0.2 m off the flange's axis, each column's translational part (z_j × (p − o_j))
+    tooled = ArmModel(ArmSettings(tool_xyz_m=(0.1, 0.05, 0.15)))
+    reach = tooled.tool_reach_m
+    assert reach is not None and reach[-1] == pytest.approx(math.hypot(0.1, 0.05, 0.15))
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        q = rng.uniform(tooled.q_min_rad, tooled.q_max_rad)
+        columns = np.linalg.norm(tooled.jacobian(q)[:3], axis=0)
+        assert np.all(columns <= np.array(reach) + 1e-12)

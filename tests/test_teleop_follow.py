@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.robot import JointState
@@ -108,3 +110,61 @@ def test_a_step_whose_way_there_leaves_the_workspace_is_not_streamed() -> None:
     # From rest, the same step is streamed: the way from rest stays inside.
     generator.reset(Q0, np.zeros(6), np.zeros(6))
     assert follow_step(rules, target, Q0, AT_REST, plan=generator.preview).step is Step.STREAM
+
+
+# --- the singularity rule from an anchor: a bound instead of a decomposition, the same verdict
+# Poses where the rule has work to do (as well as Q0): the elbow nearly straight (the arm
+# stretched up), the wrist 3° from its singularity, and a folded arm.
+POSES_DEG = [
+    (0.0, 0.0, 0.0, 0.0, 90.0, 0.0),
+    (0.0, -90.0, 97.0, 0.0, 45.0, 0.0),
+    (20.0, -40.0, 110.0, 30.0, 3.0, -20.0),
+    (-60.0, -120.0, 160.0, -90.0, -60.0, 45.0),
+]
+small_step = st.tuples(*[st.floats(-0.03, 0.03)] * 6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.sampled_from(POSES_DEG), small_step, small_step, st.sampled_from([0.0, 1.0, 10.0]))
+def test_an_anchor_never_changes_what_the_follow_step_decides(
+    pose_deg: tuple[float, ...],
+    step: tuple[float, ...],
+    offset: tuple[float, ...],
+    anchor_distance: float,
+) -> None:
+    q_previous = np.radians(pose_deg)
+    target = MODEL.fk(q_previous + np.array(step))
+    commanded = JointState.at_rest(0.0, q_previous)
+    anchor = MODEL.conditioning(q_previous + anchor_distance * np.array(offset))
+    plain = follow_step(RULES, target, q_previous, commanded)
+    anchored = follow_step(RULES, target, q_previous, commanded, anchor=anchor)
+    assert anchored.step is plain.step
+    if plain.q_send is None:
+        assert anchored.q_send is None
+    else:
+        assert anchored.q_send is not None
+        np.testing.assert_array_equal(anchored.q_send, plain.q_send)
+    if plain.singularity is not None:
+        assert anchored.singularity is not None
+        assert anchored.singularity.status == plain.singularity.status
+        assert anchored.singularity.scale == plain.singularity.scale
+        if anchored.singularity.bounded:  # the bound is above the exact value, within the rule
+            assert plain.singularity.cond_target <= anchored.singularity.cond_target
+            assert anchored.singularity.cond_target <= ARM.singular_slow_cond
+            assert anchored.conditioning is anchor  # kept for the next step
+        else:
+            assert anchored.singularity.cond_target == plain.singularity.cond_target
+
+
+def test_a_stream_of_small_steps_decomposes_the_jacobian_only_now_and_then() -> None:
+    q = Q0.copy()
+    anchor = None
+    decompositions = 0
+    for k in range(50):  # 1 mm a sample along y, from the well-conditioned pose
+        target = _moved([0.0, 0.001 * (k + 1), 0.0])
+        verdict = follow_step(RULES, target, q, JointState.at_rest(0.0, q), anchor=anchor)
+        assert verdict.step is Step.STREAM and verdict.q_send is not None
+        assert verdict.singularity is not None and verdict.singularity.status == "ok"
+        decompositions += verdict.conditioning is not anchor
+        anchor, q = verdict.conditioning, verdict.q_send
+    assert 1 <= decompositions <= 5

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rx90tui.arm.model import ArmModel, Pose
 from rx90tui.arm.settings import ArmSettings
@@ -14,12 +16,15 @@ from rx90tui.errors import ConfigError
 from rx90tui.teleop.safety import (
     FlangeChain,
     Workspace,
+    braking_displacement,
     clamp_position,
     clamp_tool_target,
     joint_jump_reason,
     jump_reason,
     path_faces,
     singularity_scale,
+    stopping_bound_m,
+    stopping_displacement,
     watchdog_expired,
 )
 from rx90tui.teleop.settings import TeleopSettings
@@ -162,3 +167,48 @@ def test_an_arm_outside_the_box_may_come_in_but_not_go_farther_out() -> None:
     assert CHAIN.positions(up)[0][2] > start[2] > CHAIN.positions(down)[0][2]
     assert path_faces(CHAIN, gen.preview(up), box, start) == []
     assert path_faces(CHAIN, gen.preview(down), box, start) == ["z floor"]
+
+
+# --- the stopping displacement's bound: the Jacobian only near a face ------------------------
+ARM_MODEL = ArmModel(ARM)
+LIMITS = JointLimits.from_settings(ARM)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.tuples(*[st.floats(-2.5, 2.5)] * 6),
+    st.tuples(*[st.floats(-1.0, 1.0)] * 6),
+    st.tuples(*[st.floats(-1.0, 1.0)] * 6),
+    st.tuples(st.floats(-0.7, 0.7), st.floats(-0.7, 0.7), st.floats(-0.5, 1.1)),
+)
+def test_the_stopping_bound_never_changes_the_workspace_clamp(
+    q: tuple[float, ...],
+    v_fraction: tuple[float, ...],
+    a_fraction: tuple[float, ...],
+    position: tuple[float, float, float],
+) -> None:
+    v = np.array(v_fraction) * LIMITS.vmax
+    a = np.array(a_fraction) * LIMITS.amax
+    braking = braking_displacement(v, a, LIMITS.amax, LIMITS.jmax)
+    exact = stopping_displacement(ARM_MODEL.jacobian(np.array(q)), v, a, LIMITS.amax, LIMITS.jmax)
+    reach = ARM_MODEL.tool_reach_m
+    assert reach is not None
+    bound = stopping_bound_m(braking, reach)
+    assert np.all(np.abs(exact) <= bound + 1e-12)
+    target = Pose(np.array(position), np.eye(3))
+    settings_ = TeleopSettings()
+    box = Workspace(settings_.workspace_min_m, settings_.workspace_max_m, settings_.floor_z_m)
+    offset, rotation = ARM_MODEL.tool_in_flange.translation, ARM_MODEL.tool_in_flange.rotation
+    guard = settings_.workspace_guard_m
+    calls = []
+
+    def lazily() -> np.ndarray:
+        calls.append(1)
+        return exact
+
+    expected = clamp_tool_target(target, offset, rotation, box, guard, exact)
+    got = clamp_tool_target(target, offset, rotation, box, guard, lazily, bound)
+    assert got[1] == expected[1]
+    np.testing.assert_array_equal(got[0].position_m, expected[0].position_m)
+    if not calls:  # cleared by the bound: nowhere near a face, by more than the guard
+        assert not got[1]

@@ -177,6 +177,7 @@ class ArmModel:
         self._work = PerThread(lambda: {"data": pin_model.createData()})
         self._homogenising_divisor = np.ones((N_JOINTS, 1))
         self._homogenising_divisor[:3] = CHARACTERISTIC_LENGTH_M
+        self.tool_reach_m, self.condition_lipschitz = _reach_and_lipschitz(pin_model, self._tool_id)
 
         self._sign = np.array(settings.joint_sign, dtype=float)
         # The sign of each column and the divisor of each row in one array: dividing by ±d
@@ -297,6 +298,37 @@ class ArmModel:
         translational rows divided by CHARACTERISTIC_LENGTH_M (0.45 m); inf at a singularity."""
         return _condition(self._homogenised_jacobian(q_user_rad))
 
+    def conditioning(self, q_user_rad: ArrayLike) -> Conditioning:
+        """The homogenised Jacobian's largest and smallest singular values at ``q_user_rad``
+        (:meth:`condition_number` is their ratio), kept with the joints: an anchor for
+        :meth:`condition_bound` at joints near it."""
+        q = _as_joint_vector(q_user_rad, "q_user_rad")
+        sv = _singular_values(self._homogenised_jacobian(q)).tolist()
+        return Conditioning(tuple(q.tolist()), sv[0], sv[-1])
+
+    def condition_bound(self, anchor: Conditioning, q_user_rad: ArrayLike) -> float:
+        """An upper bound of :meth:`condition_number` at ``q_user_rad`` from the singular values
+        at ``anchor``, without a decomposition (inf when the bound says nothing).
+
+        Weyl's inequality: a matrix changed by E has each singular value within ‖E‖₂ of the
+        one before. Along the straight joint path from the anchor, the homogenised Jacobian H
+        changes by at most ``Σ_k condition_lipschitz[k]·|Δq_k|`` in Frobenius norm (≥ ‖·‖₂):
+        see :func:`_reach_and_lipschitz`. So σmax ≤ σmax(anchor) + δ and σmin ≥ σmin(anchor)
+        − δ, and the condition number is at most their ratio while σmin(anchor) > δ.
+        """
+        lipschitz = self.condition_lipschitz
+        if lipschitz is None:
+            return math.inf
+        q = q_user_rad.tolist() if type(q_user_rad) is np.ndarray else list(q_user_rad)
+        # (in floats: six products cost less than numpy's calls on six values)
+        delta = sum(f * abs(b - a) for f, a, b in zip(lipschitz, anchor.q_rad, q, strict=True))
+        low, high = anchor.sigma_min - delta, anchor.sigma_max + delta
+        # (inf where the exact value may be: a smallest value within 1e-12 of the largest; a
+        # NaN joint gives a NaN delta, and no bound)
+        if not low > high * 1e-12:
+            return math.inf
+        return high / low
+
     def condition_of_jacobian(self, jacobian: np.ndarray) -> float:
         """:meth:`condition_number` at the joints whose :meth:`jacobian` this is, to the bit
         (the signs are exact, so dividing the signed Jacobian by the row lengths gives the
@@ -344,6 +376,63 @@ class ArmModel:
                 return None
             out[j] = min(variants, key=lambda v, r=ref[j]: abs(v - r))
         return out
+
+
+@dataclass(frozen=True, slots=True)
+class Conditioning:
+    """The largest and smallest singular values (dimensionless) of the homogenised Jacobian
+    (:meth:`ArmModel.condition_number`'s) at the joints ``q_rad`` (rad, user convention)."""
+
+    q_rad: tuple[float, ...]
+    sigma_max: float
+    sigma_min: float
+
+    @property
+    def condition(self) -> float:
+        """σmax / σmin, inf at a singularity (as :meth:`ArmModel.condition_number`)."""
+        if self.sigma_min <= self.sigma_max * 1e-12:
+            return math.inf
+        return self.sigma_max / self.sigma_min
+
+
+def _reach_and_lipschitz(
+    pin_model: pin.Model, tool_id: int
+) -> tuple[tuple[float, ...] | None, tuple[float, ...] | None]:
+    """Per joint k: ``r_k``, a bound of the tool point's distance (m) from joint k's axis in
+    any configuration (the links after it and the tool, end to end), and ``F_k``, a bound of
+    ‖∂H/∂q_k‖_F for the homogenised Jacobian H (rows v/L, ω; L = CHARACTERISTIC_LENGTH_M).
+
+    The tool Jacobian's column i is (z_i × (p − o_i), z_i): z_i joint i's axis, o_i its
+    origin, p the tool point. Turning joint k turns everything after it about z_k:
+
+    - for i > k, ∂z_i = z_k × z_i (norm ≤ 1) and ∂(p − o_i) = z_k × (p − o_i), so
+      ∂(z_i × (p − o_i)) has norm ≤ 2·r_i;
+    - for i ≤ k, z_i and o_i stay and ∂p = z_k × (p − o_k): ‖∂(z_i × (p − o_i))‖ ≤ r_k.
+
+    Hence F_k² = Σ_{i>k} (4·r_i²/L² + 1) + (k + 1)·r_k²/L². (None, None) for a chain that
+    is not serial and revolute with the tool on its last joint: no bound, every condition
+    number exact.
+    """
+    n = pin_model.njoints - 1
+    tool = pin_model.frames[tool_id]
+    revolute = all(
+        pin_model.joints[j].shortname().startswith("JointModelR") for j in range(1, n + 1)
+    )
+    if not revolute or tool.parentJoint != n or list(pin_model.parents)[1:] != list(range(n)):
+        return None, None
+    placements = pin_model.jointPlacements
+    lengths = [float(np.linalg.norm(placements[j].translation)) for j in range(1, n + 1)]
+    tool_m = float(np.linalg.norm(tool.placement.translation))
+    reach = [sum(lengths[k + 1 :]) + tool_m for k in range(n)]
+    length2 = CHARACTERISTIC_LENGTH_M**2
+    lipschitz = [
+        math.sqrt(
+            sum(4.0 * reach[i] ** 2 / length2 + 1.0 for i in range(k + 1, n))
+            + (k + 1) * reach[k] ** 2 / length2
+        )
+        for k in range(n)
+    ]
+    return tuple(reach), tuple(lipschitz)
 
 
 def _condition(homogenised: np.ndarray) -> float:

@@ -30,7 +30,7 @@ import numpy as np
 
 from rx90tui.arm import ik
 from rx90tui.arm.collision import PATH_TOLERANCE_M, CollisionModel, PathContact, Proximity
-from rx90tui.arm.model import ArmModel, Pose
+from rx90tui.arm.model import ArmModel, Conditioning, Pose
 from rx90tui.arm.robot import JointState
 from rx90tui.arm.trajectory import JointLimits, PlannedPath
 from rx90tui.teleop import safety
@@ -121,6 +121,8 @@ class FollowVerdict:
     condition number to take as the arm's "now" on the next step (nan: compute it then).
     ``proximity`` is the nearest pair at the arm's setpoint now (None: no collision model),
     ``proximity_scale`` the fraction of the step kept for it (1: not slowed).
+    ``conditioning`` is the last exact decomposition (this step's, or the ``anchor`` it was
+    given), to give the next step as its anchor.
     """
 
     step: Step
@@ -133,6 +135,7 @@ class FollowVerdict:
     cond_next: float = math.nan
     proximity: Proximity | None = None
     proximity_scale: float = 1.0
+    conditioning: Conditioning | None = None
 
 
 #: What the streamer would command towards a joint setpoint (rad) from the arm's state now
@@ -148,6 +151,7 @@ def follow_step(
     cond_now: float = math.nan,
     engaged_from: Pose | None = None,
     plan: PathPlanner | None = None,
+    anchor: Conditioning | None = None,
 ) -> FollowVerdict:
     """Decide what to do about one tool ``target`` (World); see the module docstring.
 
@@ -158,17 +162,27 @@ def follow_step(
     target farther than a jump from it ends the step (:attr:`Step.TOO_FAR`). ``plan`` gives
     the setpoints the generator would command towards the joint setpoint; when one of them
     puts the flange outside the workspace the step ends (:attr:`Step.OUTSIDE`, the faces
-    added to ``faces``). None skips that check (a caller that streams nothing).
+    added to ``faces``). None skips that check (a caller that streams nothing). ``anchor``
+    is the previous step's :attr:`FollowVerdict.conditioning`: near it, a bound of the
+    target's condition number may clear the singularity rule without a decomposition
+    (the same verdict, see :func:`_scale_for_singularity`).
     """
     model, limits = rules.model, rules.limits
     stopping = None
+    stopping_bound = None
     start_m = None  # the flange at the commanded joints, when the Jacobian's FK gives it
-    jacobian = None  # the Jacobian at the commanded joints, when moving
+    jacobian = None  # the Jacobian at the commanded joints, when it was needed
     if any(commanded.v.tolist()):  # (NaN counts as moving, as with ndarray.any)
-        jacobian, start_m = model.jacobian_and_flange(commanded.q)
-        stopping = safety.stopping_displacement(
-            jacobian, commanded.v, commanded.a, limits.amax, limits.jmax
-        )
+        braking = safety.braking_displacement(commanded.v, commanded.a, limits.amax, limits.jmax)
+        if model.tool_reach_m is not None:
+            stopping_bound = safety.stopping_bound_m(braking, model.tool_reach_m)
+
+        def stopping() -> np.ndarray:
+            # Only near a face of the workspace (see clamp_tool_target): the Jacobian here.
+            nonlocal jacobian, start_m
+            jacobian, start_m = model.jacobian_and_flange(commanded.q)
+            return jacobian[:3] @ np.array(braking)
+
     clamped, faces_list = safety.clamp_tool_target(
         target,
         rules.tool_offset_m,
@@ -176,6 +190,7 @@ def follow_step(
         rules.workspace,
         rules.guard_m,
         stopping,
+        stopping_bound,
     )
     faces = tuple(faces_list)
     if engaged_from is not None:
@@ -197,7 +212,7 @@ def follow_step(
     if change <= rules.skip_tolerance_rad:
         return FollowVerdict(Step.SKIP, clamped, faces)
     verdict = _scale_for_singularity(
-        rules, clamped, faces, q_solution, commanded.q, cond_now, jacobian
+        rules, clamped, faces, q_solution, commanded.q, cond_now, jacobian, anchor
     )
     if verdict.step is Step.STREAM and rules.collision is not None:
         verdict = _scale_for_proximity(rules.collision, verdict, commanded.q)
@@ -232,6 +247,7 @@ def _scale_for_proximity(
             step=v.step, target=v.target, faces=v.faces, reason=v.reason,
             out_of_range=v.out_of_range, q_send=v.q_send, singularity=v.singularity,
             cond_next=v.cond_next, proximity=now, proximity_scale=v.proximity_scale,
+            conditioning=v.conditioning,
         )  # fmt: skip
     if now.distance_m <= collision.stop_m + HOLD_BAND_M:
         why = (
@@ -331,12 +347,48 @@ def _scale_for_singularity(
     q_now: np.ndarray,
     cond_now: float,
     jacobian_now: np.ndarray | None = None,
+    anchor: Conditioning | None = None,
 ) -> FollowVerdict:
     """The last part of the step: MoveIt Servo's singularity scaling of the step to take.
-    ``jacobian_now``: the Jacobian at ``q_now``, when the step has it (the stopping distance's)."""
+    ``jacobian_now``: the Jacobian at ``q_now``, when the step has it (the stopping distance's).
+
+    MoveIt Servo's rule (:func:`safety.singularity_scale`) takes the whole step whenever the
+    target's condition number is at most the slowdown threshold, approaching or leaving (the
+    leaving thresholds are the approaching ones × a multiplier ≥ 1): the condition number
+    "now" only matters above it, and is only computed then. Below it the exact value is not
+    needed either: when :meth:`ArmModel.condition_bound` from the ``anchor`` (the last
+    decomposition, a few samples back) is within the threshold, the exact one is too, and
+    the verdict is the one the decomposition would give. The wrist band is checked exactly
+    every time.
+    """
     model = rules.model
     arm = model.settings
-    cond_target = condition_with_wrist(model, q_solution)
+    wrist = singular_reason(model, q_solution, wrist_only=True) is not None
+    if anchor is not None and not wrist:
+        bound = model.condition_bound(anchor, q_solution)
+        if bound <= arm.singular_slow_cond:
+            return FollowVerdict(
+                Step.STREAM,
+                clamped,
+                faces,
+                q_send=q_solution,
+                singularity=safety.SingularityScale(1.0, "ok", cond_now, bound, bounded=True),
+                conditioning=anchor,
+            )
+    conditioning = None if wrist else model.conditioning(q_solution)
+    cond_target = math.inf if conditioning is None else conditioning.condition
+    if conditioning is None:
+        conditioning = anchor
+    if cond_target <= arm.singular_slow_cond:
+        return FollowVerdict(
+            Step.STREAM,
+            clamped,
+            faces,
+            q_send=q_solution,
+            singularity=safety.SingularityScale(1.0, "ok", cond_now, cond_target),
+            cond_next=cond_target,
+            conditioning=conditioning,
+        )
     # "Now": the arm heads for the previous target, whose condition number the previous step
     # computed (one SVD a sample instead of two).
     if not math.isfinite(cond_now):
@@ -357,7 +409,9 @@ def _scale_for_singularity(
             f"halted before a singularity: condition number {verdict.cond_target:.1f} ahead "
             f"(halt at {arm.singular_halt_cond:g})"
         )
-        return FollowVerdict(Step.HALTED, clamped, faces, why, singularity=verdict)
+        return FollowVerdict(
+            Step.HALTED, clamped, faces, why, singularity=verdict, conditioning=conditioning
+        )
     # Slowing: a step of the scaled fraction of the way from the arm to the solution.
     slowed = verdict.scale < 1.0
     q_send = q_now + verdict.scale * (q_solution - q_now) if slowed else q_solution
@@ -368,6 +422,7 @@ def _scale_for_singularity(
         q_send=q_send,
         singularity=verdict,
         cond_next=math.nan if slowed else cond_target,
+        conditioning=conditioning,
     )
 
 

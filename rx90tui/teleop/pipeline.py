@@ -50,7 +50,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rx90tui.arm.collision import CollisionModel, Proximity
-from rx90tui.arm.model import ArmModel, Pose
+from rx90tui.arm.model import ArmModel, Conditioning, Pose
 from rx90tui.arm.motion import Mode, MotionController
 from rx90tui.arm.robot import JointState
 from rx90tui.arm.trajectory import check_joint_margin
@@ -170,8 +170,6 @@ class Teleoperation:
         self.target_pose: Pose | None = None
         self.engaged = False
         self.counters = TeleopCounters()
-        #: condition number of the joint target last streamed (dimensionless)
-        self.condition_target = math.nan
         #: the nearest pair at the arm's setpoint when the last target was decided (None:
         #: no collision model, or no target yet)
         self.proximity: Proximity | None = None
@@ -192,6 +190,8 @@ class Teleoperation:
         self._connected_since: float | None = None  # samples older than this are stale
         self._active_safety: set[str] = set()
         self._cond_previous = math.nan  # condition number of the joint target last streamed
+        # The last exact decomposition of the Jacobian's conditioning: the next step's anchor.
+        self._conditioning: Conditioning | None = None
         self._step_mean_s = STEP_MEAN_START_S  # running mean of a follow step's wall time
         self._verdict: tuple[str, str] | None = None  # singularity status, when not "ok"
         self.errors = 0  # unexpected pipeline errors (each held the arm)
@@ -433,6 +433,7 @@ class Teleoperation:
         self._mapping = mapping
         self._q_target = np.asarray(q, dtype=float).copy()
         self._cond_previous = math.nan
+        self._conditioning = None
         self._mapped_previous = target
         self.counters.engagements += 1
         self._clear_own_holds()
@@ -519,6 +520,7 @@ class Teleoperation:
             commanded,
             self._cond_previous,
             plan=lambda q: self.motion.preview_stream(q, margin_rad=margin, state=commanded),
+            anchor=self._conditioning,
         )
 
     def _take(self, verdict: FollowVerdict, arrival: float, basis: int | None = None) -> bool:
@@ -594,8 +596,8 @@ class Teleoperation:
         self._clear_safety(COLLISION)
         self._clear_note(WORKSPACE_PATH)
         self.proximity = verdict.proximity
-        self.condition_target = verdict.singularity.cond_target
         self._cond_previous = verdict.cond_next
+        self._conditioning = verdict.conditioning
         self.latency_s.append(self.clock.now() - arrival)
         self.counters.streamed += 1
         self._q_target = verdict.q_send

@@ -26,6 +26,7 @@ Positions in metres, angles in radians unless the name says ``_deg``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -166,7 +167,15 @@ def stopping_displacement(
     jmax: np.ndarray,
 ) -> np.ndarray:
     """The flange's displacement (World axes, m) if every joint braked now, through the
-    translational rows of the Jacobian.
+    translational rows of the Jacobian: ``J[:3] @`` :func:`braking_displacement`."""
+    dq = braking_displacement(v_rad_s, a_rad_s2, amax, jmax)
+    return np.asarray(jacobian)[:3] @ np.array(dq)
+
+
+def braking_displacement(
+    v_rad_s: np.ndarray, a_rad_s2: np.ndarray, amax: np.ndarray, jmax: np.ndarray
+) -> list[float]:
+    """Each joint's travel (rad, signed along its speed) if it braked now.
 
     Per joint: its speed may first grow by ``a²/(2 jmax)`` while an acceleration along the
     motion is ramped down; from that peak ``v_p`` a jerk-limited stop covers at most
@@ -174,7 +183,7 @@ def stopping_displacement(
     :func:`rx90tui.arm.trajectory.braking_distance`, from the actual acceleration instead of
     the worst one, so that it vanishes at rest).
     """
-    # Joint by joint in plain floats (every sample while moving), then one matrix product.
+    # Joint by joint in plain floats (every sample while moving).
     v = np.asarray(v_rad_s, dtype=float).tolist()
     a = np.asarray(a_rad_s2, dtype=float).tolist()
     amax_list = _per_joint(amax, len(v))
@@ -186,7 +195,15 @@ def stopping_displacement(
         along = max(aj * direction, 0.0)
         v_peak = abs(vj) + along * along / (2.0 * jmax_j)
         dq.append(direction * (v_peak * v_peak / (2.0 * amax_j) + 1.5 * v_peak * amax_j / jmax_j))
-    return np.asarray(jacobian)[:3] @ np.array(dq)
+    return dq
+
+
+def stopping_bound_m(braking_rad: list[float], reach_m: tuple[float, ...]) -> float:
+    """A bound (m) of every component of :func:`stopping_displacement` for these joint
+    travels, without the Jacobian: its column j's translational part is z_j × (p − o_j), no
+    longer than ``reach_m[j]`` (:attr:`rx90tui.arm.model.ArmModel.tool_reach_m`), so
+    ``|(J·dq)_i| ≤ ‖J·dq‖ ≤ Σ_j reach_m[j]·|dq_j|``. NaN travels give NaN (no bound)."""
+    return sum(r * abs(d) for r, d in zip(reach_m, braking_rad, strict=True))
 
 
 def _per_joint(value: np.ndarray | float, n: int) -> list[float]:
@@ -203,11 +220,18 @@ def clamp_tool_target(
     tool_rotation: np.ndarray,
     workspace: Workspace,
     guard_m: float,
-    stopping_m: np.ndarray | None = None,
+    stopping_m: np.ndarray | Callable[[], np.ndarray] | None = None,
+    stopping_bound_m: float | None = None,
 ) -> tuple[Pose, list[str]]:
     """Clamp a tool target so that its *flange* stays inside the workspace (see
     :func:`clamp_position`); the orientation is kept. ``tool_in_flange_m`` / ``tool_rotation``
-    are the tool's offset in the flange frame."""
+    are the tool's offset in the flange frame.
+
+    ``stopping_m`` may be a function that computes it, with ``stopping_bound_m`` a bound of
+    its components (:func:`stopping_bound_m`): a flange that much farther inside than the
+    guard on every face is clamped by no stopping displacement within the bound (each face
+    moves in by at most the bound), so the function is only called nearer the faces.
+    """
     # In floats (every sample): the tool's offset in World is R_target · R_toolᵀ · t_tool.
     (t00, t01, t02), (t10, t11, t12), (t20, t21, t22) = np.asarray(tool_rotation).tolist()
     tx, ty, tz = np.asarray(tool_in_flange_m, dtype=float).tolist()
@@ -222,6 +246,11 @@ def clamp_tool_target(
     )
     px, py, pz = target.position_m.tolist()
     flange = [px - offset[0], py - offset[1], pz - offset[2]]
+    if callable(stopping_m):
+        clear = stopping_bound_m is not None and _inside(
+            flange, workspace, guard_m + stopping_bound_m
+        )
+        stopping_m = None if clear else stopping_m()
     clamped, faces = _clamp_floats(flange, workspace, guard_m, stopping_m)
     if not faces:
         return target, faces
@@ -229,6 +258,18 @@ def clamp_tool_target(
     # pose's: no need to check them again.
     tool = np.array([c + o for c, o in zip(clamped, offset, strict=True)])
     return Pose._trusted(tool, target.rotation), faces
+
+
+def _inside(p: list[float], workspace: Workspace, shrink_m: float) -> bool:
+    """True when ``p`` (3 floats, m) is inside the workspace shrunk by ``shrink_m`` on every
+    face (False for a NaN)."""
+    lower, upper, _ = workspace._corners
+    (x, y, z), (lx, ly, lz), (hx, hy, hz) = p, lower, upper
+    return (
+        lx + shrink_m <= x <= hx - shrink_m
+        and ly + shrink_m <= y <= hy - shrink_m
+        and lz + shrink_m <= z <= hz - shrink_m
+    )
 
 
 #: Pinocchio's axis-aligned revolute joints → the coordinates (u, w) their rotation turns:
@@ -348,12 +389,16 @@ def path_faces(
 class SingularityScale:
     """The verdict on a target's singularity: ``scale`` in [0, 1] of the step to take, and a
     ``status`` of ``"ok"``, ``"slowed"`` (approaching), ``"halted"`` (approaching past the
-    hard threshold). Condition numbers are dimensionless (≥ 1, inf at a singularity)."""
+    hard threshold). Condition numbers are dimensionless (≥ 1, inf at a singularity);
+    ``cond_now`` is nan when the verdict did not need it (a target within the slowdown
+    threshold), and ``cond_target`` an upper bound of the target's when ``bounded``
+    (:meth:`rx90tui.arm.model.ArmModel.condition_bound`)."""
 
     scale: float
     status: str
     cond_now: float
     cond_target: float
+    bounded: bool = False
 
 
 def singularity_scale(
@@ -393,6 +438,8 @@ __all__ = [
     "clamp_position",
     "clamp_tool_target",
     "path_faces",
+    "braking_displacement",
+    "stopping_bound_m",
     "stopping_displacement",
     "joint_jump_reason",
     "jump_reason",
