@@ -16,6 +16,12 @@ Run from the repository root:  PYTHONPATH=. python bench/collision.py [--n 2000]
   checks on, on the simulated clock: the motion controller and the simulated arm running,
   the hand of ``bench/latency.py`` (a ±5 mm wiggle for 0.4 s of each second, at rest, a 1 cm
   step), the moving samples apart (the ones sample → target measures); ``--pipeline-s``;
+  then the moving samples again, back to back and 10 ms of real time apart (a 100 Hz
+  tracker's, as they reach the daemon: on this VM a step after 10 ms of other work costs
+  about twice one just after the last, the caches' doing), each with the follow step's
+  bounds and without them (the exact baseline: a decomposition of the Jacobian and the
+  Jacobian for the stopping distance every sample), ``--rounds`` alternated rounds of
+  ``--gap-run-s`` simulated seconds;
 - the closed-form IK (nearest, verified by FK) against damped least squares from the start
   pose, on the same poses, interleaved in blocks so a change of load falls on both alike;
   each pose is solved ``--repeat`` times in a row by each and its least time kept (on a
@@ -107,9 +113,18 @@ def crowded_scene(model: ArmModel, rng: np.random.Generator) -> SceneSettings:
     return SceneSettings.from_mapping({"box": boxes, "cylinder": cylinders, "plane": planes})
 
 
-async def pipeline_cost(seconds: float) -> tuple[list[float], list[float]]:
+async def pipeline_cost(
+    seconds: float, gap_s: float = 0.0, exact: bool = False
+) -> tuple[list[float], list[float]]:
     """Thread CPU (µs) of each ``on_sample`` (after the first half second), and of the ones
-    while the hand moves, with the default scene's checks on; see the module docstring."""
+    while the hand moves, with the default scene's checks on; see the module docstring.
+
+    ``gap_s``: real seconds slept before each sample (0: back to back). ``exact``: the model
+    without its bounds (:attr:`ArmModel.condition_lipschitz`, :attr:`ArmModel.tool_reach_m`
+    None, as for a chain they do not hold for): every sample decomposes the Jacobian at its
+    target and computes the one at the arm for its stopping distance, the follow step before
+    its shortcuts.
+    """
     from rx90tui import gcpolicy
     from rx90tui.arm.motion import MotionController
     from rx90tui.clock import SimulatedClock
@@ -124,6 +139,9 @@ async def pipeline_cost(seconds: float) -> tuple[list[float], list[float]]:
     state = DaemonState(EventBus(clock))
     arm = ArmSettings(start_pose_deg=(0.0, 0.0, 0.0, 0.0, 90.0, 0.0))  # bench/latency.py's
     model = ArmModel(arm)
+    if exact:
+        model.condition_lipschitz = None
+        model.tool_reach_m = None
     robot = SimulatedArm(arm, clock)
     await robot.connect()
     collision = CollisionModel(model, parse_config({}).scene)
@@ -150,6 +168,8 @@ async def pipeline_cost(seconds: float) -> tuple[list[float], list[float]]:
                 y = base
             await clock.advance(0.01)
             sample = PoseSample(t, 0.0, y, 0.0, 0.0, 0.0, 0.0)
+            if gap_s:
+                time.sleep(gap_s)
             start = time.thread_time_ns()
             teleop.on_sample(0, sample, clock.now())
             spent = (time.thread_time_ns() - start) / 1000.0
@@ -175,8 +195,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--pipeline-s", type=float, default=10.0, help="simulated seconds of teleoperation"
     )
+    parser.add_argument(
+        "--gap-run-s", type=float, default=4.0, help="simulated seconds of each gap run"
+    )
+    parser.add_argument("--rounds", type=int, default=2, help="alternated rounds of gap runs")
     args = parser.parse_args(argv)
-    if args.n <= 0 or args.block <= 0 or args.repeat <= 0:
+    if args.n <= 0 or args.block <= 0 or args.repeat <= 0 or args.rounds <= 0:
         parser.error("--n, --block and --repeat must be positive")
     rng = np.random.default_rng(args.seed)
     settings = ArmSettings()
@@ -222,6 +246,23 @@ def main(argv: list[str] | None = None) -> int:
     every, moving = asyncio.run(pipeline_cost(args.pipeline_s))
     print(f"teleoperation, on_sample CPU, every sample:  {percentiles(every)}")
     print(f"teleoperation, on_sample CPU, hand moving:   {percentiles(moving)}")
+    # The same moving samples 10 ms of real time apart, as a 100 Hz tracker's reach the
+    # daemon, with the follow step's bounds and without them (the baseline), alternated.
+    runs: dict[tuple[float, bool], list[float]] = {}
+    for _ in range(args.rounds):
+        for gap in (0.0, 0.01):
+            for exact in (True, False):
+                _, moving = asyncio.run(pipeline_cost(args.gap_run_s, gap, exact))
+                runs.setdefault((gap, exact), []).extend(moving)
+    for gap in (0.0, 0.01):
+        label = "back to back" if gap == 0.0 else "10 ms apart "
+        exact_p50 = statistics.median(runs[(gap, True)])
+        bounded_p50 = statistics.median(runs[(gap, False)])
+        print(
+            f"teleoperation, hand moving, {label}, exact:   {percentiles(runs[(gap, True)])}\n"
+            f"teleoperation, hand moving, {label}, bounds:  {percentiles(runs[(gap, False)])}"
+            f"  (p50 {bounded_p50 / exact_p50:.2f}x the exact)"
+        )
 
     # A typical move order and a straight line, default scene.
     q0 = settings.start_pose_rad
