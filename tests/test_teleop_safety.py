@@ -19,9 +19,11 @@ from rx90tui.teleop.safety import (
     braking_displacement,
     clamp_position,
     clamp_tool_target,
+    flange_of_tool_target,
     joint_jump_reason,
     jump_reason,
     path_faces,
+    path_inside_near_end,
     singularity_scale,
     stopping_bound_m,
     stopping_displacement,
@@ -212,3 +214,44 @@ def test_the_stopping_bound_never_changes_the_workspace_clamp(
     np.testing.assert_array_equal(got[0].position_m, expected[0].position_m)
     if not calls:  # cleared by the bound: nowhere near a face, by more than the guard
         assert not got[1]
+
+
+_TELEOP = TeleopSettings()
+TELEOP_BOX = Workspace(_TELEOP.workspace_min_m, _TELEOP.workspace_max_m, _TELEOP.floor_z_m)
+MEDIUM_BOX = Workspace((0.40, -0.12, 0.30), (0.66, 0.12, 0.60), floor_z_m=0.32)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.tuples(*[st.floats(-0.4, 0.4)] * 6),
+    st.tuples(*[st.floats(-1.0, 1.0)] * 6),
+    st.tuples(*[st.floats(-0.05, 0.05)] * 6),
+    st.sampled_from([SMALL_BOX, MEDIUM_BOX, TELEOP_BOX]),
+)
+def test_a_path_cleared_from_its_end_crosses_no_face_from_its_start(
+    offset: tuple[float, ...],
+    v_fraction: tuple[float, ...],
+    step: tuple[float, ...],
+    box: Workspace,
+) -> None:
+    # A moving arm near the start pose heads for a target a little way off: when the bound
+    # from the target's flange clears the path, the exact check from the start agrees.
+    limits = JointLimits.from_settings(ARM)
+    gen = OnlineGenerator(limits, ARM.control_period_s)
+    q0 = ARM.start_pose_rad + np.array(offset) * 0.1
+    gen.reset(q0, 0.3 * np.array(v_fraction) * limits.vmax, np.zeros(6))
+    target = q0 + np.array(step)
+    path = gen.preview(target)
+    end_m = MODEL.flange_pose(target).position_m.tolist()
+    if path_inside_near_end(CHAIN, path, box, end_m):
+        assert path_faces(CHAIN, path, box, CHAIN.positions(q0)[0]) == []
+        assert box.contains(CHAIN.positions(path.setpoints()))  # every setpoint, sampled
+
+
+def test_the_flange_of_a_tool_target_is_the_forward_kinematics_flange() -> None:
+    tooled = ArmModel(ArmSettings(tool_xyz_m=(0.1, 0.05, 0.15), tool_rpy_rad=(0.3, -0.2, 0.5)))
+    q = ARM.start_pose_rad + 0.2
+    flange, _ = flange_of_tool_target(
+        tooled.fk(q), tooled.tool_in_flange.translation, tooled.tool_in_flange.rotation
+    )
+    np.testing.assert_allclose(flange, tooled.flange_pose(q).position_m, atol=1e-12)

@@ -606,6 +606,15 @@ class PlannedPath:
             self.__dict__["_extent"] = extent  # frozen: not through setattr
         return extent
 
+    def end_extent_rad(self) -> list[float]:
+        """Per joint, the largest abs(q(t) − end) (rad) over the whole path, as
+        :meth:`extent_rad` from the other end (floats: its one caller sums them)."""
+        end = self.end_rad.tolist()
+        return [
+            max(q1 - e.min, e.max - q1, 0.0)
+            for q1, e in zip(end, self.trajectory.position_extrema, strict=True)
+        ]
+
     def setpoints(self) -> np.ndarray:
         """The positions (k × dofs, rad) the generator commands, one per control period, the
         last at rest at ``end_rad``."""

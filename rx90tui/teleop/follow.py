@@ -222,7 +222,10 @@ def follow_step(
     path = plan(verdict.q_send)
     if start_m is not None and path.start_rad.tolist() != commanded.q.tolist():
         start_m = None  # a path from another state (the planner's own)
-    return _check_path(rules, verdict, path, start_m)
+    # The IK's own solution, not slowed, is where the path ends (unless clamped for a joint
+    # range): the clamped target's flange is there, within the IK's verified tolerance.
+    ends_at_target = verdict.q_send is q_solution and path.end_rad.tolist() == q_solution.tolist()
+    return _check_path(rules, verdict, path, start_m, clamped if ends_at_target else None)
 
 
 def _scale_for_proximity(
@@ -265,9 +268,13 @@ def _check_path(
     verdict: FollowVerdict,
     path: PlannedPath,
     start_m: np.ndarray | None = None,
+    end_target: Pose | None = None,
 ) -> FollowVerdict:
     """The path checks: the streamed step's verdict, :attr:`Step.OUTSIDE` (workspace) or
-    :attr:`Step.COLLISION` (too close to the scene or to the arm itself).
+    :attr:`Step.COLLISION` (too close to the scene or to the arm itself). ``start_m``: the
+    flange at the path's start, when known; ``end_target``: the tool pose at its end, when
+    known (then a flange far enough inside there needs no position at the start:
+    :func:`safety.path_inside_near_end`).
 
     The workspace clamp bounds the target, not the way there: from a moving state the joints'
     profiles overshoot and the flange bulges off the line, while "the flange never leaves the
@@ -275,9 +282,21 @@ def _check_path(
     its previous trajectory, which passed this check when it was streamed (the first, from
     rest): by induction, every setpoint of the stream stays inside.
     """
-    if start_m is None:  # (else the flange at the path's start, known already)
-        start_m = rules.model.flange_position(path.start_rad)
-    crossed = safety.path_faces(rules.chain, path, rules.workspace, start_m)
+    if (
+        start_m is None
+        and end_target is not None
+        and safety.path_inside_near_end(
+            rules.chain,
+            path,
+            rules.workspace,
+            safety.flange_of_tool_target(end_target, rules.tool_offset_m, rules.tool_rotation)[0],
+        )
+    ):
+        crossed: list[str] = []
+    else:
+        if start_m is None:  # (else the flange at the path's start, known already)
+            start_m = rules.model.flange_position(path.start_rad)
+        crossed = safety.path_faces(rules.chain, path, rules.workspace, start_m)
     if not crossed:
         return _check_clearance(rules, verdict, path)
     faces = verdict.faces + tuple(f for f in crossed if f not in verdict.faces)
@@ -438,7 +457,8 @@ def singular_reason(model: ArmModel, q_rad: np.ndarray, wrist_only: bool = False
     """Why the pose ``q_rad`` is singular (wrist band, or condition number at the halt
     threshold; the wrist only when ``wrist_only``), or None."""
     arm = model.settings
-    j5_deg = math.degrees(float(model.to_model(q_rad)[4]))
+    sign, offset = model.joint_conventions[4][:2]
+    j5_deg = math.degrees(sign * float(q_rad[4]) + offset)  # (model.to_model's, in a float)
     if abs(j5_deg) < arm.wrist_singular_deg:
         return f"wrist singular (J5 = {j5_deg:.2f}°)"
     if wrist_only:

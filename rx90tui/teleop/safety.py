@@ -232,20 +232,7 @@ def clamp_tool_target(
     guard on every face is clamped by no stopping displacement within the bound (each face
     moves in by at most the bound), so the function is only called nearer the faces.
     """
-    # In floats (every sample): the tool's offset in World is R_target · R_toolᵀ · t_tool.
-    (t00, t01, t02), (t10, t11, t12), (t20, t21, t22) = np.asarray(tool_rotation).tolist()
-    tx, ty, tz = np.asarray(tool_in_flange_m, dtype=float).tolist()
-    kx = t00 * tx + t10 * ty + t20 * tz
-    ky = t01 * tx + t11 * ty + t21 * tz
-    kz = t02 * tx + t12 * ty + t22 * tz
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = target.rotation.tolist()
-    offset = (
-        r00 * kx + r01 * ky + r02 * kz,
-        r10 * kx + r11 * ky + r12 * kz,
-        r20 * kx + r21 * ky + r22 * kz,
-    )
-    px, py, pz = target.position_m.tolist()
-    flange = [px - offset[0], py - offset[1], pz - offset[2]]
+    flange, offset = flange_of_tool_target(target, tool_in_flange_m, tool_rotation)
     if callable(stopping_m):
         clear = stopping_bound_m is not None and _inside(
             flange, workspace, guard_m + stopping_bound_m
@@ -258,6 +245,45 @@ def clamp_tool_target(
     # pose's: no need to check them again.
     tool = np.array([c + o for c, o in zip(clamped, offset, strict=True)])
     return Pose._trusted(tool, target.rotation), faces
+
+
+def flange_of_tool_target(
+    target: Pose, tool_in_flange_m: np.ndarray, tool_rotation: np.ndarray
+) -> tuple[list[float], tuple[float, float, float]]:
+    """The flange's position (World, m, 3 floats) for a tool at ``target``, and the tool's
+    offset from it in World: ``R_target · R_toolᵀ · t_tool``."""
+    # In floats (every sample): numpy's calls on 3-vectors cost more than the arithmetic.
+    (t00, t01, t02), (t10, t11, t12), (t20, t21, t22) = np.asarray(tool_rotation).tolist()
+    tx, ty, tz = np.asarray(tool_in_flange_m, dtype=float).tolist()
+    kx = t00 * tx + t10 * ty + t20 * tz
+    ky = t01 * tx + t11 * ty + t21 * tz
+    kz = t02 * tx + t12 * ty + t22 * tz
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = target.rotation.tolist()
+    offset = (
+        r00 * kx + r01 * ky + r02 * kz,
+        r10 * kx + r11 * ky + r12 * kz,
+        r20 * kx + r21 * ky + r22 * kz,
+    )
+    px, py, pz = target.position_m.tolist()
+    return [px - offset[0], py - offset[1], pz - offset[2]], offset
+
+
+def path_inside_near_end(
+    chain: FlangeChain, path: PlannedPath, workspace: Workspace, end_m: list[float]
+) -> bool:
+    """True when the flange provably stays inside the workspace along ``path`` (then
+    :func:`path_faces` finds no face), from its position at the path's end, ``end_m``
+    (World, m, within ``END_TOLERANCE_M``), without the one at its start: every setpoint's
+    joints are within :meth:`PlannedPath.end_extent_rad` of the end's, so its flange is
+    within :meth:`FlangeChain.excursion_bound_m` of the end's, and a flange that far inside
+    every face never reaches one. False says nothing: ask :func:`path_faces`."""
+    bound = chain.excursion_bound_m(path.end_extent_rad()) + END_TOLERANCE_M
+    return _inside(end_m, workspace, bound)
+
+
+#: How far (m) a flange position given as a path's end may be from the flange there: the
+#: IK's verified tolerance (1e-9 m and 1e-9 rad, at a tool within a metre), with room.
+END_TOLERANCE_M = 1e-6
 
 
 def _inside(p: list[float], workspace: Workspace, shrink_m: float) -> bool:
@@ -437,7 +463,9 @@ __all__ = [
     "Workspace",
     "clamp_position",
     "clamp_tool_target",
+    "flange_of_tool_target",
     "path_faces",
+    "path_inside_near_end",
     "braking_displacement",
     "stopping_bound_m",
     "stopping_displacement",
