@@ -599,7 +599,7 @@ class PlannedPath:
             extent = np.array(
                 [
                     max(q0 - e.min, e.max - q0, 0.0)
-                    for q0, e in zip(start, self.trajectory.position_extrema, strict=True)
+                    for q0, e in zip(start, self._extrema(), strict=True)
                 ]
             )
             extent.setflags(write=False)
@@ -611,9 +611,15 @@ class PlannedPath:
         :meth:`extent_rad` from the other end (floats: its one caller sums them)."""
         end = self.end_rad.tolist()
         return [
-            max(q1 - e.min, e.max - q1, 0.0)
-            for q1, e in zip(end, self.trajectory.position_extrema, strict=True)
+            max(q1 - e.min, e.max - q1, 0.0) for q1, e in zip(end, self._extrema(), strict=True)
         ]
+
+    def _extrema(self) -> list:
+        """Ruckig's position extrema, read once (each read of the property builds them anew)."""
+        extrema = self.__dict__.get("_position_extrema")
+        if extrema is None:
+            extrema = self.__dict__["_position_extrema"] = self.trajectory.position_extrema
+        return extrema
 
     def setpoints(self) -> np.ndarray:
         """The positions (k × dofs, rad) the generator commands, one per control period, the

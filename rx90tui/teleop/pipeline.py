@@ -592,13 +592,13 @@ class Teleoperation:
         )
         if bound is None:
             return False
+        self.latency_s.append(self.clock.now() - arrival)  # the target is the generator's
         self._clear_safety(SINGULARITY)
         self._clear_safety(COLLISION)
         self._clear_note(WORKSPACE_PATH)
         self.proximity = verdict.proximity
         self._cond_previous = verdict.cond_next
         self._conditioning = verdict.conditioning
-        self.latency_s.append(self.clock.now() - arrival)
         self.counters.streamed += 1
         self._q_target = verdict.q_send
         self.target_pose = verdict.target
