@@ -382,6 +382,46 @@ async def test_the_simulated_arm_refuses_unsafe_setpoints(delta_q, v, needle) ->
     assert arm.status == RX90_STAT_FAULT and needle in arm.fault
 
 
+async def test_the_simulated_arm_names_the_joint_and_the_rule_a_setpoint_breaks() -> None:
+    clock = SimulatedClock()
+    arm = SimulatedArm(SETTINGS, clock)
+    here = arm.measured().q.copy()
+    vmax = SETTINGS.vmax_rad_s
+
+    async def fault_of(t: float, q: np.ndarray, v: np.ndarray) -> str:
+        await arm.connect()
+        arm.command(JointState(t, q, v, np.zeros(6)))
+        assert arm.status == RX90_STAT_FAULT and arm.fault is not None
+        return arm.fault
+
+    # two joints too fast: the one furthest over its own limit is named (J5 at 3×, J2 at 2×)
+    fast = np.zeros(6)
+    fast[1], fast[4] = 2.0 * vmax[1], 3.0 * vmax[4]
+    why = await fault_of(clock.now() + 10.0, here, fast)
+    assert why == f"setpoint speed above VMAX: J5 at {math.degrees(fast[4]):.1f}°/s"
+    # 0.1 rad of J3 in one period: the implied speed
+    jump = here.copy()
+    jump[2] += 0.1
+    why = await fault_of(clock.now() + PERIOD, jump, np.zeros(6))
+    assert why == f"setpoint implies a speed above VMAX: J3 moves 5.730° in {PERIOD * 1e3:.1f} ms"
+    # a move with no time for it, and a value that is not a number
+    why = await fault_of(clock.now(), jump, np.zeros(6))
+    assert why == "setpoint moves the arm in no time (time stamp not after the previous one)"
+    broken = here.copy()
+    broken[3] = math.nan
+    assert await fault_of(clock.now() + 1.0, broken, np.zeros(6)) == (
+        "setpoint with a value that is not finite"
+    )
+    low = here.copy()
+    low[0] = SETTINGS.q_min_rad[0] - 0.01
+    why = await fault_of(clock.now() + 10.0, low, np.zeros(6))
+    assert why == f"setpoint outside the joint range: J1 = {math.degrees(low[0]):.3f}°"
+    # within every limit: taken
+    await arm.connect()
+    arm.command(JointState(clock.now() + 10.0, here + 0.01, np.zeros(6), np.zeros(6)))
+    assert arm.status == RX90_STAT_ON and arm.fault is None
+
+
 async def test_the_simulated_arm_ignores_setpoints_while_off() -> None:
     clock = SimulatedClock()
     arm = SimulatedArm(SETTINGS, clock)

@@ -623,10 +623,11 @@ class MotionController:
                 c.q, c.v, self._stream_raw_target, self.limits, self._stream_margin_rad
             )
         target, bound = clamped
+        # (as lists, every cycle: np.array_equal's calls cost more than six comparisons)
         if (
             self._stream_target is None
-            or not np.array_equal(target, self._stream_target)
-            or not np.array_equal(bound, self._stream_bound)
+            or target.tolist() != self._stream_target.tolist()
+            or bound.tolist() != self._stream_bound.tolist()
         ):
             self._generator.set_target(target, independent=bound)
             self._stream_target = target

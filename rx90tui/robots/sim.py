@@ -44,6 +44,13 @@ class SimulatedArm(RobotBase):
         self._q_min = settings.q_min_rad
         self._q_max = settings.q_max_rad
         self._vmax = settings.vmax_rad_s
+        # The same limits as floats, for the check of every setpoint (on the control thread)
+        self._limit_floats = (
+            [lo - RANGE_TOLERANCE_RAD for lo in self._q_min.tolist()],
+            [hi + RANGE_TOLERANCE_RAD for hi in self._q_max.tolist()],
+            self._vmax.tolist(),
+            (self._vmax * (1.0 + _SPEED_TOLERANCE)).tolist(),
+        )
         self._status = RX90_STAT_OFF
         self._fault: str | None = None
         now = clock.now()
@@ -99,28 +106,32 @@ class SimulatedArm(RobotBase):
         self._last_setpoint = setpoint
 
     def _check(self, setpoint: JointState) -> str | None:
-        q = np.asarray(setpoint.q, dtype=float)
-        v = np.asarray(setpoint.v, dtype=float)
-        if q.shape != self._q_min.shape or v.shape != q.shape:
-            return f"setpoint of the wrong shape {q.shape}"
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and math.isfinite(setpoint.t)):
+        # Every cycle: plain floats joint by joint (numpy's reductions on six values cost
+        # several times the comparisons), the same verdicts and messages.
+        q_array = np.asarray(setpoint.q, dtype=float)
+        v_array = np.asarray(setpoint.v, dtype=float)
+        if q_array.shape != self._q_min.shape or v_array.shape != q_array.shape:
+            return f"setpoint of the wrong shape {q_array.shape}"
+        q, v = q_array.tolist(), v_array.tolist()
+        if not (all(map(math.isfinite, q + v)) and math.isfinite(setpoint.t)):
             return "setpoint with a value that is not finite"
-        outside = (q < self._q_min - RANGE_TOLERANCE_RAD) | (q > self._q_max + RANGE_TOLERANCE_RAD)
-        if np.any(outside):
-            j = int(np.argmax(outside))
-            return f"setpoint outside the joint range: J{j + 1} = {math.degrees(q[j]):.3f}°"
-        limit = self._vmax * (1.0 + _SPEED_TOLERANCE)
-        if np.any(np.abs(v) > limit):
-            j = int(np.argmax(np.abs(v) / self._vmax))
+        lowest, highest, vmax, limit = self._limit_floats
+        for j, x in enumerate(q):
+            if x < lowest[j] or x > highest[j]:
+                return f"setpoint outside the joint range: J{j + 1} = {math.degrees(x):.3f}°"
+        if any(abs(x) > m for x, m in zip(v, limit, strict=True)):
+            ratios = [abs(x) / m for x, m in zip(v, vmax, strict=True)]
+            j = ratios.index(max(ratios))  # (the first of the largest, as np.argmax)
             return f"setpoint speed above VMAX: J{j + 1} at {math.degrees(abs(v[j])):.1f}°/s"
         dt = setpoint.t - self._last_setpoint.t
-        step = np.abs(q - self._last_setpoint.q)
+        step = [abs(a - b) for a, b in zip(q, self._last_setpoint.q.tolist(), strict=True)]
         if dt <= 0.0:
-            if np.any(step > RANGE_TOLERANCE_RAD):
+            if any(x > RANGE_TOLERANCE_RAD for x in step):
                 return "setpoint moves the arm in no time (time stamp not after the previous one)"
             return None
-        if np.any(step > limit * dt + RANGE_TOLERANCE_RAD):
-            j = int(np.argmax(step / (self._vmax * dt)))
+        if any(x > m * dt + RANGE_TOLERANCE_RAD for x, m in zip(step, limit, strict=True)):
+            ratios = [x / (m * dt) for x, m in zip(step, vmax, strict=True)]
+            j = ratios.index(max(ratios))
             return (
                 f"setpoint implies a speed above VMAX: J{j + 1} moves "
                 f"{math.degrees(step[j]):.3f}° in {dt * 1e3:.1f} ms"
