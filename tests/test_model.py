@@ -335,3 +335,43 @@ def test_the_tool_reach_bounds_every_column_of_the_tool_jacobian() -> None:
         q = rng.uniform(tooled.q_min_rad, tooled.q_max_rad)
         columns = np.linalg.norm(tooled.jacobian(q)[:3], axis=0)
         assert np.all(columns <= np.array(reach) + 1e-12)
+
+
+def test_the_condition_bound_covers_the_decompositions_rounding(model: ArmModel) -> None:
+    # Poses whose condition number is the slowdown threshold (the elbow bisected to it), and
+    # joints a few ulps away: Weyl's delta is then ~1e-16, below the SVD's own rounding, which
+    # the bound's slack must cover (the review found the bound below the exact value there).
+    rng = np.random.default_rng(5)
+    slow = model.settings.singular_slow_cond
+    checked = 0
+    for _ in range(300):
+        q = np.radians(
+            [rng.uniform(-100, 100), rng.uniform(-100, 0), 0.0, rng.uniform(-90, 90)]
+            + [rng.uniform(20, 90), rng.uniform(-90, 90)]
+        )
+
+        def condition(j3: float, q: np.ndarray = q) -> float:
+            return model.condition_number(np.concatenate([q[:2], [j3], q[3:]]))
+
+        lo, hi = math.radians(91.0), math.radians(140.0)
+        if not condition(lo) > slow > condition(hi):
+            continue
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if condition(mid) > slow else (lo, mid)
+        q[2] = hi
+        anchor = model.conditioning(q)
+        for j in range(6):
+            for ulps in (1, -1, 2, -2, 4, -4):
+                nudged = q.copy()
+                nudged[j] += ulps * np.spacing(nudged[j]) if nudged[j] != 0.0 else ulps * 1e-300
+                assert model.condition_number(nudged) <= model.condition_bound(anchor, nudged)
+                checked += 1
+    assert checked > 1000
+
+
+def test_an_anchor_of_another_model_vouches_for_nothing(model: ArmModel) -> None:
+    q = np.radians([0.0, 0.0, 0.0, 0.0, 90.0, 0.0])
+    tooled = ArmModel(ArmSettings(tool_xyz_m=(0.0, 0.0, 0.3)))  # another Jacobian
+    assert model.condition_bound(model.conditioning(q), q) < math.inf
+    assert tooled.condition_bound(model.conditioning(q), q) == math.inf

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rx90tui.arm.model import ArmModel, Pose
@@ -168,3 +169,84 @@ def test_a_stream_of_small_steps_decomposes_the_jacobian_only_now_and_then() -> 
         decompositions += verdict.conditioning is not anchor
         anchor, q = verdict.conditioning, verdict.q_send
     assert 1 <= decompositions <= 5
+
+
+def _elbow(d_deg: float) -> np.ndarray:
+    """A pose whose elbow is ``d_deg`` from straight (0: singular), wrist at 45°."""
+    return np.radians([0.0, -60.0, 90.0 + d_deg, 0.0, 45.0, 0.0])
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.floats(5.0, 35.0),
+    st.floats(5.0, 35.0),
+    st.floats(5.0, 35.0),
+    st.floats(-0.3, 0.3),
+)
+@example(8.0, 30.0, 12.0, -0.1)  # the review's counterexample (below)
+@example(16.0, 30.0, 20.0, -0.1)  # the same, slowed rather than halted
+def test_two_steps_decide_the_same_with_the_anchor_as_without(
+    d_commanded: float, d_first: float, d_second: float, nudge: float
+) -> None:
+    # The singularity rule compares the target with "now": the pose the arm heads for, the
+    # previous step's target. A step the bound cleared hands on no value for it; the next step
+    # must still use that target's, not the arm's setpoint's (the review's counterexample
+    # below: the arm at rest near the elbow singularity, the first target well clear of it,
+    # the second nearer again).
+    commanded = JointState.at_rest(0.0, _elbow(d_commanded))
+    q_previous = _elbow(d_first + nudge)
+    first, second = MODEL.fk(_elbow(d_first)), MODEL.fk(_elbow(d_second))
+    plain = follow_step(RULES, first, q_previous, commanded)
+    anchored = follow_step(
+        RULES, first, q_previous, commanded, anchor=MODEL.conditioning(q_previous)
+    )
+    assert anchored.step is plain.step
+    if plain.step is not Step.STREAM:
+        return
+    assert plain.q_send is not None and anchored.q_send is not None
+    np.testing.assert_array_equal(anchored.q_send, plain.q_send)
+    plain_2 = follow_step(RULES, second, plain.q_send, commanded, plain.cond_next)
+    anchored_2 = follow_step(
+        RULES,
+        second,
+        anchored.q_send,
+        commanded,
+        anchored.cond_next,
+        anchor=anchored.conditioning,
+    )
+    assert anchored_2.step is plain_2.step, (plain_2.reason, anchored_2.reason)
+    if plain_2.q_send is None:
+        assert anchored_2.q_send is None
+    else:
+        assert anchored_2.q_send is not None
+        np.testing.assert_array_equal(anchored_2.q_send, plain_2.q_send)
+
+
+def test_after_a_bounded_step_the_rule_compares_with_the_target_not_the_arm() -> None:
+    # The arm at rest 8° from the straight elbow (condition ~51); a first target 30° from it
+    # (~13), cleared by the bound; then one 12° from it (~34, past the halt at 30). Measured
+    # from the first target the second approaches the singularity: halted. (Measured from
+    # the arm, it would be leaving it, and taken whole.)
+    commanded = JointState.at_rest(0.0, _elbow(8.0))
+    q_previous = _elbow(29.9)
+    first = follow_step(
+        RULES, MODEL.fk(_elbow(30.0)), q_previous, commanded, anchor=MODEL.conditioning(q_previous)
+    )
+    assert first.step is Step.STREAM and first.singularity is not None
+    assert first.singularity.bounded and first.cond_next is None
+    assert first.q_send is not None
+    second = follow_step(
+        RULES,
+        MODEL.fk(_elbow(12.0)),
+        first.q_send,
+        commanded,
+        first.cond_next,
+        anchor=first.conditioning,
+    )
+    assert second.step is Step.HALTED and "singularity" in second.reason
+
+
+def test_rules_whose_leaving_thresholds_are_below_the_approaching_ones_are_refused() -> None:
+    # the step's shortcut (a target within the slowdown threshold is taken whole) needs them
+    with pytest.raises(ValueError, match="leaving multiplier"):
+        replace(RULES, leaving_multiplier=0.5)

@@ -255,3 +255,32 @@ def test_the_flange_of_a_tool_target_is_the_forward_kinematics_flange() -> None:
         tooled.fk(q), tooled.tool_in_flange.translation, tooled.tool_in_flange.rotation
     )
     np.testing.assert_allclose(flange, tooled.flange_pose(q).position_m, atol=1e-12)
+
+
+def test_the_stopping_bound_covers_the_jacobians_rounding() -> None:
+    # A pose where a computed Jacobian entry exceeds its joint's reach by an ulp (the review's
+    # counterexample: J5's lever is the 0.085 m wrist, computed 0.08500000000000002), J5
+    # alone braking, the target exactly the bound inside a face: the bound must not clear a
+    # target the exact displacement clamps.
+    q = np.array([-math.pi / 2, -math.pi, 0.0, -3 * math.pi / 2, 0.0, 0.0])
+    jacobian = ARM_MODEL.jacobian(q)
+    reach = ARM_MODEL.tool_reach_m
+    assert reach is not None
+    box = TELEOP_BOX
+    lower, upper, _ = box._corners
+    guard = _TELEOP.workspace_guard_m
+    offset, rotation = ARM_MODEL.tool_in_flange.translation, ARM_MODEL.tool_in_flange.rotation
+    for speed in np.linspace(0.01, 1.0, 100) * LIMITS.vmax[4]:
+        for sign in (1.0, -1.0):
+            v = np.zeros(6)
+            v[4] = sign * speed
+            braking = braking_displacement(v, np.zeros(6), LIMITS.amax, LIMITS.jmax)
+            exact = stopping_displacement(jacobian, v, np.zeros(6), LIMITS.amax, LIMITS.jmax)
+            bound = stopping_bound_m(braking, reach)
+            assert np.all(np.abs(exact) <= bound)
+            x = lower[0] + guard + bound if exact[0] < 0 else upper[0] - guard - bound
+            target = Pose(np.array([x, 0.1, 0.3]), np.eye(3))
+            expected = clamp_tool_target(target, offset, rotation, box, guard, exact)
+            got = clamp_tool_target(target, offset, rotation, box, guard, lambda e=exact: e, bound)
+            assert got[1] == expected[1]
+            assert got[0].position_m.tolist() == expected[0].position_m.tolist()

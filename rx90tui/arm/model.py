@@ -36,6 +36,10 @@ except (ImportError, AttributeError):  # another numpy: the public function
 # the forearm are both 0.45 m long).
 CHARACTERISTIC_LENGTH_M = 0.45
 
+#: The slack, relative to σmax, that :meth:`ArmModel.condition_bound` adds for the rounding
+#: of the decompositions it compares (each is backward stable: within a few eps·σmax).
+CONDITION_SLACK = 1e-12
+
 FLANGE_FRAME = "flange"
 TOOL_FRAME = "tool"
 JOINT_NAMES = tuple(f"joint{j}" for j in range(1, N_JOINTS + 1))
@@ -178,6 +182,9 @@ class ArmModel:
         self._homogenising_divisor = np.ones((N_JOINTS, 1))
         self._homogenising_divisor[:3] = CHARACTERISTIC_LENGTH_M
         self.tool_reach_m, self.condition_lipschitz = _reach_and_lipschitz(pin_model, self._tool_id)
+        # what the anchors of this model's condition bounds carry: one model's singular
+        # values say nothing of another's Jacobian
+        self._conditioning_token = object()
 
         self._sign = np.array(settings.joint_sign, dtype=float)
         # The sign of each column and the divisor of each row in one array: dividing by ±d
@@ -304,7 +311,7 @@ class ArmModel:
         :meth:`condition_bound` at joints near it."""
         q = _as_joint_vector(q_user_rad, "q_user_rad")
         sv = _singular_values(self._homogenised_jacobian(q)).tolist()
-        return Conditioning(tuple(q.tolist()), sv[0], sv[-1])
+        return Conditioning(tuple(q.tolist()), sv[0], sv[-1], self._conditioning_token)
 
     def condition_bound(self, anchor: Conditioning, q_user_rad: ArrayLike) -> float:
         """An upper bound of :meth:`condition_number` at ``q_user_rad`` from the singular values
@@ -317,11 +324,15 @@ class ArmModel:
         − δ, and the condition number is at most their ratio while σmin(anchor) > δ.
         """
         lipschitz = self.condition_lipschitz
-        if lipschitz is None:
-            return math.inf
+        if lipschitz is None or anchor.model_token is not self._conditioning_token:
+            return math.inf  # (an anchor of another model vouches for nothing here)
         q = q_user_rad.tolist() if type(q_user_rad) is np.ndarray else list(q_user_rad)
         # (in floats: six products cost less than numpy's calls on six values)
         delta = sum(f * abs(b - a) for f, a, b in zip(lipschitz, anchor.q_rad, q, strict=True))
+        # Weyl's inequality is about exact singular values; the decompositions' own rounding
+        # (the anchor's and the one this bound stands for, each within a few eps·σmax) is
+        # covered by a slack far above it.
+        delta += CONDITION_SLACK * anchor.sigma_max
         low, high = anchor.sigma_min - delta, anchor.sigma_max + delta
         # (inf where the exact value may be: a smallest value within 1e-12 of the largest; a
         # NaN joint gives a NaN delta, and no bound)
@@ -386,6 +397,7 @@ class Conditioning:
     q_rad: tuple[float, ...]
     sigma_max: float
     sigma_min: float
+    model_token: object = None  # whose (ArmModel.conditioning's; another model: no bound)
 
     @property
     def condition(self) -> float:

@@ -124,13 +124,17 @@ class SimulatedArm(RobotBase):
             j = ratios.index(max(ratios))  # (the first of the largest, as np.argmax)
             return f"setpoint speed above VMAX: J{j + 1} at {math.degrees(abs(v[j])):.1f}°/s"
         dt = setpoint.t - self._last_setpoint.t
-        step = [abs(a - b) for a, b in zip(q, self._last_setpoint.q.tolist(), strict=True)]
+        last = np.asarray(self._last_setpoint.q, dtype=float).tolist()
+        step = [abs(a - b) for a, b in zip(q, last, strict=True)]
         if dt <= 0.0:
             if any(x > RANGE_TOLERANCE_RAD for x in step):
                 return "setpoint moves the arm in no time (time stamp not after the previous one)"
             return None
         if any(x > m * dt + RANGE_TOLERANCE_RAD for x, m in zip(step, limit, strict=True)):
-            ratios = [x / (m * dt) for x, m in zip(step, vmax, strict=True)]
+            # (a speed limit × a vanishing dt may underflow to 0: an infinite ratio, as numpy's)
+            ratios = [
+                x / (m * dt) if m * dt > 0.0 else math.inf for x, m in zip(step, vmax, strict=True)
+            ]
             j = ratios.index(max(ratios))
             return (
                 f"setpoint implies a speed above VMAX: J{j + 1} moves "

@@ -25,6 +25,7 @@ import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -81,6 +82,20 @@ class FollowRules:
     chain: safety.FlangeChain
     collision: CollisionModel | None = None
 
+    def __post_init__(self) -> None:
+        # The singularity rule's shortcuts (a target within the slowdown threshold is taken
+        # whole, approaching or leaving) hold for leaving thresholds at least the approaching.
+        if not self.leaving_multiplier >= 1.0:
+            raise ValueError(
+                f"the singularity leaving multiplier must be at least 1, got {self.leaving_multiplier}"
+            )
+
+    @cached_property
+    def end_tolerance_m(self) -> float:
+        """How far (m) the clamped target's flange may be from the flange at the IK's solution:
+        the IK's verified 1e-9 m and 1e-9 rad, the angle at the tool's length, with room."""
+        return safety.END_TOLERANCE_M + 1e-9 * float(np.linalg.norm(self.tool_offset_m))
+
     @classmethod
     def from_settings(
         cls,
@@ -118,7 +133,9 @@ class FollowVerdict:
     streaming (for a hold or a note); ``out_of_range`` tells, for :attr:`Step.UNREACHABLE`,
     that a solution exists outside the joint ranges. For :attr:`Step.STREAM`: ``q_send`` is
     the joint setpoint (rad), ``singularity`` the scaling applied, and ``cond_next`` the
-    condition number to take as the arm's "now" on the next step (nan: compute it then).
+    condition number to take as the arm's "now" on the next step (nan: compute it then, at
+    the arm's setpoint; None: not computed, the bound sufficed: compute it then, at this
+    ``q_send``, the pose the arm heads for).
     ``proximity`` is the nearest pair at the arm's setpoint now (None: no collision model),
     ``proximity_scale`` the fraction of the step kept for it (1: not slowed).
     ``conditioning`` is the last exact decomposition (this step's, or the ``anchor`` it was
@@ -132,7 +149,7 @@ class FollowVerdict:
     out_of_range: bool = False
     q_send: np.ndarray | None = None
     singularity: safety.SingularityScale | None = None
-    cond_next: float = math.nan
+    cond_next: float | None = math.nan
     proximity: Proximity | None = None
     proximity_scale: float = 1.0
     conditioning: Conditioning | None = None
@@ -148,7 +165,7 @@ def follow_step(
     target: Pose,
     q_previous_rad: np.ndarray,
     commanded: JointState,
-    cond_now: float = math.nan,
+    cond_now: float | None = math.nan,
     engaged_from: Pose | None = None,
     plan: PathPlanner | None = None,
     anchor: Conditioning | None = None,
@@ -157,7 +174,8 @@ def follow_step(
 
     ``q_previous_rad`` is the joint target last streamed (the IK stays nearest to it);
     ``commanded`` the motion controller's current setpoint; ``cond_now`` the condition number
-    of the pose the arm heads for, when the previous step knew it (nan: computed here).
+    of the pose the arm heads for, when the previous step knew it (the previous verdict's
+    ``cond_next``: nan, computed here at ``commanded``; None, at ``q_previous_rad``).
     ``engaged_from`` is the tool's pose at engagement, for the first target only: a clamped
     target farther than a jump from it ends the step (:attr:`Step.TOO_FAR`). ``plan`` gives
     the setpoints the generator would command towards the joint setpoint; when one of them
@@ -212,7 +230,7 @@ def follow_step(
     if change <= rules.skip_tolerance_rad:
         return FollowVerdict(Step.SKIP, clamped, faces)
     verdict = _scale_for_singularity(
-        rules, clamped, faces, q_solution, commanded.q, cond_now, jacobian, anchor
+        rules, clamped, faces, q_solution, commanded.q, cond_now, jacobian, anchor, q_previous_rad
     )
     if verdict.step is Step.STREAM and rules.collision is not None:
         verdict = _scale_for_proximity(rules.collision, verdict, commanded.q)
@@ -290,6 +308,7 @@ def _check_path(
             path,
             rules.workspace,
             safety.flange_of_tool_target(end_target, rules.tool_offset_m, rules.tool_rotation)[0],
+            rules.end_tolerance_m,
         )
     ):
         crossed: list[str] = []
@@ -364,9 +383,10 @@ def _scale_for_singularity(
     faces: tuple[str, ...],
     q_solution: np.ndarray,
     q_now: np.ndarray,
-    cond_now: float,
+    cond_now: float | None,
     jacobian_now: np.ndarray | None = None,
     anchor: Conditioning | None = None,
+    q_previous: np.ndarray | None = None,
 ) -> FollowVerdict:
     """The last part of the step: MoveIt Servo's singularity scaling of the step to take.
     ``jacobian_now``: the Jacobian at ``q_now``, when the step has it (the stopping distance's).
@@ -378,7 +398,9 @@ def _scale_for_singularity(
     needed either: when :meth:`ArmModel.condition_bound` from the ``anchor`` (the last
     decomposition, a few samples back) is within the threshold, the exact one is too, and
     the verdict is the one the decomposition would give. The wrist band is checked exactly
-    every time.
+    every time. Such a step leaves its own condition number unknown (``cond_next`` None):
+    the next step computes it at ``q_previous`` (this step's target) if it needs it, the
+    value this step would have handed on.
     """
     model = rules.model
     arm = model.settings
@@ -391,7 +413,10 @@ def _scale_for_singularity(
                 clamped,
                 faces,
                 q_send=q_solution,
-                singularity=safety.SingularityScale(1.0, "ok", cond_now, bound, bounded=True),
+                singularity=safety.SingularityScale(
+                    1.0, "ok", math.nan if cond_now is None else cond_now, bound, bounded=True
+                ),
+                cond_next=None,
                 conditioning=anchor,
             )
     conditioning = None if wrist else model.conditioning(q_solution)
@@ -404,13 +429,17 @@ def _scale_for_singularity(
             clamped,
             faces,
             q_send=q_solution,
-            singularity=safety.SingularityScale(1.0, "ok", cond_now, cond_target),
+            singularity=safety.SingularityScale(
+                1.0, "ok", math.nan if cond_now is None else cond_now, cond_target
+            ),
             cond_next=cond_target,
             conditioning=conditioning,
         )
     # "Now": the arm heads for the previous target, whose condition number the previous step
     # computed (one SVD a sample instead of two).
-    if not math.isfinite(cond_now):
+    if cond_now is None:  # the previous step's target, bounded: its value, computed now
+        cond_now = condition_with_wrist(model, q_now if q_previous is None else q_previous)
+    elif not math.isfinite(cond_now):
         cond_now = (
             model.condition_number(q_now)
             if jacobian_now is None

@@ -189,7 +189,9 @@ class Teleoperation:
         self._last_arrival: float | None = None  # newest sample of the selected site
         self._connected_since: float | None = None  # samples older than this are stale
         self._active_safety: set[str] = set()
-        self._cond_previous = math.nan  # condition number of the joint target last streamed
+        # condition number of the joint target last streamed (FollowVerdict.cond_next: nan,
+        # compute it at the arm; None, at that target)
+        self._cond_previous: float | None = math.nan
         # The last exact decomposition of the Jacobian's conditioning: the next step's anchor.
         self._conditioning: Conditioning | None = None
         self._step_mean_s = STEP_MEAN_START_S  # running mean of a follow step's wall time

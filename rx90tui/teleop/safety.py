@@ -202,8 +202,10 @@ def stopping_bound_m(braking_rad: list[float], reach_m: tuple[float, ...]) -> fl
     """A bound (m) of every component of :func:`stopping_displacement` for these joint
     travels, without the Jacobian: its column j's translational part is z_j × (p − o_j), no
     longer than ``reach_m[j]`` (:attr:`rx90tui.arm.model.ArmModel.tool_reach_m`), so
-    ``|(J·dq)_i| ≤ ‖J·dq‖ ≤ Σ_j reach_m[j]·|dq_j|``. NaN travels give NaN (no bound)."""
-    return sum(r * abs(d) for r, d in zip(reach_m, braking_rad, strict=True))
+    ``|(J·dq)_i| ≤ ‖J·dq‖ ≤ Σ_j reach_m[j]·|dq_j|``, inflated for the rounding of the
+    computed Jacobian and product (a few ulps). NaN travels give NaN (no bound)."""
+    bound = sum(r * abs(d) for r, d in zip(reach_m, braking_rad, strict=True))
+    return bound * (1.0 + 1e-9) + 1e-12
 
 
 def _per_joint(value: np.ndarray | float, n: int) -> list[float]:
@@ -269,20 +271,26 @@ def flange_of_tool_target(
 
 
 def path_inside_near_end(
-    chain: FlangeChain, path: PlannedPath, workspace: Workspace, end_m: list[float]
+    chain: FlangeChain,
+    path: PlannedPath,
+    workspace: Workspace,
+    end_m: list[float],
+    tolerance_m: float = 0.0,
 ) -> bool:
     """True when the flange provably stays inside the workspace along ``path`` (then
     :func:`path_faces` finds no face), from its position at the path's end, ``end_m``
-    (World, m, within ``END_TOLERANCE_M``), without the one at its start: every setpoint's
+    (World, m, within ``tolerance_m``, at least ``END_TOLERANCE_M``), without the one at its
+    start: every setpoint's
     joints are within :meth:`PlannedPath.end_extent_rad` of the end's, so its flange is
     within :meth:`FlangeChain.excursion_bound_m` of the end's, and a flange that far inside
     every face never reaches one. False says nothing: ask :func:`path_faces`."""
-    bound = chain.excursion_bound_m(path.end_extent_rad()) + END_TOLERANCE_M
+    bound = chain.excursion_bound_m(path.end_extent_rad()) + max(tolerance_m, END_TOLERANCE_M)
     return _inside(end_m, workspace, bound)
 
 
-#: How far (m) a flange position given as a path's end may be from the flange there: the
-#: IK's verified tolerance (1e-9 m and 1e-9 rad, at a tool within a metre), with room.
+#: How far (m) a flange position given as a path's end may be from the flange there, at
+#: least: the IK's verified tolerance (1e-9 m and 1e-9 rad, at a tool within a metre), with
+#: room (``FollowRules.end_tolerance_m`` adds the angle's share at a longer tool).
 END_TOLERANCE_M = 1e-6
 
 
