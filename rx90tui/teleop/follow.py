@@ -404,37 +404,33 @@ def _scale_for_singularity(
     """
     model = rules.model
     arm = model.settings
-    wrist = singular_reason(model, q_solution, wrist_only=True) is not None
-    if anchor is not None and not wrist:
-        bound = model.condition_bound(anchor, q_solution)
-        if bound <= arm.singular_slow_cond:
-            return FollowVerdict(
-                Step.STREAM,
-                clamped,
-                faces,
-                q_send=q_solution,
-                singularity=safety.SingularityScale(
-                    1.0, "ok", math.nan if cond_now is None else cond_now, bound, bounded=True
-                ),
-                cond_next=None,
-                conditioning=anchor,
-            )
-    conditioning = None if wrist else model.conditioning(q_solution)
-    cond_target = math.inf if conditioning is None else conditioning.condition
-    if conditioning is None:
-        conditioning = anchor
-    if cond_target <= arm.singular_slow_cond:
+
+    def whole_step(cond_target: float, conditioning: Conditioning | None) -> FollowVerdict:
+        # the target within the slowdown threshold: the whole step (cond_target an upper
+        # bound when it is not the decomposition's, and then not handed on)
+        bounded = conditioning is anchor and anchor is not None
+        known = math.nan if cond_now is None else cond_now
         return FollowVerdict(
             Step.STREAM,
             clamped,
             faces,
             q_send=q_solution,
-            singularity=safety.SingularityScale(
-                1.0, "ok", math.nan if cond_now is None else cond_now, cond_target
-            ),
-            cond_next=cond_target,
+            singularity=safety.SingularityScale(1.0, "ok", known, cond_target, bounded=bounded),
+            cond_next=None if bounded else cond_target,
             conditioning=conditioning,
         )
+
+    wrist = singular_reason(model, q_solution, wrist_only=True) is not None
+    if anchor is not None and not wrist:
+        bound = model.condition_bound(anchor, q_solution)
+        if bound <= arm.singular_slow_cond:
+            return whole_step(bound, anchor)
+    decomposed = None if wrist else model.conditioning(q_solution)
+    cond_target = math.inf if decomposed is None else decomposed.condition
+    conditioning = anchor if decomposed is None else decomposed
+    if cond_target <= arm.singular_slow_cond:
+        assert decomposed is not None  # (inside the wrist band the target is at inf)
+        return whole_step(cond_target, decomposed)
     # "Now": the arm heads for the previous target, whose condition number the previous step
     # computed (one SVD a sample instead of two).
     if cond_now is None:  # the previous step's target, bounded: its value, computed now
