@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import math
 import statistics
 import time
@@ -119,11 +120,10 @@ async def pipeline_cost(
     """Thread CPU (µs) of each ``on_sample`` (after the first half second), and of the ones
     while the hand moves, with the default scene's checks on; see the module docstring.
 
-    ``gap_s``: real seconds slept before each sample (0: back to back). ``exact``: the model
-    without its bounds (:attr:`ArmModel.condition_lipschitz`, :attr:`ArmModel.tool_reach_m`
-    None, as for a chain they do not hold for): every sample decomposes the Jacobian at its
-    target and computes the one at the arm for its stopping distance, the follow step before
-    its shortcuts.
+    ``gap_s``: real seconds slept before each sample (0: back to back). ``exact``: the follow
+    step without its bounds (``FollowRules.bounds`` False): every sample decomposes the
+    Jacobian at its target, computes the flange's at the arm for its stopping distance and
+    the flange at its path's start, the follow step before its shortcuts.
     """
     from rx90tui import gcpolicy
     from rx90tui.arm.motion import MotionController
@@ -139,9 +139,6 @@ async def pipeline_cost(
     state = DaemonState(EventBus(clock))
     arm = ArmSettings(start_pose_deg=(0.0, 0.0, 0.0, 0.0, 90.0, 0.0))  # bench/latency.py's
     model = ArmModel(arm)
-    if exact:
-        model.condition_lipschitz = None
-        model.tool_reach_m = None
     robot = SimulatedArm(arm, clock)
     await robot.connect()
     collision = CollisionModel(model, parse_config({}).scene)
@@ -149,6 +146,8 @@ async def pipeline_cost(
     teleop = Teleoperation(
         state=state, motion=motion, model=model, settings=TeleopSettings(), clock=clock
     )
+    if exact:
+        teleop._rules = dataclasses.replace(teleop._rules, bounds=False)
     state.set_params({"SiteM": 0}, "bench")
     gcpolicy.install()  # as the daemon runs (full collections only at rest)
     tasks = [asyncio.ensure_future(motion.run()), asyncio.ensure_future(teleop.run())]

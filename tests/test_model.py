@@ -276,12 +276,12 @@ def test_the_per_sample_shortcuts_give_the_plain_queries_values_to_the_bit(
         sv = np.linalg.svd(homogenised, compute_uv=False)
         expected = math.inf if sv[-1] <= sv[0] * 1e-12 else float(sv[0] / sv[-1])
         assert model.condition_number(q) == expected
-        assert model.condition_of_jacobian(jacobian) == expected
         infinite += expected == math.inf
         model.fk(other)  # the work area holds another pose's kinematics
-        both = model.jacobian_and_flange(q)
-        assert np.array_equal(both[0], jacobian)
-        assert np.array_equal(both[1], model.flange_position(q))
+        flange_jacobian, flange = model.flange_jacobian_and_position(q)
+        assert np.array_equal(flange, model.flange_position(q))
+        # without a tool the flange is the tool point: the same translational rows
+        np.testing.assert_allclose(flange_jacobian, jacobian[:3], rtol=0, atol=1e-15)
     assert infinite >= 1  # READY, at least, is exactly singular
 
 
@@ -375,3 +375,17 @@ def test_an_anchor_of_another_model_vouches_for_nothing(model: ArmModel) -> None
     tooled = ArmModel(ArmSettings(tool_xyz_m=(0.0, 0.0, 0.3)))  # another Jacobian
     assert model.condition_bound(model.conditioning(q), q) < math.inf
     assert tooled.condition_bound(model.conditioning(q), q) == math.inf
+
+
+def test_the_flange_jacobian_moves_the_flange_not_the_tool() -> None:
+    # A 0.3 m tool along the flange's axis, the wrist turning: the tool point moves less than
+    # the flange (a turn of J5 about it), and the flange's Jacobian is the one that says so.
+    tooled = ArmModel(ArmSettings(tool_xyz_m=(0.0, 0.0, 0.3)))
+    q = np.radians([10.0, -40.0, 120.0, 20.0, 50.0, 30.0])
+    jacobian, flange = tooled.flange_jacobian_and_position(q)
+    for j in range(6):
+        step = np.zeros(6)
+        step[j] = 1e-7
+        moved = (tooled.flange_position(q + step) - tooled.flange_position(q - step)) / 2e-7
+        np.testing.assert_allclose(jacobian[:, j], moved, rtol=0, atol=1e-6)
+    assert np.max(np.abs(jacobian - tooled.jacobian(q)[:3])) > 0.05  # not the tool's

@@ -192,10 +192,9 @@ def test_the_stopping_bound_never_changes_the_workspace_clamp(
     v = np.array(v_fraction) * LIMITS.vmax
     a = np.array(a_fraction) * LIMITS.amax
     braking = braking_displacement(v, a, LIMITS.amax, LIMITS.jmax)
-    exact = stopping_displacement(ARM_MODEL.jacobian(np.array(q)), v, a, LIMITS.amax, LIMITS.jmax)
-    reach = ARM_MODEL.tool_reach_m
-    assert reach is not None
-    bound = stopping_bound_m(braking, reach)
+    jacobian, _ = ARM_MODEL.flange_jacobian_and_position(np.array(q))
+    exact = stopping_displacement(jacobian, v, a, LIMITS.amax, LIMITS.jmax)
+    bound = stopping_bound_m(braking, tuple(CHAIN.reach_m.tolist()))
     assert np.all(np.abs(exact) <= bound + 1e-12)
     target = Pose(np.array(position), np.eye(3))
     settings_ = TeleopSettings()
@@ -263,9 +262,8 @@ def test_the_stopping_bound_covers_the_jacobians_rounding() -> None:
     # alone braking, the target exactly the bound inside a face: the bound must not clear a
     # target the exact displacement clamps.
     q = np.array([-math.pi / 2, -math.pi, 0.0, -3 * math.pi / 2, 0.0, 0.0])
-    jacobian = ARM_MODEL.jacobian(q)
-    reach = ARM_MODEL.tool_reach_m
-    assert reach is not None
+    jacobian, _ = ARM_MODEL.flange_jacobian_and_position(q)
+    reach = tuple(CHAIN.reach_m.tolist())
     box = TELEOP_BOX
     lower, upper, _ = box._corners
     guard = _TELEOP.workspace_guard_m

@@ -287,13 +287,17 @@ class ArmModel:
             self._pin_model, self._data, q_model, self._tool_id, pin.LOCAL_WORLD_ALIGNED
         )
 
-    def jacobian_and_flange(self, q_user_rad: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`jacobian` and :meth:`flange_position` at the same joints, with one forward
-        kinematics: the Jacobian's leaves the joints' placements in the work area, from which
-        the flange's is the same to the bit."""
-        jac = self.jacobian(q_user_rad)
+    def flange_jacobian_and_position(self, q_user_rad: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """The *flange's* translational Jacobian (3×6, World axes, m/rad per user-convention
+        joint) and its position (3,) in World, with one forward kinematics: what moves the
+        point the workspace bounds (with a tool, the tool's Jacobian does not: a turn about the
+        tool point moves the flange, not the tool)."""
+        q_model = self.to_model(_as_joint_vector(q_user_rad, "q_user_rad"))
+        jacobian = pin.computeFrameJacobian(
+            self._pin_model, self._data, q_model, self._flange_id, pin.LOCAL_WORLD_ALIGNED
+        )
         flange = pin.updateFramePlacement(self._pin_model, self._data, self._flange_id)
-        return jac, flange.translation.copy()
+        return jacobian[:3] * self._sign, flange.translation.copy()
 
     def _homogenised_jacobian(self, q_user_rad: ArrayLike) -> np.ndarray:
         # One division by (L on the translational rows, 1 on the others) with the columns'
@@ -339,12 +343,6 @@ class ArmModel:
         if not low > high * 1e-12:
             return math.inf
         return high / low
-
-    def condition_of_jacobian(self, jacobian: np.ndarray) -> float:
-        """:meth:`condition_number` at the joints whose :meth:`jacobian` this is, to the bit
-        (the signs are exact, so dividing the signed Jacobian by the row lengths gives the
-        same values), without computing it again."""
-        return _condition(np.asarray(jacobian, dtype=float) / self._homogenising_divisor)
 
     def manipulability(self, q_user_rad: ArrayLike) -> float:
         """Yoshikawa's manipulability sqrt(det(J Jᵀ)) = |det J| of the same homogenised

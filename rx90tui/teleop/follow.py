@@ -81,6 +81,9 @@ class FollowRules:
     leaving_multiplier: float
     chain: safety.FlangeChain
     collision: CollisionModel | None = None
+    #: Try the bounds before the exact computations (False: the exact ones every sample, the
+    #: baseline ``bench/collision.py`` measures them against; the verdicts are the same).
+    bounds: bool = True
 
     def __post_init__(self) -> None:
         # The singularity rule's shortcuts (a target within the slowdown threshold is taken
@@ -89,6 +92,12 @@ class FollowRules:
             raise ValueError(
                 f"the singularity leaving multiplier must be at least 1, got {self.leaving_multiplier}"
             )
+
+    @cached_property
+    def flange_reach_m(self) -> tuple[float, ...]:
+        """Per joint, how far (m) the flange can be from its axis (:attr:`FlangeChain.reach_m`):
+        the bound of its Jacobian's columns, for the stopping distance's."""
+        return tuple(self.chain.reach_m.tolist())
 
     @cached_property
     def end_tolerance_m(self) -> float:
@@ -189,17 +198,17 @@ def follow_step(
     stopping = None
     stopping_bound = None
     start_m = None  # the flange at the commanded joints, when the Jacobian's FK gives it
-    jacobian = None  # the Jacobian at the commanded joints, when it was needed
     if any(commanded.v.tolist()):  # (NaN counts as moving, as with ndarray.any)
         braking = safety.braking_displacement(commanded.v, commanded.a, limits.amax, limits.jmax)
-        if model.tool_reach_m is not None:
-            stopping_bound = safety.stopping_bound_m(braking, model.tool_reach_m)
+        if rules.bounds:
+            stopping_bound = safety.stopping_bound_m(braking, rules.flange_reach_m)
 
         def stopping() -> np.ndarray:
-            # Only near a face of the workspace (see clamp_tool_target): the Jacobian here.
-            nonlocal jacobian, start_m
-            jacobian, start_m = model.jacobian_and_flange(commanded.q)
-            return jacobian[:3] @ np.array(braking)
+            # Only near a face of the workspace (see clamp_tool_target): the flange's
+            # Jacobian here, as the box bounds the flange.
+            nonlocal start_m
+            jacobian, start_m = model.flange_jacobian_and_position(commanded.q)
+            return jacobian @ np.array(braking)
 
     clamped, faces_list = safety.clamp_tool_target(
         target,
@@ -230,7 +239,7 @@ def follow_step(
     if change <= rules.skip_tolerance_rad:
         return FollowVerdict(Step.SKIP, clamped, faces)
     verdict = _scale_for_singularity(
-        rules, clamped, faces, q_solution, commanded.q, cond_now, jacobian, anchor, q_previous_rad
+        rules, clamped, faces, q_solution, commanded.q, cond_now, anchor, q_previous_rad
     )
     if verdict.step is Step.STREAM and rules.collision is not None:
         verdict = _scale_for_proximity(rules.collision, verdict, commanded.q)
@@ -242,7 +251,11 @@ def follow_step(
         start_m = None  # a path from another state (the planner's own)
     # The IK's own solution, not slowed, is where the path ends (unless clamped for a joint
     # range): the clamped target's flange is there, within the IK's verified tolerance.
-    ends_at_target = verdict.q_send is q_solution and path.end_rad.tolist() == q_solution.tolist()
+    ends_at_target = (
+        rules.bounds
+        and verdict.q_send is q_solution
+        and path.end_rad.tolist() == q_solution.tolist()
+    )
     return _check_path(rules, verdict, path, start_m, clamped if ends_at_target else None)
 
 
@@ -384,12 +397,10 @@ def _scale_for_singularity(
     q_solution: np.ndarray,
     q_now: np.ndarray,
     cond_now: float | None,
-    jacobian_now: np.ndarray | None = None,
     anchor: Conditioning | None = None,
     q_previous: np.ndarray | None = None,
 ) -> FollowVerdict:
     """The last part of the step: MoveIt Servo's singularity scaling of the step to take.
-    ``jacobian_now``: the Jacobian at ``q_now``, when the step has it (the stopping distance's).
 
     MoveIt Servo's rule (:func:`safety.singularity_scale`) takes the whole step whenever the
     target's condition number is at most the slowdown threshold, approaching or leaving (the
@@ -421,7 +432,7 @@ def _scale_for_singularity(
         )
 
     wrist = singular_reason(model, q_solution, wrist_only=True) is not None
-    if anchor is not None and not wrist:
+    if anchor is not None and rules.bounds and not wrist:
         bound = model.condition_bound(anchor, q_solution)
         if bound <= arm.singular_slow_cond:
             return whole_step(bound, anchor)
@@ -436,11 +447,7 @@ def _scale_for_singularity(
     if cond_now is None:  # the previous step's target, bounded: its value, computed now
         cond_now = condition_with_wrist(model, q_now if q_previous is None else q_previous)
     elif not math.isfinite(cond_now):
-        cond_now = (
-            model.condition_number(q_now)
-            if jacobian_now is None
-            else model.condition_of_jacobian(jacobian_now)
-        )
+        cond_now = model.condition_number(q_now)
     verdict = safety.singularity_scale(
         cond_now,
         cond_target,

@@ -167,7 +167,8 @@ def stopping_displacement(
     jmax: np.ndarray,
 ) -> np.ndarray:
     """The flange's displacement (World axes, m) if every joint braked now, through the
-    translational rows of the Jacobian: ``J[:3] @`` :func:`braking_displacement`."""
+    translational rows of the flange's Jacobian (:meth:`ArmModel.flange_jacobian_and_position`;
+    6 rows or those 3): ``J[:3] @`` :func:`braking_displacement`."""
     dq = braking_displacement(v_rad_s, a_rad_s2, amax, jmax)
     return np.asarray(jacobian)[:3] @ np.array(dq)
 
@@ -201,7 +202,7 @@ def braking_displacement(
 def stopping_bound_m(braking_rad: list[float], reach_m: tuple[float, ...]) -> float:
     """A bound (m) of every component of :func:`stopping_displacement` for these joint
     travels, without the Jacobian: its column j's translational part is z_j × (p − o_j), no
-    longer than ``reach_m[j]`` (:attr:`rx90tui.arm.model.ArmModel.tool_reach_m`), so
+    longer than ``reach_m[j]``, the flange's farthest from joint j (:attr:`FlangeChain.reach_m`), so
     ``|(J·dq)_i| ≤ ‖J·dq‖ ≤ Σ_j reach_m[j]·|dq_j|``, inflated for the rounding of the
     computed Jacobian and product (a few ulps). NaN travels give NaN (no bound)."""
     bound = sum(r * abs(d) for r, d in zip(reach_m, braking_rad, strict=True))
