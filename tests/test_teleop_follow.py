@@ -15,6 +15,7 @@ from rx90tui.arm.robot import JointState
 from rx90tui.arm.rotations import rot_z
 from rx90tui.arm.settings import ArmSettings
 from rx90tui.arm.trajectory import JointLimits, OnlineGenerator
+from rx90tui.teleop import safety
 from rx90tui.teleop.follow import FollowRules, Step, follow_step, singular_reason
 from rx90tui.teleop.settings import TeleopSettings
 
@@ -250,3 +251,39 @@ def test_rules_whose_leaving_thresholds_are_below_the_approaching_ones_are_refus
     # the step's shortcut (a target within the slowdown threshold is taken whole) needs them
     with pytest.raises(ValueError, match="leaving multiplier"):
         replace(RULES, leaving_multiplier=0.5)
+
+
+def test_with_a_tool_the_clamp_keeps_room_for_the_flanges_stopping_distance() -> None:
+    # The tool point at the wrist centre (a tool 85 mm back along the flange's axis) and the
+    # wrist (J5) turning fast: the tool point stays, the flange swings up 0.14 m if it brakes
+    # now. The box's top 2 cm above the flange: the target is clamped down by the flange's
+    # stopping displacement (its own Jacobian); by the tool's it would not be clamped at all.
+    arm = ArmSettings(start_pose_deg=(0.0, 0.0, 0.0, 0.0, 90.0, 0.0), tool_xyz_m=(0.0, 0.0, -0.085))
+    tooled = ArmModel(arm)
+    limits = JointLimits.from_settings(arm)
+    q = arm.start_pose_rad
+    flange = tooled.flange_position(q)
+    settings = TeleopSettings(workspace_max_m=(0.95, 0.95, float(flange[2]) + 0.02))
+    rules = FollowRules.from_settings(settings, tooled, limits)
+    v = np.zeros(6)
+    v[4] = -0.8 * limits.vmax[4]
+    commanded = JointState(0.0, q, v, np.zeros(6))
+    target = tooled.fk(q)
+    verdict = follow_step(rules, target, q + 0.001, commanded)
+    offset, rotation = tooled.tool_in_flange.translation, tooled.tool_in_flange.rotation
+    braking = safety.braking_displacement(v, np.zeros(6), limits.amax, limits.jmax)
+    flange_jacobian, _ = tooled.flange_jacobian_and_position(q)
+    stop = flange_jacobian @ braking
+    assert stop[2] > 0.1  # the flange would rise
+    expected, faces = safety.clamp_tool_target(
+        target, offset, rotation, rules.workspace, rules.guard_m, stop
+    )
+    assert faces == ["z max"] and verdict.faces == ("z max",)
+    np.testing.assert_array_equal(verdict.target.position_m, expected.position_m)
+    assert verdict.target.position_m[2] < target.position_m[2] - 0.1
+    by_tool = tooled.jacobian(q)[:3] @ braking
+    assert abs(by_tool[2]) < 1e-9  # what the tool's Jacobian said: no motion at all
+    _, tool_faces = safety.clamp_tool_target(
+        target, offset, rotation, rules.workspace, rules.guard_m, by_tool
+    )
+    assert tool_faces == []
