@@ -194,7 +194,7 @@ def test_the_stopping_bound_never_changes_the_workspace_clamp(
     braking = braking_displacement(v, a, LIMITS.amax, LIMITS.jmax)
     jacobian, _ = ARM_MODEL.flange_jacobian_and_position(np.array(q))
     exact = stopping_displacement(jacobian, v, a, LIMITS.amax, LIMITS.jmax)
-    bound = stopping_bound_m(braking, tuple(CHAIN.reach_m.tolist()))
+    bound = stopping_bound_m(braking, CHAIN)
     assert np.all(np.abs(exact) <= bound + 1e-12)
     target = Pose(np.array(position), np.eye(3))
     settings_ = TeleopSettings()
@@ -263,7 +263,6 @@ def test_the_stopping_bound_covers_the_jacobians_rounding() -> None:
     # target the exact displacement clamps.
     q = np.array([-math.pi / 2, -math.pi, 0.0, -3 * math.pi / 2, 0.0, 0.0])
     jacobian, _ = ARM_MODEL.flange_jacobian_and_position(q)
-    reach = tuple(CHAIN.reach_m.tolist())
     box = TELEOP_BOX
     lower, upper, _ = box._corners
     guard = _TELEOP.workspace_guard_m
@@ -274,7 +273,7 @@ def test_the_stopping_bound_covers_the_jacobians_rounding() -> None:
             v[4] = sign * speed
             braking = braking_displacement(v, np.zeros(6), LIMITS.amax, LIMITS.jmax)
             exact = stopping_displacement(jacobian, v, np.zeros(6), LIMITS.amax, LIMITS.jmax)
-            bound = stopping_bound_m(braking, reach)
+            bound = stopping_bound_m(braking, CHAIN)
             assert np.all(np.abs(exact) <= bound)
             x = lower[0] + guard + bound if exact[0] < 0 else upper[0] - guard - bound
             target = Pose(np.array([x, 0.1, 0.3]), np.eye(3))

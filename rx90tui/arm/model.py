@@ -181,6 +181,8 @@ class ArmModel:
         self._work = PerThread(lambda: {"data": pin_model.createData()})
         self._homogenising_divisor = np.ones((N_JOINTS, 1))
         self._homogenising_divisor[:3] = CHARACTERISTIC_LENGTH_M
+        # Per joint: the tool point's farthest from it (the r_k of _reach_and_lipschitz, the
+        # premise a test checks on the Jacobian) and the bound F_k of condition_bound
         self.tool_reach_m, self.condition_lipschitz = _reach_and_lipschitz(pin_model, self._tool_id)
         # what the anchors of this model's condition bounds carry: one model's singular
         # values say nothing of another's Jacobian
@@ -337,12 +339,9 @@ class ArmModel:
         # (the anchor's and the one this bound stands for, each within a few eps·σmax) is
         # covered by a slack far above it.
         delta += CONDITION_SLACK * anchor.sigma_max
-        low, high = anchor.sigma_min - delta, anchor.sigma_max + delta
         # (inf where the exact value may be: a smallest value within 1e-12 of the largest; a
         # NaN joint gives a NaN delta, and no bound)
-        if not low > high * 1e-12:
-            return math.inf
-        return high / low
+        return _ratio(anchor.sigma_max + delta, anchor.sigma_min - delta)
 
     def manipulability(self, q_user_rad: ArrayLike) -> float:
         """Yoshikawa's manipulability sqrt(det(J Jᵀ)) = |det J| of the same homogenised
@@ -400,9 +399,7 @@ class Conditioning:
     @property
     def condition(self) -> float:
         """σmax / σmin, inf at a singularity (as :meth:`ArmModel.condition_number`)."""
-        if self.sigma_min <= self.sigma_max * 1e-12:
-            return math.inf
-        return self.sigma_max / self.sigma_min
+        return _ratio(self.sigma_max, self.sigma_min)
 
 
 def _reach_and_lipschitz(
@@ -449,9 +446,13 @@ def _condition(homogenised: np.ndarray) -> float:
     """σmax / σmin of a homogenised Jacobian; inf at a singularity."""
     # Singular values only (no U, V); compared as Python floats, cheaper than numpy scalars.
     sv = _singular_values(homogenised).tolist()
-    if sv[-1] <= sv[0] * 1e-12:
-        return math.inf
-    return sv[0] / sv[-1]
+    return _ratio(sv[0], sv[-1])
+
+
+def _ratio(largest: float, smallest: float) -> float:
+    """The condition number of these extreme singular values: inf at a singularity (the
+    smallest within 1e-12 of the largest) and for a NaN."""
+    return largest / smallest if smallest > largest * 1e-12 else math.inf
 
 
 def _svd_did_not_converge(err: object, flag: object) -> None:

@@ -94,12 +94,6 @@ class FollowRules:
             )
 
     @cached_property
-    def flange_reach_m(self) -> tuple[float, ...]:
-        """Per joint, how far (m) the flange can be from its axis (:attr:`FlangeChain.reach_m`):
-        the bound of its Jacobian's columns, for the stopping distance's."""
-        return tuple(self.chain.reach_m.tolist())
-
-    @cached_property
     def end_tolerance_m(self) -> float:
         """How far (m) the clamped target's flange may be from the flange at the IK's solution:
         the IK's verified 1e-9 m and 1e-9 rad, the angle at the tool's length, with room."""
@@ -201,7 +195,7 @@ def follow_step(
     if any(commanded.v.tolist()):  # (NaN counts as moving, as with ndarray.any)
         braking = safety.braking_displacement(commanded.v, commanded.a, limits.amax, limits.jmax)
         if rules.bounds:
-            stopping_bound = safety.stopping_bound_m(braking, rules.flange_reach_m)
+            stopping_bound = safety.stopping_bound_m(braking, rules.chain)
 
         def stopping() -> np.ndarray:
             # Only near a face of the workspace (see clamp_tool_target): the flange's
@@ -210,7 +204,7 @@ def follow_step(
             jacobian, start_m = model.flange_jacobian_and_position(commanded.q)
             return jacobian @ np.array(braking)
 
-    clamped, faces_list = safety.clamp_tool_target(
+    clamped, faces_list, clamped_flange = safety.clamp_tool_target_and_flange(
         target,
         rules.tool_offset_m,
         rules.tool_rotation,
@@ -256,7 +250,7 @@ def follow_step(
         and verdict.q_send is q_solution
         and path.end_rad.tolist() == q_solution.tolist()
     )
-    return _check_path(rules, verdict, path, start_m, clamped if ends_at_target else None)
+    return _check_path(rules, verdict, path, start_m, clamped_flange if ends_at_target else None)
 
 
 def _scale_for_proximity(
@@ -299,12 +293,12 @@ def _check_path(
     verdict: FollowVerdict,
     path: PlannedPath,
     start_m: np.ndarray | None = None,
-    end_target: Pose | None = None,
+    end_m: list[float] | None = None,
 ) -> FollowVerdict:
     """The path checks: the streamed step's verdict, :attr:`Step.OUTSIDE` (workspace) or
     :attr:`Step.COLLISION` (too close to the scene or to the arm itself). ``start_m``: the
-    flange at the path's start, when known; ``end_target``: the tool pose at its end, when
-    known (then a flange far enough inside there needs no position at the start:
+    flange at the path's start, when known; ``end_m``: the flange at its end, when known
+    (then a flange far enough inside there needs no position at the start:
     :func:`safety.path_inside_near_end`).
 
     The workspace clamp bounds the target, not the way there: from a moving state the joints'
@@ -315,13 +309,9 @@ def _check_path(
     """
     if (
         start_m is None
-        and end_target is not None
+        and end_m is not None
         and safety.path_inside_near_end(
-            rules.chain,
-            path,
-            rules.workspace,
-            safety.flange_of_tool_target(end_target, rules.tool_offset_m, rules.tool_rotation)[0],
-            rules.end_tolerance_m,
+            rules.chain, path, rules.workspace, end_m, rules.end_tolerance_m
         )
     ):
         crossed: list[str] = []

@@ -199,14 +199,14 @@ def braking_displacement(
     return dq
 
 
-def stopping_bound_m(braking_rad: list[float], reach_m: tuple[float, ...]) -> float:
+def stopping_bound_m(braking_rad: list[float], chain: FlangeChain) -> float:
     """A bound (m) of every component of :func:`stopping_displacement` for these joint
     travels, without the Jacobian: its column j's translational part is z_j × (p − o_j), no
-    longer than ``reach_m[j]``, the flange's farthest from joint j (:attr:`FlangeChain.reach_m`), so
-    ``|(J·dq)_i| ≤ ‖J·dq‖ ≤ Σ_j reach_m[j]·|dq_j|``, inflated for the rounding of the
-    computed Jacobian and product (a few ulps). NaN travels give NaN (no bound)."""
-    bound = sum(r * abs(d) for r, d in zip(reach_m, braking_rad, strict=True))
-    return bound * (1.0 + 1e-9) + 1e-12
+    longer than the flange's farthest from joint j's axis, so ``|(J·dq)_i| ≤ ‖J·dq‖ ≤
+    Σ_j reach_m[j]·|dq_j|`` (:meth:`FlangeChain.excursion_bound_m` of the travels), inflated
+    for the rounding of the computed Jacobian and product (a few ulps). NaN travels give NaN
+    (no bound)."""
+    return chain.excursion_bound_m(braking_rad) * (1.0 + 1e-9) + 1e-12
 
 
 def _per_joint(value: np.ndarray | float, n: int) -> list[float]:
@@ -235,6 +235,23 @@ def clamp_tool_target(
     guard on every face is clamped by no stopping displacement within the bound (each face
     moves in by at most the bound), so the function is only called nearer the faces.
     """
+    clamped, faces, _ = clamp_tool_target_and_flange(
+        target, tool_in_flange_m, tool_rotation, workspace, guard_m, stopping_m, stopping_bound_m
+    )
+    return clamped, faces
+
+
+def clamp_tool_target_and_flange(
+    target: Pose,
+    tool_in_flange_m: np.ndarray,
+    tool_rotation: np.ndarray,
+    workspace: Workspace,
+    guard_m: float,
+    stopping_m: np.ndarray | Callable[[], np.ndarray] | None = None,
+    stopping_bound_m: float | None = None,
+) -> tuple[Pose, list[str], list[float]]:
+    """:func:`clamp_tool_target`, and the clamped target's flange position (World, m, 3
+    floats; the follow step's path check starts from it)."""
     flange, offset = flange_of_tool_target(target, tool_in_flange_m, tool_rotation)
     if callable(stopping_m):
         clear = stopping_bound_m is not None and _inside(
@@ -243,11 +260,11 @@ def clamp_tool_target(
         stopping_m = None if clear else stopping_m()
     clamped, faces = _clamp_floats(flange, workspace, guard_m, stopping_m)
     if not faces:
-        return target, faces
+        return target, faces, flange
     # The clamped position is finite (between finite bounds) and the rotation a validated
     # pose's: no need to check them again.
     tool = np.array([c + o for c, o in zip(clamped, offset, strict=True)])
-    return Pose._trusted(tool, target.rotation), faces
+    return Pose._trusted(tool, target.rotation), faces, clamped
 
 
 def flange_of_tool_target(
@@ -472,6 +489,7 @@ __all__ = [
     "Workspace",
     "clamp_position",
     "clamp_tool_target",
+    "clamp_tool_target_and_flange",
     "flange_of_tool_target",
     "path_faces",
     "path_inside_near_end",
