@@ -275,7 +275,7 @@ def test_with_a_tool_the_clamp_keeps_room_for_the_flanges_stopping_distance() ->
     flange_jacobian, _ = tooled.flange_jacobian_and_position(q)
     stop = flange_jacobian @ braking
     assert stop[2] > 0.1  # the flange would rise
-    expected, faces = safety.clamp_tool_target(
+    expected, faces, _ = safety.clamp_tool_target(
         target, offset, rotation, rules.workspace, rules.guard_m, stop
     )
     assert faces == ["z max"] and verdict.faces == ("z max",)
@@ -283,7 +283,7 @@ def test_with_a_tool_the_clamp_keeps_room_for_the_flanges_stopping_distance() ->
     assert verdict.target.position_m[2] < target.position_m[2] - 0.1
     by_tool = tooled.jacobian(q)[:3] @ braking
     assert abs(by_tool[2]) < 1e-9  # what the tool's Jacobian said: no motion at all
-    _, tool_faces = safety.clamp_tool_target(
+    _, tool_faces, _ = safety.clamp_tool_target(
         target, offset, rotation, rules.workspace, rules.guard_m, by_tool
     )
     assert tool_faces == []

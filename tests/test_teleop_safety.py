@@ -62,7 +62,7 @@ def test_workspace_clamp_names_the_faces_and_respects_floor_and_guard() -> None:
 def test_tool_target_is_clamped_at_its_flange() -> None:
     offset = np.array([0.0, 0.0, 0.1])  # a 10 cm tool along the flange's z
     target = Pose.from_xyz_rpy(0.8, 0.0, 0.4, 0.0, 0.0, 0.0)  # tool axis = World z
-    clamped, faces = clamp_tool_target(target, offset, np.eye(3), BOX, 0.0)
+    clamped, faces, _ = clamp_tool_target(target, offset, np.eye(3), BOX, 0.0)
     assert faces == ["x max"]
     np.testing.assert_allclose(clamped.position_m, [0.5, 0.0, 0.4])
     top = Pose.from_xyz_rpy(0.0, 0.0, 0.95, 0.0, 0.0, 0.0)  # flange at 0.85 < 0.9: inside

@@ -204,7 +204,7 @@ def follow_step(
             jacobian, start_m = model.flange_jacobian_and_position(commanded.q)
             return jacobian @ np.array(braking)
 
-    clamped, faces_list, clamped_flange = safety.clamp_tool_target_and_flange(
+    clamped, faces_list, clamped_flange = safety.clamp_tool_target(
         target,
         rules.tool_offset_m,
         rules.tool_rotation,

@@ -225,33 +225,17 @@ def clamp_tool_target(
     guard_m: float,
     stopping_m: np.ndarray | Callable[[], np.ndarray] | None = None,
     stopping_bound_m: float | None = None,
-) -> tuple[Pose, list[str]]:
+) -> tuple[Pose, list[str], list[float]]:
     """Clamp a tool target so that its *flange* stays inside the workspace (see
     :func:`clamp_position`); the orientation is kept. ``tool_in_flange_m`` / ``tool_rotation``
-    are the tool's offset in the flange frame.
+    are the tool's offset in the flange frame. Returns the clamped target, the faces it was
+    clamped at, and its flange's position (World, m, 3 floats: the path check starts there).
 
     ``stopping_m`` may be a function that computes it, with ``stopping_bound_m`` a bound of
     its components (:func:`stopping_bound_m`): a flange that much farther inside than the
     guard on every face is clamped by no stopping displacement within the bound (each face
     moves in by at most the bound), so the function is only called nearer the faces.
     """
-    clamped, faces, _ = clamp_tool_target_and_flange(
-        target, tool_in_flange_m, tool_rotation, workspace, guard_m, stopping_m, stopping_bound_m
-    )
-    return clamped, faces
-
-
-def clamp_tool_target_and_flange(
-    target: Pose,
-    tool_in_flange_m: np.ndarray,
-    tool_rotation: np.ndarray,
-    workspace: Workspace,
-    guard_m: float,
-    stopping_m: np.ndarray | Callable[[], np.ndarray] | None = None,
-    stopping_bound_m: float | None = None,
-) -> tuple[Pose, list[str], list[float]]:
-    """:func:`clamp_tool_target`, and the clamped target's flange position (World, m, 3
-    floats; the follow step's path check starts from it)."""
     flange, offset = flange_of_tool_target(target, tool_in_flange_m, tool_rotation)
     if callable(stopping_m):
         clear = stopping_bound_m is not None and _inside(
@@ -489,7 +473,6 @@ __all__ = [
     "Workspace",
     "clamp_position",
     "clamp_tool_target",
-    "clamp_tool_target_and_flange",
     "flange_of_tool_target",
     "path_faces",
     "path_inside_near_end",
